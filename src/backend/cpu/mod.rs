@@ -1,0 +1,564 @@
+//! The CPU backend (rayon): the reference solver every other backend is checked against.
+//!
+//! One step (leapfrog, kick-drift-kick; seed report section 3):
+//! 1. integrate: v += dt/2 a, x += dt v (wrapped on periodic axes);
+//! 2. hash + sort: block keys, particles sorted by key and all arrays reordered;
+//! 3. blocks: block list, neighbour-block ranges (fluid and boundary);
+//! 4. density: rho_i = sum_j m W_ij + sum_b Psi_b W_ib (Akinci et al. 2012), p_i = p(rho_i);
+//! 5. force: pressure (seed eq. 6; boundary with mirrored pressure, Akinci et al. 2012),
+//!    viscosity, body force;
+//! 6. integrate: v += dt/2 a, reductions, step guard.
+//!
+//! Generic over the `Model` type: an absent effect is not in the machine code.
+
+use rayon::prelude::*;
+
+use super::{timed, Backend, GuardViolation, PhaseTimes, Quantity, Snapshot, StepReport};
+use crate::neighbour::{self, BlockHash, BlockList, NeighbourTable};
+use crate::physics::body_force::BodyForce;
+use crate::physics::eos::EquationOfState;
+use crate::physics::kernels::SmoothingKernel;
+use crate::physics::viscosity::{Pair, ViscosityModel};
+use crate::physics::{Model, ModelVisitor};
+use crate::scene::{geometry, Probe, Scene};
+
+#[inline(always)]
+fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+#[inline(always)]
+fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline(always)]
+fn axpy(y: &mut [f32; 3], a: f32, x: [f32; 3]) {
+    y[0] += a * x[0];
+    y[1] += a * x[1];
+    y[2] += a * x[2];
+}
+
+/// The fluid particle arrays (structure of arrays, sorted by block key after each step).
+#[derive(Debug, Clone, Default)]
+struct FluidState {
+    pos: Vec<[f32; 3]>,
+    vel: Vec<[f32; 3]>,
+    acc: Vec<[f32; 3]>,
+    rho: Vec<f32>,
+    pressure: Vec<f32>,
+    id: Vec<u32>,
+    /// Neighbours within the support (fluid and boundary, self excluded).
+    neighbours: Vec<u32>,
+}
+
+impl FluidState {
+    fn copy_from(&mut self, other: &FluidState) {
+        self.pos.clone_from(&other.pos);
+        self.vel.clone_from(&other.vel);
+        self.acc.clone_from(&other.acc);
+        self.rho.clone_from(&other.rho);
+        self.pressure.clone_from(&other.pressure);
+        self.id.clone_from(&other.id);
+        self.neighbours.clone_from(&other.neighbours);
+    }
+}
+
+/// Static boundary particles, sorted by key once.
+#[derive(Debug, Clone, Default)]
+struct BoundaryState {
+    pos: Vec<[f32; 3]>,
+    /// Pseudo-mass Psi_b = rho0 / sum_k W_bk (Akinci et al. 2012) \[kg\].
+    psi: Vec<f32>,
+    blocks: BlockList,
+}
+
+/// Per-step neighbour structures and scratch memory.
+#[derive(Debug, Default)]
+struct Workspace {
+    order: Vec<(u64, u32)>,
+    keys: Vec<u64>,
+    blocks: BlockList,
+    block_of: Vec<u32>,
+    fluid: NeighbourTable,
+    boundary: NeighbourTable,
+    scratch3: Vec<[f32; 3]>,
+    scratch_u32: Vec<u32>,
+}
+
+/// What the probes need to know of the scene.
+#[derive(Debug, Clone, Copy)]
+struct ProbeFrame {
+    half_spacing: f32,
+    up: usize,
+    up_sign: f32,
+    floor: f32,
+}
+
+/// The CPU solver for one model type.
+pub struct CpuSolver<K, P, V, G> {
+    model: Model<K, P, V, G>,
+    hash: BlockHash,
+    shifts: [[f32; 3]; 27],
+    support2: f32,
+    max_density: f32,
+    max_speed2: f32,
+    frame: ProbeFrame,
+    fluid: FluidState,
+    last_good: FluidState,
+    boundary: BoundaryState,
+    work: Workspace,
+    report: StepReport,
+    threads: usize,
+}
+
+/// Builds a `CpuSolver` for the scene's model.
+pub struct CpuBuilder<'a> {
+    pub scene: &'a Scene,
+}
+
+impl ModelVisitor for CpuBuilder<'_> {
+    type Output = Box<dyn Backend>;
+    fn visit<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce>(
+        self,
+        model: Model<K, P, V, G>,
+    ) -> Box<dyn Backend> {
+        Box::new(CpuSolver::new(self.scene, model))
+    }
+}
+
+/// The CPU backend for a scene.
+pub fn build(scene: &Scene) -> Box<dyn Backend> {
+    crate::physics::dispatch(scene, CpuBuilder { scene })
+}
+
+/// The up axis (opposite gravity; z without gravity), its sign, and the floor along it.
+fn probe_frame(scene: &Scene) -> ProbeFrame {
+    let g = scene.effects.gravity.unwrap_or([0.0, 0.0, -1.0]);
+    let up = (0..3).max_by(|&a, &b| g[a].abs().total_cmp(&g[b].abs())).unwrap_or(2);
+    let up_sign = if g[up] > 0.0 { -1.0 } else { 1.0 };
+    let floor = match &scene.boundary.tank {
+        Some(t) if up_sign > 0.0 => t.min[up],
+        Some(t) => -t.max[up],
+        None => 0.0,
+    };
+    ProbeFrame { half_spacing: 0.5 * scene.fluid.spacing as f32, up, up_sign, floor: floor as f32 }
+}
+
+impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> CpuSolver<K, P, V, G> {
+    pub fn new(scene: &Scene, model: Model<K, P, V, G>) -> Self {
+        let support = model.kernel.support();
+        let periodic = std::array::from_fn(|a| {
+            let tank = scene.boundary.tank.as_ref().filter(|_| scene.boundary.periodic[a]);
+            tank.map(|t| (t.min[a] as f32, t.max[a] as f32))
+        });
+        let hash = BlockHash::new(support, periodic);
+        let (pos, vel) = geometry::fluid_particles(scene);
+        let n = pos.len();
+        let fluid = FluidState {
+            pos,
+            vel,
+            acc: vec![[0.0; 3]; n],
+            rho: vec![0.0; n],
+            pressure: vec![0.0; n],
+            id: (0..n as u32).collect(),
+            neighbours: vec![0; n],
+        };
+        let mut solver = Self {
+            model,
+            shifts: hash.shifts(),
+            hash,
+            support2: support * support,
+            max_density: (scene.guard.max_density_ratio * scene.fluid.rest_density) as f32,
+            max_speed2: (scene.guard.max_speed * scene.guard.max_speed) as f32,
+            frame: probe_frame(scene),
+            fluid,
+            last_good: FluidState::default(),
+            boundary: BoundaryState::default(),
+            work: Workspace::default(),
+            report: StepReport::default(),
+            threads: rayon::current_num_threads(),
+        };
+        solver.init_boundary(geometry::boundary_particles(scene));
+        for p in &mut solver.fluid.pos {
+            solver.hash.wrap(p);
+        }
+        let mut times = PhaseTimes::default();
+        solver.neighbours(&mut times);
+        timed(&mut times.density, || solver.density());
+        timed(&mut times.force, || solver.force());
+        solver.report = solver.reductions(times);
+        solver
+    }
+
+    /// Sorts the boundary particles by key and computes their pseudo-masses.
+    fn init_boundary(&mut self, mut pos: Vec<[f32; 3]>) {
+        for p in &mut pos {
+            self.hash.wrap(p);
+        }
+        let mut order = Vec::new();
+        neighbour::sort_by_key(&self.hash, &pos, &mut order);
+        let pos: Vec<[f32; 3]> = order.iter().map(|&(_, i)| pos[i as usize]).collect();
+        let keys: Vec<u64> = order.iter().map(|&(k, _)| k).collect();
+        let blocks = BlockList::build(&keys);
+        let mut table = NeighbourTable::default();
+        neighbour::neighbour_table(&self.hash, &blocks, &blocks, &mut table);
+        let mut block_of = Vec::new();
+        blocks.block_of_particles(&mut block_of);
+        let kernel = self.model.kernel;
+        let rho0 = self.model.rest_density;
+        let (shifts, support2) = (self.shifts, self.support2);
+        let psi = (0..pos.len())
+            .into_par_iter()
+            .map(|i| {
+                let mut sum = 0.0f32;
+                for r in table.of(block_of[i] as usize) {
+                    let q = sub(pos[i], shifts[r.shift as usize]);
+                    for p in &pos[r.start as usize..r.end as usize] {
+                        let r2 = dot(sub(q, *p), sub(q, *p));
+                        if r2 < support2 {
+                            sum += kernel.w(r2);
+                        }
+                    }
+                }
+                rho0 / sum
+            })
+            .collect();
+        self.boundary = BoundaryState { pos, psi, blocks };
+    }
+
+    /// Hash, sort, reorder, block list and neighbour tables.
+    fn neighbours(&mut self, times: &mut PhaseTimes) {
+        let w = &mut self.work;
+        let f = &mut self.fluid;
+        let hash = &self.hash;
+        timed(&mut times.hash, || {
+            w.order.resize(f.pos.len(), (0, 0));
+            w.order
+                .par_iter_mut()
+                .zip(f.pos.par_iter())
+                .enumerate()
+                .for_each(|(i, (o, p))| *o = (hash.key(*p), i as u32));
+        });
+        timed(&mut times.sort, || {
+            w.order.par_sort_unstable();
+            let order = &w.order;
+            for field in [&mut f.pos, &mut f.vel] {
+                w.scratch3.resize(order.len(), [0.0; 3]);
+                w.scratch3.par_iter_mut().zip(order.par_iter()).for_each(|(d, &(_, i))| *d = field[i as usize]);
+                std::mem::swap(field, &mut w.scratch3);
+            }
+            w.scratch_u32.resize(order.len(), 0);
+            w.scratch_u32.par_iter_mut().zip(order.par_iter()).for_each(|(d, &(_, i))| *d = f.id[i as usize]);
+            std::mem::swap(&mut f.id, &mut w.scratch_u32);
+            w.keys.resize(order.len(), 0);
+            w.keys.par_iter_mut().zip(order.par_iter()).for_each(|(k, &(key, _))| *k = key);
+        });
+        timed(&mut times.blocks, || {
+            w.blocks.rebuild(&w.keys);
+            w.blocks.block_of_particles(&mut w.block_of);
+            neighbour::neighbour_table(hash, &w.blocks, &w.blocks, &mut w.fluid);
+            neighbour::neighbour_table(hash, &w.blocks, &self.boundary.blocks, &mut w.boundary);
+        });
+    }
+
+    /// Density (seed eq. 2 with A = rho; boundary term of Akinci et al. 2012), pressure and
+    /// neighbour counts.
+    fn density(&mut self) {
+        let Model { kernel, eos, mass, .. } = self.model;
+        let (shifts, support2) = (self.shifts, self.support2);
+        let w = &self.work;
+        let b = &self.boundary;
+        let f = &mut self.fluid;
+        let pos = &f.pos;
+        f.rho.par_iter_mut().zip(f.pressure.par_iter_mut()).zip(f.neighbours.par_iter_mut()).enumerate().for_each(
+            |(i, ((rho_i, p_i), n_i))| {
+                let block = w.block_of[i] as usize;
+                let xi = pos[i];
+                let mut sum = 0.0f32;
+                let mut count = 0u32;
+                for r in w.fluid.of(block) {
+                    let q = sub(xi, shifts[r.shift as usize]);
+                    for xj in &pos[r.start as usize..r.end as usize] {
+                        let d = sub(q, *xj);
+                        let r2 = dot(d, d);
+                        if r2 < support2 {
+                            sum += kernel.w(r2);
+                            count += 1;
+                        }
+                    }
+                }
+                let mut rho = mass * sum;
+                for r in w.boundary.of(block) {
+                    let q = sub(xi, shifts[r.shift as usize]);
+                    for j in r.start as usize..r.end as usize {
+                        let d = sub(q, b.pos[j]);
+                        let r2 = dot(d, d);
+                        if r2 < support2 {
+                            rho += b.psi[j] * kernel.w(r2);
+                            count += 1;
+                        }
+                    }
+                }
+                *rho_i = rho;
+                *p_i = eos.pressure(rho);
+                *n_i = count - 1;
+            },
+        );
+    }
+
+    /// Accelerations: pressure (seed eq. 6, a_i = -sum_j m (p_i + p_j) / (2 rho_i rho_j) grad W;
+    /// boundary: -Psi_b p_i / rho_i^2 grad W, Akinci et al. 2012), viscosity, body force.
+    fn force(&mut self) {
+        let Model { kernel, eos: _, viscosity, gravity, mass, rest_density, wall_friction } = self.model;
+        let (shifts, support2) = (self.shifts, self.support2);
+        let w = &self.work;
+        let b = &self.boundary;
+        let f = &mut self.fluid;
+        let (pos, vel, rho, pressure) = (&f.pos, &f.vel, &f.rho, &f.pressure);
+        let needs_pairs = P::ENABLED || V::ENABLED;
+        f.acc.par_iter_mut().enumerate().for_each(|(i, acc)| {
+            let mut a = if G::ENABLED { gravity.accel() } else { [0.0; 3] };
+            if needs_pairs {
+                let block = w.block_of[i] as usize;
+                let (xi, vi, rho_i, p_i) = (pos[i], vel[i], rho[i], pressure[i]);
+                for r in w.fluid.of(block) {
+                    let q = sub(xi, shifts[r.shift as usize]);
+                    for j in r.start as usize..r.end as usize {
+                        let xij = sub(q, pos[j]);
+                        let r2 = dot(xij, xij);
+                        if r2 >= support2 || j == i {
+                            continue;
+                        }
+                        let grad_factor = if P::ENABLED || V::USES_GRAD { kernel.grad_factor(r2) } else { 0.0 };
+                        if P::ENABLED {
+                            let c = -mass * (p_i + pressure[j]) / (2.0 * rho_i * rho[j]) * grad_factor;
+                            axpy(&mut a, c, xij);
+                        }
+                        if V::ENABLED {
+                            let pair =
+                                Pair { xij, r2, vij: sub(vi, vel[j]), rho_i, rho_j: rho[j], mass_j: mass, grad_factor };
+                            let av = viscosity.accel(&pair);
+                            axpy(&mut a, 1.0, av);
+                        }
+                    }
+                }
+                for r in w.boundary.of(block) {
+                    let q = sub(xi, shifts[r.shift as usize]);
+                    for j in r.start as usize..r.end as usize {
+                        let xij = sub(q, b.pos[j]);
+                        let r2 = dot(xij, xij);
+                        if r2 >= support2 {
+                            continue;
+                        }
+                        let grad_factor = if P::ENABLED || V::USES_GRAD { kernel.grad_factor(r2) } else { 0.0 };
+                        if P::ENABLED {
+                            let c = -b.psi[j] * p_i / (rho_i * rho_i) * grad_factor;
+                            axpy(&mut a, c, xij);
+                        }
+                        if V::ENABLED {
+                            let pair =
+                                Pair { xij, r2, vij: vi, rho_i, rho_j: rest_density, mass_j: b.psi[j], grad_factor };
+                            let av = viscosity.accel(&pair);
+                            axpy(&mut a, wall_friction, av);
+                        }
+                    }
+                }
+            }
+            *acc = a;
+        });
+    }
+
+    /// v += dt/2 a.
+    fn kick(&mut self, half_dt: f32) {
+        let f = &mut self.fluid;
+        f.vel.par_iter_mut().zip(f.acc.par_iter()).for_each(|(v, a)| axpy(v, half_dt, *a));
+    }
+
+    /// x += dt v, wrapped on periodic axes.
+    fn drift(&mut self, dt: f32) {
+        let hash = &self.hash;
+        let f = &mut self.fluid;
+        f.pos.par_iter_mut().zip(f.vel.par_iter()).for_each(|(x, v)| {
+            axpy(x, dt, *v);
+            hash.wrap(x);
+        });
+    }
+
+    /// The first particle that breaks a guard bound, if any.
+    fn guard(&self) -> Option<GuardViolation> {
+        let f = &self.fluid;
+        let (max_density, max_speed2) = (self.max_density, self.max_speed2);
+        (0..f.pos.len()).into_par_iter().find_map_any(|i| {
+            let bad = |quantity, value: f32, limit: f32| {
+                Some(GuardViolation { particle: f.id[i], quantity, value: value as f64, limit: limit as f64 })
+            };
+            let finite = |v: [f32; 3]| v.iter().all(|c| c.is_finite());
+            if !finite(f.pos[i]) {
+                return bad(Quantity::Position, f.pos[i].iter().copied().find(|c| !c.is_finite())?, f32::NAN);
+            }
+            if !finite(f.vel[i]) {
+                return bad(Quantity::Velocity, f.vel[i].iter().copied().find(|c| !c.is_finite())?, f32::NAN);
+            }
+            if !finite(f.acc[i]) {
+                return bad(Quantity::Acceleration, f.acc[i].iter().copied().find(|c| !c.is_finite())?, f32::NAN);
+            }
+            if !f.rho[i].is_finite() {
+                return bad(Quantity::Density, f.rho[i], f32::NAN);
+            }
+            if f.rho[i] > max_density {
+                return bad(Quantity::Density, f.rho[i], max_density);
+            }
+            let v2 = dot(f.vel[i], f.vel[i]);
+            if v2 > max_speed2 {
+                return bad(Quantity::Speed, v2.sqrt(), max_speed2.sqrt());
+            }
+            None
+        })
+    }
+
+    fn reductions(&self, times: PhaseTimes) -> StepReport {
+        let f = &self.fluid;
+        let rho0 = self.model.rest_density;
+        let n = f.pos.len().max(1) as f64;
+        let (v2, a2, rho_max, nbrs) = (0..f.pos.len())
+            .into_par_iter()
+            .map(|i| (dot(f.vel[i], f.vel[i]), dot(f.acc[i], f.acc[i]), f.rho[i], f.neighbours[i] as u64))
+            .reduce(|| (0.0, 0.0, 0.0, 0), |a, b| (a.0.max(b.0), a.1.max(b.1), a.2.max(b.2), a.3 + b.3));
+        StepReport {
+            times,
+            max_speed: (v2 as f64).sqrt(),
+            max_accel: (a2 as f64).sqrt(),
+            max_density_error: ((rho_max - rho0) / rho0).max(0.0) as f64,
+            mean_neighbours: nbrs as f64 / n,
+        }
+    }
+
+    /// Largest coordinate along `axis` of fluid particles with neighbours, plus half a spacing.
+    fn surge_front(&self, axis: usize) -> f64 {
+        let f = &self.fluid;
+        let front = (0..f.pos.len())
+            .into_par_iter()
+            .filter(|&i| f.neighbours[i] > 0)
+            .map(|i| f.pos[i][axis])
+            .reduce(|| f32::NEG_INFINITY, f32::max);
+        (front + self.frame.half_spacing) as f64
+    }
+
+    fn water_height(&self, axis: usize, at: f64, width: f64) -> f64 {
+        let f = &self.fluid;
+        let fr = self.frame;
+        let (at, half) = (at as f32, 0.5 * width as f32);
+        let top = (0..f.pos.len())
+            .into_par_iter()
+            .filter(|&i| f.neighbours[i] > 0 && (f.pos[i][axis] - at).abs() <= half)
+            .map(|i| fr.up_sign * f.pos[i][fr.up])
+            .reduce(|| f32::NEG_INFINITY, f32::max);
+        if top.is_finite() {
+            (top + fr.half_spacing - fr.floor) as f64
+        } else {
+            0.0
+        }
+    }
+
+    /// Shepard-normalised SPH interpolation of pressure at a point.
+    fn pressure_at(&self, at: [f64; 3]) -> f64 {
+        let f = &self.fluid;
+        let x = at.map(|c| c as f32);
+        let kernel = self.model.kernel;
+        let (mut num, mut den) = (0.0f64, 0.0f64);
+        for r in neighbour::point_ranges(&self.hash, x, &self.work.blocks) {
+            let q = sub(x, self.shifts[r.shift as usize]);
+            for j in r.start as usize..r.end as usize {
+                let d = sub(q, f.pos[j]);
+                let r2 = dot(d, d);
+                if r2 < self.support2 {
+                    let wv = (self.model.mass * kernel.w(r2) / f.rho[j]) as f64;
+                    num += wv * f.pressure[j] as f64;
+                    den += wv;
+                }
+            }
+        }
+        if den > 0.0 {
+            num / den
+        } else {
+            0.0
+        }
+    }
+}
+
+impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Backend for CpuSolver<K, P, V, G> {
+    fn name(&self) -> &'static str {
+        "cpu"
+    }
+
+    fn device(&self) -> String {
+        format!("{} rayon threads", self.threads)
+    }
+
+    fn fluid_particles(&self) -> usize {
+        self.fluid.pos.len()
+    }
+
+    fn boundary_particles(&self) -> usize {
+        self.boundary.pos.len()
+    }
+
+    fn report(&self) -> StepReport {
+        self.report
+    }
+
+    fn step(&mut self, dt: f64) -> Result<StepReport, GuardViolation> {
+        let dt = dt as f32;
+        let mut times = PhaseTimes::default();
+        timed(&mut times.integrate, || {
+            self.last_good.copy_from(&self.fluid);
+            self.kick(0.5 * dt);
+            self.drift(dt);
+        });
+        self.neighbours(&mut times);
+        timed(&mut times.density, || self.density());
+        timed(&mut times.force, || self.force());
+        let violation = timed(&mut times.integrate, || {
+            self.kick(0.5 * dt);
+            self.guard()
+        });
+        if let Some(v) = violation {
+            std::mem::swap(&mut self.fluid, &mut self.last_good);
+            self.neighbours(&mut PhaseTimes::default());
+            return Err(v);
+        }
+        let report = timed(&mut times.integrate, || self.reductions(PhaseTimes::default()));
+        self.report = StepReport { times, ..report };
+        Ok(self.report)
+    }
+
+    fn probe(&mut self, probes: &[Probe]) -> Vec<f64> {
+        probes
+            .iter()
+            .map(|p| match *p {
+                Probe::SurgeFront { axis, .. } => self.surge_front(axis),
+                Probe::WaterHeight { axis, at, width, .. } => self.water_height(axis, at, width),
+                Probe::PressureAt { at, .. } => self.pressure_at(at),
+                Probe::KineticEnergy { .. } => {
+                    let m = self.model.mass as f64;
+                    self.fluid.vel.par_iter().map(|v| 0.5 * m * dot(*v, *v) as f64).sum()
+                }
+                Probe::DensityError { .. } => self.report.max_density_error,
+            })
+            .collect()
+    }
+
+    fn snapshot(&mut self) -> Snapshot {
+        let f = &self.fluid;
+        Snapshot {
+            position: f.pos.clone(),
+            velocity: f.vel.clone(),
+            acceleration: f.acc.clone(),
+            density: f.rho.clone(),
+            pressure: f.pressure.clone(),
+            id: f.id.clone(),
+            neighbours: f.neighbours.clone(),
+        }
+    }
+}

@@ -1,0 +1,184 @@
+//! Solvers behind one trait: `cpu` (rayon, the reference) and `cuda` (NVRTC kernels).
+//!
+//! A backend owns the particle state and advances it by leapfrog steps; the run driver
+//! (`crate::run`) chooses dt, samples probes, writes frames and timings.
+
+pub mod cpu;
+
+use serde::Serialize;
+
+use crate::scene::Probe;
+
+/// Wall time of each phase of one step \[s\].
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct PhaseTimes {
+    /// Block keys of every particle.
+    pub hash: f64,
+    /// Sorting by key and reordering the particle arrays.
+    pub sort: f64,
+    /// Block list and neighbour-block ranges.
+    pub blocks: f64,
+    /// Density and pressure.
+    pub density: f64,
+    /// Pressure, viscosity and body forces.
+    pub force: f64,
+    /// Kick-drift-kick, reductions and the step guard.
+    pub integrate: f64,
+}
+
+impl PhaseTimes {
+    pub fn total(&self) -> f64 {
+        self.hash + self.sort + self.blocks + self.density + self.force + self.integrate
+    }
+}
+
+/// Measures one phase.
+pub fn timed<T>(slot: &mut f64, f: impl FnOnce() -> T) -> T {
+    let start = std::time::Instant::now();
+    let out = f();
+    *slot += start.elapsed().as_secs_f64();
+    out
+}
+
+/// Reductions over the fluid after a step (or at the start).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct StepReport {
+    pub times: PhaseTimes,
+    /// Largest speed \[m/s\].
+    pub max_speed: f64,
+    /// Largest acceleration \[m/s^2\].
+    pub max_accel: f64,
+    /// max (rho - rho0) / rho0 over fluid particles (compression) \[-\].
+    pub max_density_error: f64,
+    /// Mean number of neighbours per fluid particle (fluid and boundary, self excluded).
+    pub mean_neighbours: f64,
+}
+
+/// A quantity the step guard watches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Quantity {
+    Position,
+    Velocity,
+    Acceleration,
+    Density,
+    Speed,
+}
+
+impl Quantity {
+    pub fn name(self) -> &'static str {
+        match self {
+            Quantity::Position => "position",
+            Quantity::Velocity => "velocity",
+            Quantity::Acceleration => "acceleration",
+            Quantity::Density => "density",
+            Quantity::Speed => "speed",
+        }
+    }
+}
+
+/// What the step guard found; the backend has rolled back to the last good state.
+#[derive(Debug, Clone, Serialize)]
+pub struct GuardViolation {
+    /// Particle id (its index in the initial particle order).
+    pub particle: u32,
+    pub quantity: Quantity,
+    pub value: f64,
+    /// The bound it broke (NaN for a non-finite value).
+    pub limit: f64,
+}
+
+/// Host copy of the fluid state (for frames and tests), in the backend's current order.
+#[derive(Debug, Clone, Default)]
+pub struct Snapshot {
+    pub position: Vec<[f32; 3]>,
+    pub velocity: Vec<[f32; 3]>,
+    pub acceleration: Vec<[f32; 3]>,
+    pub density: Vec<f32>,
+    pub pressure: Vec<f32>,
+    pub id: Vec<u32>,
+    pub neighbours: Vec<u32>,
+}
+
+impl Snapshot {
+    /// The snapshot reordered by particle id (for comparing backends or rank counts).
+    pub fn sorted_by_id(&self) -> Snapshot {
+        let mut order: Vec<usize> = (0..self.id.len()).collect();
+        order.sort_unstable_by_key(|&i| self.id[i]);
+        let pick3 = |v: &Vec<[f32; 3]>| order.iter().map(|&i| v[i]).collect();
+        let pick = |v: &Vec<f32>| order.iter().map(|&i| v[i]).collect();
+        Snapshot {
+            position: pick3(&self.position),
+            velocity: pick3(&self.velocity),
+            acceleration: pick3(&self.acceleration),
+            density: pick(&self.density),
+            pressure: pick(&self.pressure),
+            id: order.iter().map(|&i| self.id[i]).collect(),
+            neighbours: order.iter().map(|&i| self.neighbours[i]).collect(),
+        }
+    }
+}
+
+/// A solver.
+pub trait Backend {
+    /// "cpu" or "cuda".
+    fn name(&self) -> &'static str;
+    /// The device it runs on, in words.
+    fn device(&self) -> String;
+    /// Fluid particles simulated.
+    fn fluid_particles(&self) -> usize;
+    /// Boundary particles.
+    fn boundary_particles(&self) -> usize;
+    /// The reductions of the current state (after construction: of the initial state, with its
+    /// accelerations computed).
+    fn report(&self) -> StepReport;
+    /// Advances one leapfrog step of `dt` \[s\]. On a guard violation the state is rolled back
+    /// to the last good one and the violation returned.
+    fn step(&mut self, dt: f64) -> Result<StepReport, GuardViolation>;
+    /// Samples the probes, in order.
+    fn probe(&mut self, probes: &[Probe]) -> Vec<f64>;
+    /// Host copy of the fluid state.
+    fn snapshot(&mut self) -> Snapshot;
+}
+
+/// Which backend the user asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BackendChoice {
+    /// CUDA when a GPU is usable, else the CPU (and say so).
+    Auto,
+    Cpu,
+    Cuda,
+}
+
+/// A backend could not be created.
+#[derive(Debug, thiserror::Error)]
+pub enum BackendError {
+    #[error("--backend cuda: no usable GPU: {0}")]
+    NoGpu(String),
+}
+
+/// Whether a CUDA driver can be loaded, and if not, why.
+pub fn cuda_driver() -> Result<(), String> {
+    // SAFETY: `is_culib_present` only tries to dlopen the driver library; it runs no CUDA code.
+    if unsafe { cudarc::driver::sys::is_culib_present() } {
+        Err("the CUDA backend is not part of this build yet".into())
+    } else {
+        Err("the CUDA driver library (libcuda.so.1) cannot be loaded on this machine".into())
+    }
+}
+
+/// Creates the backend; the note says what `auto` chose and why.
+pub fn create(
+    scene: &crate::scene::Scene,
+    choice: BackendChoice,
+) -> Result<(Box<dyn Backend>, Option<String>), BackendError> {
+    match choice {
+        BackendChoice::Cpu => Ok((cpu::build(scene), None)),
+        BackendChoice::Cuda => Err(BackendError::NoGpu(cuda_driver().err().unwrap_or_default())),
+        BackendChoice::Auto => {
+            let why = cuda_driver().err().unwrap_or_default();
+            Ok((cpu::build(scene), Some(format!("backend auto: using the CPU ({why})"))))
+        }
+    }
+}

@@ -1,0 +1,16 @@
+//! sph: Smoothed Particle Hydrodynamics from KDL scene files, on CPUs (rayon) and GPUs.
+
+/// Solvers behind one trait: CPU (reference) and CUDA.
+pub mod backend;
+/// Command-line interface definitions.
+pub mod cli;
+/// Run outputs: VTU frames, timings and probes CSV, summary JSON.
+pub mod io;
+/// Block hashing, sorting and neighbour-block ranges.
+pub mod neighbour;
+/// Kernels, equations of state, viscosity, body forces, time-step control.
+pub mod physics;
+/// The run driver.
+pub mod run;
+/// KDL scenes: parse, validate, typed model, initial lattices.
+pub mod scene;

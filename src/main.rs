@@ -1,0 +1,58 @@
+//! `sph`: parse the command line, call the library, map errors to exit codes
+//! (2: usage and scene errors, 1: runtime failures).
+
+use std::process::ExitCode;
+
+use clap::Parser;
+use sph::cli::{Cli, Command};
+use sph::run::{run, RunOptions};
+use sph::scene;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Check { scene: path, overrides } => match scene::load(&path, &overrides) {
+            Ok(scene) => {
+                println!("{}", scene::summary(&scene));
+                ExitCode::SUCCESS
+            }
+            Err(report) => {
+                eprintln!("{report:?}");
+                ExitCode::from(2)
+            }
+        },
+        Command::Run { scene: path, backend, steps, until, out, overrides, quiet } => {
+            let scene = match scene::load(&path, &overrides) {
+                Ok(scene) => scene,
+                Err(report) => {
+                    eprintln!("{report:?}");
+                    return ExitCode::from(2);
+                }
+            };
+            let out = out.unwrap_or_else(|| std::path::Path::new("runs").join(&scene.name));
+            let opts =
+                RunOptions { backend, steps, until, out, scene_file: path.display().to_string(), progress: !quiet };
+            match run(&scene, &opts) {
+                Ok(summary) => {
+                    println!(
+                        "sph: {} on {} ({}): {} particles, {} steps to t = {:.6e} s in {:.2} s: {:.3e} particle-updates/s; results in {}",
+                        summary.scene,
+                        summary.backend,
+                        summary.device,
+                        summary.particles,
+                        summary.steps,
+                        summary.sim_time,
+                        summary.wall_seconds,
+                        summary.particle_updates_per_second,
+                        opts.out.display()
+                    );
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("sph: error: {e}");
+                    ExitCode::from(e.exit_code() as u8)
+                }
+            }
+        }
+    }
+}

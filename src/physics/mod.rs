@@ -1,0 +1,118 @@
+//! Physics: smoothing kernels, equations of state, viscosity, body forces, time-step control.
+//!
+//! A scene's effect list becomes one `Model<K, P, V, G>` whose type parameters are the enabled
+//! kernel, equation of state, viscosity and body force; absent effects are zero-sized types with
+//! `ENABLED = false`, so their code is not in the monomorphised solver. `dispatch` performs the
+//! one runtime match, at start-up.
+
+pub mod body_force;
+pub mod eos;
+pub mod kernels;
+pub mod timestep;
+pub mod viscosity;
+
+use crate::scene::{EquationOfState as EosKind, KernelKind, Scene, Viscosity};
+use body_force::{BodyForce, Gravity, NoGravity};
+use eos::{EquationOfState, Linear, NoPressure, Tait};
+use kernels::{CubicSpline, Muller2003, SmoothingKernel, ViscosityLaplacian, WendlandC2};
+use viscosity::{Artificial, NoViscosity, ViscosityModel};
+
+/// The physics of one scene, with the enabled effects as type parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct Model<K, P, V, G> {
+    pub kernel: K,
+    pub eos: P,
+    pub viscosity: V,
+    pub gravity: G,
+    /// Fluid particle mass \[kg\].
+    pub mass: f32,
+    /// Rest density rho0 \[kg/m^3\].
+    pub rest_density: f32,
+    /// Friction against boundary particles, 0 (free slip) to 1 (no slip).
+    pub wall_friction: f32,
+}
+
+/// Something generic over the model type (a solver); `dispatch` calls it with the scene's model.
+pub trait ModelVisitor {
+    type Output;
+    fn visit<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce>(
+        self,
+        model: Model<K, P, V, G>,
+    ) -> Self::Output;
+}
+
+struct Parts<K, P, V> {
+    kernel: K,
+    eos: P,
+    viscosity: V,
+}
+
+/// Builds the scene's model and hands it to `visitor`, monomorphised for the enabled effects.
+pub fn dispatch<Vis: ModelVisitor>(scene: &Scene, visitor: Vis) -> Vis::Output {
+    let support = scene.fluid.kernel_radius as f32;
+    match scene.kernel {
+        KernelKind::Muller2003 => with_eos(scene, Muller2003::new(support), visitor),
+        KernelKind::CubicSpline => with_eos(scene, CubicSpline::new(support), visitor),
+        KernelKind::WendlandC2 => with_eos(scene, WendlandC2::new(support), visitor),
+    }
+}
+
+fn with_eos<K: SmoothingKernel, Vis: ModelVisitor>(scene: &Scene, kernel: K, visitor: Vis) -> Vis::Output {
+    let rho0 = scene.fluid.rest_density as f32;
+    match &scene.effects.pressure {
+        None => with_viscosity(scene, kernel, NoPressure, visitor),
+        Some(p) => match p.eos {
+            EosKind::Linear { stiffness } => {
+                let eos = Linear { stiffness: stiffness as f32, rest_density: rho0, clamp_negative: p.clamp_negative };
+                with_viscosity(scene, kernel, eos, visitor)
+            }
+            EosKind::Tait { gamma, sound_speed } => {
+                let eos = Tait::new(rho0, sound_speed as f32, gamma as f32, p.clamp_negative);
+                with_viscosity(scene, kernel, eos, visitor)
+            }
+        },
+    }
+}
+
+fn with_viscosity<K: SmoothingKernel, P: EquationOfState, Vis: ModelVisitor>(
+    scene: &Scene,
+    kernel: K,
+    eos: P,
+    visitor: Vis,
+) -> Vis::Output {
+    let support = kernel.support();
+    match scene.effects.viscosity {
+        None => with_gravity(scene, Parts { kernel, eos, viscosity: NoViscosity }, visitor),
+        Some(Viscosity::Muller2003 { mu }) => {
+            let viscosity = viscosity::Muller2003 { mu: mu as f32, laplacian: ViscosityLaplacian::new(support) };
+            with_gravity(scene, Parts { kernel, eos, viscosity }, visitor)
+        }
+        Some(Viscosity::Artificial { alpha }) => {
+            let viscosity = Artificial::new(alpha as f32, scene.sound_speed() as f32, support);
+            with_gravity(scene, Parts { kernel, eos, viscosity }, visitor)
+        }
+    }
+}
+
+fn with_gravity<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, Vis: ModelVisitor>(
+    scene: &Scene,
+    parts: Parts<K, P, V>,
+    visitor: Vis,
+) -> Vis::Output {
+    match scene.effects.gravity {
+        None => visitor.visit(assemble(scene, parts, NoGravity)),
+        Some(g) => visitor.visit(assemble(scene, parts, Gravity(g.map(|c| c as f32)))),
+    }
+}
+
+fn assemble<K, P, V, G>(scene: &Scene, parts: Parts<K, P, V>, gravity: G) -> Model<K, P, V, G> {
+    Model {
+        kernel: parts.kernel,
+        eos: parts.eos,
+        viscosity: parts.viscosity,
+        gravity,
+        mass: scene.fluid.mass as f32,
+        rest_density: scene.fluid.rest_density as f32,
+        wall_friction: scene.boundary.wall_friction as f32,
+    }
+}

@@ -1,0 +1,300 @@
+//! The run driver: advances a backend from t = 0 to the stop condition, choosing dt, sampling
+//! probes, writing frames, per-step timings and the summary. Backend-independent.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::backend::{self, Backend, BackendChoice, GuardViolation, PhaseTimes};
+use crate::io::summary::{Summary, TimingRow};
+use crate::io::{self, vtu, CsvLog, OutputError};
+use crate::physics::timestep::StepRule;
+use crate::scene::{Probe, Scene};
+
+/// How to run a scene (from the command line).
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub backend: BackendChoice,
+    /// Replaces the scene's stop conditions: stop after this many steps.
+    pub steps: Option<u64>,
+    /// Replaces the scene's stop conditions: stop at this simulated time \[s\].
+    pub until: Option<f64>,
+    pub out: PathBuf,
+    /// The scene file (for the summary).
+    pub scene_file: String,
+    /// Show a progress bar (on a terminal) or plain progress lines.
+    pub progress: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(
+        "the scene has no stop condition: give `time end=...` or `time steps=...` in the scene, or --steps / --until"
+    )]
+    NoStop,
+    #[error(transparent)]
+    Backend(#[from] backend::BackendError),
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    #[error("{message}; the last good state is in {frame}")]
+    Guard { message: String, frame: String, summary: Box<Summary> },
+}
+
+impl RunError {
+    /// Usage errors exit with 2, runtime failures with 1.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            RunError::NoStop | RunError::Backend(_) => 2,
+            RunError::Output(_) | RunError::Guard { .. } => 1,
+        }
+    }
+}
+
+/// When to stop.
+#[derive(Debug, Clone, Copy)]
+struct Stop {
+    steps: Option<u64>,
+    end_time: Option<f64>,
+}
+
+impl Stop {
+    fn new(scene: &Scene, opts: &RunOptions) -> Result<Self, RunError> {
+        let stop = if opts.steps.is_some() || opts.until.is_some() {
+            Stop { steps: opts.steps, end_time: opts.until }
+        } else {
+            Stop { steps: scene.time.steps, end_time: scene.time.end_time }
+        };
+        if stop.steps.is_none() && stop.end_time.is_none() {
+            return Err(RunError::NoStop);
+        }
+        Ok(stop)
+    }
+
+    fn done(&self, step: u64, t: f64) -> bool {
+        self.steps.is_some_and(|n| step >= n) || self.end_time.is_some_and(|end| t >= end * (1.0 - 1e-12))
+    }
+
+    /// Progress in [0, 1].
+    fn fraction(&self, step: u64, t: f64) -> f64 {
+        let by_steps = self.steps.map(|n| step as f64 / n.max(1) as f64).unwrap_or(0.0);
+        let by_time = self.end_time.map(|e| t / e).unwrap_or(0.0);
+        by_steps.max(by_time).clamp(0.0, 1.0)
+    }
+}
+
+/// Progress display: a bar on a terminal, a line every 10 % otherwise.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    next_line: f64,
+    enabled: bool,
+}
+
+impl Progress {
+    fn new(enabled: bool) -> Self {
+        let bar = (enabled && std::io::stderr().is_terminal()).then(|| {
+            let bar = indicatif::ProgressBar::new(1000);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("{bar:40} {percent:>3}% {elapsed_precise} eta {eta} {msg}")
+                    .expect("static template"),
+            );
+            bar
+        });
+        Self { bar, next_line: 0.1, enabled }
+    }
+
+    fn update(&mut self, fraction: f64, step: u64, t: f64) {
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position((fraction * 1000.0) as u64);
+                bar.set_message(format!("step {step} t={t:.4e} s"));
+            }
+            None if self.enabled && fraction >= self.next_line => {
+                eprintln!("sph: {:3.0}% step {step} t={t:.6e} s", fraction * 100.0);
+                self.next_line = (fraction * 10.0).floor() / 10.0 + 0.1;
+            }
+            None => {}
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+/// The first multiple of `interval` after `t`.
+fn next_multiple(t: f64, interval: f64) -> f64 {
+    ((t / interval).floor() + 1.0) * interval
+}
+
+/// The median of each phase over all steps.
+fn phase_median(rows: &[PhaseTimes]) -> PhaseTimes {
+    let median = |f: fn(&PhaseTimes) -> f64| {
+        let mut v: Vec<f64> = rows.iter().map(f).collect();
+        if v.is_empty() {
+            return 0.0;
+        }
+        v.sort_by(f64::total_cmp);
+        let m = v.len() / 2;
+        if v.len() % 2 == 1 {
+            v[m]
+        } else {
+            0.5 * (v[m - 1] + v[m])
+        }
+    };
+    PhaseTimes {
+        hash: median(|t| t.hash),
+        sort: median(|t| t.sort),
+        blocks: median(|t| t.blocks),
+        density: median(|t| t.density),
+        force: median(|t| t.force),
+        integrate: median(|t| t.integrate),
+    }
+}
+
+fn probe_names(probes: &[Probe]) -> Vec<String> {
+    let mut header = vec!["t".to_string()];
+    header.extend(probes.iter().map(|p| match p {
+        Probe::SurgeFront { name, .. }
+        | Probe::WaterHeight { name, .. }
+        | Probe::PressureAt { name, .. }
+        | Probe::KineticEnergy { name }
+        | Probe::DensityError { name } => name.clone(),
+    }));
+    header
+}
+
+/// Frames written so far, with the `frames.pvd` collection kept current.
+struct Frames {
+    dir: PathBuf,
+    written: Vec<(f64, PathBuf)>,
+}
+
+impl Frames {
+    fn write(&mut self, scene: &Scene, backend: &mut dyn Backend, t: f64) -> Result<PathBuf, OutputError> {
+        let path = vtu::write_frame(&self.dir, self.written.len(), &backend.snapshot(), &scene.output.fields)?;
+        self.written.push((t, path.clone()));
+        vtu::write_collection(&self.dir, &self.written)?;
+        Ok(path)
+    }
+}
+
+/// Runs the scene; writes everything into `opts.out`.
+pub fn run(scene: &Scene, opts: &RunOptions) -> Result<Summary, RunError> {
+    let wall = Instant::now();
+    let stop = Stop::new(scene, opts)?;
+    let (mut backend, note) = backend::create(scene, opts.backend)?;
+    if let Some(note) = note {
+        eprintln!("sph: {note}");
+    }
+    io::create_dir(&opts.out)?;
+    let out: &Path = &opts.out;
+    let mut timings = CsvLog::create_serialized(out.join("timings.csv"))?;
+    let mut probes = CsvLog::create(out.join("probes.csv"), &probe_names(&scene.probes))?;
+    let mut frames = Frames { dir: out.to_path_buf(), written: Vec::new() };
+    let rule = StepRule::new(scene);
+    let initial_particles = backend.fluid_particles() as i64;
+
+    let mut report = backend.report();
+    let (mut t, mut step) = (0.0f64, 0u64);
+    let mut max_density_error = report.max_density_error;
+    let mut phases = Vec::new();
+    let sample = |backend: &mut dyn Backend, t: f64, log: &mut CsvLog| -> Result<(), OutputError> {
+        let mut row = vec![t];
+        row.extend(backend.probe(&scene.probes));
+        log.row(&row)
+    };
+    sample(backend.as_mut(), t, &mut probes)?;
+    if scene.output.interval.is_some() {
+        frames.write(scene, backend.as_mut(), t)?;
+    }
+    let mut next_probe = scene.output.probe_interval.unwrap_or(0.0);
+    let mut next_frame = scene.output.interval.unwrap_or(f64::INFINITY);
+    let mut progress = Progress::new(opts.progress);
+    let mut failure: Option<GuardViolation> = None;
+
+    while !stop.done(step, t) {
+        let mut dt = rule.dt(report.max_speed, report.max_accel);
+        if let Some(end) = stop.end_time {
+            dt = dt.min(end - t);
+        }
+        match backend.step(dt) {
+            Ok(r) => report = r,
+            Err(v) => {
+                failure = Some(v);
+                break;
+            }
+        }
+        t += dt;
+        step += 1;
+        max_density_error = max_density_error.max(report.max_density_error);
+        phases.push(report.times);
+        timings.serialize(&TimingRow::new(step, t, dt, &report.times, report.max_speed, report.max_density_error))?;
+        if t >= next_probe {
+            sample(backend.as_mut(), t, &mut probes)?;
+            next_probe = scene.output.probe_interval.map_or(0.0, |i| next_multiple(t, i));
+        }
+        if let Some(i) = scene.output.interval.filter(|_| t >= next_frame) {
+            frames.write(scene, backend.as_mut(), t)?;
+            next_frame = next_multiple(t, i);
+        }
+        progress.update(stop.fraction(step, t), step, t);
+    }
+    progress.finish();
+
+    let step_seconds: f64 = phases.iter().map(PhaseTimes::total).sum();
+    let particles = backend.fluid_particles() as u64;
+    let mut summary = Summary {
+        scene: scene.name.clone(),
+        scene_file: opts.scene_file.clone(),
+        backend: backend.name().to_string(),
+        device: backend.device(),
+        ranks: 1,
+        particles,
+        boundary_particles: backend.boundary_particles() as u64,
+        steps: step,
+        sim_time: t,
+        wall_seconds: 0.0,
+        step_seconds,
+        particle_updates_per_second: if step_seconds > 0.0 { (particles * step) as f64 / step_seconds } else { 0.0 },
+        phase_median: phase_median(&phases),
+        mean_neighbours: report.mean_neighbours,
+        effects: scene.effect_names(),
+        kernel: scene.kernel.name().to_string(),
+        spacing: scene.fluid.spacing,
+        kernel_radius: scene.fluid.kernel_radius,
+        lost_particles: initial_particles - particles as i64,
+        max_density_error,
+        status: "ok".to_string(),
+        frames: frames.written.len() as u64,
+    };
+    let guard = match failure {
+        Some(v) => {
+            let message = format!(
+                "step guard: step {} at t = {t:.6e} s: particle {}: {} = {} {}",
+                step + 1,
+                v.particle,
+                v.quantity.name(),
+                v.value,
+                if v.limit.is_nan() { "is not finite".to_string() } else { format!("exceeds the bound {}", v.limit) }
+            );
+            let frame = frames.write(scene, backend.as_mut(), t)?;
+            summary.status = message.clone();
+            summary.frames = frames.written.len() as u64;
+            Some((message, frame))
+        }
+        None => None,
+    };
+    summary.wall_seconds = wall.elapsed().as_secs_f64();
+    let path = out.join("summary.json");
+    let json =
+        serde_json::to_string_pretty(&summary).map_err(|source| OutputError::Json { path: path.clone(), source })?;
+    std::fs::write(&path, json + "\n").map_err(|source| OutputError::Io { path, source })?;
+    match guard {
+        Some((message, frame)) => {
+            Err(RunError::Guard { message, frame: frame.display().to_string(), summary: Box::new(summary) })
+        }
+        None => Ok(summary),
+    }
+}

@@ -1,0 +1,295 @@
+//! The typed scene: what a KDL scene file means once parsed and validated.
+//!
+//! Every quantity is in SI units (metres, seconds, kilograms, pascals). The parser
+//! (`scene::parse`) fills these types and guarantees the invariants written on each field;
+//! the solvers rely on them and never re-validate.
+
+use serde::Serialize;
+
+/// A 3-vector of scene parameters (double precision; particle state is f32).
+pub type Vec3 = [f64; 3];
+
+/// A validated scene, ready to simulate.
+#[derive(Debug, Clone, Serialize)]
+pub struct Scene {
+    /// Scene name (the `scene "NAME"` node, else the file stem); names the default output folder.
+    pub name: String,
+    pub fluid: Fluid,
+    pub kernel: KernelKind,
+    /// At least one block; all blocks lie inside the tank (when there is one) and do not overlap
+    /// each other or any solid.
+    pub blocks: Vec<FluidBlock>,
+    pub boundary: Boundary,
+    pub effects: Effects,
+    pub time: TimeStepping,
+    pub decomposition: Decomposition,
+    pub output: Output,
+    pub probes: Vec<Probe>,
+    pub guard: Guard,
+}
+
+/// The fluid material and the resolution.
+#[derive(Debug, Clone, Serialize)]
+pub struct Fluid {
+    /// Rest density rho0 \[kg/m^3\], > 0. Default 1000.
+    pub rest_density: f64,
+    /// Particle mass m \[kg\], > 0. When the scene gives only `spacing`, m = rho0 (s / 0.9)^3
+    /// (the seed report's eq. 10 solved for m).
+    pub mass: f64,
+    /// Initial lattice spacing s \[m\], > 0. When the scene gives only `mass`,
+    /// s = 0.9 (m / rho0)^(1/3) (seed report eq. 10).
+    pub spacing: f64,
+    /// Kernel support radius r \[m\] (W = 0 beyond it), > 0. Default 1.74 s (seed eq. 11).
+    pub kernel_radius: f64,
+    /// Stiffness k of the linear equation of state \[m^2/s^2\], > 0. Default 2 (seed).
+    pub stiffness: f64,
+    /// Dynamic viscosity mu of the Müller 2003 viscosity \[Pa s\], >= 0. Default 0.35 (seed).
+    pub viscosity: f64,
+}
+
+/// The smoothing kernel family (support radius `Fluid::kernel_radius`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KernelKind {
+    /// Müller et al. 2003: poly6 for density, spiky gradient for pressure. The seed's choice.
+    Muller2003,
+    /// Cubic spline (Monaghan 1992), written on the support radius.
+    CubicSpline,
+    /// Wendland C2 (Wendland 1995), support = 2 smoothing lengths.
+    WendlandC2,
+}
+
+/// An axis-aligned box of fluid particles on a lattice of `Fluid::spacing`.
+#[derive(Debug, Clone, Serialize)]
+pub struct FluidBlock {
+    /// Lower corner \[m\]; min < max on every axis, and (max - min) >= spacing on every axis.
+    pub min: Vec3,
+    /// Upper corner \[m\].
+    pub max: Vec3,
+    /// Initial velocity \[m/s\], finite. Default 0.
+    pub velocity: Vec3,
+}
+
+/// Walls and solids, all represented by boundary particles (Akinci et al. 2012).
+#[derive(Debug, Clone, Serialize)]
+pub struct Boundary {
+    pub tank: Option<Tank>,
+    /// Solid boxes inside the domain; each is filled with boundary particles near its surface.
+    pub solids: Vec<SolidBox>,
+    /// Periodic axes (x, y, z). A periodic axis needs a tank whose both sides on that axis are
+    /// open; the period is the tank's extent on that axis, at least 3 kernel radii and a whole
+    /// number of spacings.
+    pub periodic: [bool; 3],
+    /// Layers of boundary particles behind each wall face, >= 1. Default 2.
+    pub layers: u32,
+    /// Scale of viscous friction against walls: 0 = free slip, 1 = no slip. Default 1.
+    pub wall_friction: f64,
+}
+
+/// A box of walls around the fluid: the fluid region is [min, max]; wall particles sit outside it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Tank {
+    pub min: Vec3,
+    pub max: Vec3,
+    /// Open faces, indexed by `Face as usize`: an open face has no wall.
+    pub open: [bool; 6],
+}
+
+/// A face of an axis-aligned box.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Face {
+    XMin = 0,
+    XMax = 1,
+    YMin = 2,
+    YMax = 3,
+    ZMin = 4,
+    ZMax = 5,
+}
+
+/// A solid obstacle inside the domain.
+#[derive(Debug, Clone, Serialize)]
+pub struct SolidBox {
+    pub min: Vec3,
+    pub max: Vec3,
+}
+
+/// The effects to simulate. `None` means the effect is absent and costs nothing.
+#[derive(Debug, Clone, Serialize)]
+pub struct Effects {
+    /// Gravitational acceleration \[m/s^2\], finite.
+    pub gravity: Option<Vec3>,
+    pub viscosity: Option<Viscosity>,
+    pub pressure: Option<Pressure>,
+}
+
+/// Viscosity models.
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "model", rename_all = "kebab-case")]
+pub enum Viscosity {
+    /// The seed's eq. 8 (Müller et al. 2003) with the physical sign: the force pulls v_i towards
+    /// v_j. `mu` \[Pa s\], >= 0, default = `Fluid`'s mu (0.35).
+    Muller2003 { mu: f64 },
+    /// Artificial viscosity of Monaghan 1992, `alpha` > 0 (typically 0.01–0.1), acting only on
+    /// approaching pairs.
+    Artificial { alpha: f64 },
+}
+
+/// The pressure model: an equation of state p(rho) and how to clamp it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Pressure {
+    pub eos: EquationOfState,
+    /// Clamp negative pressure to zero (suppresses tensile clumping at free surfaces). Default false.
+    pub clamp_negative: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum EquationOfState {
+    /// The seed's eq. 7: p = k (rho - rho0); `stiffness` k \[m^2/s^2\] > 0, default 2.
+    /// Its sound speed is sqrt(k).
+    Linear { stiffness: f64 },
+    /// Tait (Monaghan 1994; Becker & Teschner 2007): p = B ((rho/rho0)^gamma - 1),
+    /// B = rho0 c0^2 / gamma. `sound_speed` c0 \[m/s\] > 0 is always resolved by the parser:
+    /// when the scene says `sound-speed="auto"` it is 10 * v_max with
+    /// v_max = max(sqrt(2 |g| H), largest block speed), H the fluid's height along gravity.
+    Tait { gamma: f64, sound_speed: f64 },
+}
+
+/// How the time step is chosen; integration is always leapfrog (kick-drift-kick).
+#[derive(Debug, Clone, Serialize)]
+pub struct TimeStepping {
+    pub step: StepControl,
+    /// Stop time \[s\], > 0, when the scene gives one (`--until` overrides).
+    pub end_time: Option<f64>,
+    /// Number of steps, when the scene gives one (`--steps` overrides). If neither this nor
+    /// `end_time` is set, the parser rejects the scene unless the CLI supplies one.
+    pub steps: Option<u64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "mode", rename_all = "kebab-case")]
+pub enum StepControl {
+    /// A fixed step `dt` \[s\] > 0.
+    Fixed { dt: f64 },
+    /// CFL-adaptive: dt = min(cfl * r / (c + v_max), 0.125 r^2 / nu, 0.25 sqrt(r / a_max)) with r
+    /// the kernel radius, capped by `max_dt`. `cfl` in (0, 1], default 0.25.
+    Cfl { cfl: f64, max_dt: f64 },
+}
+
+/// How the domain is split across MPI ranks. Parsed and validated now; used by the MPI layer.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Decomposition {
+    /// Slabs along one axis (0 = x, 1 = y, 2 = z). Default: slab along x.
+    Slab { axis: usize },
+    /// A 2D or 3D grid of ranks: ranks per axis, each >= 1; product = the number of ranks.
+    Grid { ranks: [u32; 3] },
+    /// Boundaries that move every `interval` steps to equalise measured cost per rank, once the
+    /// imbalance (max/mean - 1) exceeds `tolerance` (hysteresis). `axis` as for slabs.
+    Dynamic { axis: usize, interval: u32, tolerance: f64 },
+}
+
+/// Output of frames (VTU) for ParaView.
+#[derive(Debug, Clone, Serialize)]
+pub struct Output {
+    /// Simulated time between frames \[s\], > 0; `None` writes no frames.
+    pub interval: Option<f64>,
+    /// Point fields to write besides positions.
+    pub fields: Vec<Field>,
+    /// Simulated time between probe samples \[s\], > 0; `None` samples every step.
+    pub probe_interval: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Field {
+    Velocity,
+    Density,
+    Pressure,
+    Id,
+    Neighbours,
+}
+
+/// A probe sampled every `Output::probe_interval` into `probes.csv` (one column each).
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Probe {
+    /// Largest coordinate along `axis` of fluid particles that have at least one neighbour
+    /// (lone splashes do not count) \[m\].
+    SurgeFront { name: String, axis: usize },
+    /// Height of the free surface above `floor` along the up axis (opposite gravity, default z),
+    /// measured in a column of width `width` around position `at` on `axis` \[m\].
+    WaterHeight { name: String, axis: usize, at: f64, width: f64 },
+    /// SPH-interpolated pressure at a point \[Pa\].
+    PressureAt { name: String, at: Vec3 },
+    /// Total kinetic energy of the fluid \[J\].
+    KineticEnergy { name: String },
+    /// max |rho - rho0| / rho0 over fluid particles \[-\].
+    DensityError { name: String },
+}
+
+/// The step guard: the run stops with an error naming step, time, particle and quantity when a
+/// value is non-finite or beyond these bounds; the last good state is written.
+#[derive(Debug, Clone, Serialize)]
+pub struct Guard {
+    /// Largest allowed rho / rho0, > 1. Default 2.
+    pub max_density_ratio: f64,
+    /// Largest allowed speed \[m/s\], > 0. Default: 50 times the scene's reference speed.
+    pub max_speed: f64,
+}
+
+impl Face {
+    pub const ALL: [Face; 6] = [Face::XMin, Face::XMax, Face::YMin, Face::YMax, Face::ZMin, Face::ZMax];
+
+    pub fn axis(self) -> usize {
+        self as usize / 2
+    }
+
+    pub fn is_max(self) -> bool {
+        self as usize % 2 == 1
+    }
+
+    pub fn name(self) -> &'static str {
+        ["x-", "x+", "y-", "y+", "z-", "z+"][self as usize]
+    }
+}
+
+impl KernelKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            KernelKind::Muller2003 => "muller2003",
+            KernelKind::CubicSpline => "cubic-spline",
+            KernelKind::WendlandC2 => "wendland-c2",
+        }
+    }
+}
+
+impl Scene {
+    /// The names of the enabled effects, in a fixed order (for summaries and experiment rows).
+    pub fn effect_names(&self) -> Vec<String> {
+        let mut names = Vec::new();
+        if self.effects.gravity.is_some() {
+            names.push("gravity".to_string());
+        }
+        match &self.effects.pressure {
+            Some(Pressure { eos: EquationOfState::Linear { .. }, .. }) => names.push("pressure:linear".into()),
+            Some(Pressure { eos: EquationOfState::Tait { .. }, .. }) => names.push("pressure:tait".into()),
+            None => {}
+        }
+        match &self.effects.viscosity {
+            Some(Viscosity::Muller2003 { .. }) => names.push("viscosity:muller2003".into()),
+            Some(Viscosity::Artificial { .. }) => names.push("viscosity:artificial".into()),
+            None => {}
+        }
+        names
+    }
+
+    /// The speed of sound of the pressure model \[m/s\] (0 without pressure).
+    pub fn sound_speed(&self) -> f64 {
+        match &self.effects.pressure {
+            Some(Pressure { eos: EquationOfState::Linear { stiffness }, .. }) => stiffness.sqrt(),
+            Some(Pressure { eos: EquationOfState::Tait { sound_speed, .. }, .. }) => *sound_speed,
+            None => 0.0,
+        }
+    }
+}
