@@ -6,8 +6,11 @@ use sph::physics::kernels::{CubicSpline, Muller2003, SmoothingKernel, ViscosityL
 
 const H: f32 = 0.1;
 
-fn kernels() -> Vec<(&'static str, Box<dyn Fn(f32) -> f32>, Box<dyn Fn(f32) -> f32>)> {
-    fn boxed<K: SmoothingKernel>(k: K) -> (Box<dyn Fn(f32) -> f32>, Box<dyn Fn(f32) -> f32>) {
+/// A function of r^2.
+type Radial = Box<dyn Fn(f32) -> f32>;
+
+fn kernels() -> Vec<(&'static str, Radial, Radial)> {
+    fn boxed<K: SmoothingKernel>(k: K) -> (Radial, Radial) {
         (Box::new(move |r2| k.w(r2)), Box::new(move |r2| k.grad_factor(r2)))
     }
     let (m_w, m_g) = boxed(Muller2003::new(H));
@@ -60,11 +63,11 @@ fn kernel_gradients_are_antisymmetric_and_consistent() {
                 }
             }
         }
-        for a in 0..3 {
+        for (a, row) in moment.iter().enumerate() {
             assert!(sum[a].abs() < 1e-6 / H as f64, "{name}: sum grad W V [{a}] = {}", sum[a]);
-            for b in 0..3 {
+            for (b, m) in row.iter().enumerate() {
                 let expect = if a == b { 1.0 } else { 0.0 };
-                assert!((moment[a][b] - expect).abs() < 5e-3, "{name}: moment[{a}][{b}] = {}", moment[a][b]);
+                assert!((m - expect).abs() < 5e-3, "{name}: moment[{a}][{b}] = {m}");
             }
         }
     }
@@ -79,7 +82,7 @@ fn gradients_match_finite_differences_of_w() {
         15.0 / (std::f32::consts::PI * H.powi(6)) * d * d * d
     };
     for (name, w, g) in kernels() {
-        let w: Box<dyn Fn(f32) -> f32> = if name == "muller2003" { Box::new(spiky) } else { w };
+        let w: Radial = if name == "muller2003" { Box::new(spiky) } else { w };
         for frac in [0.05f32, 0.2, 0.35, 0.45, 0.55, 0.7, 0.9] {
             let r = frac * H;
             let dr = 1e-4 * H;
@@ -87,10 +90,7 @@ fn gradients_match_finite_differences_of_w() {
             let dwdr = (wp - wm) / (2.0 * dr as f64);
             let analytic = (g(r * r) * r) as f64; // grad W = F x, |grad W| = F r along x
             let scale = (w(0.0) as f64) / H as f64;
-            assert!(
-                (dwdr - analytic).abs() < 2e-3 * scale,
-                "{name} at r = {frac} H: dW/dr = {dwdr}, F r = {analytic}"
-            );
+            assert!((dwdr - analytic).abs() < 2e-3 * scale, "{name} at r = {frac} H: dW/dr = {dwdr}, F r = {analytic}");
         }
         assert_eq!(w(H * H * 1.0001), 0.0, "{name}: W beyond the support");
         assert_eq!(g(H * H * 1.0001), 0.0, "{name}: grad W beyond the support");
@@ -103,7 +103,10 @@ fn viscosity_laplacian_is_the_laplacian_of_the_muller_viscosity_kernel() {
     // Müller et al. 2003: W_visc = 15/(2 pi H^3) (-r^3/(2H^3) + r^2/H^2 + H/(2r) - 1), whose
     // Laplacian 1/r^2 d/dr (r^2 dW/dr) is 45/(pi H^6) (H - r).
     let h = H as f64;
-    let wv = |r: f64| 15.0 / (2.0 * std::f64::consts::PI * h.powi(3)) * (-r.powi(3) / (2.0 * h.powi(3)) + r * r / (h * h) + h / (2.0 * r) - 1.0);
+    let wv = |r: f64| {
+        15.0 / (2.0 * std::f64::consts::PI * h.powi(3))
+            * (-r.powi(3) / (2.0 * h.powi(3)) + r * r / (h * h) + h / (2.0 * r) - 1.0)
+    };
     let lap = ViscosityLaplacian::new(H);
     for frac in [0.2f64, 0.4, 0.6, 0.8] {
         let r = frac * h;

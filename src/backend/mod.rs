@@ -50,7 +50,7 @@ pub struct StepReport {
     pub max_accel: f64,
     /// max (rho - rho0) / rho0 over fluid particles (compression) \[-\].
     pub max_density_error: f64,
-    /// Mean number of neighbours per fluid particle (fluid and boundary, self excluded).
+    /// Mean number of fluid neighbours per fluid particle (self excluded).
     pub mean_neighbours: f64,
 }
 
@@ -116,6 +116,23 @@ impl Snapshot {
             id: order.iter().map(|&i| self.id[i]).collect(),
             neighbours: order.iter().map(|&i| self.neighbours[i]).collect(),
         }
+    }
+}
+
+/// Fluid particles to start from (any order; ids unique).
+#[derive(Debug, Clone, Default)]
+pub struct Particles {
+    pub position: Vec<[f32; 3]>,
+    pub velocity: Vec<[f32; 3]>,
+    pub id: Vec<u32>,
+}
+
+impl Particles {
+    /// The scene's initial lattice, ids 0..n in lattice order.
+    pub fn of_scene(scene: &crate::scene::Scene) -> Self {
+        let (position, velocity) = crate::scene::geometry::fluid_particles(scene);
+        let id = (0..position.len() as u32).collect();
+        Self { position, velocity, id }
     }
 }
 

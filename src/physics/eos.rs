@@ -2,10 +2,20 @@
 //!
 //! CUDA twin: `eos_pressure` in kernels/common.cuh (`SPH_EOS_LINEAR` / `SPH_EOS_TAIT`).
 
-/// An equation of state. `ENABLED = false` removes the pressure force at compile time.
+use super::pressure::PressureForce;
+
+/// The pressure slot of a model: an equation of state with a force formulation, or none.
+/// `ENABLED = false` removes the pressure force at compile time.
 pub trait EquationOfState: Copy + Send + Sync + 'static {
     const ENABLED: bool;
     /// Pressure \[Pa\] at density `rho` \[kg/m^3\].
+    fn pressure(&self, rho: f32) -> f32;
+    /// The pair coefficient C of a_i += -m_j C grad W_ij (see `physics::pressure`).
+    fn pair(&self, p_i: f32, rho_i: f32, p_j: f32, rho_j: f32) -> f32;
+}
+
+/// An equation of state p(rho) alone.
+pub trait StateEquation: Copy + Send + Sync + 'static {
     fn pressure(&self, rho: f32) -> f32;
 }
 
@@ -19,6 +29,29 @@ impl EquationOfState for NoPressure {
     fn pressure(&self, _rho: f32) -> f32 {
         0.0
     }
+    #[inline(always)]
+    fn pair(&self, _p_i: f32, _rho_i: f32, _p_j: f32, _rho_j: f32) -> f32 {
+        0.0
+    }
+}
+
+/// An equation of state `eos` with the force formulation `form`.
+#[derive(Debug, Clone, Copy)]
+pub struct Pressure<E, F> {
+    pub eos: E,
+    pub form: F,
+}
+
+impl<E: StateEquation, F: PressureForce> EquationOfState for Pressure<E, F> {
+    const ENABLED: bool = true;
+    #[inline(always)]
+    fn pressure(&self, rho: f32) -> f32 {
+        self.eos.pressure(rho)
+    }
+    #[inline(always)]
+    fn pair(&self, p_i: f32, rho_i: f32, p_j: f32, rho_j: f32) -> f32 {
+        self.form.pair(p_i, rho_i, p_j, rho_j)
+    }
 }
 
 /// The seed's eq. 7: p = k (rho - rho0), optionally clamped at 0.
@@ -29,8 +62,7 @@ pub struct Linear {
     pub clamp_negative: bool,
 }
 
-impl EquationOfState for Linear {
-    const ENABLED: bool = true;
+impl StateEquation for Linear {
     #[inline(always)]
     fn pressure(&self, rho: f32) -> f32 {
         let p = self.stiffness * (rho - self.rest_density);
@@ -63,8 +95,7 @@ impl Tait {
     }
 }
 
-impl EquationOfState for Tait {
-    const ENABLED: bool = true;
+impl StateEquation for Tait {
     #[inline(always)]
     fn pressure(&self, rho: f32) -> f32 {
         let p = self.b * ((rho * self.inv_rest_density).powf(self.gamma) - 1.0);

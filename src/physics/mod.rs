@@ -8,13 +8,15 @@
 pub mod body_force;
 pub mod eos;
 pub mod kernels;
+pub mod pressure;
 pub mod timestep;
 pub mod viscosity;
 
-use crate::scene::{EquationOfState as EosKind, KernelKind, Scene, Viscosity};
+use crate::scene::{EquationOfState as EosKind, KernelKind, PressureForm, Scene, Viscosity};
 use body_force::{BodyForce, Gravity, NoGravity};
-use eos::{EquationOfState, Linear, NoPressure, Tait};
+use eos::{EquationOfState, Linear, NoPressure, Pressure, StateEquation, Tait};
 use kernels::{CubicSpline, Muller2003, SmoothingKernel, ViscosityLaplacian, WendlandC2};
+use pressure::{Monaghan1992, SeedSymmetric};
 use viscosity::{Artificial, NoViscosity, ViscosityModel};
 
 /// The physics of one scene, with the enabled effects as type parameters.
@@ -64,13 +66,26 @@ fn with_eos<K: SmoothingKernel, Vis: ModelVisitor>(scene: &Scene, kernel: K, vis
         Some(p) => match p.eos {
             EosKind::Linear { stiffness } => {
                 let eos = Linear { stiffness: stiffness as f32, rest_density: rho0, clamp_negative: p.clamp_negative };
-                with_viscosity(scene, kernel, eos, visitor)
+                with_form(scene, kernel, eos, p.form, visitor)
             }
             EosKind::Tait { gamma, sound_speed } => {
                 let eos = Tait::new(rho0, sound_speed as f32, gamma as f32, p.clamp_negative);
-                with_viscosity(scene, kernel, eos, visitor)
+                with_form(scene, kernel, eos, p.form, visitor)
             }
         },
+    }
+}
+
+fn with_form<K: SmoothingKernel, E: StateEquation, Vis: ModelVisitor>(
+    scene: &Scene,
+    kernel: K,
+    eos: E,
+    form: PressureForm,
+    visitor: Vis,
+) -> Vis::Output {
+    match form {
+        PressureForm::SeedSymmetric => with_viscosity(scene, kernel, Pressure { eos, form: SeedSymmetric }, visitor),
+        PressureForm::Monaghan1992 => with_viscosity(scene, kernel, Pressure { eos, form: Monaghan1992 }, visitor),
     }
 }
 

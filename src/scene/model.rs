@@ -48,7 +48,7 @@ pub struct Fluid {
 }
 
 /// The smoothing kernel family (support radius `Fluid::kernel_radius`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum KernelKind {
     /// Müller et al. 2003: poly6 for density, spiky gradient for pressure. The seed's choice.
@@ -134,12 +134,25 @@ pub enum Viscosity {
     Artificial { alpha: f64 },
 }
 
-/// The pressure model: an equation of state p(rho) and how to clamp it.
+/// The pressure model: an equation of state p(rho), how to clamp it, and the force formula.
 #[derive(Debug, Clone, Serialize)]
 pub struct Pressure {
     pub eos: EquationOfState,
     /// Clamp negative pressure to zero (suppresses tensile clumping at free surfaces). Default false.
     pub clamp_negative: bool,
+    /// The pressure-force formulation. Default `Monaghan1992`.
+    pub form: PressureForm,
+}
+
+/// How pressures become forces (`physics::pressure`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PressureForm {
+    /// The seed's eq. 6 (Müller et al. 2003): (p_i + p_j) / (2 rho_i rho_j); its bulk limit is
+    /// half the pressure gradient.
+    SeedSymmetric,
+    /// Monaghan 1992: p_i / rho_i^2 + p_j / rho_j^2, momentum-conserving, bulk limit grad p / rho.
+    Monaghan1992,
 }
 
 #[derive(Debug, Clone, Serialize)]

@@ -13,7 +13,7 @@
 
 use rayon::prelude::*;
 
-use super::{timed, Backend, GuardViolation, PhaseTimes, Quantity, Snapshot, StepReport};
+use super::{timed, Backend, GuardViolation, Particles, PhaseTimes, Quantity, Snapshot, StepReport};
 use crate::neighbour::{self, BlockHash, BlockList, NeighbourTable};
 use crate::physics::body_force::BodyForce;
 use crate::physics::eos::EquationOfState;
@@ -48,7 +48,7 @@ struct FluidState {
     rho: Vec<f32>,
     pressure: Vec<f32>,
     id: Vec<u32>,
-    /// Neighbours within the support (fluid and boundary, self excluded).
+    /// Fluid neighbours within the support (self excluded).
     neighbours: Vec<u32>,
 }
 
@@ -68,7 +68,7 @@ impl FluidState {
 #[derive(Debug, Clone, Default)]
 struct BoundaryState {
     pos: Vec<[f32; 3]>,
-    /// Pseudo-mass Psi_b = rho0 / sum_k W_bk (Akinci et al. 2012) \[kg\].
+    /// Pseudo-mass Psi_b = rho0 V_b (Akinci et al. 2012; `geometry::boundary_samples`) \[kg\].
     psi: Vec<f32>,
     blocks: BlockList,
 }
@@ -115,6 +115,7 @@ pub struct CpuSolver<K, P, V, G> {
 /// Builds a `CpuSolver` for the scene's model.
 pub struct CpuBuilder<'a> {
     pub scene: &'a Scene,
+    pub particles: Particles,
 }
 
 impl ModelVisitor for CpuBuilder<'_> {
@@ -123,13 +124,18 @@ impl ModelVisitor for CpuBuilder<'_> {
         self,
         model: Model<K, P, V, G>,
     ) -> Box<dyn Backend> {
-        Box::new(CpuSolver::new(self.scene, model))
+        Box::new(CpuSolver::new(self.scene, model, self.particles))
     }
 }
 
-/// The CPU backend for a scene.
+/// The CPU backend for a scene, with the scene's initial particles.
 pub fn build(scene: &Scene) -> Box<dyn Backend> {
-    crate::physics::dispatch(scene, CpuBuilder { scene })
+    build_from(scene, Particles::of_scene(scene))
+}
+
+/// The CPU backend for a scene's physics and boundaries, with the given fluid particles.
+pub fn build_from(scene: &Scene, particles: Particles) -> Box<dyn Backend> {
+    crate::physics::dispatch(scene, CpuBuilder { scene, particles })
 }
 
 /// The up axis (opposite gravity; z without gravity), its sign, and the floor along it.
@@ -146,14 +152,14 @@ fn probe_frame(scene: &Scene) -> ProbeFrame {
 }
 
 impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> CpuSolver<K, P, V, G> {
-    pub fn new(scene: &Scene, model: Model<K, P, V, G>) -> Self {
+    pub fn new(scene: &Scene, model: Model<K, P, V, G>, particles: Particles) -> Self {
         let support = model.kernel.support();
         let periodic = std::array::from_fn(|a| {
             let tank = scene.boundary.tank.as_ref().filter(|_| scene.boundary.periodic[a]);
             tank.map(|t| (t.min[a] as f32, t.max[a] as f32))
         });
         let hash = BlockHash::new(support, periodic);
-        let (pos, vel) = geometry::fluid_particles(scene);
+        let Particles { position: pos, velocity: vel, id } = particles;
         let n = pos.len();
         let fluid = FluidState {
             pos,
@@ -161,7 +167,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             acc: vec![[0.0; 3]; n],
             rho: vec![0.0; n],
             pressure: vec![0.0; n],
-            id: (0..n as u32).collect(),
+            id,
             neighbours: vec![0; n],
         };
         let mut solver = Self {
@@ -179,7 +185,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             report: StepReport::default(),
             threads: rayon::current_num_threads(),
         };
-        solver.init_boundary(geometry::boundary_particles(scene));
+        solver.init_boundary(geometry::boundary_samples(scene));
         for p in &mut solver.fluid.pos {
             solver.hash.wrap(p);
         }
@@ -191,40 +197,18 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         solver
     }
 
-    /// Sorts the boundary particles by key and computes their pseudo-masses.
-    fn init_boundary(&mut self, mut pos: Vec<[f32; 3]>) {
+    /// Sorts the boundary particles by key; Psi_b = rho0 V_b (Akinci et al. 2012).
+    fn init_boundary(&mut self, (mut pos, volume): (Vec<[f32; 3]>, Vec<f32>)) {
         for p in &mut pos {
             self.hash.wrap(p);
         }
         let mut order = Vec::new();
         neighbour::sort_by_key(&self.hash, &pos, &mut order);
-        let pos: Vec<[f32; 3]> = order.iter().map(|&(_, i)| pos[i as usize]).collect();
-        let keys: Vec<u64> = order.iter().map(|&(k, _)| k).collect();
-        let blocks = BlockList::build(&keys);
-        let mut table = NeighbourTable::default();
-        neighbour::neighbour_table(&self.hash, &blocks, &blocks, &mut table);
-        let mut block_of = Vec::new();
-        blocks.block_of_particles(&mut block_of);
-        let kernel = self.model.kernel;
         let rho0 = self.model.rest_density;
-        let (shifts, support2) = (self.shifts, self.support2);
-        let psi = (0..pos.len())
-            .into_par_iter()
-            .map(|i| {
-                let mut sum = 0.0f32;
-                for r in table.of(block_of[i] as usize) {
-                    let q = sub(pos[i], shifts[r.shift as usize]);
-                    for p in &pos[r.start as usize..r.end as usize] {
-                        let r2 = dot(sub(q, *p), sub(q, *p));
-                        if r2 < support2 {
-                            sum += kernel.w(r2);
-                        }
-                    }
-                }
-                rho0 / sum
-            })
-            .collect();
-        self.boundary = BoundaryState { pos, psi, blocks };
+        let psi = order.iter().map(|&(_, i)| rho0 * volume[i as usize]).collect();
+        let pos = order.iter().map(|&(_, i)| pos[i as usize]).collect();
+        let keys: Vec<u64> = order.iter().map(|&(k, _)| k).collect();
+        self.boundary = BoundaryState { pos, psi, blocks: BlockList::build(&keys) };
     }
 
     /// Hash, sort, reorder, block list and neighbour tables.
@@ -296,7 +280,6 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
                         let r2 = dot(d, d);
                         if r2 < support2 {
                             rho += b.psi[j] * kernel.w(r2);
-                            count += 1;
                         }
                     }
                 }
@@ -307,10 +290,10 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         );
     }
 
-    /// Accelerations: pressure (seed eq. 6, a_i = -sum_j m (p_i + p_j) / (2 rho_i rho_j) grad W;
-    /// boundary: -Psi_b p_i / rho_i^2 grad W, Akinci et al. 2012), viscosity, body force.
+    /// Accelerations: pressure (a_i = -sum_j m C(p_i, rho_i, p_j, rho_j) grad W; boundary:
+    /// -Psi_b C(p_i, rho_i, p_i, rho_i) grad W, Akinci et al. 2012), viscosity, body force.
     fn force(&mut self) {
-        let Model { kernel, eos: _, viscosity, gravity, mass, rest_density, wall_friction } = self.model;
+        let Model { kernel, eos, viscosity, gravity, mass, rest_density, wall_friction } = self.model;
         let (shifts, support2) = (self.shifts, self.support2);
         let w = &self.work;
         let b = &self.boundary;
@@ -332,7 +315,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
                         }
                         let grad_factor = if P::ENABLED || V::USES_GRAD { kernel.grad_factor(r2) } else { 0.0 };
                         if P::ENABLED {
-                            let c = -mass * (p_i + pressure[j]) / (2.0 * rho_i * rho[j]) * grad_factor;
+                            let c = -mass * eos.pair(p_i, rho_i, pressure[j], rho[j]) * grad_factor;
                             axpy(&mut a, c, xij);
                         }
                         if V::ENABLED {
@@ -353,7 +336,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
                         }
                         let grad_factor = if P::ENABLED || V::USES_GRAD { kernel.grad_factor(r2) } else { 0.0 };
                         if P::ENABLED {
-                            let c = -b.psi[j] * p_i / (rho_i * rho_i) * grad_factor;
+                            let c = -b.psi[j] * eos.pair(p_i, rho_i, p_i, rho_i) * grad_factor;
                             axpy(&mut a, c, xij);
                         }
                         if V::ENABLED {

@@ -1,0 +1,75 @@
+//! Scene files: reading a KDL v2 scene, applying `--set` overrides, validating it into the
+//! typed [`Scene`], and summarising it. The language is documented in `docs/scenes.md`.
+//!
+//! The passes, in order (the first that finds problems stops, reporting all it found):
+//! 1. KDL syntax (`kdl` crate), errors passed through with the file name;
+//! 2. `--set` overrides applied to the KDL document (`overrides`);
+//! 3. the structural check of every node, argument and property against the schema
+//!    table (`check`, `schema`);
+//! 4. the typed build with defaults and variant checks (`parse`);
+//! 5. geometry, periodicity and size (`validate`).
+//!
+//! Every problem is a miette diagnostic ([`SceneError`]) labelled in the file, or in the
+//! `--set` text the value came from.
+
+mod check;
+mod doc;
+mod error;
+pub mod geometry;
+pub mod model;
+mod overrides;
+mod parse;
+pub mod schema;
+mod summary;
+pub mod validate;
+
+use std::path::Path;
+
+use kdl::KdlDocument;
+
+pub use error::{ErrorKind, SceneError};
+pub use model::*;
+pub use overrides::{InvalidOverride, Override};
+pub use summary::{expected_neighbours, summary};
+pub use validate::BYTES_PER_PARTICLE;
+
+use error::{Problem, Sources};
+
+/// Reads, parses, applies overrides and validates the scene file at `path`. The scene is
+/// named by its `scene` node, else by the file stem.
+pub fn load(path: &Path, overrides: &[Override]) -> Result<Scene, miette::Report> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        miette::Report::new(SceneError::bare(
+            ErrorKind::Io,
+            format!("cannot read scene file `{}`: {e}", path.display()),
+            Some("check the path of the scene file".into()),
+        ))
+    })?;
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    parse_str(&stem, &path.display().to_string(), &text, overrides)
+}
+
+/// Parses scene `text`: `name_hint` names the scene when it has no `scene` node, and
+/// `source_name` is the file name shown in diagnostics.
+pub fn parse_str(
+    name_hint: &str,
+    source_name: &str,
+    text: &str,
+    overrides: &[Override],
+) -> Result<Scene, miette::Report> {
+    let sources = Sources::new(source_name, text, overrides);
+    let mut document = KdlDocument::parse_v2(text).map_err(|e| sources.syntax(e))?;
+    stop_on(&sources, overrides::apply(&mut document, overrides, &sources))?;
+    stop_on(&sources, check::check(&document))?;
+    let (scene, spans) = parse::build(&document, name_hint).map_err(|p| sources.report(p))?;
+    stop_on(&sources, validate::validate(&scene, &spans))?;
+    Ok(scene)
+}
+
+fn stop_on(sources: &Sources, problems: Vec<Problem>) -> Result<(), miette::Report> {
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        Err(sources.report(problems))
+    }
+}

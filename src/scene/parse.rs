@@ -1,0 +1,552 @@
+//! The typed pass: a structurally valid document (see `scene::check`) to a [`Scene`], with
+//! defaults derived as documented in `model`, settings that do not apply to the chosen
+//! variant rejected, and Tait `sound-speed="auto"` and the guard speed resolved. It also
+//! records the spans that `scene::validate` needs to label geometry errors.
+
+use kdl::{KdlDocument, KdlEntry, KdlNode, KdlValue};
+use miette::SourceSpan;
+
+use super::doc::{self, find, find_all, name_span, num, value_span};
+use super::error::{ErrorKind, Problem};
+use super::model::*;
+
+/// Spans of a vector node's three arguments.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct VecSpans {
+    pub comps: [SourceSpan; 3],
+}
+
+/// Spans of a box node (`block`, `tank`, `solid`).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BoxSpans {
+    pub node: SourceSpan,
+    pub min: VecSpans,
+    pub max: VecSpans,
+}
+
+/// Where the parts of the scene that validation checks came from.
+#[derive(Debug, Clone)]
+pub(crate) struct SceneSpans {
+    /// The value that sets the resolution: `spacing`, else `mass`, else the `fluid` node.
+    pub resolution: SourceSpan,
+    pub blocks: Vec<BoxSpans>,
+    pub tank: Option<BoxSpans>,
+    pub solids: Vec<BoxSpans>,
+    /// The `periodic` argument naming each axis.
+    pub periodic: [Option<SourceSpan>; 3],
+}
+
+/// Default CFL factor.
+const DEFAULT_CFL: f64 = 0.25;
+/// Default kernel radius in spacings (seed eq. 11).
+const DEFAULT_RADIUS_FACTOR: f64 = 1.74;
+/// Spacing = LATTICE_FACTOR (m / rho0)^(1/3) (seed eq. 10).
+const LATTICE_FACTOR: f64 = 0.9;
+
+/// Builds the scene; `name_hint` names it when there is no `scene` node.
+pub(crate) fn build(document: &KdlDocument, name_hint: &str) -> Result<(Scene, SceneSpans), Vec<Problem>> {
+    let mut b = Builder { problems: Vec::new() };
+    let scene = b.scene(document, name_hint);
+    if b.problems.is_empty() {
+        Ok(scene)
+    } else {
+        Err(b.problems)
+    }
+}
+
+struct Builder {
+    problems: Vec<Problem>,
+}
+
+fn real(node: &KdlNode, name: &str) -> Option<f64> {
+    doc::prop(node, name).and_then(|e| doc::number(e.value()))
+}
+
+fn int(node: &KdlNode, name: &str) -> Option<u64> {
+    doc::prop(node, name).and_then(|e| match e.value() {
+        KdlValue::Integer(i) => u64::try_from(*i).ok(),
+        _ => None,
+    })
+}
+
+fn text<'a>(node: &'a KdlNode, name: &str) -> Option<&'a str> {
+    doc::prop(node, name).and_then(|e| e.value().as_string())
+}
+
+fn first_arg(node: &KdlNode) -> Option<&KdlEntry> {
+    doc::args(node).into_iter().next()
+}
+
+fn arg_texts(node: &KdlNode) -> Vec<(&str, SourceSpan)> {
+    doc::args(node).into_iter().filter_map(|e| e.value().as_string().map(|s| (s, value_span(e)))).collect()
+}
+
+fn axis_index(name: &str) -> usize {
+    match name {
+        "y" => 1,
+        "z" => 2,
+        _ => 0,
+    }
+}
+
+/// A vector node's value and spans; zero for an absent node (the structural pass requires the
+/// vectors that have no default).
+fn vector(node: Option<&KdlNode>) -> (Vec3, VecSpans) {
+    let mut v = [0.0; 3];
+    let span = node.map_or(SourceSpan::from((0, 0)), name_span);
+    let mut spans = VecSpans { comps: [span; 3] };
+    if let Some(node) = node {
+        for (i, e) in doc::args(node).into_iter().take(3).enumerate() {
+            v[i] = doc::number(e.value()).unwrap_or(0.0);
+            spans.comps[i] = value_span(e);
+        }
+    }
+    (v, spans)
+}
+
+fn boxed(node: &KdlNode) -> (Vec3, Vec3, BoxSpans) {
+    let (min, min_spans) = vector(find(node.children(), "min"));
+    let (max, max_spans) = vector(find(node.children(), "max"));
+    (min, max, BoxSpans { node: name_span(node), min: min_spans, max: max_spans })
+}
+
+fn norm(v: Vec3) -> f64 {
+    v.iter().map(|c| c * c).sum::<f64>().sqrt()
+}
+
+/// v_max of the model: max(sqrt(2 |g| H), fastest block speed), H the extent of the fluid
+/// blocks along gravity \[m/s\].
+pub(crate) fn reference_speed(blocks: &[FluidBlock], gravity: Option<Vec3>) -> f64 {
+    let block_speed = blocks.iter().map(|b| norm(b.velocity)).fold(0.0, f64::max);
+    let g = gravity.unwrap_or([0.0; 3]);
+    let g_norm = norm(g);
+    if g_norm == 0.0 || blocks.is_empty() {
+        return block_speed;
+    }
+    let dir = g.map(|c| c / g_norm);
+    let project = |b: &FluidBlock, pick: fn(f64, f64) -> f64| -> f64 {
+        (0..3).map(|a| pick(dir[a] * b.min[a], dir[a] * b.max[a])).sum()
+    };
+    let low = blocks.iter().map(|b| project(b, f64::min)).fold(f64::INFINITY, f64::min);
+    let high = blocks.iter().map(|b| project(b, f64::max)).fold(f64::NEG_INFINITY, f64::max);
+    (2.0 * g_norm * (high - low)).sqrt().max(block_speed)
+}
+
+impl Builder {
+    fn push(&mut self, p: Problem) {
+        self.problems.push(p);
+    }
+
+    /// Rejects a property that does not apply to the chosen variant.
+    fn reject(&mut self, node: &KdlNode, path: &str, props: &[&str], variant: &str) {
+        for name in props {
+            if let Some(e) = doc::prop(node, name) {
+                let span = e.name().map_or(e.span(), |n| n.span());
+                self.push(
+                    Problem::new(ErrorKind::Conflict, format!("`{name}` of `{path}` does not apply to {variant}"))
+                        .label(span, format!("not used by {variant}"))
+                        .help(format!("remove `{name}`, or choose the variant it belongs to")),
+                );
+            }
+        }
+    }
+
+    fn scene(&mut self, document: &KdlDocument, name_hint: &str) -> (Scene, SceneSpans) {
+        let root = Some(document);
+        let name = self.name(find(root, "scene"), name_hint);
+        let fluid_node = find(root, "fluid");
+        let (fluid, resolution) = fluid_node.map_or_else(|| (default_fluid(), (0, 0).into()), |n| self.fluid(n));
+        let kernel = find(root, "kernel").and_then(first_arg).and_then(|e| e.value().as_string());
+        let kernel = kernel_kind(kernel.unwrap_or("muller2003"));
+        let (blocks, block_spans): (Vec<_>, Vec<_>) = find_all(root, "block").map(block).unzip();
+        let boundary_node = find(root, "boundary");
+        let (boundary, tank, solids, periodic) = self.boundary(boundary_node);
+        let effects = self.effects(find(root, "effects"), &fluid, &blocks);
+        let reference = reference_speed(&blocks, effects.gravity);
+        let time = time(find(root, "time"));
+        let decomposition = self.decomposition(find(root, "decomposition"));
+        let output = output(find(root, "output"));
+        let probes = self.probes(find(root, "probes"), &fluid, effects.gravity);
+        let mut scene = Scene {
+            name,
+            fluid,
+            kernel,
+            blocks,
+            boundary,
+            effects,
+            time,
+            decomposition,
+            output,
+            probes,
+            guard: Guard { max_density_ratio: 2.0, max_speed: 0.0 },
+        };
+        scene.guard = guard(find(root, "guard"), scene.sound_speed(), reference);
+        (scene, SceneSpans { resolution, blocks: block_spans, tank, solids, periodic })
+    }
+
+    fn name(&mut self, node: Option<&KdlNode>, hint: &str) -> String {
+        let Some(entry) = node.and_then(first_arg) else {
+            return if hint.is_empty() { "scene".into() } else { hint.to_string() };
+        };
+        let name = entry.value().as_string().unwrap_or_default().to_string();
+        let bad = name == "." || name == ".." || name.chars().any(|c| c == '/' || c == '\\' || c.is_control());
+        if bad {
+            self.push(
+                Problem::new(ErrorKind::OutOfRange, format!("scene name \"{name}\" cannot name an output folder"))
+                    .label(value_span(entry), "not a folder name")
+                    .help("use a name without `/`, `\\` or control characters, other than `.` and `..`"),
+            );
+        }
+        name
+    }
+
+    fn fluid(&mut self, node: &KdlNode) -> (Fluid, SourceSpan) {
+        let rest_density = real(node, "rest-density").unwrap_or(1000.0);
+        let given_spacing = real(node, "spacing");
+        let given_mass = real(node, "mass");
+        let resolution = doc::prop(node, "spacing").or(doc::prop(node, "mass")).map_or(name_span(node), value_span);
+        let (spacing, mass) = match (given_spacing, given_mass) {
+            (Some(s), Some(m)) => (s, m),
+            (Some(s), None) => (s, rest_density * (s / LATTICE_FACTOR).powi(3)),
+            (None, Some(m)) => (LATTICE_FACTOR * (m / rest_density).cbrt(), m),
+            (None, None) => {
+                self.push(
+                    Problem::new(ErrorKind::Missing, "`fluid` needs `spacing` or `mass`")
+                        .label(name_span(node), "no resolution given")
+                        .help("add `spacing=S` (lattice spacing in m), `mass=M` (particle mass in kg) or both"),
+                );
+                (1.0, rest_density)
+            }
+        };
+        if !(spacing.is_finite() && mass.is_finite() && spacing > 0.0 && mass > 0.0) {
+            self.push(
+                Problem::new(ErrorKind::OutOfRange, "the derived spacing or mass is not a finite positive number")
+                    .label(resolution, "from this value")
+                    .help(format!("spacing = {spacing:e} m, mass = {mass:e} kg; give less extreme values")),
+            );
+        }
+        let kernel_radius = real(node, "kernel-radius").unwrap_or(DEFAULT_RADIUS_FACTOR * spacing);
+        if kernel_radius <= spacing {
+            let span = doc::prop(node, "kernel-radius").map_or(name_span(node), value_span);
+            self.push(
+                Problem::new(
+                    ErrorKind::OutOfRange,
+                    format!("`kernel-radius` ({} m) must exceed the spacing ({} m)", num(kernel_radius), num(spacing)),
+                )
+                .label(span, "no neighbour would be in reach")
+                .help(format!(
+                    "the default is {DEFAULT_RADIUS_FACTOR} spacing = {} m",
+                    num(DEFAULT_RADIUS_FACTOR * spacing)
+                )),
+            );
+        }
+        let fluid = Fluid {
+            rest_density,
+            mass,
+            spacing,
+            kernel_radius,
+            stiffness: real(node, "stiffness").unwrap_or(2.0),
+            viscosity: real(node, "viscosity").unwrap_or(0.35),
+        };
+        (fluid, resolution)
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn boundary(
+        &mut self,
+        node: Option<&KdlNode>,
+    ) -> (Boundary, Option<BoxSpans>, Vec<BoxSpans>, [Option<SourceSpan>; 3]) {
+        let children = node.and_then(|n| n.children());
+        let (tank, tank_spans) = find(children, "tank").map(tank).unzip();
+        let (solids, solid_spans): (Vec<_>, Vec<_>) = find_all(children, "solid")
+            .map(|n| {
+                let (min, max, spans) = boxed(n);
+                (SolidBox { min, max }, spans)
+            })
+            .unzip();
+        let mut periodic = [false; 3];
+        let mut periodic_spans = [None; 3];
+        for (axis, span) in find(children, "periodic").map(arg_texts).unwrap_or_default() {
+            periodic[axis_index(axis)] = true;
+            periodic_spans[axis_index(axis)] = Some(span);
+        }
+        let layers = node.and_then(|n| int(n, "layers")).map_or(2, |l| u32::try_from(l).unwrap_or(u32::MAX));
+        let wall_friction = node.and_then(|n| real(n, "wall-friction")).unwrap_or(1.0);
+        (Boundary { tank, solids, periodic, layers, wall_friction }, tank_spans, solid_spans, periodic_spans)
+    }
+
+    fn effects(&mut self, node: Option<&KdlNode>, fluid: &Fluid, blocks: &[FluidBlock]) -> Effects {
+        let children = node.and_then(|n| n.children());
+        let gravity = find(children, "gravity").map(|n| vector(Some(n)).0);
+        let viscosity = find(children, "viscosity").map(|n| self.viscosity(n, fluid));
+        let pressure = find(children, "pressure").map(|n| self.pressure(n, fluid, blocks, gravity));
+        Effects { gravity, viscosity, pressure }
+    }
+
+    fn viscosity(&mut self, node: &KdlNode, fluid: &Fluid) -> Viscosity {
+        let path = "effects.viscosity";
+        if text(node, "model") == Some("artificial") {
+            self.reject(node, path, &["mu"], "model=\"artificial\"");
+            Viscosity::Artificial { alpha: real(node, "alpha").unwrap_or(0.05) }
+        } else {
+            self.reject(node, path, &["alpha"], "model=\"muller2003\"");
+            Viscosity::Muller2003 { mu: real(node, "mu").unwrap_or(fluid.viscosity) }
+        }
+    }
+
+    fn pressure(&mut self, node: &KdlNode, fluid: &Fluid, blocks: &[FluidBlock], gravity: Option<Vec3>) -> Pressure {
+        let path = "effects.pressure";
+        let clamp_negative = doc::prop(node, "clamp-negative").and_then(|e| e.value().as_bool()).unwrap_or(false);
+        let eos = if text(node, "eos") == Some("tait") {
+            self.reject(node, path, &["stiffness"], "eos=\"tait\"");
+            let gamma = real(node, "gamma").unwrap_or(7.0);
+            let sound_speed = match real(node, "sound-speed") {
+                Some(c) => c,
+                None => self.auto_sound_speed(node, blocks, gravity),
+            };
+            EquationOfState::Tait { gamma, sound_speed }
+        } else {
+            self.reject(node, path, &["gamma", "sound-speed"], "eos=\"linear\"");
+            EquationOfState::Linear { stiffness: real(node, "stiffness").unwrap_or(fluid.stiffness) }
+        };
+        let form = match text(node, "form") {
+            Some("seed") => PressureForm::SeedSymmetric,
+            _ => PressureForm::Monaghan1992,
+        };
+        Pressure { eos, clamp_negative, form }
+    }
+
+    /// c0 = 10 v_max; an error when nothing moves the fluid.
+    fn auto_sound_speed(&mut self, node: &KdlNode, blocks: &[FluidBlock], gravity: Option<Vec3>) -> f64 {
+        let v_max = reference_speed(blocks, gravity);
+        if v_max > 0.0 {
+            return 10.0 * v_max;
+        }
+        let span = doc::prop(node, "sound-speed").map_or(name_span(node), value_span);
+        self.push(
+            Problem::new(
+                ErrorKind::Missing,
+                "`sound-speed=\"auto\"` needs gravity or a moving block to estimate the flow speed",
+            )
+            .label(span, "cannot estimate the sound speed")
+            .help("give `sound-speed=C` in m/s explicitly, about 10 times the fastest expected flow speed"),
+        );
+        1.0
+    }
+
+    fn decomposition(&mut self, node: Option<&KdlNode>) -> Decomposition {
+        let Some(node) = node else { return Decomposition::Slab { axis: 0 } };
+        let path = "decomposition";
+        let kind = first_arg(node).and_then(|e| e.value().as_string()).unwrap_or("slab");
+        let axis = text(node, "axis").map_or(0, axis_index);
+        let ranks = find(node.children(), "ranks");
+        match kind {
+            "grid" => {
+                self.reject(node, path, &["axis", "interval", "tolerance"], "decomposition \"grid\"");
+                Decomposition::Grid { ranks: self.ranks(node, ranks) }
+            }
+            "dynamic" => {
+                self.reject_ranks(ranks, "dynamic");
+                let interval = int(node, "interval").map_or(50, |i| u32::try_from(i).unwrap_or(u32::MAX));
+                Decomposition::Dynamic { axis, interval, tolerance: real(node, "tolerance").unwrap_or(0.1) }
+            }
+            _ => {
+                self.reject(node, path, &["interval", "tolerance"], "decomposition \"slab\"");
+                self.reject_ranks(ranks, "slab");
+                Decomposition::Slab { axis }
+            }
+        }
+    }
+
+    fn reject_ranks(&mut self, ranks: Option<&KdlNode>, kind: &str) {
+        if let Some(r) = ranks {
+            self.push(
+                Problem::new(ErrorKind::Conflict, format!("`ranks` does not apply to decomposition \"{kind}\""))
+                    .label(name_span(r), "only for \"grid\"")
+                    .help("remove `ranks`, or write `decomposition \"grid\" { ranks NX NY NZ }`"),
+            );
+        }
+    }
+
+    fn ranks(&mut self, node: &KdlNode, ranks: Option<&KdlNode>) -> [u32; 3] {
+        let Some(ranks) = ranks else {
+            self.push(
+                Problem::new(ErrorKind::Missing, "decomposition \"grid\" needs `ranks`")
+                    .label(name_span(node), "no `ranks` here")
+                    .help("write `decomposition \"grid\" { ranks NX NY NZ }` (two values mean NZ = 1)"),
+            );
+            return [1; 3];
+        };
+        let mut out = [1u32; 3];
+        for (slot, e) in out.iter_mut().zip(doc::args(ranks)) {
+            *slot = e.value().as_integer().and_then(|i| u32::try_from(i).ok()).unwrap_or(1);
+        }
+        if out.iter().try_fold(1u32, |acc, &r| acc.checked_mul(r)).is_none() {
+            self.push(
+                Problem::new(ErrorKind::OutOfRange, "the grid has more than 4294967295 ranks")
+                    .label(name_span(ranks), "too many ranks")
+                    .help("use fewer ranks per axis"),
+            );
+        }
+        out
+    }
+
+    fn probes(&mut self, node: Option<&KdlNode>, fluid: &Fluid, gravity: Option<Vec3>) -> Vec<Probe> {
+        let mut probes = Vec::new();
+        let mut names: Vec<(String, SourceSpan)> = Vec::new();
+        for n in doc::nodes(node.and_then(|n| n.children())) {
+            let kind = n.name().value();
+            let arg = first_arg(n);
+            let name = arg.and_then(|e| e.value().as_string()).unwrap_or(kind).to_string();
+            let span = arg.map_or(name_span(n), value_span);
+            if let Some((_, first)) = names.iter().find(|(other, _)| *other == name) {
+                self.push(
+                    Problem::new(ErrorKind::Duplicate, format!("two probes are named \"{name}\""))
+                        .label(span, "second one here")
+                        .label(*first, "first one here")
+                        .help("probe names are column names of probes.csv and must be unique; give each a name"),
+                );
+            }
+            names.push((name.clone(), span));
+            probes.extend(self.probe(n, kind, name, fluid, gravity));
+        }
+        probes
+    }
+
+    fn probe(&mut self, n: &KdlNode, kind: &str, name: String, fluid: &Fluid, gravity: Option<Vec3>) -> Option<Probe> {
+        let axis = text(n, "axis").map_or(0, axis_index);
+        Some(match kind {
+            "surge-front" => Probe::SurgeFront { name, axis },
+            "water-height" => {
+                let up = up_axis(gravity);
+                if axis == up {
+                    let span = doc::prop(n, "axis").map_or(name_span(n), value_span);
+                    self.push(
+                        Problem::new(ErrorKind::Conflict, "the `water-height` axis must be horizontal")
+                            .label(span, format!("`{}` is the up axis", ["x", "y", "z"][up]))
+                            .help("`axis` is the horizontal axis on which `at` lies; pick another axis"),
+                    );
+                }
+                let at = real(n, "at").unwrap_or(0.0);
+                let width = real(n, "width").unwrap_or(2.0 * fluid.spacing);
+                Probe::WaterHeight { name, axis, at, width }
+            }
+            "pressure" => Probe::PressureAt { name, at: vector(find(n.children(), "at")).0 },
+            "kinetic-energy" => Probe::KineticEnergy { name },
+            "density-error" => Probe::DensityError { name },
+            _ => return None,
+        })
+    }
+}
+
+/// The axis opposite gravity's dominant component (z without gravity).
+fn up_axis(gravity: Option<Vec3>) -> usize {
+    match gravity {
+        Some(g) if norm(g) > 0.0 => (0..3).max_by(|&a, &b| g[a].abs().total_cmp(&g[b].abs())).unwrap_or(2),
+        _ => 2,
+    }
+}
+
+fn default_fluid() -> Fluid {
+    Fluid { rest_density: 1000.0, mass: 1000.0, spacing: 1.0, kernel_radius: 1.74, stiffness: 2.0, viscosity: 0.35 }
+}
+
+pub(crate) fn kernel_kind(name: &str) -> KernelKind {
+    match name {
+        "cubic-spline" => KernelKind::CubicSpline,
+        "wendland-c2" => KernelKind::WendlandC2,
+        _ => KernelKind::Muller2003,
+    }
+}
+
+fn block(node: &KdlNode) -> (FluidBlock, BoxSpans) {
+    let (min, max, spans) = boxed(node);
+    let velocity = find(node.children(), "velocity").map_or([0.0; 3], |n| vector(Some(n)).0);
+    (FluidBlock { min, max, velocity }, spans)
+}
+
+fn tank(node: &KdlNode) -> (Tank, BoxSpans) {
+    let (min, max, spans) = boxed(node);
+    let mut open = [false; 6];
+    for (face, _) in find(node.children(), "open").map(arg_texts).unwrap_or_default() {
+        if let Some(i) = Face::ALL.iter().position(|f| f.name() == face) {
+            open[i] = true;
+        }
+    }
+    (Tank { min, max, open }, spans)
+}
+
+fn time(node: Option<&KdlNode>) -> TimeStepping {
+    let children = node.and_then(|n| n.children());
+    let step = if let Some(fixed) = find(children, "fixed") {
+        StepControl::Fixed { dt: real(fixed, "dt").unwrap_or(f64::INFINITY) }
+    } else {
+        let cfl = find(children, "cfl");
+        StepControl::Cfl {
+            cfl: cfl.and_then(first_arg).and_then(|e| doc::number(e.value())).unwrap_or(DEFAULT_CFL),
+            max_dt: cfl.and_then(|n| real(n, "max-dt")).unwrap_or(f64::INFINITY),
+        }
+    };
+    TimeStepping { step, end_time: node.and_then(|n| real(n, "end")), steps: node.and_then(|n| int(n, "steps")) }
+}
+
+fn output(node: Option<&KdlNode>) -> Output {
+    let fields = match node.and_then(|n| find(n.children(), "fields")) {
+        Some(f) => arg_texts(f).into_iter().filter_map(|(name, _)| field(name)).collect(),
+        None => vec![Field::Velocity, Field::Density, Field::Pressure],
+    };
+    Output {
+        interval: node.and_then(|n| real(n, "interval")),
+        fields,
+        probe_interval: node.and_then(|n| real(n, "probe-interval")),
+    }
+}
+
+pub(crate) fn field(name: &str) -> Option<Field> {
+    Some(match name {
+        "velocity" => Field::Velocity,
+        "density" => Field::Density,
+        "pressure" => Field::Pressure,
+        "id" => Field::Id,
+        "neighbours" => Field::Neighbours,
+        _ => return None,
+    })
+}
+
+fn guard(node: Option<&KdlNode>, sound_speed: f64, reference: f64) -> Guard {
+    Guard {
+        max_density_ratio: node.and_then(|n| real(n, "max-density-ratio")).unwrap_or(2.0),
+        max_speed: node.and_then(|n| real(n, "max-speed")).unwrap_or(50.0 * sound_speed.max(reference).max(1e-3)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::schema::{AXES, FIELDS, KERNELS};
+    use super::*;
+
+    #[test]
+    fn every_schema_word_maps_to_its_own_variant() {
+        let kernels: Vec<KernelKind> = KERNELS.options.iter().map(|k| kernel_kind(k)).collect();
+        assert_eq!(kernels, [KernelKind::Muller2003, KernelKind::CubicSpline, KernelKind::WendlandC2]);
+        for (k, name) in kernels.iter().zip(KERNELS.options) {
+            assert_eq!(k.name(), *name);
+        }
+        let fields: Vec<Option<Field>> = FIELDS.options.iter().map(|f| field(f)).collect();
+        assert!(fields.iter().all(Option::is_some));
+        let axes: Vec<usize> = AXES.options.iter().map(|a| axis_index(a)).collect();
+        assert_eq!(axes, [0, 1, 2]);
+        for (face, name) in Face::ALL.iter().zip(super::super::schema::FACES.options) {
+            assert_eq!(face.name(), *name);
+        }
+    }
+
+    #[test]
+    fn reference_speed_uses_height_along_gravity() {
+        let block = FluidBlock { min: [0.0, 0.0, 0.1], max: [1.0, 1.0, 0.6], velocity: [0.0; 3] };
+        let v = reference_speed(std::slice::from_ref(&block), Some([0.0, 0.0, -9.81]));
+        assert!((v - (2.0f64 * 9.81 * 0.5).sqrt()).abs() < 1e-12);
+        let moving = FluidBlock { velocity: [3.0, 4.0, 0.0], ..block };
+        assert_eq!(reference_speed(&[moving], None), 5.0);
+    }
+}

@@ -1,0 +1,741 @@
+//! The scene language as data: every node with its arguments, properties and children.
+//!
+//! This one table drives the structural check (`scene::check`), the resolution of `--set`
+//! paths (`scene::overrides`), the "did you mean" suggestions and the generated reference
+//! section of `docs/scenes.md` ([`reference_markdown`]), so none of them can drift apart.
+//! Meaning (which property applies to which variant, defaults derived from other values) is
+//! applied by `scene::parse`; the `default` texts here only document it.
+
+use std::fmt::Write as _;
+
+/// A closed set of words, with the noun used in messages ("kernel", "face").
+#[derive(Debug)]
+pub struct Choices {
+    pub noun: &'static str,
+    pub options: &'static [&'static str],
+}
+
+/// The kernel families (`kernel` node).
+pub const KERNELS: Choices = Choices { noun: "kernel", options: &["muller2003", "cubic-spline", "wendland-c2"] };
+/// Box faces (`tank.open`), in `model::Face` order.
+pub const FACES: Choices = Choices { noun: "face", options: &["x-", "x+", "y-", "y+", "z-", "z+"] };
+/// Coordinate axes, in index order.
+pub const AXES: Choices = Choices { noun: "axis", options: &["x", "y", "z"] };
+/// Equations of state (`effects.pressure eos=`).
+pub const EOS: Choices = Choices { noun: "equation of state", options: &["linear", "tait"] };
+/// Pressure-force formulations (`effects.pressure form=`).
+pub const PRESSURE_FORMS: Choices = Choices { noun: "pressure-force formulation", options: &["monaghan1992", "seed"] };
+/// Viscosity models (`effects.viscosity model=`).
+pub const VISCOSITY_MODELS: Choices = Choices { noun: "viscosity model", options: &["muller2003", "artificial"] };
+/// Domain decompositions (`decomposition` argument).
+pub const DECOMPOSITIONS: Choices = Choices { noun: "decomposition", options: &["slab", "grid", "dynamic"] };
+/// Output point fields (`output.fields`).
+pub const FIELDS: Choices =
+    Choices { noun: "output field", options: &["velocity", "density", "pressure", "id", "neighbours"] };
+
+/// The allowed interval of a real number (always finite).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Range {
+    Any,
+    /// x > 0
+    Positive,
+    /// x >= 0
+    NonNegative,
+    /// 0 <= x <= 1
+    Fraction,
+    /// 0 < x <= 1
+    UnitOpen,
+    /// x > 1
+    AboveOne,
+}
+
+impl Range {
+    pub fn contains(self, x: f64) -> bool {
+        match self {
+            Range::Any => true,
+            Range::Positive => x > 0.0,
+            Range::NonNegative => x >= 0.0,
+            Range::Fraction => (0.0..=1.0).contains(&x),
+            Range::UnitOpen => x > 0.0 && x <= 1.0,
+            Range::AboveOne => x > 1.0,
+        }
+    }
+
+    /// The constraint in words, e.g. "> 0" (empty for `Any`).
+    pub fn describe(self) -> &'static str {
+        match self {
+            Range::Any => "",
+            Range::Positive => "> 0",
+            Range::NonNegative => ">= 0",
+            Range::Fraction => "in [0, 1]",
+            Range::UnitOpen => "in (0, 1]",
+            Range::AboveOne => "> 1",
+        }
+    }
+}
+
+/// The type (and constraint) of one KDL value.
+#[derive(Debug, Clone, Copy)]
+pub enum Value {
+    /// A finite number (integers are accepted) within a range.
+    Real(Range),
+    /// An integer in `[min, max]` (no decimal point).
+    Int { min: u64, max: u64 },
+    /// `#true` or `#false`.
+    Bool,
+    /// A non-empty string.
+    Text,
+    /// One word of a closed set (a string; quotes optional for bare words).
+    Choice(&'static Choices),
+    /// A finite number within a range, or the string `"auto"`.
+    RealOrAuto(Range),
+}
+
+impl Value {
+    /// The type in words for messages and docs, e.g. "a number > 0".
+    pub fn describe(&self) -> String {
+        match self {
+            Value::Real(Range::Any) => "a number".into(),
+            Value::Real(r) => format!("a number {}", r.describe()),
+            Value::Int { min, max } if *max >= u32::MAX as u64 => format!("an integer >= {min}"),
+            Value::Int { min, max } => format!("an integer in [{min}, {max}]"),
+            Value::Bool => "#true or #false".into(),
+            Value::Text => "a string".into(),
+            Value::Choice(c) => format!("one of {}", quoted_list(c.options)),
+            Value::RealOrAuto(r) => format!("a number {} or \"auto\"", r.describe()),
+        }
+    }
+}
+
+/// What a node takes as arguments (values without a name).
+#[derive(Debug, Clone, Copy)]
+pub enum Args {
+    None,
+    /// Exactly three finite numbers `X Y Z`.
+    Vector,
+    /// Two or three integers >= 1 (ranks along x, y[, z]).
+    Ranks,
+    /// Exactly one value.
+    One(Value),
+    /// Zero or one value.
+    Optional(Value),
+    /// Any number of distinct values.
+    List(Value),
+}
+
+impl Args {
+    /// The arguments in words for docs, e.g. "three numbers X Y Z".
+    pub fn describe(&self) -> String {
+        match self {
+            Args::None => "none".into(),
+            Args::Vector => "three numbers `X Y Z`".into(),
+            Args::Ranks => "two or three integers >= 1 (`NX NY [NZ]`)".into(),
+            Args::One(v) => format!("one value: {}", v.describe()),
+            Args::Optional(v) => format!("optional, one value: {}", v.describe()),
+            Args::List(v) => format!("zero or more distinct values, each {}", v.describe()),
+        }
+    }
+}
+
+/// A property `name=value` of a node.
+#[derive(Debug)]
+pub struct Prop {
+    pub name: &'static str,
+    pub value: Value,
+    /// SI unit of the value ("" when dimensionless or not a number).
+    pub unit: &'static str,
+    pub required: bool,
+    /// The default, in words, when the property is omitted.
+    pub default: &'static str,
+    pub doc: &'static str,
+}
+
+/// A node: its arguments, properties and allowed children.
+#[derive(Debug)]
+pub struct Node {
+    pub name: &'static str,
+    pub args: Args,
+    /// SI unit of the arguments ("" when dimensionless or not numbers).
+    pub unit: &'static str,
+    /// The default of the arguments, in words ("" when they are required or absent).
+    pub default: &'static str,
+    pub props: &'static [Prop],
+    pub children: &'static [Node],
+    /// The node must appear (once) in its parent.
+    pub required: bool,
+    /// The node may appear more than once.
+    pub repeated: bool,
+    /// Children of which at most one may appear.
+    pub exclusive: &'static [&'static str],
+    pub doc: &'static str,
+}
+
+impl Node {
+    pub fn child(&self, name: &str) -> Option<&'static Node> {
+        self.children.iter().find(|c| c.name == name)
+    }
+
+    pub fn prop(&self, name: &str) -> Option<&'static Prop> {
+        self.props.iter().find(|p| p.name == name)
+    }
+
+    pub fn child_names(&self) -> Vec<&'static str> {
+        self.children.iter().map(|c| c.name).collect()
+    }
+
+    pub fn prop_names(&self) -> Vec<&'static str> {
+        self.props.iter().map(|p| p.name).collect()
+    }
+}
+
+const fn prop(name: &'static str, value: Value, unit: &'static str, default: &'static str, doc: &'static str) -> Prop {
+    Prop { name, value, unit, required: false, default, doc }
+}
+
+const fn required_prop(name: &'static str, value: Value, unit: &'static str, doc: &'static str) -> Prop {
+    Prop { name, value, unit, required: true, default: "", doc }
+}
+
+const fn leaf(name: &'static str, args: Args, unit: &'static str, default: &'static str, doc: &'static str) -> Node {
+    Node { name, args, unit, default, props: &[], children: &[], required: false, repeated: false, exclusive: &[], doc }
+}
+
+const fn required(mut node: Node) -> Node {
+    node.required = true;
+    node
+}
+
+const fn repeated(mut node: Node) -> Node {
+    node.repeated = true;
+    node
+}
+
+const fn with_props(mut node: Node, props: &'static [Prop]) -> Node {
+    node.props = props;
+    node
+}
+
+const fn with_children(mut node: Node, children: &'static [Node]) -> Node {
+    node.children = children;
+    node
+}
+
+const POSITIVE: Value = Value::Real(Range::Positive);
+const NON_NEGATIVE: Value = Value::Real(Range::NonNegative);
+const COUNT: Value = Value::Int { min: 1, max: u32::MAX as u64 };
+const PROBE_NAME: Args = Args::Optional(Value::Text);
+
+const MIN: Node = required(leaf("min", Args::Vector, "m", "", "Lower corner."));
+const MAX: Node = required(leaf("max", Args::Vector, "m", "", "Upper corner."));
+const CORNERS: &[Node] = &[MIN, MAX];
+
+const FLUID: Node = with_props(
+    required(leaf(
+        "fluid",
+        Args::None,
+        "",
+        "",
+        "The fluid material and the resolution. Give `spacing`, `mass` or both.",
+    )),
+    &[
+        prop("rest-density", POSITIVE, "kg/m^3", "1000", "Rest density rho0."),
+        prop(
+            "spacing",
+            POSITIVE,
+            "m",
+            "0.9 (mass / rest-density)^(1/3)",
+            "Initial lattice spacing s. Required unless `mass` is given.",
+        ),
+        prop(
+            "mass",
+            POSITIVE,
+            "kg",
+            "rest-density (spacing / 0.9)^3",
+            "Particle mass m. Required unless `spacing` is given.",
+        ),
+        prop(
+            "kernel-radius",
+            POSITIVE,
+            "m",
+            "1.74 spacing",
+            "Kernel support radius r (W = 0 beyond it); must exceed `spacing`.",
+        ),
+        prop("stiffness", POSITIVE, "m^2/s^2", "2", "Stiffness k of the linear equation of state."),
+        prop("viscosity", NON_NEGATIVE, "Pa s", "0.35", "Dynamic viscosity mu of the Müller 2003 viscosity."),
+    ],
+);
+
+const KERNEL: Node = leaf(
+    "kernel",
+    Args::One(Value::Choice(&KERNELS)),
+    "",
+    "muller2003",
+    "Smoothing kernel family: `muller2003` (poly6 density, spiky gradient), `cubic-spline` (Monaghan 1992) \
+     or `wendland-c2` (Wendland 1995); all use `fluid kernel-radius` as support radius.",
+);
+
+const BLOCK: Node = repeated(required(with_children(
+    leaf(
+        "block",
+        Args::None,
+        "",
+        "",
+        "An axis-aligned box filled with fluid particles on a lattice of `spacing`, starting spacing/2 \
+         inside `min`. At least one is required; blocks must lie inside the tank (if any), be at least one \
+         spacing wide on every axis and not overlap each other or a solid.",
+    ),
+    &[MIN, MAX, leaf("velocity", Args::Vector, "m/s", "0 0 0", "Initial velocity of the block's particles.")],
+)));
+
+const TANK: Node = with_children(
+    leaf(
+        "tank",
+        Args::None,
+        "",
+        "",
+        "A box of walls around the fluid: `min`/`max` bound the fluid region, wall particles sit outside it. \
+         At most one.",
+    ),
+    &[
+        MIN,
+        MAX,
+        leaf("open", Args::List(Value::Choice(&FACES)), "", "none", "Faces without a wall, e.g. `open \"z+\"`."),
+    ],
+);
+
+const BOUNDARY: Node = with_children(
+    with_props(
+        leaf("boundary", Args::None, "", "", "Walls and solids (boundary particles, Akinci et al. 2012). Optional."),
+        &[
+            prop(
+                "layers",
+                COUNT,
+                "",
+                "2",
+                "Layers of boundary particles behind each wall face and under each solid surface.",
+            ),
+            prop(
+                "wall-friction",
+                Value::Real(Range::Fraction),
+                "",
+                "1",
+                "Scale of viscous friction against walls: 0 = free slip, 1 = no slip.",
+            ),
+        ],
+    ),
+    &[
+        TANK,
+        repeated(with_children(
+            leaf(
+                "solid",
+                Args::None,
+                "",
+                "",
+                "A solid box obstacle (zero or more); inside the tank, at least one spacing wide on every axis.",
+            ),
+            CORNERS,
+        )),
+        leaf(
+            "periodic",
+            Args::List(Value::Choice(&AXES)),
+            "",
+            "none",
+            "Periodic axes. Each needs the tank's two faces on that axis open; the period (tank extent) must be \
+             at least 3 kernel radii and a whole number of spacings.",
+        ),
+    ],
+);
+
+const PRESSURE: Node = with_props(
+    leaf("pressure", Args::None, "", "", "Pressure forces from an equation of state."),
+    &[
+        prop(
+            "eos",
+            Value::Choice(&EOS),
+            "",
+            "linear",
+            "`linear`: p = k (rho - rho0); `tait`: p = B ((rho/rho0)^gamma - 1).",
+        ),
+        prop("stiffness", POSITIVE, "m^2/s^2", "`fluid stiffness`", "Stiffness k (`eos=\"linear\"` only)."),
+        prop("gamma", POSITIVE, "", "7", "Tait exponent (`eos=\"tait\"` only)."),
+        prop(
+            "sound-speed",
+            Value::RealOrAuto(Range::Positive),
+            "m/s",
+            "auto",
+            "Tait sound speed c0 (`eos=\"tait\"` only). `auto` = 10 v_max, v_max = max(sqrt(2 |g| H), fastest \
+             block speed), H = height of the fluid along gravity.",
+        ),
+        prop("clamp-negative", Value::Bool, "", "#false", "Clamp negative pressure to zero."),
+        prop(
+            "form",
+            Value::Choice(&PRESSURE_FORMS),
+            "",
+            "monaghan1992",
+            "Pressure force: `monaghan1992`: -sum m (p_i/rho_i^2 + p_j/rho_j^2) grad W (bulk limit grad p / rho); \
+             `seed`: the seed report's eq. 6, -sum m (p_i + p_j)/(2 rho_i rho_j) grad W (bulk limit half of it).",
+        ),
+    ],
+);
+
+const VISCOSITY: Node = with_props(
+    leaf("viscosity", Args::None, "", "", "Viscous forces."),
+    &[
+        prop(
+            "model",
+            Value::Choice(&VISCOSITY_MODELS),
+            "",
+            "muller2003",
+            "`muller2003` (Müller et al. 2003) or `artificial` (Monaghan 1992, approaching pairs only).",
+        ),
+        prop("mu", NON_NEGATIVE, "Pa s", "`fluid viscosity`", "Dynamic viscosity (`model=\"muller2003\"` only)."),
+        prop("alpha", POSITIVE, "", "0.05", "Artificial viscosity coefficient (`model=\"artificial\"` only)."),
+    ],
+);
+
+const EFFECTS: Node = with_children(
+    leaf("effects", Args::None, "", "", "The forces to simulate; an absent child is not simulated and costs nothing."),
+    &[leaf("gravity", Args::Vector, "m/s^2", "none", "Gravitational acceleration."), PRESSURE, VISCOSITY],
+);
+
+const TIME: Node = Node {
+    exclusive: &["fixed", "cfl"],
+    ..with_children(
+        with_props(
+            leaf(
+                "time",
+                Args::None,
+                "",
+                "",
+                "Time stepping (leapfrog, kick-drift-kick). Without `end` and `steps` the command line must give \
+                 `--until` or `--steps`.",
+            ),
+            &[
+                prop("end", POSITIVE, "s", "none", "Simulated time at which the run stops (`--until` overrides)."),
+                prop(
+                    "steps",
+                    Value::Int { min: 1, max: u64::MAX },
+                    "",
+                    "none",
+                    "Number of steps (`--steps` overrides).",
+                ),
+            ],
+        ),
+        &[
+            with_props(
+                leaf("fixed", Args::None, "", "", "A fixed time step. Excludes `cfl`."),
+                &[required_prop("dt", POSITIVE, "s", "The time step.")],
+            ),
+            with_props(
+                leaf(
+                    "cfl",
+                    Args::Optional(Value::Real(Range::UnitOpen)),
+                    "",
+                    "0.25",
+                    "Adaptive step dt = min(cfl r / (c + v_max), 0.125 r^2 / nu, 0.25 sqrt(r / a_max)), the argument \
+                     being the CFL factor. The default when `time` has neither `fixed` nor `cfl`. Excludes `fixed`.",
+                ),
+                &[prop("max-dt", POSITIVE, "s", "unlimited", "Upper bound of the adaptive step.")],
+            ),
+        ],
+    )
+};
+
+const DECOMPOSITION: Node = with_children(
+    with_props(
+        leaf(
+            "decomposition",
+            Args::Optional(Value::Choice(&DECOMPOSITIONS)),
+            "",
+            "slab",
+            "How the domain is split across MPI ranks: `slab` (slabs along `axis`), `grid` (a grid of `ranks`) \
+             or `dynamic` (slabs whose boundaries move to balance cost).",
+        ),
+        &[
+            prop("axis", Value::Choice(&AXES), "", "x", "Slab axis (`slab` and `dynamic` only)."),
+            prop("interval", COUNT, "", "50", "Steps between rebalancing (`dynamic` only)."),
+            prop(
+                "tolerance",
+                POSITIVE,
+                "",
+                "0.1",
+                "Imbalance max/mean - 1 above which boundaries move (`dynamic` only).",
+            ),
+        ],
+    ),
+    &[leaf("ranks", Args::Ranks, "", "", "Ranks per axis (`grid` only, required there); two values mean z = 1.")],
+);
+
+const OUTPUT: Node = with_children(
+    with_props(
+        leaf("output", Args::None, "", "", "Frames (VTU, for ParaView) and probe sampling."),
+        &[
+            prop("interval", POSITIVE, "s", "none (no frames)", "Simulated time between frames."),
+            prop("probe-interval", POSITIVE, "s", "every step", "Simulated time between probe samples."),
+        ],
+    ),
+    &[leaf(
+        "fields",
+        Args::List(Value::Choice(&FIELDS)),
+        "",
+        "velocity density pressure",
+        "Point fields written besides positions; `fields` with no argument writes positions only.",
+    )],
+);
+
+const PROBES: Node = with_children(
+    leaf(
+        "probes",
+        Args::None,
+        "",
+        "",
+        "Quantities sampled into `probes.csv`, one column each. Every probe takes an optional name (the column \
+         name, default: the probe kind); names must be unique.",
+    ),
+    &[
+        repeated(with_props(
+            leaf(
+                "surge-front",
+                PROBE_NAME,
+                "",
+                "",
+                "Largest coordinate along `axis` of fluid particles with a neighbour [m].",
+            ),
+            &[prop("axis", Value::Choice(&AXES), "", "x", "Axis of the front.")],
+        )),
+        repeated(with_props(
+            leaf(
+                "water-height",
+                PROBE_NAME,
+                "",
+                "",
+                "Height of the free surface along the up axis (opposite gravity, z without gravity), in a column \
+                 around `at` on `axis` [m].",
+            ),
+            &[
+                prop("axis", Value::Choice(&AXES), "", "x", "Horizontal axis on which `at` lies; not the up axis."),
+                required_prop("at", Value::Real(Range::Any), "m", "Position of the column on `axis`."),
+                prop("width", POSITIVE, "m", "2 spacing", "Width of the column."),
+            ],
+        )),
+        repeated(with_children(
+            leaf("pressure", PROBE_NAME, "", "", "SPH-interpolated pressure at a point [Pa]."),
+            &[required(leaf("at", Args::Vector, "m", "", "The point."))],
+        )),
+        repeated(leaf("kinetic-energy", PROBE_NAME, "", "", "Total kinetic energy of the fluid [J].")),
+        repeated(leaf("density-error", PROBE_NAME, "", "", "max |rho - rho0| / rho0 over fluid particles [-].")),
+    ],
+);
+
+const GUARD: Node = with_props(
+    leaf(
+        "guard",
+        Args::None,
+        "",
+        "",
+        "The step guard: the run stops with an error when a value is non-finite or beyond these bounds.",
+    ),
+    &[
+        prop("max-density-ratio", Value::Real(Range::AboveOne), "", "2", "Largest allowed rho / rho0."),
+        prop(
+            "max-speed",
+            POSITIVE,
+            "m/s",
+            "50 max(sound speed, v_max, 0.001)",
+            "Largest allowed particle speed (v_max as for `sound-speed=\"auto\"`).",
+        ),
+    ],
+);
+
+/// The document itself: its children are the top-level nodes.
+pub const ROOT: Node = with_children(
+    leaf("", Args::None, "", "", "A scene file."),
+    &[
+        leaf("scene", Args::One(Value::Text), "", "the file stem", "Scene name; names the default output folder."),
+        FLUID,
+        KERNEL,
+        BLOCK,
+        BOUNDARY,
+        EFFECTS,
+        TIME,
+        DECOMPOSITION,
+        OUTPUT,
+        PROBES,
+        GUARD,
+    ],
+);
+
+/// `"a", "b", "c"`.
+pub fn quoted_list(names: &[&str]) -> String {
+    names.iter().map(|n| format!("\"{n}\"")).collect::<Vec<_>>().join(", ")
+}
+
+/// `` `a`, `b`, `c` ``.
+pub fn ticked_list(names: &[&str]) -> String {
+    names.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", ")
+}
+
+/// The candidate closest to `word`, if it is close enough to be a likely typo.
+pub fn closest<'a>(word: &str, candidates: &[&'a str]) -> Option<&'a str> {
+    candidates
+        .iter()
+        .map(|c| (strsim::jaro_winkler(word, c), *c))
+        .filter(|(score, _)| *score >= 0.8)
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, c)| c)
+}
+
+/// Help for an unknown `name` where `candidates` are allowed: "did you mean `x`?" when one is
+/// close, else the valid names (`none` when there are none) and where else the schema has a
+/// node or property of that name.
+pub fn unknown_name_help(name: &str, candidates: &[&str], none: &str) -> String {
+    if let Some(c) = closest(name, candidates) {
+        return format!("did you mean `{c}`?");
+    }
+    let mut help =
+        if candidates.is_empty() { none.to_string() } else { format!("valid names: {}", ticked_list(candidates)) };
+    let paths = paths_of(name);
+    if !paths.is_empty() {
+        let paths: Vec<&str> = paths.iter().map(String::as_str).collect();
+        help.push_str(&format!("; `{name}` exists as {}", ticked_list(&paths)));
+    }
+    help
+}
+
+/// The dotted paths (as in `--set`) of every node, and every property, with this name.
+pub fn paths_of(name: &str) -> Vec<String> {
+    fn walk(node: &Node, path: &str, name: &str, out: &mut Vec<String>) {
+        for p in node.props.iter().filter(|p| p.name == name) {
+            out.push(format!("{path}.{}", p.name));
+        }
+        for c in node.children {
+            let child_path = join_path(path, c.name);
+            if c.name == name {
+                out.push(child_path.clone());
+            }
+            walk(c, &child_path, name, out);
+        }
+    }
+    let mut out = Vec::new();
+    walk(&ROOT, "", name, &mut out);
+    out
+}
+
+/// `parent.child`, or `child` at the top level.
+pub fn join_path(parent: &str, child: &str) -> String {
+    if parent.is_empty() {
+        child.to_string()
+    } else {
+        format!("{parent}.{child}")
+    }
+}
+
+/// Every node with its dotted path, depth first, the root excluded.
+pub fn all_nodes() -> Vec<(String, &'static Node)> {
+    fn walk(node: &'static Node, path: &str, out: &mut Vec<(String, &'static Node)>) {
+        for c in node.children {
+            let child_path = join_path(path, c.name);
+            out.push((child_path.clone(), c));
+            walk(c, &child_path, out);
+        }
+    }
+    let mut out = Vec::new();
+    walk(&ROOT, "", &mut out);
+    out
+}
+
+/// The reference section of `docs/scenes.md`: one entry per node, with its arguments and a
+/// table of its properties. A test keeps the document equal to this text.
+pub fn reference_markdown() -> String {
+    let mut out = String::new();
+    for (path, node) in all_nodes() {
+        write_node_reference(&mut out, &path, node);
+    }
+    out
+}
+
+fn write_node_reference(out: &mut String, path: &str, node: &Node) {
+    let mut flags = Vec::new();
+    if node.required {
+        flags.push("required");
+    }
+    flags.push(if node.repeated { "repeatable" } else { "at most once" });
+    let _ = writeln!(out, "### `{path}` ({})\n\n{}\n", flags.join(", "), node.doc);
+    let mut facts = Vec::new();
+    if !matches!(node.args, Args::None) {
+        let unit = if node.unit.is_empty() { String::new() } else { format!(" [{}]", node.unit) };
+        let default = if node.default.is_empty() { String::new() } else { format!("; default: {}", node.default) };
+        facts.push(format!("- arguments: {}{unit}{default}", node.args.describe()));
+    }
+    if !node.children.is_empty() {
+        facts.push(format!("- children: {}", ticked_list(&node.child_names())));
+    }
+    if !node.exclusive.is_empty() {
+        facts.push(format!("- at most one of: {}", ticked_list(node.exclusive)));
+    }
+    if !facts.is_empty() {
+        let _ = writeln!(out, "{}\n", facts.join("\n"));
+    }
+    if !node.props.is_empty() {
+        let _ = writeln!(out, "| property | value | unit | default | meaning |\n|---|---|---|---|---|");
+        for p in node.props {
+            let default = if p.required { "**required**" } else { p.default };
+            let cells = [format!("`{}`", p.name), p.value.describe(), p.unit.into(), default.into(), p.doc.into()];
+            let cells: Vec<String> = cells.iter().map(|c| c.replace('|', "\\|")).collect();
+            let _ = writeln!(out, "| {} |", cells.join(" | "));
+        }
+        out.push('\n');
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn no_node_has_a_property_and_a_child_of_the_same_name() {
+        for (path, node) in all_nodes() {
+            for p in node.props {
+                assert!(node.child(p.name).is_none(), "`{path}` has both a property and a child `{}`", p.name);
+            }
+        }
+    }
+
+    #[test]
+    fn names_are_unique_within_a_node() {
+        for (path, node) in all_nodes() {
+            let mut names = node.prop_names();
+            names.extend(node.child_names());
+            let n = names.len();
+            names.sort_unstable();
+            names.dedup();
+            assert_eq!(n, names.len(), "duplicate names in `{path}`");
+        }
+    }
+
+    #[test]
+    fn exclusive_children_exist() {
+        for (path, node) in all_nodes() {
+            for name in node.exclusive {
+                assert!(node.child(name).is_some(), "`{path}` lists unknown exclusive child `{name}`");
+            }
+        }
+    }
+
+    #[test]
+    fn lookups_return_the_table_entries() {
+        let fluid = ROOT.child("fluid").expect("fluid");
+        assert_eq!(fluid.prop("spacing").map(|p| p.name), Some("spacing"));
+        assert_eq!(ROOT.child("boundary").and_then(|b| b.child("tank")).map(|t| t.name), Some("tank"));
+    }
+
+    #[test]
+    fn suggestions() {
+        assert_eq!(closest("spacng", &FLUID.prop_names()), Some("spacing"));
+        assert_eq!(closest("zzz", &FLUID.prop_names()), None);
+        assert_eq!(unknown_name_help("spacng", &FLUID.prop_names(), ""), "did you mean `spacing`?");
+        assert_eq!(unknown_name_help("zzz", &["a", "b"], ""), "valid names: `a`, `b`");
+        assert_eq!(unknown_name_help("zzz", &[], "none here"), "none here");
+        assert!(unknown_name_help("gravity", &["a"], "").ends_with("`gravity` exists as `effects.gravity`"));
+    }
+}

@@ -1,0 +1,205 @@
+//! The human summary of a validated scene that `sph check` prints, and the lattice
+//! neighbour count it reports.
+
+use std::fmt::Write as _;
+
+use super::doc::num;
+use super::geometry;
+use super::model::*;
+use super::validate::BYTES_PER_PARTICLE;
+
+const AXIS: [&str; 3] = ["x", "y", "z"];
+
+/// Relative distance below which a lattice point counts as lying on the kernel's support
+/// sphere (and so outside it), against rounding in radius / spacing.
+const ON_SPHERE: f64 = 1e-9;
+
+/// Number of points of a cubic lattice of spacing `spacing` strictly within `radius` of a
+/// lattice point, the point itself excluded: the neighbours a particle of the initial
+/// lattice has (points on the support sphere, where W = 0, do not count). Counted exactly,
+/// one (i, j) column at a time.
+pub fn expected_neighbours(spacing: f64, radius: f64) -> u64 {
+    let reach = radius / spacing;
+    if !reach.is_finite() || reach <= 0.0 {
+        return 0;
+    }
+    let r2 = reach * reach * (1.0 - ON_SPHERE);
+    let n = reach.floor() as i64;
+    let mut count: u64 = 0;
+    for i in -n..=n {
+        for j in -n..=n {
+            let rest = r2 - (i * i + j * j) as f64;
+            if rest > 0.0 {
+                count += 2 * column_half_height(rest) + 1;
+            }
+        }
+    }
+    count - 1
+}
+
+/// The largest k >= 0 with k^2 < rest (rest > 0).
+fn column_half_height(rest: f64) -> u64 {
+    let mut k = rest.sqrt().floor() as u64;
+    while k > 0 && ((k * k) as f64) >= rest {
+        k -= 1;
+    }
+    while (((k + 1) * (k + 1)) as f64) < rest {
+        k += 1;
+    }
+    k
+}
+
+/// A multi-line summary: particles, resolution, kernel, neighbours, effects, sound speed, time
+/// stepping, decomposition, output, probes and guard.
+pub fn summary(scene: &Scene) -> String {
+    let f = &scene.fluid;
+    let fluid = geometry::count_fluid(scene);
+    let boundary = geometry::count_boundary(scene);
+    let total = fluid + boundary;
+    let mut out = String::new();
+    let mut line = |key: &str, value: String| {
+        let _ = writeln!(out, "{key:<14} {value}");
+    };
+    line("scene", scene.name.clone());
+    line("particles", format!("{fluid} fluid + {boundary} boundary = {total} (about {} of memory)", mib(total)));
+    line("spacing", format!("{} m", num(f.spacing)));
+    line("mass", format!("{:.4e} kg (rest density {} kg/m^3)", f.mass, num(f.rest_density)));
+    line(
+        "kernel",
+        format!(
+            "{}, radius {} m ({} spacings)",
+            scene.kernel.name(),
+            num(f.kernel_radius),
+            num(f.kernel_radius / f.spacing)
+        ),
+    );
+    line(
+        "neighbours",
+        format!("{} per particle on the initial lattice", expected_neighbours(f.spacing, f.kernel_radius)),
+    );
+    let effects = scene.effect_names();
+    line("effects", if effects.is_empty() { "none".into() } else { effects.join(", ") });
+    line("sound speed", format!("{} m/s", num(scene.sound_speed())));
+    line("time step", time_stepping(&scene.time));
+    line("decomposition", decomposition(&scene.decomposition));
+    line("output", output(&scene.output));
+    line("probes", probes(&scene.probes));
+    line(
+        "guard",
+        format!("rho/rho0 <= {}, speed <= {} m/s", num(scene.guard.max_density_ratio), num(scene.guard.max_speed)),
+    );
+    out
+}
+
+fn mib(particles: u64) -> String {
+    format!("{:.1} MiB", (particles * BYTES_PER_PARTICLE) as f64 / (1024.0 * 1024.0))
+}
+
+fn time_stepping(t: &TimeStepping) -> String {
+    let step = match t.step {
+        StepControl::Fixed { dt } => format!("fixed dt = {dt} s"),
+        StepControl::Cfl { cfl, max_dt } if max_dt.is_finite() => format!("cfl {cfl}, max dt {max_dt} s"),
+        StepControl::Cfl { cfl, .. } => format!("cfl {cfl}"),
+    };
+    let stop = match (t.end_time, t.steps) {
+        (Some(end), Some(steps)) => format!("until {end} s or {steps} steps"),
+        (Some(end), None) => format!("until {end} s"),
+        (None, Some(steps)) => format!("{steps} steps"),
+        (None, None) => "end from --until/--steps".into(),
+    };
+    format!("{step}; {stop}")
+}
+
+fn decomposition(d: &Decomposition) -> String {
+    match d {
+        Decomposition::Slab { axis } => format!("slab along {}", AXIS[*axis]),
+        Decomposition::Grid { ranks } => format!("grid {} x {} x {}", ranks[0], ranks[1], ranks[2]),
+        Decomposition::Dynamic { axis, interval, tolerance } => {
+            format!("dynamic slabs along {}, every {interval} steps above {tolerance} imbalance", AXIS[*axis])
+        }
+    }
+}
+
+fn output(o: &Output) -> String {
+    let frames = match o.interval {
+        Some(dt) => {
+            let fields: Vec<&str> = o.fields.iter().map(|f| field_name(*f)).collect();
+            let fields = if fields.is_empty() { "positions only".into() } else { fields.join(", ") };
+            format!("frames every {dt} s ({fields})")
+        }
+        None => "no frames".into(),
+    };
+    let samples = match o.probe_interval {
+        Some(dt) => format!("probes every {dt} s"),
+        None => "probes every step".into(),
+    };
+    format!("{frames}; {samples}")
+}
+
+fn field_name(f: Field) -> &'static str {
+    match f {
+        Field::Velocity => "velocity",
+        Field::Density => "density",
+        Field::Pressure => "pressure",
+        Field::Id => "id",
+        Field::Neighbours => "neighbours",
+    }
+}
+
+fn probes(probes: &[Probe]) -> String {
+    if probes.is_empty() {
+        return "none".into();
+    }
+    let each: Vec<String> = probes
+        .iter()
+        .map(|p| match p {
+            Probe::SurgeFront { name, axis } => format!("{name} (surge front along {})", AXIS[*axis]),
+            Probe::WaterHeight { name, axis, at, width } => {
+                format!("{name} (water height at {} = {at} m, width {width} m)", AXIS[*axis])
+            }
+            Probe::PressureAt { name, at } => format!("{name} (pressure at {} {} {})", at[0], at[1], at[2]),
+            Probe::KineticEnergy { name } => format!("{name} (kinetic energy)"),
+            Probe::DensityError { name } => format!("{name} (density error)"),
+        })
+        .collect();
+    each.join(", ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Brute force over a cube of lattice points.
+    fn brute(reach: f64) -> u64 {
+        let n = reach.ceil() as i64;
+        let mut c = 0;
+        for i in -n..=n {
+            for j in -n..=n {
+                for k in -n..=n {
+                    if ((i * i + j * j + k * k) as f64) < reach * reach {
+                        c += 1;
+                    }
+                }
+            }
+        }
+        c - 1
+    }
+
+    #[test]
+    fn neighbours_match_brute_force() {
+        for reach in [0.5, 1.0, 1.2, 1.5, 1.74, 2.0, 2.5, 3.3, 4.0] {
+            assert_eq!(expected_neighbours(1.0, reach), brute(reach), "reach {reach}");
+        }
+    }
+
+    #[test]
+    fn neighbour_counts_by_hand() {
+        assert_eq!(expected_neighbours(1.0, 1.74), 26);
+        assert_eq!(expected_neighbours(1.0, 1.5), 18);
+        assert_eq!(expected_neighbours(1.0, 2.5), 80);
+        assert_eq!(expected_neighbours(1.0, 1.0), 0);
+        assert_eq!(expected_neighbours(1.0, 2.0), 26);
+        assert_eq!(expected_neighbours(0.0028575, 0.005715), 26);
+        assert_eq!(expected_neighbours(0.1, 0.2 * (1.0 + 1e-6)), 32);
+    }
+}

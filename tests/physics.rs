@@ -1,0 +1,133 @@
+//! Physics invariants of the CPU solver: pairwise forces equal and opposite, momentum and
+//! particle count conserved for an isolated block, absent effects contributing nothing.
+
+mod common;
+
+use common::{all_finite, scene, steps, velocity_sum};
+use sph::backend::cpu;
+
+/// Two particles at distance 1.3 s along a skew direction, approaching each other.
+fn pair_scene(pressure: &str, viscosity: &str, kernel: &str) -> String {
+    format!(
+        r#"
+        fluid spacing=0.01 mass=0.001 kernel-radius=0.0174
+        kernel "{kernel}"
+        block {{
+            min 0 0 0
+            max 0.01 0.01 0.01
+            velocity 1 0.2 0
+        }}
+        block {{
+            min 0.012 0.004 -0.003
+            max 0.022 0.014 0.007
+            velocity -1 0 0.3
+        }}
+        effects {{
+            {pressure}
+            {viscosity}
+        }}
+        time steps=1
+        "#
+    )
+}
+
+#[test]
+fn pairwise_forces_are_equal_and_opposite() {
+    let pressures = ["pressure eos=\"linear\"", "pressure eos=\"tait\" sound-speed=10", ""];
+    let viscosities = ["viscosity model=\"muller2003\"", "viscosity model=\"artificial\" alpha=0.1", ""];
+    for kernel in ["muller2003", "cubic-spline", "wendland-c2"] {
+        for p in pressures {
+            for v in viscosities {
+                // Artificial viscosity scales with the sound speed: it needs a pressure model.
+                if p.is_empty() && (v.is_empty() || v.contains("artificial")) {
+                    continue;
+                }
+                let scene = scene(&pair_scene(p, v, kernel));
+                let mut backend = cpu::build(&scene);
+                let s = backend.snapshot();
+                assert_eq!(s.position.len(), 2);
+                let (a, b) = (s.acceleration[0], s.acceleration[1]);
+                let mag = a.iter().map(|c| c * c).sum::<f32>().sqrt();
+                assert!(mag > 0.0, "{kernel} / {p} / {v}: no force at all");
+                for k in 0..3 {
+                    // Equal masses: a_i = -a_j up to float32 rounding of the two sums (one term each).
+                    assert!((a[k] + b[k]).abs() <= 1e-6 * mag, "{kernel} / {p} / {v}: a = {a:?}, b = {b:?}");
+                }
+            }
+        }
+    }
+}
+
+const ISOLATED: &str = r#"
+    fluid spacing=0.01 mass=0.001 kernel-radius=0.02
+    kernel "wendland-c2"
+    block {
+        min 0 0 0
+        max 0.08 0.08 0.08
+        velocity 1 0 0
+    }
+    block {
+        min 0.1 0 0.02
+        max 0.18 0.08 0.1
+        velocity -0.5 0.1 0
+    }
+    effects {
+        pressure eos="tait" sound-speed=20
+        viscosity model="muller2003" mu=0.01
+    }
+    time steps=200 {
+        cfl 0.25
+    }
+"#;
+
+#[test]
+fn momentum_and_particle_count_are_conserved_for_an_isolated_block() {
+    let scene = scene(ISOLATED);
+    let mut backend = cpu::build(&scene);
+    let before = backend.snapshot();
+    let p0 = velocity_sum(&before.velocity);
+    let scale: f64 = before.velocity.iter().map(|v| (v[0].abs() + v[1].abs() + v[2].abs()) as f64).sum();
+    steps(&scene, backend.as_mut(), 200);
+    let after = backend.snapshot();
+    assert!(all_finite(&after));
+    let mut ids = after.id.clone();
+    ids.sort_unstable();
+    assert_eq!(ids, (0..before.id.len() as u32).collect::<Vec<_>>(), "particles lost or duplicated");
+    let p1 = velocity_sum(&after.velocity);
+    // The pair forces are antisymmetric term by term, so momentum changes only by float32
+    // rounding of the per-particle sums: ~1e-7 relative per term, a random walk over steps.
+    for k in 0..3 {
+        assert!((p1[k] - p0[k]).abs() < 1e-5 * scale, "momentum[{k}]: {} -> {}", p0[k], p1[k]);
+    }
+    // The blocks did collide: the velocities changed.
+    let moved: f64 = before
+        .sorted_by_id()
+        .velocity
+        .iter()
+        .zip(&after.sorted_by_id().velocity)
+        .map(|(a, b)| (a[0] - b[0]).abs() as f64)
+        .sum();
+    assert!(moved > 1.0, "no interaction happened ({moved})");
+}
+
+#[test]
+fn absent_effects_contribute_nothing() {
+    // No viscosity node vs viscosity with mu = 0, no gravity vs gravity 0: identical bits.
+    let base = ISOLATED.replace("viscosity model=\"muller2003\" mu=0.01", "");
+    let zero_mu = ISOLATED.replace("mu=0.01", "mu=0");
+    let zero_g = base.replace("effects {", "effects {\n gravity 0 0 0");
+    let run = |text: &str| {
+        let scene = scene(text);
+        let mut backend = cpu::build(&scene);
+        steps(&scene, backend.as_mut(), 20);
+        backend.snapshot().sorted_by_id()
+    };
+    let reference = run(&base);
+    for (name, text) in [("mu = 0", &zero_mu), ("gravity 0", &zero_g)] {
+        let other = run(text);
+        assert_eq!(reference.position, other.position, "{name}");
+        assert_eq!(reference.velocity, other.velocity, "{name}");
+    }
+    let with_mu = run(ISOLATED);
+    assert_ne!(reference.velocity, with_mu.velocity, "viscosity had no effect at all");
+}

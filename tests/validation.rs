@@ -1,0 +1,84 @@
+//! Validation against references: the hydrostatic tank (p = rho0 g d at depth d, kinetic
+//! energy decaying) and the Martin & Moyce (1952) square-column dam-break front.
+
+mod common;
+
+use common::{advance, shipped};
+use sph::backend::cpu;
+use sph::scene::Probe;
+
+#[test]
+fn hydrostatic_tank_settles_to_rho_g_h() {
+    let scene = shipped("experiments/scenes/hydrostatic.kdl", &[]);
+    let mut backend = cpu::build(&scene);
+    let probes = scene.probes.clone();
+    let mut samples: Vec<(f64, Vec<f64>)> = Vec::new();
+    advance(&scene, backend.as_mut(), 0.6, |t, b| samples.push((t, b.probe(&probes))));
+    let find = |f: fn(&Probe) -> bool| probes.iter().position(f).unwrap();
+    let ke = find(|p| matches!(p, Probe::KineticEnergy { .. }));
+    let surface = find(|p| matches!(p, Probe::WaterHeight { .. }));
+    // Average over the last 0.2 s: WCSPH pressure carries acoustic noise of several percent.
+    let tail: Vec<&Vec<f64>> = samples.iter().filter(|(t, _)| *t > 0.4).map(|(_, v)| v).collect();
+    let mean = |k: usize| tail.iter().map(|v| v[k]).sum::<f64>() / tail.len() as f64;
+    let height = mean(surface);
+    assert!((height - 0.1).abs() < 0.004, "the surface settled at {height} m (filled to 0.1 m)");
+    for (k, probe) in probes.iter().enumerate() {
+        let Probe::PressureAt { at, .. } = probe else { continue };
+        let depth = height - at[2];
+        let expect = 1000.0 * 9.81 * depth;
+        let p = mean(k);
+        // Tolerance 10 %: measured 1 % and 4 % high at 2.6 spacings support with 7 and 20
+        // spacings of depth (a first-order Shepard interpolation of a noisy WCSPH field).
+        assert!((p - expect).abs() < 0.1 * expect, "pressure at depth {depth}: {p} Pa vs rho g h = {expect} Pa");
+    }
+    let peak = samples.iter().map(|(_, v)| v[ke]).fold(0.0, f64::max);
+    let last = samples.last().unwrap().1[ke];
+    assert!(peak > 0.0);
+    assert!(last < 0.2 * peak, "kinetic energy did not decay: peak {peak} J, end {last} J");
+}
+
+/// (T, Z) of Martin & Moyce 1952, square column, surge front.
+fn martin_moyce() -> Vec<(f64, f64)> {
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/mm1952_n2-1_a2.25in_front.csv"))
+            .expect("validation data");
+    text.lines()
+        .filter(|l| l.starts_with(|c: char| c.is_ascii_digit()))
+        .map(|l| {
+            let (t, z) = l.split_once(',').unwrap();
+            (t.trim().parse().unwrap(), z.trim().parse().unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn dam_break_front_follows_martin_and_moyce() {
+    let a: f64 = 0.05715;
+    let g: f64 = 9.81;
+    let scene = shipped("experiments/scenes/dam-break.kdl", &[]);
+    let mut backend = cpu::build(&scene);
+    let front = scene.probes.iter().position(|p| matches!(p, Probe::SurgeFront { .. })).unwrap();
+    let probes = scene.probes.clone();
+    let mut curve: Vec<(f64, f64)> = Vec::new();
+    let t_end = 2.5 / (g / a).sqrt();
+    advance(&scene, backend.as_mut(), t_end, |t, b| curve.push((t * (g / a).sqrt(), b.probe(&probes)[front] / a)));
+    let data = martin_moyce();
+    let mut sq = 0.0;
+    let mut count = 0;
+    for (t, z) in data.iter().filter(|(t, _)| *t <= 2.5) {
+        let i = curve.partition_point(|(ct, _)| ct < t).min(curve.len() - 1);
+        let (t0, z0) = curve[i.saturating_sub(1)];
+        let (t1, z1) = curve[i];
+        let zi = if t1 > t0 { z0 + (z1 - z0) * (t - t0) / (t1 - t0) } else { z1 };
+        sq += (zi - z).powi(2);
+        count += 1;
+        // The shallow-water limit dZ/dT = 2 bounds any physical front.
+        assert!(zi <= 1.0 + 2.0 * t + 0.05, "front Z = {zi} at T = {t} beyond the shallow-water bound");
+    }
+    let rms = (sq / count as f64).sqrt();
+    // Measured at a / s = 20 (3200 particles, Wendland C2 with support 2.6 s, alpha = 0.05):
+    // RMS 0.066 a over T <= 3.2; the SPH front leads the experiment early on (its gate opening)
+    // by up to 0.08 a. The bound leaves room for float32 reordering, not for a regression.
+    assert!(count >= 12, "only {count} reference points compared");
+    assert!(rms < 0.12, "RMS front error {rms} a");
+}
