@@ -113,3 +113,34 @@ fn zero_viscosity_dam_break_stays_finite() {
     assert!(all_finite(&backend.snapshot()));
     assert!(worst < 0.3, "density error {worst}");
 }
+
+#[test]
+fn walls_hold_a_falling_block_without_leaks() {
+    // The drop scene at a coarse resolution: a block falls 0.1 m into a pool and splashes; no
+    // fluid particle may cross a wall (it could only by tunnelling through the boundary layers).
+    let scene = shipped(
+        "experiments/scenes/drop.kdl",
+        &["fluid.spacing=0.0075", "fluid.mass=4.21875e-4", "fluid.kernel-radius=0.0195"],
+    );
+    let tank = scene.boundary.tank.clone().expect("the drop scene has a tank");
+    let mut backend = cpu::build(&scene);
+    let n = backend.fluid_particles();
+    // Deepest penetration beyond a wall face, over the run.
+    let mut depth = 0f32;
+    advance(&scene, backend.as_mut(), 0.3, |_, b| {
+        for p in &b.snapshot().position {
+            for a in 0..3 {
+                depth = depth.max(tank.min[a] as f32 - p[a]);
+                if a < 2 {
+                    depth = depth.max(p[a] - tank.max[a] as f32);
+                }
+            }
+        }
+    });
+    let s = scene.fluid.spacing as f32;
+    eprintln!("deepest penetration beyond a wall face: {depth} m ({} spacings)", depth / s);
+    // Measured: 0.18 s at this resolution.
+    assert!(depth < 0.5 * s, "a particle reached {depth} m beyond a wall face (the first layer is s/2 behind it)");
+    assert_eq!(backend.fluid_particles(), n);
+    assert!(all_finite(&backend.snapshot()));
+}

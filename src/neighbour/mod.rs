@@ -3,8 +3,9 @@
 //! are sorted by key; a block list records each non-empty block's particle range; each block's
 //! neighbour list holds the particle ranges of its (up to) 27 neighbour blocks.
 //!
-//! There is no predefined simulation region: only non-empty blocks exist, found by binary search
-//! over the sorted keys, so memory is proportional to the particle count wherever particles fly.
+//! There is no predefined simulation region: only non-empty blocks exist, found in the sorted
+//! keys (a forward merge over consecutive blocks, binary search when it jumps), so memory is
+//! proportional to the particle count wherever particles fly.
 //! Block indices wrap at 2^21 per axis; two far-apart blocks that share a key merely become
 //! extra candidates (every pair is distance-tested), never missed neighbours.
 //!
@@ -111,10 +112,6 @@ impl BlockHash {
         }
     }
 
-    pub fn is_periodic(&self) -> bool {
-        self.periodic.iter().any(Option::is_some)
-    }
-
     /// The neighbour block at offset `d` of block `c`: its key and the index of the shift for
     /// the querying particle (3^2 sx + 3 sy + sz with s in {0: -period, 1: none, 2: +period}).
     #[inline]
@@ -163,6 +160,8 @@ pub struct BlockList {
     pub keys: Vec<u64>,
     /// `starts[b]..starts[b + 1]` is block b's particle range; len = keys.len() + 1.
     pub starts: Vec<u32>,
+    /// The block of every particle.
+    pub block_of: Vec<u32>,
 }
 
 impl BlockList {
@@ -177,11 +176,13 @@ impl BlockList {
     pub fn rebuild(&mut self, sorted_keys: &[u64]) {
         self.keys.clear();
         self.starts.clear();
+        self.block_of.clear();
         for (i, &k) in sorted_keys.iter().enumerate() {
             if self.keys.last() != Some(&k) {
                 self.keys.push(k);
                 self.starts.push(i as u32);
             }
+            self.block_of.push(self.keys.len() as u32 - 1);
         }
         self.starts.push(sorted_keys.len() as u32);
     }
@@ -193,44 +194,68 @@ impl BlockList {
     pub fn is_empty(&self) -> bool {
         self.keys.is_empty()
     }
-
-    #[inline]
-    pub fn find(&self, key: u64) -> Option<usize> {
-        self.keys.binary_search(&key).ok()
-    }
-
-    /// Block index of every particle (particles sorted by key).
-    pub fn block_of_particles(&self, out: &mut Vec<u32>) {
-        let n = *self.starts.last().unwrap_or(&0) as usize;
-        out.resize(n, 0);
-        let starts = &self.starts;
-        out.par_iter_mut().enumerate().for_each(|(i, b)| {
-            *b = (starts.partition_point(|&s| s as usize <= i) - 1) as u32;
-        });
-    }
 }
 
 /// Block chunk size for building the neighbour table in parallel.
-const CHUNK: usize = 2048;
+const CHUNK: usize = 1024;
+
+/// Finds the blocks of `targets` for keys that mostly increase from one query to the next (the
+/// neighbours of consecutive blocks): a forward scan from the last position, falling back to a
+/// binary search when the key went backwards or is far ahead.
+#[derive(Debug, Clone, Copy)]
+struct Cursor {
+    at: usize,
+}
+
+impl Cursor {
+    #[inline]
+    fn find(&mut self, keys: &[u64], key: u64) -> Option<usize> {
+        if self.at > 0 && keys.get(self.at - 1).is_some_and(|&k| k >= key) || self.at > keys.len() {
+            self.at = keys.partition_point(|&k| k < key);
+        } else {
+            let mut steps = 0;
+            while self.at < keys.len() && keys[self.at] < key {
+                self.at += 1;
+                steps += 1;
+                if steps == 8 {
+                    self.at += keys[self.at..].partition_point(|&k| k < key);
+                    break;
+                }
+            }
+        }
+        (keys.get(self.at) == Some(&key)).then_some(self.at)
+    }
+}
 
 /// The merged neighbour ranges (into `targets`) of the block with key `key`; returns the count.
-fn block_ranges(hash: &BlockHash, key: u64, targets: &BlockList, out: &mut [NeighbourRange; 27]) -> usize {
+fn block_ranges(
+    hash: &BlockHash,
+    key: u64,
+    targets: &BlockList,
+    cursors: &mut [Cursor; 27],
+    out: &mut [NeighbourRange; 27],
+) -> usize {
     let c = decode(key);
     let mut found = [NeighbourRange { start: 0, end: 0, shift: NO_SHIFT }; 27];
     let mut len = 0;
+    let mut slot = 0;
     for dx in -1..=1 {
         for dy in -1..=1 {
             for dz in -1..=1 {
                 let (k, shift) = hash.neighbour(c, [dx, dy, dz]);
-                if let Some(b) = targets.find(k) {
+                if let Some(b) = cursors[slot].find(&targets.keys, k) {
                     found[len] = NeighbourRange { start: targets.starts[b], end: targets.starts[b + 1], shift };
                     len += 1;
                 }
+                slot += 1;
             }
         }
     }
     let found = &mut found[..len];
-    found.sort_unstable_by_key(|r| r.start);
+    // Ascending already unless a key wrapped (negative block indices, periodic axes).
+    if !found.is_sorted_by_key(|r| r.start) {
+        found.sort_unstable_by_key(|r| r.start);
+    }
     let mut merged = 0usize;
     for &r in found.iter() {
         if merged > 0 && out[merged - 1].end == r.start && out[merged - 1].shift == r.shift {
@@ -253,8 +278,9 @@ pub fn neighbour_table(hash: &BlockHash, blocks: &BlockList, targets: &BlockList
             let mut counts = Vec::with_capacity(keys.len());
             let mut ranges = Vec::with_capacity(keys.len() * 9);
             let mut buf = [NeighbourRange { start: 0, end: 0, shift: NO_SHIFT }; 27];
+            let mut cursors = [Cursor { at: usize::MAX }; 27];
             for &key in keys {
-                let n = block_ranges(hash, key, targets, &mut buf);
+                let n = block_ranges(hash, key, targets, &mut cursors, &mut buf);
                 counts.push(n as u32);
                 ranges.extend_from_slice(&buf[..n]);
             }
@@ -277,7 +303,8 @@ pub fn neighbour_table(hash: &BlockHash, blocks: &BlockList, targets: &BlockList
 /// The merged neighbour ranges of `targets` around an arbitrary point (for probes).
 pub fn point_ranges(hash: &BlockHash, p: [f32; 3], targets: &BlockList) -> Vec<NeighbourRange> {
     let mut buf = [NeighbourRange { start: 0, end: 0, shift: NO_SHIFT }; 27];
-    let n = block_ranges(hash, BlockHash::key_of(hash.coords(p)), targets, &mut buf);
+    let mut cursors = [Cursor { at: usize::MAX }; 27];
+    let n = block_ranges(hash, BlockHash::key_of(hash.coords(p)), targets, &mut cursors, &mut buf);
     buf[..n].to_vec()
 }
 

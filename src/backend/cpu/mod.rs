@@ -79,7 +79,6 @@ struct Workspace {
     order: Vec<(u64, u32)>,
     keys: Vec<u64>,
     blocks: BlockList,
-    block_of: Vec<u32>,
     fluid: NeighbourTable,
     boundary: NeighbourTable,
     scratch3: Vec<[f32; 3]>,
@@ -240,7 +239,6 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         });
         timed(&mut times.blocks, || {
             w.blocks.rebuild(&w.keys);
-            w.blocks.block_of_particles(&mut w.block_of);
             neighbour::neighbour_table(hash, &w.blocks, &w.blocks, &mut w.fluid);
             neighbour::neighbour_table(hash, &w.blocks, &self.boundary.blocks, &mut w.boundary);
         });
@@ -257,7 +255,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         let pos = &f.pos;
         f.rho.par_iter_mut().zip(f.pressure.par_iter_mut()).zip(f.neighbours.par_iter_mut()).enumerate().for_each(
             |(i, ((rho_i, p_i), n_i))| {
-                let block = w.block_of[i] as usize;
+                let block = w.blocks.block_of[i] as usize;
                 let xi = pos[i];
                 let mut sum = 0.0f32;
                 let mut count = 0u32;
@@ -303,7 +301,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         f.acc.par_iter_mut().enumerate().for_each(|(i, acc)| {
             let mut a = if G::ENABLED { gravity.accel() } else { [0.0; 3] };
             if needs_pairs {
-                let block = w.block_of[i] as usize;
+                let block = w.blocks.block_of[i] as usize;
                 let (xi, vi, rho_i, p_i) = (pos[i], vel[i], rho[i], pressure[i]);
                 for r in w.fluid.of(block) {
                     let q = sub(xi, shifts[r.shift as usize]);
