@@ -44,4 +44,31 @@ pub enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// List CUDA GPUs (name, memory, compute capability) and the NVRTC version.
+    Devices,
+    /// Single-GPU scaling benchmark (the seed report's Table 1 setting: a dam break with the
+    /// seed's water) at several sizes; writes OUT/results.json and OUT/README.md.
+    Bench {
+        /// Fluid particles, in millions, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "0.1,0.5,1,2,4,8,16,32")]
+        sizes: Vec<f64>,
+        /// Kernel support radius over the spacing (seed: 1.74; GPUSPH-like: 2.6).
+        #[arg(long, default_value_t = 1.74)]
+        radius: f64,
+        /// Kernel family: muller2003, cubic-spline or wendland-c2.
+        #[arg(long, default_value = "muller2003")]
+        kernel: String,
+        /// Measured steps per size (after 3 warm-up steps); the table quotes medians.
+        #[arg(long, default_value_t = 20)]
+        steps: usize,
+        /// Also run each size with each effect removed and with none (effects cost).
+        #[arg(long)]
+        effects_cost: bool,
+        /// Output folder.
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Provenance written into the report (commit, date, command).
+        #[arg(long, default_value = "")]
+        provenance: String,
+    },
 }

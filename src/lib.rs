@@ -2,6 +2,8 @@
 
 /// Solvers behind one trait: CPU (reference) and CUDA.
 pub mod backend;
+/// `sph bench`: single-GPU scaling and effects-cost tables.
+pub mod bench;
 /// Command-line interface definitions.
 pub mod cli;
 /// Run outputs: VTU frames, timings and probes CSV, summary JSON.

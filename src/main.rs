@@ -21,6 +21,38 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
+        Command::Devices => {
+            match sph::backend::cuda::probe() {
+                Ok(devices) => devices.iter().for_each(|d| println!("{d}")),
+                Err(e) => println!("no CUDA GPU: {e}"),
+            }
+            if let Ok((major, minor)) = sph::backend::cuda::nvrtc::version() {
+                println!("NVRTC {major}.{minor}");
+            }
+            ExitCode::SUCCESS
+        }
+        Command::Bench { sizes, radius, kernel, steps, effects_cost, out, provenance } => {
+            let kernel = match kernel.as_str() {
+                "muller2003" => scene::KernelKind::Muller2003,
+                "cubic-spline" => scene::KernelKind::CubicSpline,
+                "wendland-c2" => scene::KernelKind::WendlandC2,
+                other => {
+                    eprintln!("sph: error: unknown kernel `{other}` (muller2003, cubic-spline, wendland-c2)");
+                    return ExitCode::from(2);
+                }
+            };
+            let opts = sph::bench::BenchOptions { sizes, kernel, radius, steps, effects_cost, provenance };
+            match sph::bench::run(&opts, &out) {
+                Ok(rows) => {
+                    println!("sph bench: {} runs; results in {}", rows.len(), out.display());
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("sph: error: {e}");
+                    ExitCode::from(1)
+                }
+            }
+        }
         Command::Run { scene: path, backend, steps, until, out, overrides, quiet } => {
             let scene = match scene::load(&path, &overrides) {
                 Ok(scene) => scene,

@@ -44,8 +44,8 @@ impl RunError {
     /// Usage errors exit with 2, runtime failures with 1.
     pub fn exit_code(&self) -> i32 {
         match self {
-            RunError::NoStop | RunError::Backend(_) => 2,
-            RunError::Output(_) | RunError::Guard { .. } => 1,
+            RunError::NoStop | RunError::Backend(backend::BackendError::NoGpu(_)) => 2,
+            RunError::Backend(_) | RunError::Output(_) | RunError::Guard { .. } => 1,
         }
     }
 }

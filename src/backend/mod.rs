@@ -4,6 +4,7 @@
 //! (`crate::run`) chooses dt, samples probes, writes frames and timings.
 
 pub mod cpu;
+pub mod cuda;
 
 use serde::Serialize;
 
@@ -173,29 +174,30 @@ pub enum BackendChoice {
 pub enum BackendError {
     #[error("--backend cuda: no usable GPU: {0}")]
     NoGpu(String),
+    #[error("the CUDA backend failed: {0}")]
+    Cuda(#[from] cuda::CudaError),
 }
 
-/// Whether a CUDA driver can be loaded, and if not, why.
+/// Whether a CUDA GPU is usable (driver and NVRTC load, at least one device), and if not, why.
 pub fn cuda_driver() -> Result<(), String> {
-    // SAFETY: `is_culib_present` only tries to dlopen the driver library; it runs no CUDA code.
-    if unsafe { cudarc::driver::sys::is_culib_present() } {
-        Err("the CUDA backend is not part of this build yet".into())
-    } else {
-        Err("the CUDA driver library (libcuda.so.1) cannot be loaded on this machine".into())
-    }
+    cuda::require_libraries().and_then(|()| cuda::probe().map(|_| ())).map_err(|e| e.to_string())
 }
 
-/// Creates the backend; the note says what `auto` chose and why.
+/// Creates the backend; the note says what `auto` chose and why. On a machine with a usable
+/// GPU, a CUDA failure (compile, out of memory) is an error, never a silent CPU fallback.
 pub fn create(
     scene: &crate::scene::Scene,
     choice: BackendChoice,
 ) -> Result<(Box<dyn Backend>, Option<String>), BackendError> {
     match choice {
         BackendChoice::Cpu => Ok((cpu::build(scene), None)),
-        BackendChoice::Cuda => Err(BackendError::NoGpu(cuda_driver().err().unwrap_or_default())),
-        BackendChoice::Auto => {
-            let why = cuda_driver().err().unwrap_or_default();
-            Ok((cpu::build(scene), Some(format!("backend auto: using the CPU ({why})"))))
-        }
+        BackendChoice::Cuda => match cuda_driver() {
+            Err(why) => Err(BackendError::NoGpu(why)),
+            Ok(()) => Ok((cuda::build(scene)?, None)),
+        },
+        BackendChoice::Auto => match cuda_driver() {
+            Err(why) => Ok((cpu::build(scene), Some(format!("backend auto: using the CPU ({why})")))),
+            Ok(()) => Ok((cuda::build(scene)?, Some("backend auto: using the GPU".to_string()))),
+        },
     }
 }

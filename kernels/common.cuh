@@ -1,0 +1,418 @@
+// Shared device code of the CUDA backend: the parameter structs, the smoothing kernels, the
+// equation of state, viscosity, body force, block hashing and the neighbour-range walk.
+//
+// Every scene gets its own build: `sph_config.cuh` is generated per scene by
+// src/backend/cuda/config.rs (`Specialisation::header`) and holds the enabled effects and every
+// physical constant as a `#define`, so an absent effect is not in the machine code. The constants
+// are the f32 values the CPU backend computes, printed so that they parse back to the same bits.
+//
+// The kernels are compiled with --fmad=false: every product and sum is rounded on its own, as in
+// the Rust reference, so a pair term is bit-identical on both backends and only the summation
+// order (and powf) differ.
+
+#pragma once
+
+#include "sph_config.cuh"
+
+#define SPH_DEVICE __device__ __forceinline__
+
+// Flags of `StepParams::flags`. Rust twins: backend::cuda::params::FLAG_*.
+#define SPH_FLAG_KICK_DRIFT 1u
+#define SPH_FLAG_COPY_ACCEL 2u
+#define SPH_FLAG_FINAL_KICK 4u
+
+// No particle broke the guard. Rust twin: backend::cuda::params::NO_VIOLATION.
+#define SPH_NO_VIOLATION 0xffffffffu
+
+// Runtime parameters of one launch; everything that is constant for a scene is a #define instead.
+// Rust twin: backend::cuda::params::StepParams (layout checked by tests/kernels_compile.rs).
+struct StepParams {
+    unsigned int n;                   // fluid particles
+    unsigned int n_boundary;          // boundary particles
+    unsigned int cell_mask;           // fluid cell table size - 1 (a power of two)
+    unsigned int boundary_cell_mask;  // boundary cell table size - 1 (a power of two)
+    int origin[3];                    // block coordinates of the region's lower corner
+    unsigned int stride_x;            // cell-index stride of a block step along x
+    unsigned int stride_y;            // cell-index stride of a block step along y (z: 1)
+    unsigned int flags;               // SPH_FLAG_*
+    float dt;                         // time step [s]
+    float half_dt;                    // dt / 2 [s]
+    int period_blocks[3];             // blocks on a periodic axis, 0 on an open axis
+    float period_min[3];              // lower end of a periodic axis [m]
+    float period[3];                  // period of a periodic axis [m]
+    float period_inv_block[3];        // blocks / period [1/m]
+};
+
+// Reductions and guard results of a step, and probe accumulators.
+// Rust twin: backend::cuda::params::Scalars (layout checked by tests/kernels_compile.rs).
+struct Scalars {
+    unsigned int max_speed2;        // ordered key of max |v|^2
+    unsigned int max_accel2;        // ordered key of max |a|^2
+    unsigned int max_density;       // ordered key of max rho
+    unsigned int violator;          // smallest id of a particle breaking the guard
+    unsigned long long neighbours;  // sum of neighbour counts
+    unsigned int quantity;          // guard quantity of the violator (Rust: Quantity, 1-based)
+    float value;                    // the value that broke the bound
+    float limit;                    // the bound (NaN for a non-finite value)
+    unsigned int probe_max;         // ordered key of a probe's maximum
+    double probe_sum;               // a probe's sum (kinetic energy, pressure numerator)
+    double probe_weight;            // a probe's weight (pressure denominator)
+};
+
+// ---------------------------------------------------------------------------------------------
+// Vector helpers. Rust twins: backend::cpu::{sub, dot, axpy}.
+
+SPH_DEVICE float3 xyz(float4 v) { return make_float3(v.x, v.y, v.z); }
+
+SPH_DEVICE float3 sub3(float3 a, float3 b) { return make_float3(a.x - b.x, a.y - b.y, a.z - b.z); }
+
+SPH_DEVICE float dot3(float3 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+
+SPH_DEVICE void axpy3(float3& y, float a, float3 x) {
+    y.x += a * x.x;
+    y.y += a * x.y;
+    y.z += a * x.z;
+}
+
+SPH_DEVICE bool finite3(float3 v) { return isfinite(v.x) && isfinite(v.y) && isfinite(v.z); }
+
+// The id of a particle, kept in the w lane of its position.
+SPH_DEVICE unsigned int particle_id(float4 x) { return __float_as_uint(x.w); }
+
+// A float as an unsigned key with the same order (for atomicMax over floats of any sign).
+// Rust twin: backend::cuda::params::ordered_key.
+SPH_DEVICE unsigned int ordered_key(float f) {
+    const unsigned int u = __float_as_uint(f);
+    return (u & 0x80000000u) ? ~u : (u | 0x80000000u);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Smoothing kernels W(r2) and the gradient factor F (grad W = F x_ij).
+
+#if defined(SPH_HAS_KERNEL)
+#if defined(SPH_KERNEL_MULLER2003)
+
+// Rust twin: physics::kernels::Muller2003::w
+SPH_DEVICE float kernel_w(float r2) {
+    const float d = fmaxf(SPH_KERNEL_H2 - r2, 0.0f);
+    return SPH_KERNEL_POLY6 * d * d * d;
+}
+
+// Rust twin: physics::kernels::Muller2003::grad_factor
+SPH_DEVICE float kernel_grad_factor(float r2) {
+    const float r = sqrtf(r2);
+    const float d = fmaxf(SPH_KERNEL_H - r, 0.0f);
+    return SPH_KERNEL_SPIKY * d * d / fmaxf(r, SPH_KERNEL_R_MIN);
+}
+
+#elif defined(SPH_KERNEL_CUBIC_SPLINE)
+
+// Rust twin: physics::kernels::CubicSpline::w
+SPH_DEVICE float kernel_w(float r2) {
+    const float q = sqrtf(r2) * SPH_KERNEL_INV_H;
+    if (q <= 0.5f) {
+        return SPH_KERNEL_SIGMA * (6.0f * q * q * (q - 1.0f) + 1.0f);
+    } else if (q < 1.0f) {
+        const float d = 1.0f - q;
+        return SPH_KERNEL_SIGMA * 2.0f * d * d * d;
+    }
+    return 0.0f;
+}
+
+// Rust twin: physics::kernels::CubicSpline::grad_factor
+SPH_DEVICE float kernel_grad_factor(float r2) {
+    const float r = sqrtf(r2);
+    const float q = r * SPH_KERNEL_INV_H;
+    const float s = SPH_KERNEL_SIGMA * SPH_KERNEL_INV_H;
+    if (q <= 0.5f) {
+        return s * SPH_KERNEL_INV_H * (18.0f * q - 12.0f);
+    } else if (q < 1.0f) {
+        const float d = 1.0f - q;
+        return -6.0f * s * d * d / r;
+    }
+    return 0.0f;
+}
+
+#elif defined(SPH_KERNEL_WENDLAND_C2)
+
+// Rust twin: physics::kernels::WendlandC2::w
+SPH_DEVICE float kernel_w(float r2) {
+    const float q = sqrtf(r2) * SPH_KERNEL_INV_HS;
+    const float d = fmaxf(1.0f - 0.5f * q, 0.0f);
+    const float d2 = d * d;
+    return SPH_KERNEL_SIGMA * d2 * d2 * (2.0f * q + 1.0f);
+}
+
+// Rust twin: physics::kernels::WendlandC2::grad_factor
+SPH_DEVICE float kernel_grad_factor(float r2) {
+    const float q = sqrtf(r2) * SPH_KERNEL_INV_HS;
+    const float d = fmaxf(1.0f - 0.5f * q, 0.0f);
+    return SPH_KERNEL_GRAD * d * d * d;
+}
+
+#else
+#error "sph_config.cuh must define one SPH_KERNEL_* family"
+#endif
+#endif  // SPH_HAS_KERNEL
+
+// ---------------------------------------------------------------------------------------------
+// Equation of state. Rust twins: physics::eos::{NoPressure, Linear, Tait}::pressure
+
+#if defined(SPH_HAS_PRESSURE)
+#if !defined(SPH_HAS_MATERIAL)
+#error "Group::Pressure needs Group::Material (SPH_REST_DENSITY)"
+#endif
+#if SPH_PRESSURE
+SPH_DEVICE float eos_pressure(float rho) {
+#if defined(SPH_EOS_LINEAR)
+    float p = SPH_EOS_STIFFNESS * (rho - SPH_REST_DENSITY);
+#elif defined(SPH_EOS_TAIT)
+    float p = SPH_EOS_TAIT_B * (powf(rho * SPH_EOS_TAIT_INV_REST_DENSITY, SPH_EOS_TAIT_GAMMA) - 1.0f);
+#else
+#error "SPH_PRESSURE needs SPH_EOS_LINEAR or SPH_EOS_TAIT"
+#endif
+#if SPH_EOS_CLAMP_NEGATIVE
+    p = fmaxf(p, 0.0f);
+#endif
+    return p;
+}
+#else
+SPH_DEVICE float eos_pressure(float) { return 0.0f; }
+#endif
+#endif  // SPH_HAS_PRESSURE
+
+// The pair coefficient C of a_i += -m_j C grad W_ij; boundary particles mirror i (p_b = p_i,
+// rho_b = rho_i, Akinci et al. 2012).
+// Rust twins: physics::pressure::{SeedSymmetric, Monaghan1992}::pair
+#if defined(SPH_HAS_PRESSURE_FORCE) && SPH_PRESSURE
+SPH_DEVICE float pressure_pair(float p_i, float rho_i, float p_j, float rho_j) {
+#if defined(SPH_PRESSURE_FORM_SEED_SYMMETRIC)
+    return (p_i + p_j) / (2.0f * rho_i * rho_j);
+#elif defined(SPH_PRESSURE_FORM_MONAGHAN1992)
+    return p_i / (rho_i * rho_i) + p_j / (rho_j * rho_j);
+#else
+#error "SPH_PRESSURE needs SPH_PRESSURE_FORM_SEED_SYMMETRIC or SPH_PRESSURE_FORM_MONAGHAN1992"
+#endif
+}
+#endif
+
+// ---------------------------------------------------------------------------------------------
+// Viscosity. Rust twin: physics::viscosity::Pair
+
+struct Pair {
+    float3 xij;
+    float r2;
+    float3 vij;
+    float rho_i;
+    float rho_j;
+    float mass_j;
+    float grad_factor;
+};
+
+#if defined(SPH_HAS_VISCOSITY) && SPH_VISCOSITY
+#if defined(SPH_VISCOSITY_MULLER2003)
+
+// Rust twin: physics::kernels::ViscosityLaplacian::lap
+SPH_DEVICE float viscosity_laplacian(float r2) {
+    return SPH_VISCOSITY_LAP_C * fmaxf(SPH_VISCOSITY_LAP_H - sqrtf(r2), 0.0f);
+}
+
+// Rust twin: physics::viscosity::Muller2003::accel
+SPH_DEVICE float3 viscosity_accel(const Pair& p) {
+    const float c = -SPH_VISCOSITY_MU * p.mass_j * viscosity_laplacian(p.r2) / (p.rho_i * p.rho_j);
+    return make_float3(c * p.vij.x, c * p.vij.y, c * p.vij.z);
+}
+
+#elif defined(SPH_VISCOSITY_ARTIFICIAL)
+
+// Rust twin: physics::viscosity::Artificial::accel
+SPH_DEVICE float3 viscosity_accel(const Pair& p) {
+    const float vx = p.vij.x * p.xij.x + p.vij.y * p.xij.y + p.vij.z * p.xij.z;
+    if (vx >= 0.0f) {
+        return make_float3(0.0f, 0.0f, 0.0f);
+    }
+    const float mu_ij = vx / (p.r2 + SPH_VISCOSITY_EPS_H2);
+    const float pi_ij = -SPH_VISCOSITY_ALPHA_C_H * mu_ij / (0.5f * (p.rho_i + p.rho_j));
+    const float c = -p.mass_j * pi_ij * p.grad_factor;
+    return make_float3(c * p.xij.x, c * p.xij.y, c * p.xij.z);
+}
+
+#else
+#error "SPH_VISCOSITY needs SPH_VISCOSITY_MULLER2003 or SPH_VISCOSITY_ARTIFICIAL"
+#endif
+#endif
+
+// ---------------------------------------------------------------------------------------------
+// Body force. Rust twin: physics::body_force::{NoGravity, Gravity}::accel
+
+#if defined(SPH_HAS_GRAVITY)
+SPH_DEVICE float3 body_accel() {
+#if SPH_GRAVITY
+    return make_float3(SPH_GRAVITY_X, SPH_GRAVITY_Y, SPH_GRAVITY_Z);
+#else
+    return make_float3(0.0f, 0.0f, 0.0f);
+#endif
+}
+#endif  // SPH_HAS_GRAVITY
+
+// ---------------------------------------------------------------------------------------------
+// Block hashing (seed report section 3.1) into a spatial hash table (Teschner et al. 2003).
+//
+// Blocks are cubes of the support radius as on the CPU (neighbour::BlockHash). A block's cell is
+// its row-major index over the scene's region (origin, strides), wrapped modulo the power-of-two
+// table size: z-neighbours are adjacent cells, blocks outside the region (a particle flung far
+// away) share cells with others, which only adds candidates since every pair is distance-tested.
+// The host picks the table size so that the 27 neighbour blocks of any block have distinct cells
+// (backend::cuda::grid::CellGrid), so no range is visited twice.
+
+#if defined(SPH_HAS_HASH)
+
+// Rust twin: neighbour::BlockHash::coords (one axis)
+SPH_DEVICE int block_coord(float v, int axis, const StepParams& p) {
+#if SPH_PERIODIC
+    if (p.period_blocks[axis] > 0) {
+        const int c = __float2int_rd((v - p.period_min[axis]) * p.period_inv_block[axis]);
+        return min(max(c, 0), p.period_blocks[axis] - 1);
+    }
+#endif
+    return __float2int_rd(v * SPH_INV_CELL);
+}
+
+// Rust twin: neighbour::BlockHash::coords
+SPH_DEVICE int3 block_coords(float3 x, const StepParams& p) {
+    return make_int3(block_coord(x.x, 0, p), block_coord(x.y, 1, p), block_coord(x.z, 2, p));
+}
+
+// Rust twin: neighbour::BlockHash::wrap (one axis)
+SPH_DEVICE float wrap_axis(float v, int axis, const StepParams& p) {
+#if SPH_PERIODIC
+    if (p.period_blocks[axis] > 0) {
+        const float t = (v - p.period_min[axis]) / p.period[axis];
+        v -= floorf(t) * p.period[axis];
+        if (v >= p.period_min[axis] + p.period[axis]) {
+            v = p.period_min[axis];
+        }
+    }
+#endif
+    return v;
+}
+
+// Rust twin: neighbour::BlockHash::wrap
+SPH_DEVICE float3 wrap(float3 x, const StepParams& p) {
+    return make_float3(wrap_axis(x.x, 0, p), wrap_axis(x.y, 1, p), wrap_axis(x.z, 2, p));
+}
+
+// Rust twin: backend::cuda::grid::CellGrid::cell
+SPH_DEVICE unsigned int cell_index(unsigned int x, unsigned int y, unsigned int z, const StepParams& p,
+                                   unsigned int mask) {
+    return ((x - (unsigned int)p.origin[0]) * p.stride_x + (y - (unsigned int)p.origin[1]) * p.stride_y +
+            (z - (unsigned int)p.origin[2])) &
+           mask;
+}
+
+// The neighbour coordinate c + d on one axis (wrapped on a periodic axis), and the shift to
+// subtract from the querying position.
+// Rust twin: neighbour::BlockHash::neighbour (one axis) with BlockHash::shifts
+SPH_DEVICE unsigned int neighbour_coord(int c, int d, int axis, const StepParams& p, float& shift) {
+    shift = 0.0f;
+#if SPH_PERIODIC
+    const int blocks = p.period_blocks[axis];
+    if (blocks > 0) {
+        int n = c + d;
+        if (n < 0) {
+            n += blocks;
+            shift = -p.period[axis];
+        } else if (n >= blocks) {
+            n -= blocks;
+            shift = p.period[axis];
+        }
+        return (unsigned int)n;
+    }
+#endif
+    return (unsigned int)c + (unsigned int)d;
+}
+
+// Calls f(q, begin, end) for the particle ranges of the 27 blocks around block `c`, in a table
+// `start` (cell c holds particles start[c] .. start[c + 1]); q is the querying position minus the
+// range's periodic shift. Column by column (dx, dy); a column's three z-blocks are one range when
+// their cells are consecutive (the common case: two loads of `start`, as the CPU merges contiguous
+// ranges), else one range per block (a periodic wrap along z, or the end of the table). Either way
+// the same particles are visited in the same order, and f has a single call site, so it inlines.
+// Rust twin: neighbour::neighbour_table (block_ranges), walked per particle.
+template <typename F>
+SPH_DEVICE void for_each_range(float3 x, int3 c, const unsigned int* __restrict__ start, unsigned int mask,
+                               const StepParams& p, F&& f) {
+    for (int dx = -1; dx <= 1; ++dx) {
+        float sx;
+        const unsigned int nx = neighbour_coord(c.x, dx, 0, p, sx);
+        for (int dy = -1; dy <= 1; ++dy) {
+            float sy;
+            const unsigned int ny = neighbour_coord(c.y, dy, 1, p, sy);
+            const unsigned int cell0 = cell_index(nx, ny, (unsigned int)c.z - 1u, p, mask);
+            bool consecutive = cell0 + 2u <= mask;
+#if SPH_PERIODIC
+            consecutive = consecutive && (p.period_blocks[2] == 0 || (c.z > 0 && c.z < p.period_blocks[2] - 1));
+#endif
+            const int pieces = consecutive ? 1 : 3;
+            for (int k = 0; k < pieces; ++k) {
+                unsigned int b, e;
+                float sz = 0.0f;
+                if (consecutive) {
+                    b = start[cell0];
+                    e = start[cell0 + 3u];
+                } else {
+                    const unsigned int nz = neighbour_coord(c.z, k - 1, 2, p, sz);
+                    const unsigned int cell = cell_index(nx, ny, nz, p, mask);
+                    b = start[cell];
+                    e = start[cell + 1u];
+                }
+                if (e > b) {
+                    f(make_float3(x.x - sx, x.y - sy, x.z - sz), b, e);
+                }
+            }
+        }
+    }
+}
+
+#endif  // SPH_HAS_HASH
+
+// The first half kick and the drift of leapfrog, fused.
+// Rust twins: backend::cpu::CpuSolver::kick (dt/2) and backend::cpu::CpuSolver::drift
+#if defined(SPH_HAS_HASH)
+SPH_DEVICE void kick_drift(float3& x, float3& v, float3 a, const StepParams& p) {
+    axpy3(v, p.half_dt, a);
+    axpy3(x, p.dt, v);
+    x = wrap(x, p);
+}
+#endif
+
+// ---------------------------------------------------------------------------------------------
+// Block-wide reductions (blockDim.x == SPH_BLOCK, a multiple of 32).
+
+SPH_DEVICE unsigned int warp_max(unsigned int v) {
+    for (int o = 16; o > 0; o >>= 1) {
+        v = max(v, __shfl_xor_sync(0xffffffffu, v, o));
+    }
+    return v;
+}
+
+SPH_DEVICE unsigned int warp_min(unsigned int v) {
+    for (int o = 16; o > 0; o >>= 1) {
+        v = min(v, __shfl_xor_sync(0xffffffffu, v, o));
+    }
+    return v;
+}
+
+SPH_DEVICE unsigned long long warp_sum(unsigned long long v) {
+    for (int o = 16; o > 0; o >>= 1) {
+        v += __shfl_xor_sync(0xffffffffu, v, o);
+    }
+    return v;
+}
+
+SPH_DEVICE double warp_sum(double v) {
+    for (int o = 16; o > 0; o >>= 1) {
+        v += __shfl_xor_sync(0xffffffffu, v, o);
+    }
+    return v;
+}

@@ -1,0 +1,49 @@
+// Density (seed report eq. 2 with A = rho) with the boundary term of Akinci et al. 2012 (the
+// pseudo-masses Psi_b = rho0 V_b ride in the w lane of the boundary float4s), and the fluid
+// neighbour counts.
+
+#include "common.cuh"
+
+// rho_i = m sum_j W_ij + sum_b Psi_b W_ib, and the fluid neighbours within the support (self
+// excluded; boundary particles are not counted).
+// Rust twin: backend::cpu::CpuSolver::density (one particle; same loop order: fluid ranges, then
+// boundary ranges).
+extern "C" __global__ void density(
+    const StepParams p, const float4* __restrict__ pos, const unsigned int* __restrict__ start,
+    const float4* __restrict__ boundary, const unsigned int* __restrict__ boundary_start,
+    float* __restrict__ rho, unsigned int* __restrict__ neighbours) {
+    const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= p.n) {
+        return;
+    }
+    const float3 xi = xyz(pos[i]);
+    const int3 c = block_coords(xi, p);
+    float sum = 0.0f;
+    unsigned int count = 0;
+    for_each_range(xi, c, start, p.cell_mask, p, [&](float3 q, unsigned int begin, unsigned int end) {
+        for (unsigned int j = begin; j < end; ++j) {
+            const float3 d = sub3(q, xyz(pos[j]));
+            const float r2 = dot3(d, d);
+            if (r2 < SPH_SUPPORT2) {
+                sum += kernel_w(r2);
+                ++count;
+            }
+        }
+    });
+    float rho_i = SPH_MASS * sum;
+#if SPH_BOUNDARY
+    for_each_range(xi, c, boundary_start, p.boundary_cell_mask, p,
+                   [&](float3 q, unsigned int begin, unsigned int end) {
+                       for (unsigned int j = begin; j < end; ++j) {
+                           const float4 b = boundary[j];
+                           const float3 d = sub3(q, xyz(b));
+                           const float r2 = dot3(d, d);
+                           if (r2 < SPH_SUPPORT2) {
+                               rho_i += b.w * kernel_w(r2);
+                           }
+                       }
+                   });
+#endif
+    rho[i] = rho_i;
+    neighbours[i] = count - 1u;
+}

@@ -1,0 +1,81 @@
+// Accelerations: pressure (seed report eq. 6 or Monaghan 1992, `pressure_pair`; boundary: the
+// pressure and density of i mirrored, Akinci et al. 2012), viscosity (Müller et al. 2003 or
+// Monaghan 1992, with wall friction against boundary particles) and the body force. An absent
+// effect is compiled out (SPH_PRESSURE, SPH_VISCOSITY, SPH_GRAVITY); without pressure and
+// viscosity there is no neighbour loop at all.
+
+#include "common.cuh"
+
+#define SPH_PAIRS (SPH_PRESSURE || SPH_VISCOSITY)
+#define SPH_NEEDS_GRAD (SPH_PRESSURE || SPH_VISCOSITY_USES_GRAD)
+
+// Rust twin: backend::cpu::CpuSolver::force (one particle; same loop order: body force, fluid
+// ranges, boundary ranges).
+extern "C" __global__ void force(
+    const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
+    const float* __restrict__ rho, const unsigned int* __restrict__ start,
+    const float4* __restrict__ boundary, const unsigned int* __restrict__ boundary_start,
+    float3* __restrict__ acc) {
+    const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= p.n) {
+        return;
+    }
+    float3 a = body_accel();
+#if SPH_PAIRS
+    const float3 xi = xyz(pos[i]);
+    const float3 vi = vel[i];
+    const float rho_i = rho[i];
+    const float p_i = eos_pressure(rho_i);
+    const int3 c = block_coords(xi, p);
+    for_each_range(xi, c, start, p.cell_mask, p, [&](float3 q, unsigned int begin, unsigned int end) {
+        for (unsigned int j = begin; j < end; ++j) {
+            const float3 xij = sub3(q, xyz(pos[j]));
+            const float r2 = dot3(xij, xij);
+            if (r2 >= SPH_SUPPORT2 || j == i) {
+                continue;
+            }
+#if SPH_NEEDS_GRAD
+            const float grad_factor = kernel_grad_factor(r2);
+#else
+            const float grad_factor = 0.0f;
+#endif
+            const float rho_j = rho[j];
+#if SPH_PRESSURE
+            const float coef = -SPH_MASS * pressure_pair(p_i, rho_i, eos_pressure(rho_j), rho_j) * grad_factor;
+            axpy3(a, coef, xij);
+#endif
+#if SPH_VISCOSITY
+            const Pair pair = {xij, r2, sub3(vi, vel[j]), rho_i, rho_j, SPH_MASS, grad_factor};
+            axpy3(a, 1.0f, viscosity_accel(pair));
+#endif
+        }
+    });
+#if SPH_BOUNDARY
+    for_each_range(xi, c, boundary_start, p.boundary_cell_mask, p,
+                   [&](float3 q, unsigned int begin, unsigned int end) {
+                       for (unsigned int j = begin; j < end; ++j) {
+                           const float4 b = boundary[j];
+                           const float3 xij = sub3(q, xyz(b));
+                           const float r2 = dot3(xij, xij);
+                           if (r2 >= SPH_SUPPORT2) {
+                               continue;
+                           }
+#if SPH_NEEDS_GRAD
+                           const float grad_factor = kernel_grad_factor(r2);
+#else
+                           const float grad_factor = 0.0f;
+#endif
+#if SPH_PRESSURE
+                           const float coef = -b.w * pressure_pair(p_i, rho_i, p_i, rho_i) * grad_factor;
+                           axpy3(a, coef, xij);
+#endif
+#if SPH_VISCOSITY
+                           const Pair pair = {xij, r2, vi, rho_i, SPH_REST_DENSITY, b.w, grad_factor};
+                           axpy3(a, SPH_WALL_FRICTION, viscosity_accel(pair));
+#endif
+                       }
+                   });
+#endif
+#endif
+    acc[i] = a;
+}

@@ -1,0 +1,85 @@
+// Block hashing and the counting sort of particles by cell (Rust twins: the hash and sort phases
+// of backend::cpu::CpuSolver::neighbours, with neighbour::BlockHash::key as the key).
+//
+// A step reads state A (last good, cell-sorted) and writes state B:
+//   1. count_fluid: kick-drift each particle (not stored), hash its block to a cell, take a slot
+//      in the cell with an atomic counter (the slot and the cell go to scratch);
+//   2. scan.cu: exclusive prefix sum of the counters = the start of every cell;
+//   3. scatter_fluid: kick-drift again (same instructions, same bits) and write the particle to
+//      B at start[cell] + slot.
+// Within a cell the order is that of the atomics (not deterministic); the cell order is.
+
+#include "common.cuh"
+
+// Rust twin: the `hash` phase of backend::cpu::CpuSolver::neighbours (keys of every particle).
+extern "C" __global__ void count_fluid(
+    const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
+    const float3* __restrict__ acc, unsigned int* __restrict__ counts, unsigned int* __restrict__ cell_of,
+    unsigned int* __restrict__ slot_of) {
+    const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= p.n) {
+        return;
+    }
+    float3 x = xyz(pos[i]);
+    if (p.flags & SPH_FLAG_KICK_DRIFT) {
+        float3 v = vel[i];
+        kick_drift(x, v, acc[i], p);
+    }
+    const int3 c = block_coords(x, p);
+    const unsigned int cell = cell_index((unsigned int)c.x, (unsigned int)c.y, (unsigned int)c.z, p, p.cell_mask);
+    cell_of[i] = cell;
+    slot_of[i] = atomicAdd(&counts[cell], 1u);
+}
+
+// Rust twin: the `sort` phase of backend::cpu::CpuSolver::neighbours (reordering pos, vel, id),
+// fused with the first kick and the drift of CpuSolver::step.
+extern "C" __global__ void scatter_fluid(
+    const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
+    const float3* __restrict__ acc, const unsigned int* __restrict__ start,
+    const unsigned int* __restrict__ cell_of, const unsigned int* __restrict__ slot_of,
+    float4* __restrict__ pos_out, float3* __restrict__ vel_out, float3* __restrict__ acc_out) {
+    const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= p.n) {
+        return;
+    }
+    const float4 x4 = pos[i];
+    float3 x = xyz(x4);
+    float3 v = vel[i];
+    const float3 a = acc[i];
+    if (p.flags & SPH_FLAG_KICK_DRIFT) {
+        kick_drift(x, v, a, p);
+    }
+    const unsigned int k = start[cell_of[i]] + slot_of[i];
+    pos_out[k] = make_float4(x.x, x.y, x.z, x4.w);
+    vel_out[k] = v;
+    if (p.flags & SPH_FLAG_COPY_ACCEL) {
+        acc_out[k] = a;
+    }
+}
+
+// Rust twin: neighbour::sort_by_key in backend::cpu::CpuSolver::init_boundary (keys).
+extern "C" __global__ void count_boundary(
+    const StepParams p, const float4* __restrict__ pos, unsigned int* __restrict__ counts,
+    unsigned int* __restrict__ cell_of, unsigned int* __restrict__ slot_of) {
+    const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= p.n_boundary) {
+        return;
+    }
+    const int3 c = block_coords(xyz(pos[i]), p);
+    const unsigned int cell =
+        cell_index((unsigned int)c.x, (unsigned int)c.y, (unsigned int)c.z, p, p.boundary_cell_mask);
+    cell_of[i] = cell;
+    slot_of[i] = atomicAdd(&counts[cell], 1u);
+}
+
+// Rust twin: the reordering in backend::cpu::CpuSolver::init_boundary.
+extern "C" __global__ void scatter_boundary(
+    const StepParams p, const float4* __restrict__ pos, const unsigned int* __restrict__ start,
+    const unsigned int* __restrict__ cell_of, const unsigned int* __restrict__ slot_of,
+    float4* __restrict__ pos_out) {
+    const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= p.n_boundary) {
+        return;
+    }
+    pos_out[start[cell_of[i]] + slot_of[i]] = pos[i];
+}

@@ -1,0 +1,90 @@
+// Probes and derived fields: the pressure field (for snapshots), the surge front and water height
+// (maxima over particles with neighbours), the kinetic energy and the SPH-interpolated pressure
+// at a point. Each reduces into Scalars::probe_* (reset by integrate.cu's reset_scalars).
+
+#include "common.cuh"
+
+// p_i = p(rho_i). Rust twin: the pressure written by backend::cpu::CpuSolver::density.
+extern "C" __global__ void pressure_field(
+    const StepParams p, const float* __restrict__ rho, float* __restrict__ out) {
+    const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i < p.n) {
+        out[i] = eos_pressure(rho[i]);
+    }
+}
+
+// Mode 0 (surge front): max over particles with neighbours of x[axis].
+// Mode 1 (water height): the same max of up_sign x[up], over particles with |x[axis] - at| <= half.
+// Rust twins: backend::cpu::CpuSolver::surge_front and ::water_height (before the offsets the
+// host adds).
+extern "C" __global__ void max_coordinate(
+    const StepParams p, const float4* __restrict__ pos, const unsigned int* __restrict__ neighbours,
+    int mode, int axis, float at, float half, int up, float up_sign, Scalars* __restrict__ out) {
+    unsigned int best = ordered_key(-__int_as_float(0x7f800000));
+    for (unsigned int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += gridDim.x * blockDim.x) {
+        if (neighbours[i] == 0u) {
+            continue;
+        }
+        const float4 x4 = pos[i];
+        const float x[3] = {x4.x, x4.y, x4.z};
+        float value;
+        if (mode == 0) {
+            value = x[axis];
+        } else {
+            if (!(fabsf(x[axis] - at) <= half)) {
+                continue;
+            }
+            value = up_sign * x[up];
+        }
+        if (!isnan(value)) {
+            best = max(best, ordered_key(value));
+        }
+    }
+    best = warp_max(best);
+    if ((threadIdx.x & 31u) == 0) {
+        atomicMax(&out->probe_max, best);
+    }
+}
+
+// Total kinetic energy sum 1/2 m |v|^2 in double precision.
+// Rust twin: the kinetic-energy probe of backend::cpu::CpuSolver::probe.
+extern "C" __global__ void kinetic_energy(
+    const StepParams p, const float3* __restrict__ vel, Scalars* __restrict__ out) {
+    double sum = 0.0;
+    for (unsigned int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += gridDim.x * blockDim.x) {
+        const float3 v = vel[i];
+        sum += 0.5 * (double)SPH_MASS * (double)dot3(v, v);
+    }
+    sum = warp_sum(sum);
+    if ((threadIdx.x & 31u) == 0) {
+        atomicAdd(&out->probe_sum, sum);
+    }
+}
+
+// Shepard-normalised interpolation of pressure at a point: numerator and denominator, one block.
+// Rust twin: backend::cpu::CpuSolver::pressure_at
+extern "C" __global__ void pressure_at(
+    const StepParams p, float x, float y, float z, const float4* __restrict__ pos,
+    const float* __restrict__ rho, const unsigned int* __restrict__ start, Scalars* __restrict__ out) {
+    const float3 at = make_float3(x, y, z);
+    const int3 c = block_coords(at, p);
+    double num = 0.0;
+    double den = 0.0;
+    for_each_range(at, c, start, p.cell_mask, p, [&](float3 q, unsigned int begin, unsigned int end) {
+        for (unsigned int j = begin + threadIdx.x; j < end; j += blockDim.x) {
+            const float3 d = sub3(q, xyz(pos[j]));
+            const float r2 = dot3(d, d);
+            if (r2 < SPH_SUPPORT2) {
+                const double wv = (double)(SPH_MASS * kernel_w(r2) / rho[j]);
+                num += wv * (double)eos_pressure(rho[j]);
+                den += wv;
+            }
+        }
+    });
+    num = warp_sum(num);
+    den = warp_sum(den);
+    if ((threadIdx.x & 31u) == 0) {
+        atomicAdd(&out->probe_sum, num);
+        atomicAdd(&out->probe_weight, den);
+    }
+}

@@ -1,0 +1,198 @@
+//! The kernel sources (embedded from kernels/ with `include_str!`) and the kernel names, as Rust
+//! enums: a kernel is launched by `Kernel`, never by a string typed at the call site.
+
+use super::config::Group;
+
+/// kernels/common.cuh, included by every kernel file.
+pub const COMMON_HEADER: &str = include_str!("../../../kernels/common.cuh");
+
+/// One kernel file: one NVRTC program, one loaded module.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum KernelFile {
+    Hash,
+    Scan,
+    Density,
+    Force,
+    Integrate,
+    Probes,
+}
+
+impl KernelFile {
+    pub const ALL: [KernelFile; 6] = [
+        KernelFile::Hash,
+        KernelFile::Scan,
+        KernelFile::Density,
+        KernelFile::Force,
+        KernelFile::Integrate,
+        KernelFile::Probes,
+    ];
+
+    /// The file name under kernels/ (also the NVRTC program name, so it heads every log line).
+    pub fn file_name(self) -> &'static str {
+        match self {
+            KernelFile::Hash => "hash.cu",
+            KernelFile::Scan => "scan.cu",
+            KernelFile::Density => "density.cu",
+            KernelFile::Force => "force.cu",
+            KernelFile::Integrate => "integrate.cu",
+            KernelFile::Probes => "probes.cu",
+        }
+    }
+
+    pub fn source(self) -> &'static str {
+        match self {
+            KernelFile::Hash => include_str!("../../../kernels/hash.cu"),
+            KernelFile::Scan => include_str!("../../../kernels/scan.cu"),
+            KernelFile::Density => include_str!("../../../kernels/density.cu"),
+            KernelFile::Force => include_str!("../../../kernels/force.cu"),
+            KernelFile::Integrate => include_str!("../../../kernels/integrate.cu"),
+            KernelFile::Probes => include_str!("../../../kernels/probes.cu"),
+        }
+    }
+
+    /// The groups of defines the file reads; its generated header holds only these.
+    pub fn groups(self) -> &'static [Group] {
+        match self {
+            KernelFile::Hash => &[Group::Hash],
+            KernelFile::Scan => &[],
+            KernelFile::Density => &[Group::Hash, Group::Kernel, Group::Material, Group::Boundary],
+            KernelFile::Force => &[
+                Group::Hash,
+                Group::Kernel,
+                Group::Material,
+                Group::Boundary,
+                Group::Pressure,
+                Group::PressureForce,
+                Group::Viscosity,
+                Group::Gravity,
+            ],
+            KernelFile::Integrate => &[Group::Guard],
+            KernelFile::Probes => &[Group::Hash, Group::Kernel, Group::Material, Group::Pressure],
+        }
+    }
+
+    /// The kernels the file defines.
+    pub fn kernels(self) -> impl Iterator<Item = Kernel> {
+        Kernel::ALL.into_iter().filter(move |k| k.file() == self)
+    }
+}
+
+/// Every `extern "C" __global__` function of kernels/.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Kernel {
+    CountFluid,
+    ScatterFluid,
+    CountBoundary,
+    ScatterBoundary,
+    ScanTiles,
+    ScanAdd,
+    Density,
+    Force,
+    ResetScalars,
+    FinishStep,
+    GuardDetail,
+    PressureField,
+    MaxCoordinate,
+    KineticEnergy,
+    PressureAt,
+}
+
+impl Kernel {
+    pub const ALL: [Kernel; 15] = [
+        Kernel::CountFluid,
+        Kernel::ScatterFluid,
+        Kernel::CountBoundary,
+        Kernel::ScatterBoundary,
+        Kernel::ScanTiles,
+        Kernel::ScanAdd,
+        Kernel::Density,
+        Kernel::Force,
+        Kernel::ResetScalars,
+        Kernel::FinishStep,
+        Kernel::GuardDetail,
+        Kernel::PressureField,
+        Kernel::MaxCoordinate,
+        Kernel::KineticEnergy,
+        Kernel::PressureAt,
+    ];
+
+    /// The function name in the source.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::CountFluid => "count_fluid",
+            Kernel::ScatterFluid => "scatter_fluid",
+            Kernel::CountBoundary => "count_boundary",
+            Kernel::ScatterBoundary => "scatter_boundary",
+            Kernel::ScanTiles => "scan_tiles",
+            Kernel::ScanAdd => "scan_add",
+            Kernel::Density => "density",
+            Kernel::Force => "force",
+            Kernel::ResetScalars => "reset_scalars",
+            Kernel::FinishStep => "finish_step",
+            Kernel::GuardDetail => "guard_detail",
+            Kernel::PressureField => "pressure_field",
+            Kernel::MaxCoordinate => "max_coordinate",
+            Kernel::KineticEnergy => "kinetic_energy",
+            Kernel::PressureAt => "pressure_at",
+        }
+    }
+
+    pub fn file(self) -> KernelFile {
+        match self {
+            Kernel::CountFluid | Kernel::ScatterFluid | Kernel::CountBoundary | Kernel::ScatterBoundary => {
+                KernelFile::Hash
+            }
+            Kernel::ScanTiles | Kernel::ScanAdd => KernelFile::Scan,
+            Kernel::Density => KernelFile::Density,
+            Kernel::Force => KernelFile::Force,
+            Kernel::ResetScalars | Kernel::FinishStep | Kernel::GuardDetail => KernelFile::Integrate,
+            Kernel::PressureField | Kernel::MaxCoordinate | Kernel::KineticEnergy | Kernel::PressureAt => {
+                KernelFile::Probes
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_kernel_order_is_the_discriminant_order() {
+        for (i, k) in Kernel::ALL.iter().enumerate() {
+            assert_eq!(*k as usize, i, "{k:?}");
+        }
+    }
+
+    #[test]
+    fn every_kernel_is_defined_in_its_file_and_every_definition_has_a_name() {
+        for k in Kernel::ALL {
+            let src = k.file().source();
+            let decl = format!("{}(", k.name());
+            assert!(src.contains(&decl), "{} not in {}", k.name(), k.file().file_name());
+        }
+        for f in KernelFile::ALL {
+            let defined = f.source().matches("extern \"C\" __global__").count();
+            assert_eq!(defined, f.kernels().count(), "kernels of {} vs the Kernel enum", f.file_name());
+        }
+    }
+
+    #[test]
+    fn every_cuda_function_names_its_rust_twin() {
+        for f in KernelFile::ALL {
+            let src = f.source();
+            let lines: Vec<&str> = src.lines().collect();
+            for (i, line) in lines.iter().enumerate() {
+                if line.starts_with("extern \"C\" __global__") {
+                    let above = &lines[i.saturating_sub(4)..i];
+                    assert!(
+                        above.iter().any(|l| l.contains("Rust twin")),
+                        "{}:{} has no `Rust twin` comment",
+                        f.file_name(),
+                        i + 1
+                    );
+                }
+            }
+        }
+    }
+}

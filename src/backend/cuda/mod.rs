@@ -1,0 +1,165 @@
+//! The CUDA backend: the whole SPH step on one GPU, with the semantics of the CPU reference.
+//!
+//! Kernels are CUDA C in kernels/ (embedded with `include_str!`), specialised per scene with
+//! `#define`s (`config`), compiled at run time by NVRTC to CUBIN for the device's architecture and
+//! cached in memory and on disk (`nvrtc`), and launched through cudarc by `CudaSolver` (`solver`).
+//! Neighbours are found through a spatial hash of the blocks of `neighbour::BlockHash` (`grid`)
+//! filled by a counting sort on the device.
+//!
+//! cudarc opens libcuda and libnvrtc with dlopen and panics when one is missing; every entry
+//! point here checks first, so a machine without CUDA gets a `CudaError`, never a panic.
+
+pub mod bench;
+pub mod config;
+pub mod grid;
+pub mod kernels;
+pub mod nvrtc;
+pub mod params;
+mod solver;
+
+use cudarc::driver::{result, sys, DriverError};
+
+pub use solver::{Allocation, CudaSolver};
+
+use crate::backend::{Backend, Particles};
+use crate::scene::Scene;
+
+/// What went wrong in the CUDA backend, and where.
+#[derive(Debug, thiserror::Error)]
+pub enum CudaError {
+    #[error("the CUDA driver library (libcuda.so.1) cannot be loaded: no NVIDIA driver on this machine")]
+    NoDriver,
+    #[error(
+        "the NVRTC library (libnvrtc.so.13) cannot be loaded: install the CUDA toolkit or the pip wheel \
+         nvidia-cuda-nvrtc==13.0.88 and put its lib folder on LD_LIBRARY_PATH"
+    )]
+    NoNvrtc,
+    #[error("no CUDA device: the driver is loaded but reports no GPU")]
+    NoDevice,
+    #[error("CUDA device {ordinal} does not exist ({count} devices)")]
+    NoSuchDevice { ordinal: usize, count: usize },
+    #[error("CUDA driver call failed while {what}: {source:?}")]
+    Driver { what: String, source: DriverError },
+    #[error("NVRTC call {what} failed: {code}")]
+    Nvrtc { what: &'static str, code: String },
+    #[error("NVRTC could not compile kernels/{file} (options: {options}):\n{log}")]
+    Compile { file: String, options: String, log: String },
+    #[error("NVRTC cannot compile for compute capability {major}.{minor} (it supports sm_{supported:?})")]
+    UnsupportedArch { major: i32, minor: i32, supported: Vec<i32> },
+    #[error(
+        "out of device memory allocating {what} ({bytes} bytes; {allocated} bytes already allocated by sph, \
+         {free} of {total} bytes free on the device): use fewer particles or a larger GPU"
+    )]
+    OutOfMemory { what: &'static str, bytes: usize, allocated: usize, free: usize, total: usize },
+    #[error("kernel {kernel} (kernels/*.cu) failed: {source:?}")]
+    Launch { kernel: &'static str, source: DriverError },
+    #[error(
+        "a kernel failed on the device (seen while {what}): {source:?}; run with SPH_CUDA_SYNC=1 to check \
+         after every launch and name the kernel"
+    )]
+    Execution { what: &'static str, source: DriverError },
+    #[error("{fluid} fluid and {boundary} boundary particles: the CUDA backend indexes particles with 32 bits")]
+    TooManyParticles { fluid: usize, boundary: usize },
+}
+
+/// A GPU as `sph devices` lists it.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct DeviceInfo {
+    pub index: usize,
+    pub name: String,
+    /// Device memory \[bytes\].
+    pub total_memory: usize,
+    /// Compute capability (major, minor).
+    pub compute_capability: (i32, i32),
+}
+
+impl std::fmt::Display for DeviceInfo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "GPU {}: {}, {:.1} GiB, compute capability {}.{}",
+            self.index,
+            self.name,
+            self.total_memory as f64 / (1u64 << 30) as f64,
+            self.compute_capability.0,
+            self.compute_capability.1
+        )
+    }
+}
+
+/// Whether libcuda can be loaded.
+pub fn driver_available() -> bool {
+    // SAFETY: only tries to dlopen the library; no CUDA function is called.
+    unsafe { sys::is_culib_present() }
+}
+
+/// Checks that the driver and NVRTC can be loaded, before any cudarc call that would panic.
+pub fn require_libraries() -> Result<(), CudaError> {
+    if !driver_available() {
+        return Err(CudaError::NoDriver);
+    }
+    if !nvrtc::available() {
+        return Err(CudaError::NoNvrtc);
+    }
+    Ok(())
+}
+
+fn init() -> Result<usize, CudaError> {
+    if !driver_available() {
+        return Err(CudaError::NoDriver);
+    }
+    match result::init() {
+        Ok(()) => {}
+        Err(DriverError(sys::CUresult::CUDA_ERROR_NO_DEVICE)) => return Err(CudaError::NoDevice),
+        Err(source) => return Err(CudaError::Driver { what: "initialising the driver (cuInit)".into(), source }),
+    }
+    let count =
+        result::device::get_count().map_err(|source| CudaError::Driver { what: "counting devices".into(), source })?;
+    if count <= 0 {
+        return Err(CudaError::NoDevice);
+    }
+    Ok(count as usize)
+}
+
+pub(crate) fn context_error(ordinal: usize, source: DriverError) -> CudaError {
+    match init() {
+        Err(e) => e,
+        Ok(count) if ordinal >= count => CudaError::NoSuchDevice { ordinal, count },
+        Ok(_) => CudaError::Driver { what: format!("creating a context on GPU {ordinal}"), source },
+    }
+}
+
+/// The GPUs of this machine (name, memory, compute capability), or why there are none.
+pub fn probe() -> Result<Vec<DeviceInfo>, CudaError> {
+    let count = init()?;
+    let drv = |what: &str| {
+        let what = what.to_string();
+        move |source| CudaError::Driver { what, source }
+    };
+    (0..count)
+        .map(|index| {
+            let dev = result::device::get(index as i32).map_err(drv("opening a device"))?;
+            let name = result::device::get_name(dev).map_err(drv("reading a device name"))?;
+            // SAFETY: `dev` is a valid device handle from cuDeviceGet.
+            let total_memory = unsafe { result::device::total_mem(dev) }.map_err(drv("reading a device's memory"))?;
+            let attr = |a| {
+                // SAFETY: valid device handle and attribute.
+                unsafe { result::device::get_attribute(dev, a) }.map_err(drv("reading a compute capability"))
+            };
+            let major = attr(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_COMPUTE_CAPABILITY_MAJOR)?;
+            let minor = attr(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_COMPUTE_CAPABILITY_MINOR)?;
+            Ok(DeviceInfo { index, name, total_memory, compute_capability: (major, minor) })
+        })
+        .collect()
+}
+
+/// The CUDA backend for a scene on GPU 0, with the scene's initial particles.
+pub fn build(scene: &Scene) -> Result<Box<dyn Backend>, CudaError> {
+    Ok(Box::new(CudaSolver::new(scene, 0)?))
+}
+
+/// The CUDA backend for a scene's physics and boundaries on GPU 0, with the given fluid particles
+/// (CPU twin: `cpu::build_from`).
+pub fn build_from(scene: &Scene, particles: Particles) -> Result<Box<dyn Backend>, CudaError> {
+    Ok(Box::new(CudaSolver::with_particles(scene, particles, 0)?))
+}

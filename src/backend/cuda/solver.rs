@@ -1,0 +1,867 @@
+//! `CudaSolver`: the whole step on the device, with the semantics of `backend::cpu::CpuSolver`.
+//!
+//! State A (the last good state, cell-sorted) and state B are double buffers of positions
+//! (float4: x, y, z and the particle id in the w lane), velocities and accelerations; density and
+//! neighbour counts are single buffers. One step (CPU twin: `CpuSolver::step`):
+//! 1. hash (kernels/hash.cu `count_fluid`): kick-drift A (not stored), block -> cell, atomic slot
+//!    per cell; the cell and slot go to the density and neighbour buffers, free at that point;
+//! 2. blocks (kernels/scan.cu): exclusive scan of the cell counters = cell starts;
+//! 3. sort (`scatter_fluid`): kick-drift again, write each particle to B at start + slot;
+//! 4. density, 5. force (kernels/density.cu, force.cu) on B;
+//! 6. integrate (kernels/integrate.cu `finish_step`): second half kick, guard, reductions; the
+//!    host copies back one `Scalars` struct (56 bytes): the only transfer of a step.
+//!
+//! A is untouched by the step, so the guard's rollback keeps A and re-sorts it into B without a
+//! kick (copying accelerations), then recomputes densities and neighbour counts from the same
+//! positions (they may differ from the stored ones in the last bits, since the order of the sums
+//! within a cell is that of the atomics).
+//!
+//! Boundary particles (Akinci et al. 2012) are sorted into their own cell table once, with their
+//! pseudo-masses Psi_b = rho0 V_b (CPU twin: `CpuSolver::init_boundary`) in the w lane.
+
+use std::sync::Arc;
+
+use cudarc::driver::{
+    sys, CudaContext, CudaEvent, CudaFunction, CudaSlice, CudaStream, DeviceRepr, DriverError, LaunchConfig,
+    PushKernelArg, ValidAsZeroBits,
+};
+use cudarc::nvrtc::Ptx;
+
+use super::config::{Specialisation, BLOCK};
+use super::grid::{CellGrid, PeriodicAxis};
+use super::kernels::{Kernel, KernelFile};
+use super::params::{
+    from_ordered_key, quantity, Scalars, StepParams, FLAG_COPY_ACCEL, FLAG_FINAL_KICK, FLAG_KICK_DRIFT, NO_VIOLATION,
+};
+use super::{nvrtc, CudaError};
+use crate::backend::{Backend, GuardViolation, Particles, PhaseTimes, Snapshot, StepReport};
+use crate::neighbour::BlockHash;
+use crate::scene::{geometry, Probe, Scene};
+
+/// Elements per scan tile (CUDA twin: `SPH_SCAN_TILE` in kernels/scan.cu).
+const SCAN_TILE: usize = BLOCK as usize * 8;
+
+/// Device memory of one buffer.
+#[derive(Debug, Clone)]
+pub struct Allocation {
+    pub name: &'static str,
+    pub bytes: usize,
+}
+
+/// What the probes need to know of the scene (Rust twin: `backend::cpu::ProbeFrame`).
+#[derive(Debug, Clone, Copy)]
+struct ProbeFrame {
+    half_spacing: f32,
+    up: usize,
+    up_sign: f32,
+    floor: f32,
+}
+
+/// Rust twin: `backend::cpu::probe_frame`.
+fn probe_frame(scene: &Scene) -> ProbeFrame {
+    let g = scene.effects.gravity.unwrap_or([0.0, 0.0, -1.0]);
+    let up = (0..3).max_by(|&a, &b| g[a].abs().total_cmp(&g[b].abs())).unwrap_or(2);
+    let up_sign = if g[up] > 0.0 { -1.0 } else { 1.0 };
+    let floor = match &scene.boundary.tank {
+        Some(t) if up_sign > 0.0 => t.min[up],
+        Some(t) => -t.max[up],
+        None => 0.0,
+    };
+    ProbeFrame { half_spacing: 0.5 * scene.fluid.spacing as f32, up, up_sign, floor: floor as f32 }
+}
+
+/// One copy of the fluid state.
+struct State {
+    pos: CudaSlice<[f32; 4]>,
+    vel: CudaSlice<[f32; 3]>,
+    acc: CudaSlice<[f32; 3]>,
+}
+
+/// The tile sums of each level of the prefix sum of `len` counters.
+struct Scan {
+    lens: Vec<usize>,
+    sums: Vec<CudaSlice<u32>>,
+}
+
+/// Device allocations, with their sizes recorded and out-of-memory reported clearly.
+struct Allocator {
+    stream: Arc<CudaStream>,
+    list: Vec<Allocation>,
+}
+
+impl Allocator {
+    fn zeros<T: DeviceRepr + ValidAsZeroBits>(
+        &mut self,
+        name: &'static str,
+        len: usize,
+    ) -> Result<CudaSlice<T>, CudaError> {
+        let bytes = len.max(1) * std::mem::size_of::<T>();
+        let slice = self.stream.alloc_zeros::<T>(len.max(1)).map_err(|source| self.error(name, bytes, source))?;
+        self.list.push(Allocation { name, bytes });
+        Ok(slice)
+    }
+
+    fn upload<T: DeviceRepr + ValidAsZeroBits>(
+        &mut self,
+        name: &'static str,
+        data: &[T],
+    ) -> Result<CudaSlice<T>, CudaError> {
+        if data.is_empty() {
+            return self.zeros(name, 0);
+        }
+        let bytes = std::mem::size_of_val(data);
+        let slice = self.stream.clone_htod(data).map_err(|source| self.error(name, bytes, source))?;
+        self.list.push(Allocation { name, bytes });
+        Ok(slice)
+    }
+
+    /// Forgets a temporary buffer (freed by its drop).
+    fn release(&mut self, name: &'static str) {
+        if let Some(i) = self.list.iter().position(|a| a.name == name) {
+            self.list.remove(i);
+        }
+    }
+
+    fn error(&self, name: &'static str, bytes: usize, source: DriverError) -> CudaError {
+        if source.0 == sys::CUresult::CUDA_ERROR_OUT_OF_MEMORY {
+            let (free, total) = self.stream.context().mem_get_info().unwrap_or((0, 0));
+            let allocated = self.list.iter().map(|a| a.bytes).sum();
+            CudaError::OutOfMemory { what: name, bytes, allocated, free, total }
+        } else {
+            CudaError::Driver { what: format!("allocating {name} ({bytes} bytes)"), source }
+        }
+    }
+}
+
+/// The CUDA solver of one scene.
+pub struct CudaSolver {
+    stream: Arc<CudaStream>,
+    device: String,
+    functions: Vec<CudaFunction>,
+    spec: Specialisation,
+    params: StepParams,
+    reduce_grid: u32,
+    state: [State; 2],
+    active: usize,
+    rho: CudaSlice<f32>,
+    neighbours: CudaSlice<u32>,
+    cells: CudaSlice<u32>,
+    scan: Scan,
+    boundary: CudaSlice<[f32; 4]>,
+    boundary_cells: CudaSlice<u32>,
+    scalars: CudaSlice<Scalars>,
+    events: Vec<CudaEvent>,
+    frame: ProbeFrame,
+    report: StepReport,
+    memory: Vec<Allocation>,
+    sync_each_launch: bool,
+    _ctx: Arc<CudaContext>,
+}
+
+fn driver(what: impl Into<String>) -> impl FnOnce(DriverError) -> CudaError {
+    let what = what.into();
+    move |source| CudaError::Driver { what, source }
+}
+
+fn grid_for(n: usize) -> u32 {
+    n.div_ceil(BLOCK as usize).max(1) as u32
+}
+
+fn config(grid: u32) -> LaunchConfig {
+    LaunchConfig { grid_dim: (grid, 1, 1), block_dim: (BLOCK, 1, 1), shared_mem_bytes: 0 }
+}
+
+/// Launches `kernel` with the given arguments on the solver's stream. Every call site states why
+/// its arguments match the kernel's parameters (`// SAFETY:`).
+macro_rules! launch {
+    ($solver:expr, $kernel:expr, $cfg:expr $(, $arg:expr)* $(,)?) => {{
+        let kernel: Kernel = $kernel;
+        let mut builder = $solver.stream.launch_builder(&$solver.functions[kernel as usize]);
+        $( builder.arg($arg); )*
+        // SAFETY: the caller's SAFETY comment: the arguments are, in order, of the types of the
+        // kernel's parameters in kernels/*.cu, and every buffer holds at least the elements the
+        // kernel indexes (n, n_boundary, cells + 1 or the scan lengths).
+        let launched = unsafe { builder.launch($cfg) };
+        launched.map(|_| ()).map_err(|source| CudaError::Launch { kernel: kernel.name(), source })?;
+        if $solver.sync_each_launch {
+            $solver.stream.synchronize().map_err(|source| CudaError::Launch { kernel: kernel.name(), source })?;
+        }
+    }};
+}
+
+impl CudaSolver {
+    /// The solver for a scene with its initial lattice on GPU `ordinal`.
+    pub fn new(scene: &Scene, ordinal: usize) -> Result<Self, CudaError> {
+        Self::with_particles(scene, Particles::of_scene(scene), ordinal)
+    }
+
+    /// Compiles (or loads from the cache) the scene's kernels on GPU `ordinal`, uploads the given
+    /// fluid particles (CPU twin: `cpu::build_from`), sorts the boundary, and computes the
+    /// initial densities and accelerations.
+    pub fn with_particles(scene: &Scene, particles: Particles, ordinal: usize) -> Result<Self, CudaError> {
+        super::require_libraries()?;
+        let ctx = CudaContext::new(ordinal).map_err(|e| super::context_error(ordinal, e))?;
+        // SAFETY: the solver uses one stream only, so no cross-stream synchronisation is needed.
+        unsafe { ctx.disable_event_tracking() };
+        let stream = ctx.default_stream();
+        let name = ctx.name().map_err(driver("reading the device name"))?;
+        let (major, minor) = ctx.compute_capability().map_err(driver("reading the compute capability"))?;
+        let sms = ctx
+            .attribute(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_MULTIPROCESSOR_COUNT)
+            .map_err(driver("reading the multiprocessor count"))?;
+        let arch = nvrtc::arch_for(major, minor)?;
+
+        let support = scene.fluid.kernel_radius as f32;
+        let periodic_bounds: [Option<(f32, f32)>; 3] = std::array::from_fn(|a| {
+            let tank = scene.boundary.tank.as_ref().filter(|_| scene.boundary.periodic[a]);
+            tank.map(|t| (t.min[a] as f32, t.max[a] as f32))
+        });
+        let hash = BlockHash::new(support, periodic_bounds);
+        let periodic = periodic_bounds.map(|b| b.map(|(lo, hi)| PeriodicAxis::new(lo, hi, support)));
+
+        let Particles { position: mut pos, velocity: vel, id } = particles;
+        for p in &mut pos {
+            hash.wrap(p);
+        }
+        let (mut bpos, bvolume) = geometry::boundary_samples(scene);
+        for p in &mut bpos {
+            hash.wrap(p);
+        }
+        let n = pos.len();
+        let nb = bpos.len();
+        if n >= u32::MAX as usize || nb >= u32::MAX as usize {
+            return Err(CudaError::TooManyParticles { fluid: n, boundary: nb });
+        }
+        let all: Vec<[f32; 3]> = pos.iter().chain(bpos.iter()).copied().collect();
+        let grid = CellGrid::new(&hash, periodic, &all);
+        drop(all);
+        let cell_mask = grid.table_mask(n);
+        let boundary_cell_mask = grid.table_mask(nb);
+
+        let spec = Specialisation::from_scene(scene, nb > 0);
+        let functions = load_functions(&ctx, &spec, arch)?;
+
+        let params = StepParams {
+            n: n as u32,
+            n_boundary: nb as u32,
+            cell_mask,
+            boundary_cell_mask,
+            origin: grid.origin,
+            stride_x: grid.stride_x,
+            stride_y: grid.stride_y,
+            flags: 0,
+            dt: 0.0,
+            half_dt: 0.0,
+            period_blocks: periodic.map(|p| p.map_or(0, |a| a.blocks)),
+            period_min: periodic.map(|p| p.map_or(0.0, |a| a.min)),
+            period: periodic.map(|p| p.map_or(0.0, |a| a.period)),
+            period_inv_block: periodic.map(|p| p.map_or(0.0, |a| a.inv_block)),
+        };
+
+        let mut alloc = Allocator { stream: stream.clone(), list: Vec::new() };
+        let required = required_bytes(n, nb, cell_mask, boundary_cell_mask);
+        if let Ok((free, total)) = ctx.mem_get_info() {
+            if required > free {
+                return Err(CudaError::OutOfMemory {
+                    what: "the particle and cell buffers",
+                    bytes: required,
+                    allocated: 0,
+                    free,
+                    total,
+                });
+            }
+        }
+        let pos4: Vec<[f32; 4]> = pos.iter().zip(&id).map(|(p, &i)| [p[0], p[1], p[2], f32::from_bits(i)]).collect();
+        drop((pos, id));
+        let state_a = State {
+            pos: alloc.upload("positions A (float4, id in w)", &pos4)?,
+            vel: alloc.upload("velocities A", &vel)?,
+            acc: alloc.zeros("accelerations A", n)?,
+        };
+        drop((pos4, vel));
+        let state_b = State {
+            pos: alloc.zeros("positions B (float4, id in w)", n)?,
+            vel: alloc.zeros("velocities B", n)?,
+            acc: alloc.zeros("accelerations B", n)?,
+        };
+        let rho = alloc.zeros("densities (cell scratch while sorting)", n)?;
+        let neighbours = alloc.zeros("neighbour counts (slot scratch while sorting)", n)?;
+        let cells = alloc.zeros("fluid cell table", cell_mask as usize + 2)?;
+        let scan = Scan::new(&mut alloc, (cell_mask as usize + 2).max(boundary_cell_mask as usize + 2))?;
+        let boundary = alloc.zeros("boundary particles (float4, Psi in w)", nb)?;
+        let boundary_cells = alloc.zeros("boundary cell table", boundary_cell_mask as usize + 2)?;
+        let scalars = alloc.zeros("step scalars", 1)?;
+        let events = (0..7)
+            .map(|_| ctx.new_event(Some(sys::CUevent_flags::CU_EVENT_DEFAULT)))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(driver("creating timing events"))?;
+
+        let mut solver = CudaSolver {
+            stream,
+            device: format!("{name} (GPU {ordinal})"),
+            functions,
+            spec,
+            params,
+            reduce_grid: (sms.max(1) as u32) * 8,
+            state: [state_a, state_b],
+            active: 0,
+            rho,
+            neighbours,
+            cells,
+            scan,
+            boundary,
+            boundary_cells,
+            scalars,
+            events,
+            frame: probe_frame(scene),
+            report: StepReport::default(),
+            memory: Vec::new(),
+            sync_each_launch: std::env::var_os("SPH_CUDA_SYNC").is_some_and(|v| v != "0"),
+            _ctx: ctx,
+        };
+        if nb > 0 {
+            solver.init_boundary(&mut alloc, &bpos, &bvolume)?;
+        }
+        drop((bpos, bvolume));
+        solver.memory = alloc.list;
+
+        solver.sort_and_density(FLAG_COPY_ACCEL)?;
+        solver.force()?;
+        let scalars = solver.finish(0)?;
+        let times = solver.phase_times()?;
+        solver.report = solver.report_of(&scalars, times);
+        Ok(solver)
+    }
+
+    /// Sorts the boundary particles into their cell table, with Psi_b = rho0 V_b in the w lane
+    /// (the product the CPU computes).
+    fn init_boundary(&mut self, alloc: &mut Allocator, bpos: &[[f32; 3]], volume: &[f32]) -> Result<(), CudaError> {
+        let nb = bpos.len();
+        let rho0 = self.spec.rest_density;
+        let unsorted: Vec<[f32; 4]> = bpos.iter().zip(volume).map(|(p, &v)| [p[0], p[1], p[2], rho0 * v]).collect();
+        let tmp = alloc.upload("boundary build: unsorted particles", &unsorted)?;
+        drop(unsorted);
+        let cell_of = alloc.zeros::<u32>("boundary build: cells", nb)?;
+        let slot_of = alloc.zeros::<u32>("boundary build: slots", nb)?;
+        let cfg = config(grid_for(nb));
+        // SAFETY: count_boundary(StepParams, const float4*, unsigned*, unsigned*, unsigned*): tmp
+        // has n_boundary float4s, the table boundary_cell_mask + 2 counters, the scratch n_boundary.
+        launch!(self, Kernel::CountBoundary, cfg, &self.params, &tmp, &self.boundary_cells, &cell_of, &slot_of);
+        let len = self.params.boundary_cell_mask as usize + 2;
+        self.run_scan(Table::Boundary, len)?;
+        // SAFETY: scatter_boundary(StepParams, const float4*, const unsigned*, const unsigned*,
+        // const unsigned*, float4*): the starts cover every cell, the output n_boundary float4s.
+        launch!(
+            self,
+            Kernel::ScatterBoundary,
+            cfg,
+            &self.params,
+            &tmp,
+            &self.boundary_cells,
+            &cell_of,
+            &slot_of,
+            &self.boundary
+        );
+        self.sync("sorting the boundary particles")?;
+        drop((tmp, cell_of, slot_of));
+        for name in ["boundary build: unsorted particles", "boundary build: cells", "boundary build: slots"] {
+            alloc.release(name);
+        }
+        Ok(())
+    }
+
+    /// Exclusive prefix sum of a cell table, in place.
+    fn run_scan(&self, table: Table, len: usize) -> Result<(), CudaError> {
+        let data = match table {
+            Table::Fluid => &self.cells,
+            Table::Boundary => &self.boundary_cells,
+        };
+        let levels = self.scan.levels_for(len);
+        let mut lens = vec![len];
+        for k in 0..levels {
+            lens.push(lens[k].div_ceil(SCAN_TILE));
+        }
+        for k in 0..levels {
+            let (len_k, tiles) = (lens[k] as u32, lens[k + 1] as u32);
+            let input = if k == 0 { data } else { &self.scan.sums[k - 1] };
+            // SAFETY: scan_tiles(unsigned*, unsigned, unsigned*): `input` holds len_k counters,
+            // sums[k] one total per tile (Scan::new sized every level for the longest table).
+            launch!(self, Kernel::ScanTiles, config(tiles), input, &len_k, &self.scan.sums[k]);
+        }
+        for k in (0..levels.saturating_sub(1)).rev() {
+            let (len_k, tiles) = (lens[k] as u32, lens[k + 1] as u32);
+            let input = if k == 0 { data } else { &self.scan.sums[k - 1] };
+            // SAFETY: scan_add(unsigned*, unsigned, const unsigned*): as for scan_tiles; sums[k]
+            // now holds the exclusive offsets of the tiles of `input`.
+            launch!(self, Kernel::ScanAdd, config(tiles), input, &len_k, &self.scan.sums[k]);
+        }
+        Ok(())
+    }
+
+    /// Hash, scan, scatter A -> B (with `flags`) and density on B; B becomes active. Events
+    /// 0..=4 mark the phases.
+    fn sort_and_density(&mut self, flags: u32) -> Result<(), CudaError> {
+        self.params.flags = flags;
+        let n = self.params.n as usize;
+        let cfg = config(grid_for(n));
+        let (a, b) = (self.active, 1 - self.active);
+        self.record(0)?;
+        self.stream.memset_zeros(&mut self.cells).map_err(driver("clearing the cell table"))?;
+        // SAFETY: count_fluid(StepParams, const float4*, const float3*, const float3*, unsigned*,
+        // unsigned*, unsigned*): state A has n particles, the table cell_mask + 2 counters, and
+        // the density and neighbour buffers n entries of 4 bytes each for cells and slots.
+        launch!(
+            self,
+            Kernel::CountFluid,
+            cfg,
+            &self.params,
+            &self.state[a].pos,
+            &self.state[a].vel,
+            &self.state[a].acc,
+            &self.cells,
+            &self.rho,
+            &self.neighbours
+        );
+        self.record(1)?;
+        self.run_scan(Table::Fluid, self.params.cell_mask as usize + 2)?;
+        self.record(2)?;
+        // SAFETY: scatter_fluid(StepParams, const float4*, const float3*, const float3*, const
+        // unsigned*, const unsigned*, const unsigned*, float4*, float3*, float3*): A and B have n
+        // particles each and are distinct buffers; the starts sum to n.
+        launch!(
+            self,
+            Kernel::ScatterFluid,
+            cfg,
+            &self.params,
+            &self.state[a].pos,
+            &self.state[a].vel,
+            &self.state[a].acc,
+            &self.cells,
+            &self.rho,
+            &self.neighbours,
+            &self.state[b].pos,
+            &self.state[b].vel,
+            &self.state[b].acc
+        );
+        self.record(3)?;
+        // SAFETY: density(StepParams, const float4*, const unsigned*, const float4*, const
+        // unsigned*, float*, unsigned*): B's positions, the fluid and boundary tables, n outputs.
+        launch!(
+            self,
+            Kernel::Density,
+            cfg,
+            &self.params,
+            &self.state[b].pos,
+            &self.cells,
+            &self.boundary,
+            &self.boundary_cells,
+            &self.rho,
+            &self.neighbours
+        );
+        self.record(4)?;
+        self.active = b;
+        Ok(())
+    }
+
+    /// The force pass on the active state (event 5 after it).
+    fn force(&mut self) -> Result<(), CudaError> {
+        let cfg = config(grid_for(self.params.n as usize));
+        let b = self.active;
+        // SAFETY: force(StepParams, const float4*, const float3*, const float*, const unsigned*,
+        // const float4*, const unsigned*, float3*): B's state and densities, n accelerations.
+        launch!(
+            self,
+            Kernel::Force,
+            cfg,
+            &self.params,
+            &self.state[b].pos,
+            &self.state[b].vel,
+            &self.rho,
+            &self.cells,
+            &self.boundary,
+            &self.boundary_cells,
+            &self.state[b].acc
+        );
+        self.record(5)
+    }
+
+    /// The phase times of the last `sort_and_density` + `force` + `finish` (after the scalars arrived).
+    fn phase_times(&self) -> Result<PhaseTimes, CudaError> {
+        Ok(PhaseTimes {
+            hash: self.elapsed(0, 1)?,
+            blocks: self.elapsed(1, 2)?,
+            sort: self.elapsed(2, 3)?,
+            density: self.elapsed(3, 4)?,
+            force: self.elapsed(4, 5)?,
+            integrate: self.elapsed(5, 6)?,
+        })
+    }
+
+    /// `finish_step` on the active state with `flags`, then the scalars back to the host
+    /// (event 6 after the kernel).
+    fn finish(&mut self, flags: u32) -> Result<Scalars, CudaError> {
+        self.params.flags = flags;
+        let s = &self.state[self.active];
+        // SAFETY: reset_scalars(Scalars*): one Scalars struct.
+        launch!(
+            self,
+            Kernel::ResetScalars,
+            LaunchConfig { grid_dim: (1, 1, 1), block_dim: (1, 1, 1), shared_mem_bytes: 0 },
+            &self.scalars
+        );
+        let grid = grid_for(self.params.n as usize).min(self.reduce_grid);
+        // SAFETY: finish_step(StepParams, const float4*, float3*, const float3*, const float*, const
+        // unsigned*, Scalars*): the active state, densities and counts (n each), one Scalars.
+        launch!(
+            self,
+            Kernel::FinishStep,
+            config(grid),
+            &self.params,
+            &s.pos,
+            &s.vel,
+            &s.acc,
+            &self.rho,
+            &self.neighbours,
+            &self.scalars
+        );
+        self.record(6)?;
+        self.read_scalars("reading the step reductions")
+    }
+
+    fn read_scalars(&self, what: &'static str) -> Result<Scalars, CudaError> {
+        let mut host = [Scalars::default()];
+        let failed = |source| CudaError::Execution { what, source };
+        self.stream.memcpy_dtoh(&self.scalars, &mut host).map_err(failed)?;
+        self.stream.synchronize().map_err(failed)?;
+        Ok(host[0])
+    }
+
+    fn sync(&self, what: &'static str) -> Result<(), CudaError> {
+        self.stream.synchronize().map_err(|source| CudaError::Execution { what, source })
+    }
+
+    fn record(&self, k: usize) -> Result<(), CudaError> {
+        self.events[k].record(&self.stream).map_err(driver("recording a timing event"))
+    }
+
+    /// Seconds between two recorded events (waits for the later one).
+    fn elapsed(&self, from: usize, to: usize) -> Result<f64, CudaError> {
+        let ms = self.events[from].elapsed_ms(&self.events[to]).map_err(driver("reading a timing event"))?;
+        Ok(ms as f64 * 1e-3)
+    }
+
+    fn report_of(&self, s: &Scalars, times: PhaseTimes) -> StepReport {
+        let rho0 = self.spec.rest_density;
+        let n = (self.params.n as usize).max(1) as f64;
+        let rho_max = from_ordered_key(s.max_density);
+        StepReport {
+            times,
+            max_speed: (from_ordered_key(s.max_speed2) as f64).sqrt(),
+            max_accel: (from_ordered_key(s.max_accel2) as f64).sqrt(),
+            max_density_error: ((rho_max - rho0) / rho0).max(0.0) as f64,
+            mean_neighbours: s.neighbours as f64 / n,
+        }
+    }
+
+    /// One leapfrog step; on a guard violation, the rollback to the last good state.
+    pub fn try_step(&mut self, dt: f64) -> Result<Result<StepReport, GuardViolation>, CudaError> {
+        let dt = dt as f32;
+        self.params.dt = dt;
+        self.params.half_dt = 0.5 * dt;
+        let last_good = self.active;
+        self.sort_and_density(FLAG_KICK_DRIFT)?;
+        self.force()?;
+        let s = self.finish(FLAG_FINAL_KICK)?;
+        if s.violator != NO_VIOLATION {
+            let violation = self.guard_detail(s.violator)?;
+            self.active = last_good;
+            self.params.dt = 0.0;
+            self.params.half_dt = 0.0;
+            // Positions, velocities and accelerations are copied; no force pass, which would
+            // recompute the accelerations from the last good velocities instead of the half-step
+            // ones they came from.
+            self.sort_and_density(FLAG_COPY_ACCEL)?;
+            self.sync("rolling back to the last good state")?;
+            return Ok(Err(violation));
+        }
+        let times = self.phase_times()?;
+        self.report = self.report_of(&s, times);
+        Ok(Ok(self.report))
+    }
+
+    fn guard_detail(&mut self, violator: u32) -> Result<GuardViolation, CudaError> {
+        let s = &self.state[self.active];
+        // SAFETY: guard_detail(StepParams, const float4*, const float3*, const float3*, const float*,
+        // Scalars*): the active state and densities (n each), the Scalars of finish_step.
+        launch!(
+            self,
+            Kernel::GuardDetail,
+            config(grid_for(self.params.n as usize)),
+            &self.params,
+            &s.pos,
+            &s.vel,
+            &s.acc,
+            &self.rho,
+            &self.scalars
+        );
+        let d = self.read_scalars("reading the guard violation")?;
+        Ok(GuardViolation {
+            particle: violator,
+            quantity: quantity(d.quantity).unwrap_or(crate::backend::Quantity::Position),
+            value: d.value as f64,
+            limit: d.limit as f64,
+        })
+    }
+
+    /// Host copy of the fluid state, in the device's current order.
+    pub fn try_snapshot(&mut self) -> Result<Snapshot, CudaError> {
+        let n = self.params.n as usize;
+        let what = "copying the fluid state to the host";
+        let scratch = &self.state[1 - self.active].vel;
+        // SAFETY: pressure_field(StepParams, const float*, float*): n densities; the inactive
+        // velocity buffer (3 n floats) is free between steps and holds the n pressures.
+        launch!(self, Kernel::PressureField, config(grid_for(n)), &self.params, &self.rho, scratch);
+        let s = &self.state[self.active];
+        let pos4 = self.stream.clone_dtoh(&s.pos).map_err(driver(what))?;
+        let velocity = self.stream.clone_dtoh(&s.vel).map_err(driver(what))?;
+        let acceleration = self.stream.clone_dtoh(&s.acc).map_err(driver(what))?;
+        let density = self.stream.clone_dtoh(&self.rho).map_err(driver(what))?;
+        let neighbours = self.stream.clone_dtoh(&self.neighbours).map_err(driver(what))?;
+        let pressure3 = self.stream.clone_dtoh(&scratch.slice(0..n.div_ceil(3))).map_err(driver(what))?;
+        self.sync(what)?;
+        let pressure: Vec<f32> = pressure3.iter().flatten().copied().take(n).collect();
+        Ok(Snapshot {
+            position: pos4.iter().take(n).map(|p| [p[0], p[1], p[2]]).collect(),
+            velocity: velocity.into_iter().take(n).collect(),
+            acceleration: acceleration.into_iter().take(n).collect(),
+            density: density.into_iter().take(n).collect(),
+            pressure,
+            id: pos4.iter().take(n).map(|p| p[3].to_bits()).collect(),
+            neighbours: neighbours.into_iter().take(n).collect(),
+        })
+    }
+
+    /// Samples the probes, in order.
+    pub fn try_probe(&mut self, probes: &[Probe]) -> Result<Vec<f64>, CudaError> {
+        probes.iter().map(|p| self.probe_one(p)).collect()
+    }
+
+    fn probe_one(&mut self, probe: &Probe) -> Result<f64, CudaError> {
+        let n = self.params.n as usize;
+        let grid = grid_for(n).min(self.reduce_grid);
+        let fr = self.frame;
+        let one = LaunchConfig { grid_dim: (1, 1, 1), block_dim: (1, 1, 1), shared_mem_bytes: 0 };
+        let s = &self.state[self.active];
+        match *probe {
+            Probe::DensityError { .. } => return Ok(self.report.max_density_error),
+            Probe::SurgeFront { axis, .. } | Probe::WaterHeight { axis, .. } => {
+                let (mode, at, half) = match *probe {
+                    Probe::WaterHeight { at, width, .. } => (1i32, at as f32, 0.5 * width as f32),
+                    _ => (0i32, 0.0f32, 0.0f32),
+                };
+                let (axis, up, up_sign) = (axis as i32, fr.up as i32, fr.up_sign);
+                // SAFETY: reset_scalars(Scalars*): one Scalars struct.
+                launch!(self, Kernel::ResetScalars, one, &self.scalars);
+                // SAFETY: max_coordinate(StepParams, const float4*, const unsigned*, int, int,
+                // float, float, int, float, Scalars*): n positions and counts; axis, up < 3.
+                launch!(
+                    self,
+                    Kernel::MaxCoordinate,
+                    config(grid),
+                    &self.params,
+                    &s.pos,
+                    &self.neighbours,
+                    &mode,
+                    &axis,
+                    &at,
+                    &half,
+                    &up,
+                    &up_sign,
+                    &self.scalars
+                );
+            }
+            Probe::KineticEnergy { .. } => {
+                // SAFETY: reset_scalars(Scalars*): one Scalars struct.
+                launch!(self, Kernel::ResetScalars, one, &self.scalars);
+                // SAFETY: kinetic_energy(StepParams, const float3*, Scalars*): n velocities.
+                launch!(self, Kernel::KineticEnergy, config(grid), &self.params, &s.vel, &self.scalars);
+            }
+            Probe::PressureAt { at, .. } => {
+                let [x, y, z] = at.map(|c| c as f32);
+                // SAFETY: reset_scalars(Scalars*): one Scalars struct.
+                launch!(self, Kernel::ResetScalars, one, &self.scalars);
+                // SAFETY: pressure_at(StepParams, float, float, float, const float4*, const float*,
+                // const unsigned*, Scalars*): n positions and densities, the fluid cell starts.
+                launch!(
+                    self,
+                    Kernel::PressureAt,
+                    config(1),
+                    &self.params,
+                    &x,
+                    &y,
+                    &z,
+                    &s.pos,
+                    &self.rho,
+                    &self.cells,
+                    &self.scalars
+                );
+            }
+        }
+        let r = self.read_scalars("reading a probe")?;
+        Ok(match *probe {
+            Probe::SurgeFront { .. } => (from_ordered_key(r.probe_max) + fr.half_spacing) as f64,
+            Probe::WaterHeight { .. } => {
+                let top = from_ordered_key(r.probe_max);
+                if top.is_finite() {
+                    (top + fr.half_spacing - fr.floor) as f64
+                } else {
+                    0.0
+                }
+            }
+            Probe::KineticEnergy { .. } => r.probe_sum,
+            Probe::PressureAt { .. } => {
+                if r.probe_weight > 0.0 {
+                    r.probe_sum / r.probe_weight
+                } else {
+                    0.0
+                }
+            }
+            Probe::DensityError { .. } => self.report.max_density_error,
+        })
+    }
+
+    /// Every device buffer of the solver with its size (the CUDA context's own memory aside).
+    pub fn memory(&self) -> &[Allocation] {
+        &self.memory
+    }
+
+    /// Device bytes per fluid particle, every buffer counted.
+    pub fn bytes_per_particle(&self) -> f64 {
+        self.memory.iter().map(|a| a.bytes).sum::<usize>() as f64 / (self.params.n as f64).max(1.0)
+    }
+
+    /// Cells of the fluid and boundary tables.
+    pub fn table_cells(&self) -> (usize, usize) {
+        (self.params.cell_mask as usize + 1, self.params.boundary_cell_mask as usize + 1)
+    }
+}
+
+/// Which cell table a scan runs on.
+#[derive(Debug, Clone, Copy)]
+enum Table {
+    Fluid,
+    Boundary,
+}
+
+impl Scan {
+    /// Tile-sum buffers for tables of up to `len` counters.
+    fn new(alloc: &mut Allocator, len: usize) -> Result<Self, CudaError> {
+        let mut lens = Vec::new();
+        let mut sums = Vec::new();
+        let mut l = len;
+        loop {
+            let tiles = l.div_ceil(SCAN_TILE);
+            lens.push(tiles);
+            sums.push(alloc.zeros::<u32>("scan tile sums", tiles)?);
+            if tiles <= 1 {
+                break;
+            }
+            l = tiles;
+        }
+        Ok(Scan { lens, sums })
+    }
+
+    /// Levels of tiles for a table of `len` counters (at most the levels allocated).
+    fn levels_for(&self, len: usize) -> usize {
+        let mut levels = 0;
+        let mut l = len;
+        loop {
+            levels += 1;
+            let tiles = l.div_ceil(SCAN_TILE);
+            if tiles <= 1 || levels == self.lens.len() {
+                return levels;
+            }
+            l = tiles;
+        }
+    }
+}
+
+/// Every device byte the solver allocates for n fluid and nb boundary particles (checked against
+/// the free memory before allocating).
+fn required_bytes(n: usize, nb: usize, cell_mask: u32, boundary_cell_mask: u32) -> usize {
+    let state = 16 + 12 + 12;
+    2 * state * n + 8 * n + 4 * (cell_mask as usize + 2) + 16 * nb + 4 * (boundary_cell_mask as usize + 2) + 24 * nb
+}
+
+/// Compiles or loads the scene's modules and resolves every kernel, in `Kernel` order.
+fn load_functions(ctx: &Arc<CudaContext>, spec: &Specialisation, arch: i32) -> Result<Vec<CudaFunction>, CudaError> {
+    let mut modules = Vec::new();
+    for file in KernelFile::ALL {
+        let (cubin, origin) = nvrtc::cubin(file, spec, arch, false)?;
+        let module = match ctx.load_module(Ptx::from_binary(cubin.to_vec())) {
+            Ok(m) => m,
+            Err(_) if origin != nvrtc::Origin::Compiled => {
+                let (fresh, _) = nvrtc::cubin(file, spec, arch, true)?;
+                ctx.load_module(Ptx::from_binary(fresh.to_vec()))
+                    .map_err(driver(format!("loading the module of kernels/{}", file.file_name())))?
+            }
+            Err(e) => return Err(driver(format!("loading the module of kernels/{}", file.file_name()))(e)),
+        };
+        modules.push((file, module));
+    }
+    Kernel::ALL
+        .iter()
+        .map(|&k| {
+            let module = &modules.iter().find(|(f, _)| *f == k.file()).expect("every file is loaded").1;
+            module.load_function(k.name()).map_err(driver(format!(
+                "loading kernel {} of kernels/{}",
+                k.name(),
+                k.file().file_name()
+            )))
+        })
+        .collect()
+}
+
+impl Backend for CudaSolver {
+    fn name(&self) -> &'static str {
+        "cuda"
+    }
+
+    fn device(&self) -> String {
+        self.device.clone()
+    }
+
+    fn fluid_particles(&self) -> usize {
+        self.params.n as usize
+    }
+
+    fn boundary_particles(&self) -> usize {
+        self.params.n_boundary as usize
+    }
+
+    fn report(&self) -> StepReport {
+        self.report
+    }
+
+    /// Panics with the `CudaError` when the device fails (the trait has no error channel for
+    /// that; `try_step` returns it).
+    fn step(&mut self, dt: f64) -> Result<StepReport, GuardViolation> {
+        self.try_step(dt).unwrap_or_else(|e| panic!("sph: CUDA backend failed during a step: {e}"))
+    }
+
+    /// Panics with the `CudaError` when the device fails (`try_probe` returns it).
+    fn probe(&mut self, probes: &[Probe]) -> Vec<f64> {
+        self.try_probe(probes).unwrap_or_else(|e| panic!("sph: CUDA backend failed while sampling probes: {e}"))
+    }
+
+    /// Panics with the `CudaError` when the device fails (`try_snapshot` returns it).
+    fn snapshot(&mut self) -> Snapshot {
+        self.try_snapshot().unwrap_or_else(|e| panic!("sph: CUDA backend failed while copying the state: {e}"))
+    }
+}
+
+impl std::fmt::Debug for CudaSolver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CudaSolver").field("device", &self.device).field("n", &self.params.n).finish()
+    }
+}

@@ -1,0 +1,587 @@
+//! CPU/CUDA parity: the same scenes on both backends for a short horizon give the same densities,
+//! accelerations and positions (compared by particle id) within float32 tolerances derived from
+//! measurement; the hard cases of tests/stability.rs pass on the GPU too.
+//!
+//! Tolerances. The kernels are compiled with --fmad=false, so every pair term is the same IEEE
+//! computation on both backends; what differs is the order of the sums (within a cell, the order
+//! of the atomics on the GPU) and powf. In the initial state the positions are identical, so the
+//! neighbour counts must match exactly, and the densities differ only by summation-order rounding
+//! (a sum of ~30 positive terms is off by at most ~30 eps relative, eps = 2^-23): |drho| / rho0
+//! <= 64 eps. The accelerations cancel large opposing pressure terms: 256 eps of max |a| for a
+//! linear equation of state; with Tait, the ulp-level difference of powf is amplified by the
+//! cancellation in (rho / rho0)^gamma - 1 (measured on an H100: up to 4.3e-5 of max |a| at
+//! step 0, docs/cuda.md), which the growth bound below covers.
+//!
+//! Over the steps, rounding differences are amplified by the dynamics (SPH is chaotic). The test
+//! measures that amplification in the same scene: the CPU is run a second time from positions
+//! one ulp away (every coordinate of every particle moved to the next float), and its divergence
+//! p_k from the reference at step k is how a rounding-level difference grows there. The GPU's
+//! differences are rounding-level differences injected at every step, so at step k they must stay
+//! within C p_k with C = 16, or within the step-0 bounds. Measured on an H100 (docs/cuda.md), the
+//! GPU-CPU differences stayed at most 1.24 times p_k (medians 0.3 to 1.1) over every step, scene
+//! and field, so C = 16 leaves an order of magnitude for other scenes and cards while still
+//! catching an error that grows faster than rounding does. The table of both is printed, so the growth can be read in the log.
+//!
+//! Without a GPU these tests print `SKIPPED: no CUDA device` and pass, unless `SPH_REQUIRE_GPU` is
+//! set (set it on GPU machines so that they cannot pass silently there).
+
+mod common;
+
+use common::{advance, all_finite, scene, shipped, steps, velocity_sum};
+use sph::backend::cuda::{self, bench, CudaSolver};
+use sph::backend::{cpu, Backend, Particles, Snapshot};
+use sph::physics::timestep::StepRule;
+use sph::scene::{KernelKind, Scene};
+
+const EPS: f64 = f32::EPSILON as f64;
+/// Factor over the measured divergence of a rounding-level perturbation (see above).
+const C_GROWTH: f64 = 16.0;
+
+fn gpu_or_skip(test: &str) -> bool {
+    let why = match cuda::probe() {
+        Ok(devices) if !devices.is_empty() => match cuda::require_libraries() {
+            Ok(()) => return true,
+            Err(e) => e.to_string(),
+        },
+        Ok(_) => "no devices".to_string(),
+        Err(e) => e.to_string(),
+    };
+    if std::env::var_os("SPH_REQUIRE_GPU").is_some() {
+        panic!("{test}: SPH_REQUIRE_GPU is set but the CUDA backend cannot run: {why}");
+    }
+    println!("SKIPPED: no CUDA device ({test}: {why})");
+    false
+}
+
+fn gpu(scene: &Scene, particles: Particles) -> CudaSolver {
+    CudaSolver::with_particles(scene, particles, 0).unwrap_or_else(|e| panic!("{}: {e}", scene.name))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Scenes.
+
+/// The seed's physics: Müller 2003 kernels, linear EOS, Müller viscosity, gravity, a tank.
+const SEED: &str = r#"
+    scene "parity-seed"
+    fluid spacing=0.01
+    kernel "muller2003"
+    block {
+        min 0 0 0
+        max 0.12 0.06 0.1
+    }
+    boundary {
+        tank {
+            min 0 0 0
+            max 0.24 0.06 0.15
+            open "z+"
+        }
+    }
+    effects {
+        gravity 0 0 -9.81
+        pressure eos="linear"
+        viscosity model="muller2003"
+    }
+    time steps=40 {
+        fixed dt=1e-3
+    }
+"#;
+
+/// Cubic spline, periodic in x with the fluid moving across the period, linear EOS (clamped),
+/// Müller viscosity, partial wall friction.
+const PERIODIC: &str = r#"
+    scene "parity-periodic"
+    fluid spacing=0.01 kernel-radius=0.02
+    kernel "cubic-spline"
+    block {
+        min 0 0 0
+        max 0.12 0.06 0.08
+        velocity 0.3 0 0
+    }
+    boundary wall-friction=0.5 {
+        tank {
+            min 0 0 0
+            max 0.12 0.06 0.12
+            open "x-" "x+" "z+"
+        }
+        periodic "x"
+    }
+    effects {
+        gravity 0 0 -9.81
+        pressure eos="linear" stiffness=20 clamp-negative=#true
+        viscosity model="muller2003"
+    }
+    time steps=40 {
+        fixed dt=5e-4
+    }
+"#;
+
+/// A scene, its name in the table, and the fixed step of the comparison.
+struct Case {
+    scene: Scene,
+    particles: Particles,
+    dt: f64,
+}
+
+impl Case {
+    fn of(scene: Scene) -> Self {
+        let particles = Particles::of_scene(&scene);
+        let dt = fixed_or_initial_dt(&scene);
+        Case { scene, particles, dt }
+    }
+}
+
+/// The scene's fixed dt, or the CFL step of its initial state.
+fn fixed_or_initial_dt(scene: &Scene) -> f64 {
+    match scene.time.step {
+        sph::scene::StepControl::Fixed { dt } => dt,
+        sph::scene::StepControl::Cfl { .. } => {
+            let r = cpu::build(scene).report();
+            StepRule::new(scene).dt(r.max_speed, r.max_accel)
+        }
+    }
+}
+
+/// Every coordinate moved to the next float: a rounding-level perturbation.
+fn one_ulp(p: &Particles) -> Particles {
+    let up = |c: f32| f32::from_bits(if c >= 0.0 { c.to_bits() + 1 } else { c.to_bits() - 1 });
+    Particles { position: p.position.iter().map(|x| x.map(up)).collect(), ..p.clone() }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Comparison.
+
+/// Largest differences between two snapshots sorted by id, in the units of the tolerances.
+#[derive(Debug, Clone, Copy, Default)]
+struct Diff {
+    /// max |dx| / spacing (minimum image on periodic axes).
+    position: f64,
+    /// max |drho| / rho0.
+    density: f64,
+    /// max |da| / max |a_reference| (at least |g|, or 1 m/s^2).
+    acceleration: f64,
+    /// Particles whose neighbour counts differ.
+    neighbour_mismatches: usize,
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+fn diff(scene: &Scene, reference: &Snapshot, other: &Snapshot) -> Diff {
+    assert_eq!(reference.id, other.id, "both snapshots hold the same particles");
+    let period: [Option<f64>; 3] = std::array::from_fn(|a| {
+        scene.boundary.tank.as_ref().filter(|_| scene.boundary.periodic[a]).map(|t| t.max[a] - t.min[a])
+    });
+    let a_scale = reference
+        .acceleration
+        .iter()
+        .map(|a| norm(a.map(|c| c as f64)))
+        .fold(scene.effects.gravity.map(norm).unwrap_or(1.0), f64::max);
+    let mut d = Diff::default();
+    for i in 0..reference.id.len() {
+        let dx: [f64; 3] = std::array::from_fn(|a| {
+            let v = other.position[i][a] as f64 - reference.position[i][a] as f64;
+            match period[a] {
+                Some(p) => v - p * (v / p).round(),
+                None => v,
+            }
+        });
+        d.position = d.position.max(norm(dx) / scene.fluid.spacing);
+        let drho = (other.density[i] as f64 - reference.density[i] as f64).abs();
+        d.density = d.density.max(drho / scene.fluid.rest_density);
+        let da: [f64; 3] =
+            std::array::from_fn(|a| other.acceleration[i][a] as f64 - reference.acceleration[i][a] as f64);
+        d.acceleration = d.acceleration.max(norm(da) / a_scale);
+        d.neighbour_mismatches += (other.neighbours[i] != reference.neighbours[i]) as usize;
+    }
+    d
+}
+
+/// Runs a case for `steps` on the CPU, the perturbed CPU and the GPU; returns the per-step table
+/// and the tolerance failures.
+fn parity(case: &Case, steps: usize) -> (String, Vec<String>) {
+    let (scene, dt) = (&case.scene, case.dt);
+    let mut reference = cpu::build_from(scene, case.particles.clone());
+    let mut perturbed = cpu::build_from(scene, one_ulp(&case.particles));
+    let mut g = gpu(scene, case.particles.clone());
+    assert_eq!(reference.fluid_particles(), g.fluid_particles());
+    assert_eq!(reference.boundary_particles(), g.boundary_particles());
+    let mut failures = Vec::new();
+    let mut table = format!(
+        "{}: {} fluid + {} boundary particles, dt {dt:.3e} s, {} steps on {}\n step | GPU vs CPU:  dx/s     drho/rho0  da/max|a| | CPU(1 ulp) vs CPU: dx/s drho/rho0 da/max|a|\n",
+        scene.name,
+        g.fluid_particles(),
+        g.boundary_particles(),
+        steps,
+        g.device()
+    );
+    for k in 0..=steps {
+        if k > 0 {
+            let r = reference.step(dt);
+            let p = perturbed.step(dt);
+            let s = g.try_step(dt).unwrap_or_else(|e| panic!("{}: {e}", scene.name));
+            if r.is_ok() != s.is_ok() || p.is_err() {
+                failures.push(format!("{} step {k}: CPU {r:?}, GPU {s:?}, perturbed CPU {p:?}", scene.name));
+                break;
+            }
+            if r.is_err() {
+                break;
+            }
+        }
+        let rs = reference.snapshot().sorted_by_id();
+        let gs = g.snapshot().sorted_by_id();
+        let ps = perturbed.snapshot().sorted_by_id();
+        if !all_finite(&gs) {
+            failures.push(format!("{} step {k}: the GPU state is not finite", scene.name));
+            break;
+        }
+        let e = diff(scene, &rs, &gs);
+        let p = diff(scene, &rs, &ps);
+        let note = if e.neighbour_mismatches > 0 {
+            format!("  ({} neighbour counts differ)", e.neighbour_mismatches)
+        } else {
+            String::new()
+        };
+        table.push_str(&format!(
+            " {k:4} | {:10.3e} {:10.3e} {:10.3e} | {:10.3e} {:10.3e} {:10.3e}{note}\n",
+            e.position, e.density, e.acceleration, p.position, p.density, p.acceleration
+        ));
+        if k == 0 {
+            if e.neighbour_mismatches != 0 {
+                failures.push(format!(
+                    "{}: initial neighbour counts differ for {} particles",
+                    scene.name, e.neighbour_mismatches
+                ));
+            }
+            if e.position != 0.0 {
+                failures.push(format!("{}: initial positions differ ({:e} spacings)", scene.name, e.position));
+            }
+        }
+        let mut check = |name: &str, got: f64, growth: f64, floor: f64| {
+            let tol = floor.max(C_GROWTH * growth);
+            if got.is_nan() || got > tol {
+                failures.push(format!("{} step {k}: {name} differs by {got:.3e} > {tol:.3e}", scene.name));
+            }
+        };
+        check("position", e.position, p.position, if k == 0 { 0.0 } else { 64.0 * EPS });
+        check("density", e.density, p.density, 64.0 * EPS);
+        check("acceleration", e.acceleration, p.acceleration, 256.0 * EPS);
+    }
+    let (r, s) = (reference.report(), g.report());
+    table.push_str(&format!(
+        " last report: mean neighbours CPU {:.4} GPU {:.4}, max speed CPU {:.6e} GPU {:.6e} m/s, max density error CPU {:.6e} GPU {:.6e}\n",
+        r.mean_neighbours, s.mean_neighbours, r.max_speed, s.max_speed, r.max_density_error, s.max_density_error
+    ));
+    (table, failures)
+}
+
+#[test]
+fn gpu_matches_cpu_over_a_short_horizon() {
+    if !gpu_or_skip("gpu_matches_cpu_over_a_short_horizon") {
+        return;
+    }
+    let cases = [
+        Case::of(scene(SEED)),
+        Case::of(scene(PERIODIC)),
+        Case::of(shipped("experiments/scenes/hydrostatic.kdl", &[])),
+        Case::of(shipped("experiments/scenes/dam-break.kdl", &[])),
+        Case::of(shipped("experiments/scenes/collision.kdl", &[])),
+    ];
+    let mut failures = Vec::new();
+    for case in &cases {
+        let (table, f) = parity(case, 40);
+        println!("{table}");
+        failures.extend(f);
+    }
+    assert!(failures.is_empty(), "parity failures:\n{}", failures.join("\n"));
+}
+
+/// The seed scene with one probe of each kind.
+fn probe_scene() -> Scene {
+    scene(&format!(
+        "{SEED}\nprobes {{\n surge-front \"front\" axis=\"x\"\n water-height \"h\" axis=\"x\" at=0.03 width=0.02\n \
+         pressure \"p\" {{\n at 0.05 0.03 0.01\n }}\n kinetic-energy \"ke\"\n density-error \"drho\"\n}}\n"
+    ))
+}
+
+/// The seed scene with a guard that trips once the fluid falls at 5 cm/s.
+fn guard_scene() -> Scene {
+    scene(&SEED.replace("time steps=40", "guard max-speed=0.05\n    time steps=40"))
+}
+
+fn stiff_scene() -> Scene {
+    shipped(
+        "experiments/scenes/hydrostatic.kdl",
+        &["effects.pressure.sound-speed=1500", "fluid.spacing=0.01", "fluid.mass=0.001", "fluid.kernel-radius=0.02"],
+    )
+}
+
+fn inviscid_dam_break() -> Scene {
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/scenes/dam-break.kdl")).unwrap();
+    let text = text.lines().filter(|l| !l.trim_start().starts_with("viscosity")).collect::<Vec<_>>().join("\n");
+    scene(&text)
+}
+
+#[test]
+fn the_parity_scenes_parse() {
+    for s in
+        [scene(SEED), scene(PERIODIC), scene(BLOCK), probe_scene(), guard_scene(), stiff_scene(), inviscid_dam_break()]
+    {
+        assert!(!s.blocks.is_empty(), "{}", s.name);
+    }
+    assert!(scene(PERIODIC).boundary.periodic[0]);
+    assert_eq!(probe_scene().probes.len(), 5);
+    assert!(inviscid_dam_break().effects.viscosity.is_none());
+}
+
+#[test]
+fn probes_match_the_cpu() {
+    if !gpu_or_skip("probes_match_the_cpu") {
+        return;
+    }
+    let scene = probe_scene();
+    let mut c = cpu::build(&scene);
+    let mut g = gpu(&scene, Particles::of_scene(&scene));
+    for _ in 0..20 {
+        c.step(1e-3).expect("cpu step");
+        g.try_step(1e-3).expect("cuda").expect("gpu step");
+    }
+    let pc = c.probe(&scene.probes);
+    let pg = g.try_probe(&scene.probes).expect("cuda probes");
+    println!("probes CPU {pc:?}\nprobes GPU {pg:?}");
+    // Front and height are particle coordinates plus offsets: within 1e-4 spacings, far above the
+    // position differences after 20 steps (parity table). Pressure and kinetic energy are sums
+    // over particles of quantities within 1e-5 relative: 1e-4 relative.
+    let tol = [1e-6, 1e-6, 1e-4, 1e-4, 1e-4];
+    for (k, (a, b)) in pc.iter().zip(&pg).enumerate() {
+        let scale = if k >= 2 { a.abs().max(1e-12) } else { 1.0 };
+        assert!((a - b).abs() / scale <= tol[k], "probe {k}: CPU {a} vs GPU {b}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The hard cases of tests/stability.rs, on the GPU.
+
+#[test]
+fn violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu() {
+    if !gpu_or_skip("violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu") {
+        return;
+    }
+    let scene = shipped("experiments/scenes/collision.kdl", &["time.end=0.01"]);
+    let mut g = gpu(&scene, Particles::of_scene(&scene));
+    let p0 = velocity_sum(&g.snapshot().velocity);
+    let mut worst: f64 = 0.0;
+    advance(&scene, &mut g, 0.01, |_, b| worst = worst.max(b.report().max_density_error));
+    let s = g.snapshot();
+    assert!(all_finite(&s));
+    assert!(worst > 0.01, "the blocks never compressed (max density error {worst})");
+    assert!(worst < 0.2, "density error {worst} beyond 20 %");
+    let p1 = velocity_sum(&s.velocity);
+    let n = s.velocity.len() as f64;
+    for k in 0..3 {
+        assert!((p1[k] - p0[k]).abs() < 1e-4 * n, "momentum[{k}] {} -> {}", p0[k], p1[k]);
+    }
+    println!("violent impact: max density error {worst:.4}, momentum {p0:?} -> {p1:?}");
+}
+
+const BLOCK: &str = r#"
+    fluid spacing=0.01 mass=0.001 kernel-radius=0.0174
+    block {
+        min 0 0 0
+        max 0.1 0.1 0.1
+    }
+    effects {
+        pressure eos="tait" sound-speed=20
+        viscosity model="muller2003" mu=0.01
+    }
+    guard max-speed=1e6
+    time steps=50 {
+        fixed dt=1e-4
+    }
+"#;
+
+#[test]
+fn two_particles_at_the_same_position_stay_finite_on_the_gpu() {
+    if !gpu_or_skip("two_particles_at_the_same_position_stay_finite_on_the_gpu") {
+        return;
+    }
+    let scene = scene(BLOCK);
+    let mut particles = Particles::of_scene(&scene);
+    let n = particles.position.len() as u32;
+    particles.position.push(particles.position[500]);
+    particles.velocity.push([0.0; 3]);
+    particles.id.push(n);
+    let mut g = gpu(&scene, particles.clone());
+    steps(&scene, &mut g, 50);
+    let s = g.snapshot();
+    assert!(all_finite(&s));
+    assert_eq!(s.position.len() as u32, n + 1);
+    assert!(g.report().max_density_error < 0.5);
+    let (table, failures) = parity(&Case { dt: 1e-4, scene, particles }, 50);
+    println!("{table}");
+    assert!(failures.is_empty(), "{failures:?}");
+}
+
+#[test]
+fn a_particle_flung_far_away_changes_nothing_else_on_the_gpu() {
+    if !gpu_or_skip("a_particle_flung_far_away_changes_nothing_else_on_the_gpu") {
+        return;
+    }
+    // 1e5 m away at 1000 m/s: far outside the hashed region, its cell collides with cells of the
+    // block; the distance test must keep it out of every sum.
+    let scene = scene(BLOCK);
+    let base = Particles::of_scene(&scene);
+    let n = base.position.len();
+    let mut flung = base.clone();
+    flung.position.push([1.0e5, 0.05, 0.05]);
+    flung.velocity.push([1000.0, 0.0, 0.0]);
+    flung.id.push(n as u32);
+    let mut g = gpu(&scene, flung.clone());
+    steps(&scene, &mut g, 30);
+    let s = g.snapshot().sorted_by_id();
+    let far = s.position[n];
+    assert!(far[0] > 1.0e5 && far.iter().all(|c| c.is_finite()), "far particle at {far:?}");
+    assert_eq!(s.neighbours[n], 0, "the far particle has no neighbours");
+    let mut c = cpu::build_from(&scene, flung.clone());
+    steps(&scene, c.as_mut(), 30);
+    assert_eq!(c.snapshot().sorted_by_id().position[n], far, "a lone particle moves identically on both backends");
+    let (table, failures) = parity(&Case { dt: 1e-4, scene, particles: flung }, 30);
+    println!("{table}");
+    assert!(failures.is_empty(), "{failures:?}");
+}
+
+#[test]
+fn a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu() {
+    if !gpu_or_skip("a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu") {
+        return;
+    }
+    let scene = stiff_scene();
+    let mut g = gpu(&scene, Particles::of_scene(&scene));
+    let report = steps(&scene, &mut g, 300);
+    assert!(all_finite(&g.snapshot()));
+    assert!(report.max_density_error < 1e-3, "density error {}", report.max_density_error);
+    println!("very stiff fluid: 300 CFL steps, density error {:.3e}", report.max_density_error);
+}
+
+#[test]
+fn zero_viscosity_dam_break_stays_finite_on_the_gpu() {
+    if !gpu_or_skip("zero_viscosity_dam_break_stays_finite_on_the_gpu") {
+        return;
+    }
+    let inviscid = {
+        let text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/scenes/dam-break.kdl")).unwrap();
+        let text = text.lines().filter(|l| !l.trim_start().starts_with("viscosity")).collect::<Vec<_>>().join("\n");
+        scene(&text)
+    };
+    assert!(inviscid.effects.viscosity.is_none());
+    let mut g = gpu(&inviscid, Particles::of_scene(&inviscid));
+    let mut worst: f64 = 0.0;
+    advance(&inviscid, &mut g, 0.05, |_, b| worst = worst.max(b.report().max_density_error));
+    assert!(all_finite(&g.snapshot()));
+    assert!(worst < 0.3, "density error {worst}");
+    println!("zero viscosity dam break: 0.05 s, max density error {worst:.4}");
+}
+
+#[test]
+fn a_guard_violation_rolls_back_to_the_last_good_state() {
+    if !gpu_or_skip("a_guard_violation_rolls_back_to_the_last_good_state") {
+        return;
+    }
+    let scene = guard_scene();
+    let mut c = cpu::build(&scene);
+    let mut g = gpu(&scene, Particles::of_scene(&scene));
+    let mut before = g.snapshot().sorted_by_id();
+    for k in 0..200 {
+        match (c.step(2e-3), g.try_step(2e-3).expect("cuda")) {
+            (Ok(_), Ok(_)) => before = g.snapshot().sorted_by_id(),
+            (Err(vc), Err(vg)) => {
+                println!("step {k}: CPU {vc:?}\n         GPU {vg:?}");
+                assert_eq!(vc.quantity, vg.quantity);
+                assert!(vg.value > vg.limit && (vg.limit - 0.05).abs() < 1e-6, "{vg:?}");
+                let after = g.snapshot().sorted_by_id();
+                assert_eq!(before.position, after.position, "positions rolled back");
+                assert_eq!(before.velocity, after.velocity, "velocities rolled back");
+                assert_eq!(before.acceleration, after.acceleration, "accelerations rolled back");
+                assert_eq!(before.neighbours, after.neighbours, "neighbour counts recomputed");
+                let drho = diff(&scene, &before, &after).density;
+                assert!(drho <= 64.0 * EPS, "densities recomputed to rounding ({drho:e})");
+                return;
+            }
+            (rc, rg) => panic!("step {k}: CPU {rc:?} vs GPU {rg:?}"),
+        }
+    }
+    panic!("the guard never tripped");
+}
+
+#[test]
+fn every_kernel_loads_and_the_memory_is_counted() {
+    if !gpu_or_skip("every_kernel_loads_and_the_memory_is_counted") {
+        return;
+    }
+    for d in cuda::probe().expect("probe") {
+        println!("{d}");
+    }
+    let scene = scene(SEED);
+    let solver = gpu(&scene, Particles::of_scene(&scene));
+    assert_eq!(solver.name(), "cuda");
+    assert!(solver.device().contains("(GPU 0)"), "{}", solver.device());
+    let mut total = 0;
+    for a in solver.memory() {
+        println!("  {:>12} B  {}", a.bytes, a.name);
+        total += a.bytes;
+    }
+    println!(
+        "  {total:>12} B  total ({:.1} B per fluid particle; tables {:?} cells)",
+        solver.bytes_per_particle(),
+        solver.table_cells()
+    );
+}
+
+/// `cuda_parity --ignored bench --nocapture` on a GPU machine; `SPH_BENCH_SIZES` (millions of
+/// particles, comma-separated), `SPH_BENCH_STEPS` and `SPH_BENCH_GPUSPH=1` (a Wendland run at
+/// support 2.6 spacings, ~80 neighbours) choose the runs; `SPH_BENCH_OUT` writes the rows as JSON.
+#[test]
+#[ignore = "benchmark: run with --ignored on a GPU machine"]
+fn bench_single_gpu_scaling() {
+    if !gpu_or_skip("bench_single_gpu_scaling") {
+        return;
+    }
+    let sizes: Vec<f64> = std::env::var("SPH_BENCH_SIZES")
+        .unwrap_or_else(|_| "0.1,1,4,8,16,32".into())
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    let steps: usize = std::env::var("SPH_BENCH_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
+    let mut configs: Vec<bench::BenchConfig> = sizes
+        .iter()
+        .map(|m| bench::BenchConfig {
+            particles: (m * 1e6) as usize,
+            kernel: KernelKind::Muller2003,
+            radius_over_spacing: 1.74,
+            warmup: 3,
+            steps,
+            effects: bench::EffectSet::ALL,
+        })
+        .collect();
+    if std::env::var_os("SPH_BENCH_GPUSPH").is_some() {
+        configs.push(bench::BenchConfig {
+            particles: 4_000_000,
+            kernel: KernelKind::WendlandC2,
+            radius_over_spacing: 2.6,
+            warmup: 3,
+            steps,
+            effects: bench::EffectSet::ALL,
+        });
+    }
+    let mut rows = Vec::new();
+    for cfg in &configs {
+        rows.push(bench::run(cfg).expect("bench"));
+        println!("{}", bench::markdown(&rows[rows.len() - 1..]));
+    }
+    println!("{}", bench::markdown(&rows));
+    if let Some(path) = std::env::var_os("SPH_BENCH_OUT") {
+        std::fs::write(path, serde_json::to_string_pretty(&rows).expect("json")).expect("write");
+    }
+}

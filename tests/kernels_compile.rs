@@ -1,0 +1,144 @@
+//! Every kernel variant compiles with NVRTC to CUBIN for sm_90, and the structs shared with the
+//! kernels have the Rust layout. Needs only libnvrtc (no GPU): CI gets it from the pip wheel
+//! `nvidia-cuda-nvrtc==13.0.88` (see docs/cuda.md). Without NVRTC the tests print
+//! `SKIPPED: NVRTC not found` and pass, unless `SPH_REQUIRE_NVRTC` is set (CI sets it), so CI
+//! cannot skip them silently.
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use rayon::prelude::*;
+use sph::backend::cuda::config::{Specialisation, Variant};
+use sph::backend::cuda::kernels::{KernelFile, COMMON_HEADER};
+use sph::backend::cuda::{nvrtc, params};
+
+/// The architecture CI compiles for (the H100 machines).
+const ARCH: i32 = 90;
+
+/// Whether NVRTC can be used; panics when it cannot but `SPH_REQUIRE_NVRTC` demands it.
+fn nvrtc_or_skip(test: &str) -> bool {
+    if nvrtc::available() {
+        return true;
+    }
+    if std::env::var_os("SPH_REQUIRE_NVRTC").is_some() {
+        panic!("{test}: SPH_REQUIRE_NVRTC is set but libnvrtc cannot be loaded (LD_LIBRARY_PATH?)");
+    }
+    println!("SKIPPED: NVRTC not found ({test}); set SPH_REQUIRE_NVRTC=1 to make this a failure");
+    false
+}
+
+#[test]
+fn every_kernel_variant_compiles_to_cubin_for_sm_90() {
+    if !nvrtc_or_skip("every_kernel_variant_compiles_to_cubin_for_sm_90") {
+        return;
+    }
+    let version = nvrtc::version().expect("NVRTC version");
+    let archs = nvrtc::supported_archs().expect("NVRTC architectures");
+    assert!(archs.contains(&ARCH), "NVRTC {version:?} cannot compile for sm_{ARCH}: {archs:?}");
+
+    // Each file depends only on its groups of defines: compile each distinct header once.
+    let variants = Variant::all();
+    let mut jobs: BTreeMap<(KernelFile, String), Variant> = BTreeMap::new();
+    for &v in &variants {
+        let spec = Specialisation::example(v);
+        for file in KernelFile::ALL {
+            jobs.entry((file, spec.header(file.groups()))).or_insert(v);
+        }
+    }
+    let done = AtomicUsize::new(0);
+    let failures = Mutex::new(Vec::new());
+    let sizes = Mutex::new(BTreeMap::<&str, (usize, usize)>::new());
+    jobs.par_iter().for_each(|((file, _), v)| {
+        match nvrtc::compile_file(*file, &Specialisation::example(*v), ARCH) {
+            Ok(cubin) => {
+                assert!(cubin.len() > 4 && &cubin[..4] == b"\x7fELF", "{} {v:?}: not an ELF CUBIN", file.file_name());
+                let mut s = sizes.lock().unwrap();
+                let e = s.entry(file.file_name()).or_insert((0, 0));
+                e.0 += 1;
+                e.1 = e.1.max(cubin.len());
+            }
+            Err(e) => failures.lock().unwrap().push(format!("{v:?}: {e}")),
+        }
+        done.fetch_add(1, Ordering::Relaxed);
+    });
+    for (file, (count, max)) in sizes.lock().unwrap().iter() {
+        println!("{file}: {count} variants compiled (largest CUBIN {max} bytes)");
+    }
+    let failures = failures.into_inner().unwrap();
+    assert!(failures.is_empty(), "{} of {} compiles failed:\n{}", failures.len(), jobs.len(), failures.join("\n\n"));
+    println!("{} compiles for {} variants with NVRTC {}.{}", done.into_inner(), variants.len(), version.0, version.1);
+}
+
+#[test]
+fn the_cuda_structs_have_the_rust_layout() {
+    if !nvrtc_or_skip("the_cuda_structs_have_the_rust_layout") {
+        return;
+    }
+    let config = Specialisation::example(Variant::all()[0]).header(&[]);
+    let src = params::layout_check_source();
+    nvrtc::compile_source(
+        "layout_check.cu",
+        &src,
+        &[("common.cuh", COMMON_HEADER), (nvrtc::CONFIG_HEADER, &config)],
+        &nvrtc::options(ARCH),
+    )
+    .unwrap_or_else(|e| panic!("the CUDA mirror of the parameter structs differs from Rust:\n{e}"));
+}
+
+#[test]
+fn the_layout_check_catches_a_wrong_layout() {
+    if !nvrtc_or_skip("the_layout_check_catches_a_wrong_layout") {
+        return;
+    }
+    let config = Specialisation::example(Variant::all()[0]).header(&[]);
+    let wrong = params::layout_check_source().replace("== 96", "== 100");
+    let err = nvrtc::compile_source(
+        "layout_check.cu",
+        &wrong,
+        &[("common.cuh", COMMON_HEADER), (nvrtc::CONFIG_HEADER, &config)],
+        &nvrtc::options(ARCH),
+    )
+    .expect_err("a wrong size must fail to compile");
+    let text = err.to_string();
+    assert!(text.contains("layout_check.cu") && text.contains("sizeof(StepParams)"), "{text}");
+}
+
+#[test]
+fn the_layout_check_catches_swapped_fields() {
+    if !nvrtc_or_skip("the_layout_check_catches_swapped_fields") {
+        return;
+    }
+    let config = Specialisation::example(Variant::all()[0]).header(&[]);
+    let original =
+        "    float dt;                         // time step [s]\n    float half_dt;                    // dt / 2 [s]\n";
+    assert!(COMMON_HEADER.contains(original), "the test's excerpt of StepParams is out of date");
+    let swapped = COMMON_HEADER.replace(
+        original,
+        "    float half_dt;                    // dt / 2 [s]\n    float dt;                         // time step [s]\n",
+    );
+    let err = nvrtc::compile_source(
+        "layout_check.cu",
+        &params::layout_check_source(),
+        &[("common.cuh", &swapped), (nvrtc::CONFIG_HEADER, &config)],
+        &nvrtc::options(ARCH),
+    )
+    .expect_err("swapped fields must fail the check");
+    assert!(err.to_string().contains("StepParams::dt is not at bytes 40..=43"), "{err}");
+}
+
+#[test]
+fn a_compile_error_reports_the_file_and_the_nvrtc_log() {
+    if !nvrtc_or_skip("a_compile_error_reports_the_file_and_the_nvrtc_log") {
+        return;
+    }
+    let err = nvrtc::compile_source(
+        "broken.cu",
+        "extern \"C\" __global__ void k() { undeclared(); }",
+        &[],
+        &nvrtc::options(ARCH),
+    )
+    .expect_err("must not compile");
+    let text = err.to_string();
+    assert!(text.contains("kernels/broken.cu") && text.contains("undeclared"), "{text}");
+}
