@@ -129,10 +129,10 @@ fn walls_hold_a_falling_block_without_leaks() {
     let mut depth = 0f32;
     advance(&scene, backend.as_mut(), 0.3, |_, b| {
         for p in &b.snapshot().position {
-            for a in 0..3 {
-                depth = depth.max(tank.min[a] as f32 - p[a]);
+            for (a, &c) in p.iter().enumerate() {
+                depth = depth.max(tank.min[a] as f32 - c);
                 if a < 2 {
-                    depth = depth.max(p[a] - tank.max[a] as f32);
+                    depth = depth.max(c - tank.max[a] as f32);
                 }
             }
         }
