@@ -55,6 +55,29 @@ pub struct StepReport {
     pub mean_neighbours: f64,
 }
 
+/// What the probes need to know of the scene (both backends).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ProbeFrame {
+    pub half_spacing: f32,
+    /// The up axis (opposite gravity; z without gravity) and its sign.
+    pub up: usize,
+    pub up_sign: f32,
+    /// The floor along the up axis (the tank bottom, else 0) \[m\].
+    pub floor: f32,
+}
+
+pub(crate) fn probe_frame(scene: &crate::scene::Scene) -> ProbeFrame {
+    let g = scene.effects.gravity.unwrap_or([0.0, 0.0, -1.0]);
+    let up = (0..3).max_by(|&a, &b| g[a].abs().total_cmp(&g[b].abs())).unwrap_or(2);
+    let up_sign = if g[up] > 0.0 { -1.0 } else { 1.0 };
+    let floor = match &scene.boundary.tank {
+        Some(t) if up_sign > 0.0 => t.min[up],
+        Some(t) => -t.max[up],
+        None => 0.0,
+    };
+    ProbeFrame { half_spacing: 0.5 * scene.fluid.spacing as f32, up, up_sign, floor: floor as f32 }
+}
+
 /// A quantity the step guard watches.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]

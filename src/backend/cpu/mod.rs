@@ -13,7 +13,9 @@
 
 use rayon::prelude::*;
 
-use super::{timed, Backend, GuardViolation, Particles, PhaseTimes, Quantity, Snapshot, StepReport};
+use super::{
+    probe_frame, timed, Backend, GuardViolation, Particles, PhaseTimes, ProbeFrame, Quantity, Snapshot, StepReport,
+};
 use crate::neighbour::{self, BlockHash, BlockList, NeighbourTable};
 use crate::physics::body_force::BodyForce;
 use crate::physics::eos::EquationOfState;
@@ -85,15 +87,6 @@ struct Workspace {
     scratch_u32: Vec<u32>,
 }
 
-/// What the probes need to know of the scene.
-#[derive(Debug, Clone, Copy)]
-struct ProbeFrame {
-    half_spacing: f32,
-    up: usize,
-    up_sign: f32,
-    floor: f32,
-}
-
 /// The CPU solver for one model type.
 pub struct CpuSolver<K, P, V, G> {
     model: Model<K, P, V, G>,
@@ -135,19 +128,6 @@ pub fn build(scene: &Scene) -> Box<dyn Backend> {
 /// The CPU backend for a scene's physics and boundaries, with the given fluid particles.
 pub fn build_from(scene: &Scene, particles: Particles) -> Box<dyn Backend> {
     crate::physics::dispatch(scene, CpuBuilder { scene, particles })
-}
-
-/// The up axis (opposite gravity; z without gravity), its sign, and the floor along it.
-fn probe_frame(scene: &Scene) -> ProbeFrame {
-    let g = scene.effects.gravity.unwrap_or([0.0, 0.0, -1.0]);
-    let up = (0..3).max_by(|&a, &b| g[a].abs().total_cmp(&g[b].abs())).unwrap_or(2);
-    let up_sign = if g[up] > 0.0 { -1.0 } else { 1.0 };
-    let floor = match &scene.boundary.tank {
-        Some(t) if up_sign > 0.0 => t.min[up],
-        Some(t) => -t.max[up],
-        None => 0.0,
-    };
-    ProbeFrame { half_spacing: 0.5 * scene.fluid.spacing as f32, up, up_sign, floor: floor as f32 }
 }
 
 impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> CpuSolver<K, P, V, G> {

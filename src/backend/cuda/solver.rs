@@ -34,7 +34,7 @@ use super::params::{
     from_ordered_key, quantity, Scalars, StepParams, FLAG_COPY_ACCEL, FLAG_FINAL_KICK, FLAG_KICK_DRIFT, NO_VIOLATION,
 };
 use super::{nvrtc, CudaError};
-use crate::backend::{Backend, GuardViolation, Particles, PhaseTimes, Snapshot, StepReport};
+use crate::backend::{probe_frame, Backend, GuardViolation, Particles, PhaseTimes, ProbeFrame, Snapshot, StepReport};
 use crate::neighbour::BlockHash;
 use crate::scene::{geometry, Probe, Scene};
 
@@ -46,28 +46,6 @@ const SCAN_TILE: usize = BLOCK as usize * 8;
 pub struct Allocation {
     pub name: &'static str,
     pub bytes: usize,
-}
-
-/// What the probes need to know of the scene (Rust twin: `backend::cpu::ProbeFrame`).
-#[derive(Debug, Clone, Copy)]
-struct ProbeFrame {
-    half_spacing: f32,
-    up: usize,
-    up_sign: f32,
-    floor: f32,
-}
-
-/// Rust twin: `backend::cpu::probe_frame`.
-fn probe_frame(scene: &Scene) -> ProbeFrame {
-    let g = scene.effects.gravity.unwrap_or([0.0, 0.0, -1.0]);
-    let up = (0..3).max_by(|&a, &b| g[a].abs().total_cmp(&g[b].abs())).unwrap_or(2);
-    let up_sign = if g[up] > 0.0 { -1.0 } else { 1.0 };
-    let floor = match &scene.boundary.tank {
-        Some(t) if up_sign > 0.0 => t.min[up],
-        Some(t) => -t.max[up],
-        None => 0.0,
-    };
-    ProbeFrame { half_spacing: 0.5 * scene.fluid.spacing as f32, up, up_sign, floor: floor as f32 }
 }
 
 /// One copy of the fluid state.
