@@ -28,10 +28,10 @@
 mod common;
 
 use common::{advance, all_finite, scene, shipped, steps, velocity_sum};
-use sph::backend::cuda::{self, bench, CudaSolver};
+use sph::backend::cuda::{self, CudaSolver};
 use sph::backend::{cpu, Backend, Particles, Snapshot};
 use sph::physics::timestep::StepRule;
-use sph::scene::{KernelKind, Scene};
+use sph::scene::Scene;
 
 const EPS: f64 = f32::EPSILON as f64;
 /// Factor over the measured divergence of a rounding-level perturbation (see above).
@@ -537,51 +537,4 @@ fn every_kernel_loads_and_the_memory_is_counted() {
         solver.bytes_per_particle(),
         solver.table_cells()
     );
-}
-
-/// `cuda_parity --ignored bench --nocapture` on a GPU machine; `SPH_BENCH_SIZES` (millions of
-/// particles, comma-separated), `SPH_BENCH_STEPS` and `SPH_BENCH_GPUSPH=1` (a Wendland run at
-/// support 2.6 spacings, ~80 neighbours) choose the runs; `SPH_BENCH_OUT` writes the rows as JSON.
-#[test]
-#[ignore = "benchmark: run with --ignored on a GPU machine"]
-fn bench_single_gpu_scaling() {
-    if !gpu_or_skip("bench_single_gpu_scaling") {
-        return;
-    }
-    let sizes: Vec<f64> = std::env::var("SPH_BENCH_SIZES")
-        .unwrap_or_else(|_| "0.1,1,4,8,16,32".into())
-        .split(',')
-        .filter_map(|s| s.trim().parse().ok())
-        .collect();
-    let steps: usize = std::env::var("SPH_BENCH_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
-    let mut configs: Vec<bench::BenchConfig> = sizes
-        .iter()
-        .map(|m| bench::BenchConfig {
-            particles: (m * 1e6) as usize,
-            kernel: KernelKind::Muller2003,
-            radius_over_spacing: 1.74,
-            warmup: 3,
-            steps,
-            effects: bench::EffectSet::ALL,
-        })
-        .collect();
-    if std::env::var_os("SPH_BENCH_GPUSPH").is_some() {
-        configs.push(bench::BenchConfig {
-            particles: 4_000_000,
-            kernel: KernelKind::WendlandC2,
-            radius_over_spacing: 2.6,
-            warmup: 3,
-            steps,
-            effects: bench::EffectSet::ALL,
-        });
-    }
-    let mut rows = Vec::new();
-    for cfg in &configs {
-        rows.push(bench::run(cfg).expect("bench"));
-        println!("{}", bench::markdown(&rows[rows.len() - 1..]));
-    }
-    println!("{}", bench::markdown(&rows));
-    if let Some(path) = std::env::var_os("SPH_BENCH_OUT") {
-        std::fs::write(path, serde_json::to_string_pretty(&rows).expect("json")).expect("write");
-    }
 }
