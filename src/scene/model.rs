@@ -227,8 +227,8 @@ pub enum Field {
 #[derive(Debug, Clone, Serialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
 pub enum Probe {
-    /// Largest coordinate along `axis` of fluid particles that have at least one neighbour
-    /// (lone splashes do not count) \[m\].
+    /// Largest coordinate along `axis` of fluid particles that have at least one fluid
+    /// neighbour (lone splashes do not count), plus half a spacing \[m\].
     SurgeFront { name: String, axis: usize },
     /// Height of the free surface above `floor` along the up axis (opposite gravity, default z),
     /// measured in a column of width `width` around position `at` on `axis` \[m\].
@@ -237,7 +237,8 @@ pub enum Probe {
     PressureAt { name: String, at: Vec3 },
     /// Total kinetic energy of the fluid \[J\].
     KineticEnergy { name: String },
-    /// max |rho - rho0| / rho0 over fluid particles \[-\].
+    /// max (rho - rho0) / rho0 over fluid particles: compression only (free-surface particles
+    /// are under-dense by construction) \[-\].
     DensityError { name: String },
 }
 

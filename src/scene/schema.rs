@@ -499,7 +499,7 @@ const PROBES: Node = with_children(
                 PROBE_NAME,
                 "",
                 "",
-                "Largest coordinate along `axis` of fluid particles with a neighbour [m].",
+                "Largest coordinate along `axis` of fluid particles with a fluid neighbour, plus half a spacing [m].",
             ),
             &[prop("axis", Value::Choice(&AXES), "", "x", "Axis of the front.")],
         )),
@@ -523,7 +523,14 @@ const PROBES: Node = with_children(
             &[required(leaf("at", Args::Vector, "m", "", "The point."))],
         )),
         repeated(leaf("kinetic-energy", PROBE_NAME, "", "", "Total kinetic energy of the fluid [J].")),
-        repeated(leaf("density-error", PROBE_NAME, "", "", "max |rho - rho0| / rho0 over fluid particles [-].")),
+        repeated(leaf(
+            "density-error",
+            PROBE_NAME,
+            "",
+            "",
+            "max (rho - rho0) / rho0 over fluid particles: compression only, free-surface particles are \
+             under-dense by construction [-].",
+        )),
     ],
 );
 
