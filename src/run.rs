@@ -128,31 +128,6 @@ fn next_multiple(t: f64, interval: f64) -> f64 {
     ((t / interval).floor() + 1.0) * interval
 }
 
-/// The median of each phase over all steps.
-fn phase_median(rows: &[PhaseTimes]) -> PhaseTimes {
-    let median = |f: fn(&PhaseTimes) -> f64| {
-        let mut v: Vec<f64> = rows.iter().map(f).collect();
-        if v.is_empty() {
-            return 0.0;
-        }
-        v.sort_by(f64::total_cmp);
-        let m = v.len() / 2;
-        if v.len() % 2 == 1 {
-            v[m]
-        } else {
-            0.5 * (v[m - 1] + v[m])
-        }
-    };
-    PhaseTimes {
-        hash: median(|t| t.hash),
-        sort: median(|t| t.sort),
-        blocks: median(|t| t.blocks),
-        density: median(|t| t.density),
-        force: median(|t| t.force),
-        integrate: median(|t| t.integrate),
-    }
-}
-
 fn probe_names(probes: &[Probe]) -> Vec<String> {
     let mut header = vec!["t".to_string()];
     header.extend(probes.iter().map(|p| match p {
@@ -258,7 +233,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<Summary, RunError> {
         wall_seconds: 0.0,
         step_seconds,
         particle_updates_per_second: if step_seconds > 0.0 { (particles * step) as f64 / step_seconds } else { 0.0 },
-        phase_median: phase_median(&phases),
+        phase_median: PhaseTimes::median(&phases),
         mean_neighbours: report.mean_neighbours,
         effects: scene.effect_names(),
         kernel: scene.kernel.name().to_string(),

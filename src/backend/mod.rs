@@ -31,6 +31,33 @@ impl PhaseTimes {
     pub fn total(&self) -> f64 {
         self.hash + self.sort + self.blocks + self.density + self.force + self.integrate
     }
+
+    /// The median of each phase over `rows`.
+    pub fn median(rows: &[PhaseTimes]) -> PhaseTimes {
+        let of = |f: fn(&PhaseTimes) -> f64| median(rows.iter().map(f).collect());
+        PhaseTimes {
+            hash: of(|t| t.hash),
+            sort: of(|t| t.sort),
+            blocks: of(|t| t.blocks),
+            density: of(|t| t.density),
+            force: of(|t| t.force),
+            integrate: of(|t| t.integrate),
+        }
+    }
+}
+
+/// The median (mean of the middle two for an even count; 0 for none).
+pub fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        0.5 * (v[m - 1] + v[m])
+    }
 }
 
 /// Measures one phase.

@@ -10,7 +10,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use super::{CudaError, CudaSolver};
-use crate::backend::{Backend, PhaseTimes};
+use crate::backend::{median, Backend, PhaseTimes};
 use crate::scene::{
     Boundary, Decomposition, Effects, EquationOfState, Fluid, FluidBlock, Guard, KernelKind, Output, Pressure,
     PressureForm, Scene, StepControl, Tank, TimeStepping, Viscosity,
@@ -142,14 +142,6 @@ pub fn dam_break(particles: usize, kernel: KernelKind, radius_over_spacing: f64)
     }
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 /// Builds the scene on GPU 0, runs `warmup` then `steps` steps with the scene's fixed dt, and
 /// reports the median step.
 pub fn run(cfg: &BenchConfig) -> Result<BenchRow, CudaError> {
@@ -179,7 +171,6 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchRow, CudaError> {
             neighbours = report.mean_neighbours;
         }
     }
-    let pick = |f: fn(&PhaseTimes) -> f64| median(phases.iter().map(f).collect());
     let step_seconds = median(walls);
     let n = solver.fluid_particles();
     let fluid_bytes: usize = solver
@@ -202,14 +193,7 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchRow, CudaError> {
         interactions_per_second: 2.0 * n as f64 * neighbours / step_seconds,
         bytes_per_particle: solver.bytes_per_particle(),
         fluid_bytes_per_particle: fluid_bytes as f64 / n as f64,
-        phases: PhaseTimes {
-            hash: pick(|t| t.hash),
-            sort: pick(|t| t.sort),
-            blocks: pick(|t| t.blocks),
-            density: pick(|t| t.density),
-            force: pick(|t| t.force),
-            integrate: pick(|t| t.integrate),
-        },
+        phases: PhaseTimes::median(&phases),
     })
 }
 
