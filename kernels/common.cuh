@@ -79,6 +79,9 @@ SPH_DEVICE bool finite3(float3 v) { return isfinite(v.x) && isfinite(v.y) && isf
 // The id of a particle, kept in the w lane of its position.
 SPH_DEVICE unsigned int particle_id(float4 x) { return __float_as_uint(x.w); }
 
+// Whether the particle is a ghost (another rank's particle). Rust twin: backend::is_ghost.
+SPH_DEVICE bool is_ghost(float4 x) { return (particle_id(x) & SPH_GHOST_BIT) != 0u; }
+
 // A float as an unsigned key with the same order (for atomicMax over floats of any sign).
 // Rust twin: backend::cuda::params::ordered_key.
 SPH_DEVICE unsigned int ordered_key(float f) {

@@ -86,6 +86,9 @@ extern "C" __global__ void finish_step(
             vel[i] = v;
         }
         const float4 x4 = pos[i];
+        if (is_ghost(x4)) {
+            continue;
+        }
         const float rho_i = rho[i];
         if (guard_check(xyz(x4), v, a, rho_i).quantity != SPH_Q_NONE) {
             violator = min(violator, particle_id(x4));

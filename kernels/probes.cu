@@ -22,10 +22,10 @@ extern "C" __global__ void max_coordinate(
     int mode, int axis, float at, float half, int up, float up_sign, Scalars* __restrict__ out) {
     unsigned int best = ordered_key(-__int_as_float(0x7f800000));
     for (unsigned int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += gridDim.x * blockDim.x) {
-        if (neighbours[i] == 0u) {
+        const float4 x4 = pos[i];
+        if (neighbours[i] == 0u || is_ghost(x4)) {
             continue;
         }
-        const float4 x4 = pos[i];
         const float x[3] = {x4.x, x4.y, x4.z};
         float value;
         if (mode == 0) {
@@ -49,9 +49,13 @@ extern "C" __global__ void max_coordinate(
 // Total kinetic energy sum 1/2 m |v|^2 in double precision.
 // Rust twin: the kinetic-energy probe of backend::cpu::CpuSolver::probe.
 extern "C" __global__ void kinetic_energy(
-    const StepParams p, const float3* __restrict__ vel, Scalars* __restrict__ out) {
+    const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
+    Scalars* __restrict__ out) {
     double sum = 0.0;
     for (unsigned int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += gridDim.x * blockDim.x) {
+        if (is_ghost(pos[i])) {
+            continue;
+        }
         const float3 v = vel[i];
         sum += 0.5 * (double)SPH_MASS * (double)dot3(v, v);
     }

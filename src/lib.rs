@@ -6,6 +6,10 @@ pub mod backend;
 pub mod bench;
 /// Command-line interface definitions.
 pub mod cli;
+/// The communicator seam: one rank, or MPI (feature `mpi`).
+pub mod comm;
+/// Domain decomposition: slabs, grids, dynamic balancing, ghosts and migration.
+pub mod decomp;
 /// Run outputs: VTU frames, timings and probes CSV, summary JSON.
 pub mod io;
 /// Block hashing, sorting and neighbour-block ranges.

@@ -5,7 +5,8 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use sph::cli::{Cli, Command};
-use sph::run::{run, RunOptions};
+use sph::comm::Communicator;
+use sph::run::{run, RunError, RunOptions};
 use sph::scene;
 
 fn main() -> ExitCode {
@@ -54,37 +55,81 @@ fn main() -> ExitCode {
             }
         }
         Command::Run { scene: path, backend, steps, until, out, overrides, quiet } => {
+            let comm = match communicator() {
+                Ok(comm) => comm,
+                Err(e) => {
+                    eprintln!("sph: error: {e}");
+                    return ExitCode::from(1);
+                }
+            };
+            let root = comm.rank() == 0;
+            share_cores(comm.as_ref());
             let scene = match scene::load(&path, &overrides) {
                 Ok(scene) => scene,
                 Err(report) => {
-                    eprintln!("{report:?}");
+                    if root {
+                        eprintln!("{report:?}");
+                    }
                     return ExitCode::from(2);
                 }
             };
             let out = out.unwrap_or_else(|| std::path::Path::new("runs").join(&scene.name));
             let opts =
                 RunOptions { backend, steps, until, out, scene_file: path.display().to_string(), progress: !quiet };
-            match run(&scene, &opts) {
+            match run(&scene, &opts, comm.as_ref()) {
                 Ok(summary) => {
-                    println!(
-                        "sph: {} on {} ({}): {} particles, {} steps to t = {:.6e} s in {:.2} s: {:.3e} particle-updates/s; results in {}",
-                        summary.scene,
-                        summary.backend,
-                        summary.device,
-                        summary.particles,
-                        summary.steps,
-                        summary.sim_time,
-                        summary.wall_seconds,
-                        summary.particle_updates_per_second,
-                        opts.out.display()
-                    );
+                    if root {
+                        println!(
+                            "sph: {} on {} ({}, {} ranks): {} particles, {} steps to t = {:.6e} s in {:.2} s: {:.3e} particle-updates/s; results in {}",
+                            summary.scene,
+                            summary.backend,
+                            summary.device,
+                            summary.ranks,
+                            summary.particles,
+                            summary.steps,
+                            summary.sim_time,
+                            summary.wall_seconds,
+                            summary.particle_updates_per_second,
+                            opts.out.display()
+                        );
+                    }
                     ExitCode::SUCCESS
                 }
                 Err(e) => {
-                    eprintln!("sph: error: {e}");
+                    if root || matches!(e, RunError::Backend(_)) {
+                        eprintln!(
+                            "sph: error{}: {e}",
+                            if root { String::new() } else { format!(" (rank {})", comm.rank()) }
+                        );
+                    }
                     ExitCode::from(e.exit_code() as u8)
                 }
             }
         }
+    }
+}
+
+/// MPI's world when built with the `mpi` feature (one rank when started without mpiexec),
+/// else the single-rank communicator.
+fn communicator() -> Result<Box<dyn Communicator>, String> {
+    #[cfg(feature = "mpi")]
+    {
+        sph::comm::mpi::World::init()
+            .map(|w| Box::new(w) as Box<dyn Communicator>)
+            .ok_or_else(|| "MPI could not be initialised".to_string())
+    }
+    #[cfg(not(feature = "mpi"))]
+    {
+        Ok(Box::new(sph::comm::Single))
+    }
+}
+
+/// Ranks on one host split its cores (unless RAYON_NUM_THREADS says otherwise).
+fn share_cores(comm: &dyn Communicator) {
+    let node_size = comm.placement().node_size;
+    if node_size > 1 && std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        // Fails only when the pool exists already (nothing ran on it yet here).
+        let _ = rayon::ThreadPoolBuilder::new().num_threads((cores / node_size).max(1)).build_global();
     }
 }

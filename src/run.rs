@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::backend::{self, Backend, BackendChoice, GuardViolation, PhaseTimes};
-use crate::io::summary::{Summary, TimingRow};
+use crate::comm::Communicator;
+use crate::decomp::{DecompError, Distributed};
+use crate::io::summary::{self, StepPoint, Summary, TimingRow};
 use crate::io::{self, vtu, CsvLog, OutputError};
 use crate::physics::timestep::StepRule;
 use crate::scene::{Probe, Scene};
@@ -34,6 +36,8 @@ pub enum RunError {
     NoStop,
     #[error(transparent)]
     Backend(#[from] backend::BackendError),
+    #[error("decomposition: {0}")]
+    Decomposition(String),
     #[error(transparent)]
     Output(#[from] OutputError),
     #[error("{message}; the last good state is in {frame}")]
@@ -44,7 +48,7 @@ impl RunError {
     /// Usage errors exit with 2, runtime failures with 1.
     pub fn exit_code(&self) -> i32 {
         match self {
-            RunError::NoStop | RunError::Backend(backend::BackendError::NoGpu(_)) => 2,
+            RunError::NoStop | RunError::Decomposition(_) | RunError::Backend(backend::BackendError::NoGpu(_)) => 2,
             RunError::Backend(_) | RunError::Output(_) | RunError::Guard { .. } => 1,
         }
     }
@@ -144,30 +148,94 @@ fn probe_names(probes: &[Probe]) -> Vec<String> {
 struct Frames {
     dir: PathBuf,
     written: Vec<(f64, PathBuf)>,
+    /// Whether this rank writes files (rank 0); every rank takes part in the snapshot.
+    root: bool,
 }
 
 impl Frames {
     fn write(&mut self, scene: &Scene, backend: &mut dyn Backend, t: f64) -> Result<PathBuf, OutputError> {
-        let path = vtu::write_frame(&self.dir, self.written.len(), &backend.snapshot(), &scene.output.fields)?;
+        let snapshot = backend.snapshot();
+        let path = if self.root {
+            vtu::write_frame(&self.dir, self.written.len(), &snapshot, &scene.output.fields)?
+        } else {
+            vtu::frame_path(&self.dir, self.written.len())
+        };
         self.written.push((t, path.clone()));
-        vtu::write_collection(&self.dir, &self.written)?;
+        if self.root {
+            vtu::write_collection(&self.dir, &self.written)?;
+        }
         Ok(path)
     }
 }
 
-/// Runs the scene; writes everything into `opts.out`.
-pub fn run(scene: &Scene, opts: &RunOptions) -> Result<Summary, RunError> {
+/// What a run accumulates from the per-rank figures of its steps.
+#[derive(Default)]
+struct RankTotals {
+    ghosts: u64,
+    rank_steps: u64,
+    migrated: u64,
+    bytes: u64,
+    imbalance: Vec<f64>,
+    ownership_checks: u64,
+}
+
+impl RankTotals {
+    fn add(&mut self, ranks: &[backend::RankStep]) -> f64 {
+        let imbalance = summary::imbalance(ranks);
+        self.imbalance.push(imbalance);
+        self.rank_steps += ranks.len() as u64;
+        for r in ranks {
+            self.ghosts += r.ghosts;
+            self.migrated += r.migrated;
+            self.bytes += r.bytes_sent;
+        }
+        self.ownership_checks += ranks.first().is_some_and(|r| r.ownership_checked) as u64;
+        imbalance
+    }
+}
+
+/// A run's backend, what `auto` chose (if it did), and where each rank runs.
+struct Created<'c> {
+    backend: Box<dyn Backend + 'c>,
+    note: Option<String>,
+    placement: String,
+}
+
+/// The backend of a run: the rank-local one, or a decomposition over the ranks of `comm`.
+fn create<'c>(scene: &Scene, choice: BackendChoice, comm: &'c dyn Communicator) -> Result<Created<'c>, RunError> {
+    if comm.size() == 1 {
+        let (backend, note) = backend::create(scene, choice)?;
+        let placement = format!("rank 0 on {}: {} {}", comm.placement().host, backend.name(), backend.device());
+        return Ok(Created { backend, note, placement });
+    }
+    match Distributed::new(comm, scene, choice) {
+        Ok((d, placement)) => Ok(Created { backend: Box::new(d), note: Some(placement.clone()), placement }),
+        Err(DecompError::Layout(why)) => Err(RunError::Decomposition(why)),
+        Err(DecompError::Backend(e)) => Err(RunError::Backend(e)),
+    }
+}
+
+/// Runs the scene on the ranks of `comm`; rank 0 writes everything into `opts.out`.
+pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<Summary, RunError> {
     let wall = Instant::now();
     let stop = Stop::new(scene, opts)?;
-    let (mut backend, note) = backend::create(scene, opts.backend)?;
-    if let Some(note) = note {
+    let root = comm.rank() == 0;
+    let Created { mut backend, note, placement } = create(scene, opts.backend, comm)?;
+    if let Some(note) = note.filter(|_| root) {
         eprintln!("sph: {note}");
     }
-    io::create_dir(&opts.out)?;
     let out: &Path = &opts.out;
-    let mut timings = CsvLog::create_serialized(out.join("timings.csv"))?;
-    let mut probes = CsvLog::create(out.join("probes.csv"), &probe_names(&scene.probes))?;
-    let mut frames = Frames { dir: out.to_path_buf(), written: Vec::new() };
+    let (mut timings, mut probes) = if root {
+        io::create_dir(out)?;
+        (
+            Some(CsvLog::create_serialized(out.join("timings.csv"))?),
+            Some(CsvLog::create(out.join("probes.csv"), &probe_names(&scene.probes))?),
+        )
+    } else {
+        (None, None)
+    };
+    let mut frames = Frames { dir: out.to_path_buf(), written: Vec::new(), root };
+    let mut totals = RankTotals::default();
     let rule = StepRule::new(scene);
     let initial_particles = backend.fluid_particles() as i64;
 
@@ -175,10 +243,10 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<Summary, RunError> {
     let (mut t, mut step) = (0.0f64, 0u64);
     let mut max_density_error = report.max_density_error;
     let mut phases = Vec::new();
-    let sample = |backend: &mut dyn Backend, t: f64, log: &mut CsvLog| -> Result<(), OutputError> {
+    let sample = |backend: &mut dyn Backend, t: f64, log: &mut Option<CsvLog>| -> Result<(), OutputError> {
         let mut row = vec![t];
         row.extend(backend.probe(&scene.probes));
-        log.row(&row)
+        log.as_mut().map_or(Ok(()), |log| log.row(&row))
     };
     sample(backend.as_mut(), t, &mut probes)?;
     if scene.output.interval.is_some() {
@@ -186,7 +254,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<Summary, RunError> {
     }
     let mut next_probe = scene.output.probe_interval.unwrap_or(0.0);
     let mut next_frame = scene.output.interval.unwrap_or(f64::INFINITY);
-    let mut progress = Progress::new(opts.progress);
+    let mut progress = Progress::new(opts.progress && root);
     let mut failure: Option<GuardViolation> = None;
 
     while !stop.done(step, t) {
@@ -205,7 +273,20 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<Summary, RunError> {
         step += 1;
         max_density_error = max_density_error.max(report.max_density_error);
         phases.push(report.times);
-        timings.serialize(&TimingRow::new(step, t, dt, &report.times, report.max_speed, report.max_density_error))?;
+        let ranks = backend.ranks();
+        let imbalance = totals.add(&ranks);
+        if let Some(log) = timings.as_mut() {
+            let at = StepPoint {
+                step,
+                time: t,
+                dt,
+                max_speed: report.max_speed,
+                max_density_error: report.max_density_error,
+            };
+            for r in &ranks {
+                log.serialize(&TimingRow::new(&at, r, imbalance))?;
+            }
+        }
         if t >= next_probe {
             sample(backend.as_mut(), t, &mut probes)?;
             next_probe = scene.output.probe_interval.map_or(0.0, |i| next_multiple(t, i));
@@ -225,7 +306,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<Summary, RunError> {
         scene_file: opts.scene_file.clone(),
         backend: backend.name().to_string(),
         device: backend.device(),
-        ranks: 1,
+        ranks: comm.size() as u32,
         particles,
         boundary_particles: backend.boundary_particles() as u64,
         steps: step,
@@ -243,6 +324,12 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<Summary, RunError> {
         max_density_error,
         status: "ok".to_string(),
         frames: frames.written.len() as u64,
+        placement,
+        ghosts: totals.ghosts as f64 / totals.rank_steps.max(1) as f64,
+        migrated: totals.migrated,
+        bytes_exchanged: totals.bytes,
+        imbalance: backend::median(totals.imbalance.clone()),
+        ownership_checks: totals.ownership_checks,
     };
     let guard = match failure {
         Some(v) => {
@@ -262,10 +349,12 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<Summary, RunError> {
         None => None,
     };
     summary.wall_seconds = wall.elapsed().as_secs_f64();
-    let path = out.join("summary.json");
-    let json =
-        serde_json::to_string_pretty(&summary).map_err(|source| OutputError::Json { path: path.clone(), source })?;
-    std::fs::write(&path, json + "\n").map_err(|source| OutputError::Io { path, source })?;
+    if root {
+        let path = out.join("summary.json");
+        let json = serde_json::to_string_pretty(&summary)
+            .map_err(|source| OutputError::Json { path: path.clone(), source })?;
+        std::fs::write(&path, json + "\n").map_err(|source| OutputError::Io { path, source })?;
+    }
     match guard {
         Some((message, frame)) => {
             Err(RunError::Guard { message, frame: frame.display().to_string(), summary: Box::new(summary) })

@@ -27,9 +27,9 @@
 
 mod common;
 
-use common::{advance, all_finite, scene, shipped, steps, velocity_sum};
+use common::{advance, all_finite, diff, one_ulp, scene, shipped, steps, velocity_sum};
 use sph::backend::cuda::{self, CudaSolver};
-use sph::backend::{cpu, Backend, Particles, Snapshot};
+use sph::backend::{cpu, Backend, Particles};
 use sph::physics::timestep::StepRule;
 use sph::scene::Scene;
 
@@ -139,62 +139,6 @@ fn fixed_or_initial_dt(scene: &Scene) -> f64 {
             StepRule::new(scene).dt(r.max_speed, r.max_accel)
         }
     }
-}
-
-/// Every coordinate moved to the next float: a rounding-level perturbation.
-fn one_ulp(p: &Particles) -> Particles {
-    let up = |c: f32| f32::from_bits(if c >= 0.0 { c.to_bits() + 1 } else { c.to_bits() - 1 });
-    Particles { position: p.position.iter().map(|x| x.map(up)).collect(), ..p.clone() }
-}
-
-// ---------------------------------------------------------------------------------------------
-// Comparison.
-
-/// Largest differences between two snapshots sorted by id, in the units of the tolerances.
-#[derive(Debug, Clone, Copy, Default)]
-struct Diff {
-    /// max |dx| / spacing (minimum image on periodic axes).
-    position: f64,
-    /// max |drho| / rho0.
-    density: f64,
-    /// max |da| / max |a_reference| (at least |g|, or 1 m/s^2).
-    acceleration: f64,
-    /// Particles whose neighbour counts differ.
-    neighbour_mismatches: usize,
-}
-
-fn norm(v: [f64; 3]) -> f64 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
-}
-
-fn diff(scene: &Scene, reference: &Snapshot, other: &Snapshot) -> Diff {
-    assert_eq!(reference.id, other.id, "both snapshots hold the same particles");
-    let period: [Option<f64>; 3] = std::array::from_fn(|a| {
-        scene.boundary.tank.as_ref().filter(|_| scene.boundary.periodic[a]).map(|t| t.max[a] - t.min[a])
-    });
-    let a_scale = reference
-        .acceleration
-        .iter()
-        .map(|a| norm(a.map(|c| c as f64)))
-        .fold(scene.effects.gravity.map(norm).unwrap_or(1.0), f64::max);
-    let mut d = Diff::default();
-    for i in 0..reference.id.len() {
-        let dx: [f64; 3] = std::array::from_fn(|a| {
-            let v = other.position[i][a] as f64 - reference.position[i][a] as f64;
-            match period[a] {
-                Some(p) => v - p * (v / p).round(),
-                None => v,
-            }
-        });
-        d.position = d.position.max(norm(dx) / scene.fluid.spacing);
-        let drho = (other.density[i] as f64 - reference.density[i] as f64).abs();
-        d.density = d.density.max(drho / scene.fluid.rest_density);
-        let da: [f64; 3] =
-            std::array::from_fn(|a| other.acceleration[i][a] as f64 - reference.acceleration[i][a] as f64);
-        d.acceleration = d.acceleration.max(norm(da) / a_scale);
-        d.neighbour_mismatches += (other.neighbours[i] != reference.neighbours[i]) as usize;
-    }
-    d
 }
 
 /// Runs a case for `steps` on the CPU, the perturbed CPU and the GPU; returns the per-step table

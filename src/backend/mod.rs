@@ -25,10 +25,19 @@ pub struct PhaseTimes {
     pub force: f64,
     /// Kick-drift-kick, reductions and the step guard.
     pub integrate: f64,
+    /// Decomposed runs: the ghost (halo) exchange and loading owned + ghost particles.
+    pub exchange: f64,
+    /// Decomposed runs: handing particles that left the subdomain to their new owners.
+    pub migrate: f64,
 }
 
 impl PhaseTimes {
     pub fn total(&self) -> f64 {
+        self.compute() + self.exchange + self.migrate
+    }
+
+    /// The solver's own work (no communication): the cost the dynamic decomposition balances.
+    pub fn compute(&self) -> f64 {
         self.hash + self.sort + self.blocks + self.density + self.force + self.integrate
     }
 
@@ -42,6 +51,8 @@ impl PhaseTimes {
             density: of(|t| t.density),
             force: of(|t| t.force),
             integrate: of(|t| t.integrate),
+            exchange: of(|t| t.exchange),
+            migrate: of(|t| t.migrate),
         }
     }
 }
@@ -117,6 +128,9 @@ pub enum Quantity {
 }
 
 impl Quantity {
+    pub const ALL: [Quantity; 5] =
+        [Quantity::Position, Quantity::Velocity, Quantity::Acceleration, Quantity::Density, Quantity::Speed];
+
     pub fn name(self) -> &'static str {
         match self {
             Quantity::Position => "position",
@@ -156,6 +170,17 @@ impl Snapshot {
     pub fn sorted_by_id(&self) -> Snapshot {
         let mut order: Vec<usize> = (0..self.id.len()).collect();
         order.sort_unstable_by_key(|&i| self.id[i]);
+        self.pick(&order)
+    }
+
+    /// The particles that are not ghosts.
+    pub fn without_ghosts(&self) -> Snapshot {
+        let keep: Vec<usize> = (0..self.id.len()).filter(|&i| !is_ghost(self.id[i])).collect();
+        self.pick(&keep)
+    }
+
+    /// The particles at `order`, in that order.
+    fn pick(&self, order: &[usize]) -> Snapshot {
         let pick3 = |v: &Vec<[f32; 3]>| order.iter().map(|&i| v[i]).collect();
         let pick = |v: &Vec<f32>| order.iter().map(|&i| v[i]).collect();
         Snapshot {
@@ -170,11 +195,24 @@ impl Snapshot {
     }
 }
 
-/// Fluid particles to start from (any order; ids unique).
+/// Bit 31 of a particle id marks a ghost: a copy of a particle another rank owns (`decomp`). A
+/// ghost takes part in the density and force sums of the particles near it, and is left out of
+/// the reductions, the probes (except `pressure-at`, an interpolation) and the step guard.
+pub const GHOST_BIT: u32 = crate::scene::MAX_PARTICLES + 1;
+
+/// Whether a particle id marks a ghost.
+pub fn is_ghost(id: u32) -> bool {
+    id & GHOST_BIT != 0
+}
+
+/// Fluid particles to start from or to load between steps (any order; ids unique).
 #[derive(Debug, Clone, Default)]
 pub struct Particles {
     pub position: Vec<[f32; 3]>,
     pub velocity: Vec<[f32; 3]>,
+    /// The accelerations of the last force pass: `Backend::load` uses them for the first half
+    /// kick; the constructors compute their own.
+    pub acceleration: Vec<[f32; 3]>,
     pub id: Vec<u32>,
 }
 
@@ -183,8 +221,53 @@ impl Particles {
     pub fn of_scene(scene: &crate::scene::Scene) -> Self {
         let (position, velocity) = crate::scene::geometry::fluid_particles(scene);
         let id = (0..position.len() as u32).collect();
-        Self { position, velocity, id }
+        let acceleration = vec![[0.0; 3]; position.len()];
+        Self { position, velocity, acceleration, id }
     }
+
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+
+    /// Appends particle `i` of `other`.
+    pub fn push_from(&mut self, other: &Particles, i: usize) {
+        self.position.push(other.position[i]);
+        self.velocity.push(other.velocity[i]);
+        self.acceleration.push(other.acceleration[i]);
+        self.id.push(other.id[i]);
+    }
+
+    /// The particles of a snapshot (their positions, velocities, accelerations and ids).
+    pub fn of_snapshot(s: &Snapshot) -> Self {
+        Self {
+            position: s.position.clone(),
+            velocity: s.velocity.clone(),
+            acceleration: s.acceleration.clone(),
+            id: s.id.clone(),
+        }
+    }
+}
+
+/// One rank's figures of one step (a run without decomposition has one rank).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct RankStep {
+    pub rank: u32,
+    /// Fluid particles the rank owns after the step's migration.
+    pub owned: u64,
+    /// Ghost particles it received for the step.
+    pub ghosts: u64,
+    /// Particles it handed to other ranks after the step.
+    pub migrated: u64,
+    /// Bytes it sent (ghosts and migration).
+    pub bytes_sent: u64,
+    pub times: PhaseTimes,
+    /// Whether every particle id was checked to be on exactly one rank after the migration
+    /// (`SPH_CHECK_OWNERSHIP=1`).
+    pub ownership_checked: bool,
 }
 
 /// A solver.
@@ -207,6 +290,15 @@ pub trait Backend {
     fn probe(&mut self, probes: &[Probe]) -> Vec<f64>;
     /// Host copy of the fluid state.
     fn snapshot(&mut self) -> Snapshot;
+    /// Replaces the fluid particles (a rank's owned particles and its ghosts, `GHOST_BIT`)
+    /// between steps; the next step starts with their accelerations. The state stays valid for
+    /// `step` only: densities and neighbour counts are those of the next step.
+    fn load(&mut self, particles: &Particles);
+    /// Each rank's figures of the last step.
+    fn ranks(&self) -> Vec<RankStep> {
+        let owned = self.fluid_particles() as u64;
+        vec![RankStep { owned, times: self.report().times, ..RankStep::default() }]
+    }
 }
 
 /// Which backend the user asked for.
@@ -233,21 +325,36 @@ pub fn cuda_driver() -> Result<(), String> {
     cuda::require_libraries().and_then(|()| cuda::probe().map(|_| ())).map_err(|e| e.to_string())
 }
 
-/// Creates the backend; the note says what `auto` chose and why. On a machine with a usable
-/// GPU, a CUDA failure (compile, out of memory) is an error, never a silent CPU fallback.
+/// Creates the backend with the scene's initial particles on GPU 0 (see `create_from`).
 pub fn create(
     scene: &crate::scene::Scene,
     choice: BackendChoice,
 ) -> Result<(Box<dyn Backend>, Option<String>), BackendError> {
+    create_from(scene, choice, Particles::of_scene(scene), 0)
+}
+
+/// Creates the backend with the given fluid particles; a CUDA backend runs on GPU `gpu` modulo
+/// the number of GPUs. The note says what `auto` chose and why. On a machine with a usable GPU,
+/// a CUDA failure (compile, out of memory) is an error, never a silent CPU fallback.
+pub fn create_from(
+    scene: &crate::scene::Scene,
+    choice: BackendChoice,
+    particles: Particles,
+    gpu: usize,
+) -> Result<(Box<dyn Backend>, Option<String>), BackendError> {
+    let on_gpu = |particles| -> Result<Box<dyn Backend>, BackendError> {
+        let count = cuda::probe().map_err(|e| BackendError::NoGpu(e.to_string()))?.len();
+        Ok(cuda::build_from(scene, particles, gpu % count.max(1))?)
+    };
     match choice {
-        BackendChoice::Cpu => Ok((cpu::build(scene), None)),
+        BackendChoice::Cpu => Ok((cpu::build_from(scene, particles), None)),
         BackendChoice::Cuda => match cuda_driver() {
             Err(why) => Err(BackendError::NoGpu(why)),
-            Ok(()) => Ok((cuda::build(scene)?, None)),
+            Ok(()) => Ok((on_gpu(particles)?, None)),
         },
         BackendChoice::Auto => match cuda_driver() {
-            Err(why) => Ok((cpu::build(scene), Some(format!("backend auto: using the CPU ({why})")))),
-            Ok(()) => Ok((cuda::build(scene)?, Some("backend auto: using the GPU".to_string()))),
+            Err(why) => Ok((cpu::build_from(scene, particles), Some(format!("backend auto: using the CPU ({why})")))),
+            Ok(()) => Ok((on_gpu(particles)?, Some("backend auto: using the GPU".to_string()))),
         },
     }
 }

@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::backend::PhaseTimes;
+use crate::backend::{PhaseTimes, RankStep};
 
 /// The result of one run.
 #[derive(Debug, Clone, Serialize)]
@@ -39,12 +39,25 @@ pub struct Summary {
     /// "ok", or the reason the run stopped.
     pub status: String,
     pub frames: u64,
+    /// Where each rank ran (host, node-local rank, backend and device).
+    pub placement: String,
+    /// Mean ghost particles per rank and step.
+    pub ghosts: f64,
+    /// Particles handed between ranks, all steps.
+    pub migrated: u64,
+    /// Bytes sent between ranks (ghosts and migration), all steps.
+    pub bytes_exchanged: u64,
+    /// Median over steps of (max / mean) compute time per rank (1 for one rank).
+    pub imbalance: f64,
+    /// Steps after which every particle id was checked to be on exactly one rank.
+    pub ownership_checks: u64,
 }
 
-/// One row of `timings.csv`.
+/// One row of `timings.csv`: one step of one rank.
 #[derive(Debug, Clone, Serialize)]
 pub struct TimingRow {
     pub step: u64,
+    pub rank: u32,
     /// Simulated time after the step \[s\].
     pub time: f64,
     pub dt: f64,
@@ -54,26 +67,65 @@ pub struct TimingRow {
     pub density: f64,
     pub force: f64,
     pub integrate: f64,
+    pub exchange: f64,
+    pub migrate: f64,
     pub total: f64,
+    pub owned: u64,
+    pub ghosts: u64,
+    pub migrated: u64,
+    pub bytes_sent: u64,
+    /// Max / mean compute time over the ranks in this step.
+    pub imbalance: f64,
+    /// Global maxima after the step.
+    pub max_speed: f64,
+    pub max_density_error: f64,
+}
+
+/// Where a step stands: its number, simulated time after it, dt and global maxima.
+#[derive(Debug, Clone, Copy)]
+pub struct StepPoint {
+    pub step: u64,
+    pub time: f64,
+    pub dt: f64,
     pub max_speed: f64,
     pub max_density_error: f64,
 }
 
 impl TimingRow {
-    pub fn new(step: u64, time: f64, dt: f64, t: &PhaseTimes, max_speed: f64, max_density_error: f64) -> Self {
+    pub fn new(at: &StepPoint, r: &RankStep, imbalance: f64) -> Self {
+        let t = &r.times;
         Self {
-            step,
-            time,
-            dt,
+            step: at.step,
+            rank: r.rank,
+            time: at.time,
+            dt: at.dt,
             hash: t.hash,
             sort: t.sort,
             blocks: t.blocks,
             density: t.density,
             force: t.force,
             integrate: t.integrate,
+            exchange: t.exchange,
+            migrate: t.migrate,
             total: t.total(),
-            max_speed,
-            max_density_error,
+            owned: r.owned,
+            ghosts: r.ghosts,
+            migrated: r.migrated,
+            bytes_sent: r.bytes_sent,
+            imbalance,
+            max_speed: at.max_speed,
+            max_density_error: at.max_density_error,
         }
+    }
+}
+
+/// Max / mean compute time over the ranks of one step (1 when nothing was measured).
+pub fn imbalance(ranks: &[RankStep]) -> f64 {
+    let mean = ranks.iter().map(|r| r.times.compute()).sum::<f64>() / ranks.len().max(1) as f64;
+    let max = ranks.iter().map(|r| r.times.compute()).fold(0.0, f64::max);
+    if mean > 0.0 {
+        max / mean
+    } else {
+        1.0
     }
 }

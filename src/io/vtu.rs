@@ -11,9 +11,14 @@ use super::OutputError;
 use crate::backend::Snapshot;
 use crate::scene::Field;
 
-/// Writes `snapshot` as `dir/frame_NNNNN.vtu` with the requested point fields.
+/// The path of frame `index`: `dir/frame_NNNNN.vtu`.
+pub fn frame_path(dir: &Path, index: usize) -> PathBuf {
+    dir.join(format!("frame_{index:05}.vtu"))
+}
+
+/// Writes `snapshot` as `frame_path(dir, index)` with the requested point fields.
 pub fn write_frame(dir: &Path, index: usize, snapshot: &Snapshot, fields: &[Field]) -> Result<PathBuf, OutputError> {
-    let path = dir.join(format!("frame_{index:05}.vtu"));
+    let path = frame_path(dir, index);
     let n = snapshot.position.len();
     let points: Vec<f32> = snapshot.position.iter().flatten().copied().collect();
     let mut point_data = Vec::new();

@@ -34,7 +34,7 @@ pub enum ErrorKind {
     Conflict,
     /// Boxes that are empty, outside the tank, overlapping, or a bad periodic axis.
     Geometry,
-    /// Too many particles for the machine or for 32-bit particle indices.
+    /// Too many particles for the machine or for 31-bit particle ids.
     TooLarge,
     /// A `--set` path that names nothing, or a malformed override.
     Override,

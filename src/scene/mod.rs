@@ -31,7 +31,7 @@ pub use error::{ErrorKind, SceneError};
 pub use model::*;
 pub use overrides::{InvalidOverride, Override};
 pub use summary::{expected_neighbours, summary};
-pub use validate::BYTES_PER_PARTICLE;
+pub use validate::{BYTES_PER_PARTICLE, MAX_PARTICLES};
 
 use error::{Problem, Sources};
 

@@ -1,5 +1,5 @@
 //! Whole-scene validation after the typed pass: box geometry (empty, thinner than a spacing,
-//! outside the tank, overlapping), periodic axes, and the particle count against 32-bit
+//! outside the tank, overlapping), periodic axes, and the particle count against 31-bit
 //! particle indices and the machine's available memory.
 
 use miette::SourceSpan;
@@ -265,7 +265,11 @@ fn particle_count(scene: &Scene) -> f64 {
     fluid + tank + solids
 }
 
-/// The particle count against u32 indices and `available` bytes of memory.
+/// The most fluid particles a scene may have: ids are 31 bits, bit 31 marks the ghost copies of
+/// a decomposed run (`backend::GHOST_BIT`).
+pub const MAX_PARTICLES: u32 = (1 << 31) - 1;
+
+/// The particle count against 31-bit ids and `available` bytes of memory.
 fn size(scene: &Scene, spans: &SceneSpans, available: Option<u64>) -> Option<Problem> {
     size_problem(particle_count(scene), scene, spans, available)
 }
@@ -273,18 +277,22 @@ fn size(scene: &Scene, spans: &SceneSpans, available: Option<u64>) -> Option<Pro
 fn size_problem(particles: f64, scene: &Scene, spans: &SceneSpans, available: Option<u64>) -> Option<Problem> {
     let s = scene.fluid.spacing;
     let needed = particles * BYTES_PER_PARTICLE as f64;
-    if particles > u32::MAX as f64 {
-        let spacing = suggested_spacing(s, particles, u32::MAX as f64);
+    if particles > MAX_PARTICLES as f64 {
+        let spacing = suggested_spacing(s, particles, MAX_PARTICLES as f64);
         return Some(
             Problem::new(
                 ErrorKind::TooLarge,
                 format!(
-                    "the scene would have {particles:.0} particles, more than the {} that 32-bit particle indices allow",
-                    u32::MAX
+                    "the scene would have {particles:.0} particles, more than the {} that 31-bit particle ids allow",
+                    MAX_PARTICLES
                 ),
             )
             .label(spans.resolution, "this resolution")
-            .help(format!("it would also need {} of memory; use a larger spacing, about {} m or more", bytes(needed), num(spacing))),
+            .help(format!(
+                "it would also need {} of memory; use a larger spacing, about {} m or more",
+                bytes(needed),
+                num(spacing)
+            )),
         );
     }
     let available = available? as f64;

@@ -1,7 +1,7 @@
 //! Shared helpers for the integration tests: scenes from KDL text and a small step loop.
 #![allow(dead_code)]
 
-use sph::backend::{Backend, StepReport};
+use sph::backend::{Backend, Particles, Snapshot, StepReport};
 use sph::physics::timestep::StepRule;
 use sph::scene::{self, Override, Scene};
 
@@ -56,4 +56,57 @@ pub fn velocity_sum(v: &[[f32; 3]]) -> [f64; 3] {
 pub fn all_finite(s: &sph::backend::Snapshot) -> bool {
     s.position.iter().chain(&s.velocity).chain(&s.acceleration).flatten().all(|c| c.is_finite())
         && s.density.iter().all(|c| c.is_finite())
+}
+
+/// Every coordinate moved to the next float: a rounding-level perturbation.
+pub fn one_ulp(p: &Particles) -> Particles {
+    let up = |c: f32| f32::from_bits(if c >= 0.0 { c.to_bits() + 1 } else { c.to_bits() - 1 });
+    Particles { position: p.position.iter().map(|x| x.map(up)).collect(), ..p.clone() }
+}
+
+/// Largest differences between two snapshots sorted by id, in the units of the tolerances.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Diff {
+    /// max |dx| / spacing (minimum image on periodic axes).
+    pub position: f64,
+    /// max |drho| / rho0.
+    pub density: f64,
+    /// max |da| / max |a_reference| (at least |g|, or 1 m/s^2).
+    pub acceleration: f64,
+    /// Particles whose neighbour counts differ.
+    pub neighbour_mismatches: usize,
+}
+
+pub fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+pub fn diff(scene: &Scene, reference: &Snapshot, other: &Snapshot) -> Diff {
+    assert_eq!(reference.id, other.id, "both snapshots hold the same particles");
+    let period: [Option<f64>; 3] = std::array::from_fn(|a| {
+        scene.boundary.tank.as_ref().filter(|_| scene.boundary.periodic[a]).map(|t| t.max[a] - t.min[a])
+    });
+    let a_scale = reference
+        .acceleration
+        .iter()
+        .map(|a| norm(a.map(|c| c as f64)))
+        .fold(scene.effects.gravity.map(norm).unwrap_or(1.0), f64::max);
+    let mut d = Diff::default();
+    for i in 0..reference.id.len() {
+        let dx: [f64; 3] = std::array::from_fn(|a| {
+            let v = other.position[i][a] as f64 - reference.position[i][a] as f64;
+            match period[a] {
+                Some(p) => v - p * (v / p).round(),
+                None => v,
+            }
+        });
+        d.position = d.position.max(norm(dx) / scene.fluid.spacing);
+        let drho = (other.density[i] as f64 - reference.density[i] as f64).abs();
+        d.density = d.density.max(drho / scene.fluid.rest_density);
+        let da: [f64; 3] =
+            std::array::from_fn(|a| other.acceleration[i][a] as f64 - reference.acceleration[i][a] as f64);
+        d.acceleration = d.acceleration.max(norm(da) / a_scale);
+        d.neighbour_mismatches += (other.neighbours[i] != reference.neighbours[i]) as usize;
+    }
+    d
 }

@@ -14,7 +14,8 @@
 use rayon::prelude::*;
 
 use super::{
-    probe_frame, timed, Backend, GuardViolation, Particles, PhaseTimes, ProbeFrame, Quantity, Snapshot, StepReport,
+    is_ghost, probe_frame, timed, Backend, GuardViolation, Particles, PhaseTimes, ProbeFrame, Quantity, Snapshot,
+    StepReport,
 };
 use crate::neighbour::{self, BlockHash, BlockList, NeighbourTable};
 use crate::physics::body_force::BodyForce;
@@ -138,7 +139,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             tank.map(|t| (t.min[a] as f32, t.max[a] as f32))
         });
         let hash = BlockHash::new(support, periodic);
-        let Particles { position: pos, velocity: vel, id } = particles;
+        let Particles { position: pos, velocity: vel, id, .. } = particles;
         let n = pos.len();
         let fluid = FluidState {
             pos,
@@ -350,7 +351,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
     fn guard(&self) -> Option<GuardViolation> {
         let f = &self.fluid;
         let (max_density, max_speed2) = (self.max_density, self.max_speed2);
-        (0..f.pos.len()).into_par_iter().find_map_any(|i| {
+        (0..f.pos.len()).into_par_iter().filter(|&i| !is_ghost(f.id[i])).find_map_any(|i| {
             let bad = |quantity, value: f32, limit: f32| {
                 Some(GuardViolation { particle: f.id[i], quantity, value: value as f64, limit: limit as f64 })
             };
@@ -381,17 +382,17 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
     fn reductions(&self, times: PhaseTimes) -> StepReport {
         let f = &self.fluid;
         let rho0 = self.model.rest_density;
-        let n = f.pos.len().max(1) as f64;
-        let (v2, a2, rho_max, nbrs) = (0..f.pos.len())
+        let (v2, a2, rho_max, nbrs, n) = (0..f.pos.len())
             .into_par_iter()
-            .map(|i| (dot(f.vel[i], f.vel[i]), dot(f.acc[i], f.acc[i]), f.rho[i], f.neighbours[i] as u64))
-            .reduce(|| (0.0, 0.0, 0.0, 0), |a, b| (a.0.max(b.0), a.1.max(b.1), a.2.max(b.2), a.3 + b.3));
+            .filter(|&i| !is_ghost(f.id[i]))
+            .map(|i| (dot(f.vel[i], f.vel[i]), dot(f.acc[i], f.acc[i]), f.rho[i], f.neighbours[i] as u64, 1u64))
+            .reduce(|| (0.0, 0.0, 0.0, 0, 0), |a, b| (a.0.max(b.0), a.1.max(b.1), a.2.max(b.2), a.3 + b.3, a.4 + b.4));
         StepReport {
             times,
             max_speed: (v2 as f64).sqrt(),
             max_accel: (a2 as f64).sqrt(),
             max_density_error: ((rho_max - rho0) / rho0).max(0.0) as f64,
-            mean_neighbours: nbrs as f64 / n,
+            mean_neighbours: nbrs as f64 / n.max(1) as f64,
         }
     }
 
@@ -400,7 +401,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         let f = &self.fluid;
         let front = (0..f.pos.len())
             .into_par_iter()
-            .filter(|&i| f.neighbours[i] > 0)
+            .filter(|&i| f.neighbours[i] > 0 && !is_ghost(f.id[i]))
             .map(|i| f.pos[i][axis])
             .reduce(|| f32::NEG_INFINITY, f32::max);
         (front + self.frame.half_spacing) as f64
@@ -412,7 +413,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         let (at, half) = (at as f32, 0.5 * width as f32);
         let top = (0..f.pos.len())
             .into_par_iter()
-            .filter(|&i| f.neighbours[i] > 0 && (f.pos[i][axis] - at).abs() <= half)
+            .filter(|&i| f.neighbours[i] > 0 && !is_ghost(f.id[i]) && (f.pos[i][axis] - at).abs() <= half)
             .map(|i| fr.up_sign * f.pos[i][fr.up])
             .reduce(|| f32::NEG_INFINITY, f32::max);
         if top.is_finite() {
@@ -503,7 +504,13 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
                 Probe::PressureAt { at, .. } => self.pressure_at(at),
                 Probe::KineticEnergy { .. } => {
                     let m = self.model.mass as f64;
-                    self.fluid.vel.par_iter().map(|v| 0.5 * m * dot(*v, *v) as f64).sum()
+                    let f = &self.fluid;
+                    f.vel
+                        .par_iter()
+                        .zip(f.id.par_iter())
+                        .filter(|(_, &id)| !is_ghost(id))
+                        .map(|(v, _)| 0.5 * m * dot(*v, *v) as f64)
+                        .sum()
                 }
                 Probe::DensityError { .. } => self.report.max_density_error,
             })
@@ -521,5 +528,20 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
             id: f.id.clone(),
             neighbours: f.neighbours.clone(),
         }
+    }
+
+    fn load(&mut self, particles: &Particles) {
+        let f = &mut self.fluid;
+        let n = particles.len();
+        f.pos.clone_from(&particles.position);
+        f.vel.clone_from(&particles.velocity);
+        f.acc.clone_from(&particles.acceleration);
+        f.id.clone_from(&particles.id);
+        for field in [&mut f.rho, &mut f.pressure] {
+            field.clear();
+            field.resize(n, 0.0);
+        }
+        f.neighbours.clear();
+        f.neighbours.resize(n, 0);
     }
 }

@@ -153,13 +153,8 @@ pub fn probe() -> Result<Vec<DeviceInfo>, CudaError> {
         .collect()
 }
 
-/// The CUDA backend for a scene on GPU 0, with the scene's initial particles.
-pub fn build(scene: &Scene) -> Result<Box<dyn Backend>, CudaError> {
-    Ok(Box::new(CudaSolver::new(scene, 0)?))
-}
-
-/// The CUDA backend for a scene's physics and boundaries on GPU 0, with the given fluid particles
-/// (CPU twin: `cpu::build_from`).
-pub fn build_from(scene: &Scene, particles: Particles) -> Result<Box<dyn Backend>, CudaError> {
-    Ok(Box::new(CudaSolver::with_particles(scene, particles, 0)?))
+/// The CUDA backend for a scene's physics and boundaries on GPU `ordinal`, with the given fluid
+/// particles (CPU twin: `cpu::build_from`).
+pub fn build_from(scene: &Scene, particles: Particles, ordinal: usize) -> Result<Box<dyn Backend>, CudaError> {
+    Ok(Box::new(CudaSolver::with_particles(scene, particles, ordinal)?))
 }

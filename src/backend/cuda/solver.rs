@@ -34,7 +34,9 @@ use super::params::{
     from_ordered_key, quantity, Scalars, StepParams, FLAG_COPY_ACCEL, FLAG_FINAL_KICK, FLAG_KICK_DRIFT, NO_VIOLATION,
 };
 use super::{nvrtc, CudaError};
-use crate::backend::{probe_frame, Backend, GuardViolation, Particles, PhaseTimes, ProbeFrame, Snapshot, StepReport};
+use crate::backend::{
+    is_ghost, probe_frame, Backend, GuardViolation, Particles, PhaseTimes, ProbeFrame, Snapshot, StepReport,
+};
 use crate::neighbour::BlockHash;
 use crate::scene::{geometry, Probe, Scene};
 
@@ -84,12 +86,23 @@ impl Allocator {
         name: &'static str,
         data: &[T],
     ) -> Result<CudaSlice<T>, CudaError> {
-        if data.is_empty() {
-            return self.zeros(name, 0);
+        self.upload_with_capacity(name, data, data.len())
+    }
+
+    /// A buffer of `capacity` elements that starts with `data`.
+    fn upload_with_capacity<T: DeviceRepr + ValidAsZeroBits>(
+        &mut self,
+        name: &'static str,
+        data: &[T],
+        capacity: usize,
+    ) -> Result<CudaSlice<T>, CudaError> {
+        let mut slice = self.zeros(name, capacity.max(data.len()))?;
+        if !data.is_empty() {
+            let bytes = std::mem::size_of_val(data);
+            self.stream
+                .memcpy_htod(data, &mut slice.slice_mut(0..data.len()))
+                .map_err(|source| self.error(name, bytes, source))?;
         }
-        let bytes = std::mem::size_of_val(data);
-        let slice = self.stream.clone_htod(data).map_err(|source| self.error(name, bytes, source))?;
-        self.list.push(Allocation { name, bytes });
         Ok(slice)
     }
 
@@ -133,6 +146,13 @@ pub struct CudaSolver {
     report: StepReport,
     memory: Vec<Allocation>,
     sync_each_launch: bool,
+    /// Fluid particles the buffers hold (>= n; `load` grows them by a quarter when exceeded).
+    capacity: usize,
+    /// Fluid particles that are not ghosts (`backend::GHOST_BIT`).
+    owned: usize,
+    /// For rebuilding with a larger capacity.
+    scene: Scene,
+    ordinal: usize,
     _ctx: Arc<CudaContext>,
 }
 
@@ -177,6 +197,12 @@ impl CudaSolver {
     /// fluid particles (CPU twin: `cpu::build_from`), sorts the boundary, and computes the
     /// initial densities and accelerations.
     pub fn with_particles(scene: &Scene, particles: Particles, ordinal: usize) -> Result<Self, CudaError> {
+        let capacity = particles.len();
+        Self::with_capacity(scene, particles, ordinal, capacity)
+    }
+
+    /// `with_particles` with buffers for `capacity` fluid particles.
+    fn with_capacity(scene: &Scene, particles: Particles, ordinal: usize, capacity: usize) -> Result<Self, CudaError> {
         super::require_libraries()?;
         let ctx = CudaContext::new(ordinal).map_err(|e| super::context_error(ordinal, e))?;
         // SAFETY: the solver uses one stream only, so no cross-stream synchronisation is needed.
@@ -197,7 +223,8 @@ impl CudaSolver {
         let hash = BlockHash::new(support, periodic_bounds);
         let periodic = periodic_bounds.map(|b| b.map(|(lo, hi)| PeriodicAxis::new(lo, hi, support)));
 
-        let Particles { position: mut pos, velocity: vel, id } = particles;
+        let owned = particles.id.iter().filter(|&&i| !is_ghost(i)).count();
+        let Particles { position: mut pos, velocity: vel, id, .. } = particles;
         for p in &mut pos {
             hash.wrap(p);
         }
@@ -206,14 +233,15 @@ impl CudaSolver {
             hash.wrap(p);
         }
         let n = pos.len();
+        let capacity = capacity.max(n);
         let nb = bpos.len();
-        if n >= u32::MAX as usize || nb >= u32::MAX as usize {
+        if capacity >= u32::MAX as usize || nb >= u32::MAX as usize {
             return Err(CudaError::TooManyParticles { fluid: n, boundary: nb });
         }
         let all: Vec<[f32; 3]> = pos.iter().chain(bpos.iter()).copied().collect();
         let grid = CellGrid::new(&hash, periodic, &all);
         drop(all);
-        let cell_mask = grid.table_mask(n);
+        let cell_mask = grid.table_mask(capacity);
         let boundary_cell_mask = grid.table_mask(nb);
 
         let spec = Specialisation::from_scene(scene, nb > 0);
@@ -237,7 +265,7 @@ impl CudaSolver {
         };
 
         let mut alloc = Allocator { stream: stream.clone(), list: Vec::new() };
-        let required = required_bytes(n, nb, cell_mask, boundary_cell_mask);
+        let required = required_bytes(capacity, nb, cell_mask, boundary_cell_mask);
         if let Ok((free, total)) = ctx.mem_get_info() {
             if required > free {
                 return Err(CudaError::OutOfMemory {
@@ -252,18 +280,18 @@ impl CudaSolver {
         let pos4: Vec<[f32; 4]> = pos.iter().zip(&id).map(|(p, &i)| [p[0], p[1], p[2], f32::from_bits(i)]).collect();
         drop((pos, id));
         let state_a = State {
-            pos: alloc.upload("positions A (float4, id in w)", &pos4)?,
-            vel: alloc.upload("velocities A", &vel)?,
-            acc: alloc.zeros("accelerations A", n)?,
+            pos: alloc.upload_with_capacity("positions A (float4, id in w)", &pos4, capacity)?,
+            vel: alloc.upload_with_capacity("velocities A", &vel, capacity)?,
+            acc: alloc.zeros("accelerations A", capacity)?,
         };
         drop((pos4, vel));
         let state_b = State {
-            pos: alloc.zeros("positions B (float4, id in w)", n)?,
-            vel: alloc.zeros("velocities B", n)?,
-            acc: alloc.zeros("accelerations B", n)?,
+            pos: alloc.zeros("positions B (float4, id in w)", capacity)?,
+            vel: alloc.zeros("velocities B", capacity)?,
+            acc: alloc.zeros("accelerations B", capacity)?,
         };
-        let rho = alloc.zeros("densities (cell scratch while sorting)", n)?;
-        let neighbours = alloc.zeros("neighbour counts (slot scratch while sorting)", n)?;
+        let rho = alloc.zeros("densities (cell scratch while sorting)", capacity)?;
+        let neighbours = alloc.zeros("neighbour counts (slot scratch while sorting)", capacity)?;
         let cells = alloc.zeros("fluid cell table", cell_mask as usize + 2)?;
         let scan = Scan::new(&mut alloc, (cell_mask as usize + 2).max(boundary_cell_mask as usize + 2))?;
         let boundary = alloc.zeros("boundary particles (float4, Psi in w)", nb)?;
@@ -295,6 +323,10 @@ impl CudaSolver {
             report: StepReport::default(),
             memory: Vec::new(),
             sync_each_launch: std::env::var_os("SPH_CUDA_SYNC").is_some_and(|v| v != "0"),
+            capacity,
+            owned,
+            scene: scene.clone(),
+            ordinal,
             _ctx: ctx,
         };
         if nb > 0 {
@@ -472,6 +504,7 @@ impl CudaSolver {
             density: self.elapsed(3, 4)?,
             force: self.elapsed(4, 5)?,
             integrate: self.elapsed(5, 6)?,
+            ..PhaseTimes::default()
         })
     }
 
@@ -530,7 +563,7 @@ impl CudaSolver {
 
     fn report_of(&self, s: &Scalars, times: PhaseTimes) -> StepReport {
         let rho0 = self.spec.rest_density;
-        let n = (self.params.n as usize).max(1) as f64;
+        let n = self.owned.max(1) as f64;
         let rho_max = from_ordered_key(s.max_density);
         StepReport {
             times,
@@ -600,11 +633,11 @@ impl CudaSolver {
         // velocity buffer (3 n floats) is free between steps and holds the n pressures.
         launch!(self, Kernel::PressureField, config(grid_for(n)), &self.params, &self.rho, scratch);
         let s = &self.state[self.active];
-        let pos4 = self.stream.clone_dtoh(&s.pos).map_err(driver(what))?;
-        let velocity = self.stream.clone_dtoh(&s.vel).map_err(driver(what))?;
-        let acceleration = self.stream.clone_dtoh(&s.acc).map_err(driver(what))?;
-        let density = self.stream.clone_dtoh(&self.rho).map_err(driver(what))?;
-        let neighbours = self.stream.clone_dtoh(&self.neighbours).map_err(driver(what))?;
+        let pos4 = self.stream.clone_dtoh(&s.pos.slice(0..n)).map_err(driver(what))?;
+        let velocity = self.stream.clone_dtoh(&s.vel.slice(0..n)).map_err(driver(what))?;
+        let acceleration = self.stream.clone_dtoh(&s.acc.slice(0..n)).map_err(driver(what))?;
+        let density = self.stream.clone_dtoh(&self.rho.slice(0..n)).map_err(driver(what))?;
+        let neighbours = self.stream.clone_dtoh(&self.neighbours.slice(0..n)).map_err(driver(what))?;
         let pressure3 = self.stream.clone_dtoh(&scratch.slice(0..n.div_ceil(3))).map_err(driver(what))?;
         self.sync(what)?;
         let pressure: Vec<f32> = pressure3.iter().flatten().copied().take(n).collect();
@@ -617,6 +650,28 @@ impl CudaSolver {
             id: pos4.iter().take(n).map(|p| p[3].to_bits()).collect(),
             neighbours: neighbours.into_iter().take(n).collect(),
         })
+    }
+
+    /// Replaces the fluid particles (CPU twin: `CpuSolver::load`); the buffers grow by a quarter
+    /// (a rebuild of the solver) when the particles exceed them.
+    pub fn try_load(&mut self, particles: &Particles) -> Result<(), CudaError> {
+        let n = particles.len();
+        if n > self.capacity {
+            let capacity = n + n / 4;
+            *self = Self::with_capacity(&self.scene.clone(), particles.clone(), self.ordinal, capacity)?;
+        }
+        let what = "loading particles onto the device";
+        let pos4: Vec<[f32; 4]> =
+            particles.position.iter().zip(&particles.id).map(|(p, &i)| [p[0], p[1], p[2], f32::from_bits(i)]).collect();
+        let s = &mut self.state[self.active];
+        if n > 0 {
+            self.stream.memcpy_htod(&pos4, &mut s.pos.slice_mut(0..n)).map_err(driver(what))?;
+            self.stream.memcpy_htod(&particles.velocity, &mut s.vel.slice_mut(0..n)).map_err(driver(what))?;
+            self.stream.memcpy_htod(&particles.acceleration, &mut s.acc.slice_mut(0..n)).map_err(driver(what))?;
+        }
+        self.params.n = n as u32;
+        self.owned = particles.id.iter().filter(|&&i| !is_ghost(i)).count();
+        self.sync(what)
     }
 
     /// Samples the probes, in order.
@@ -662,7 +717,9 @@ impl CudaSolver {
                 // SAFETY: reset_scalars(Scalars*): one Scalars struct.
                 launch!(self, Kernel::ResetScalars, one, &self.scalars);
                 // SAFETY: kinetic_energy(StepParams, const float3*, Scalars*): n velocities.
-                launch!(self, Kernel::KineticEnergy, config(grid), &self.params, &s.vel, &self.scalars);
+                // SAFETY: kinetic_energy(StepParams, const float4*, const float3*, Scalars*): n
+                // positions (for the ghost bit) and velocities.
+                launch!(self, Kernel::KineticEnergy, config(grid), &self.params, &s.pos, &s.vel, &self.scalars);
             }
             Probe::PressureAt { at, .. } => {
                 let [x, y, z] = at.map(|c| c as f32);
@@ -835,6 +892,11 @@ impl Backend for CudaSolver {
     /// Panics with the `CudaError` when the device fails (`try_snapshot` returns it).
     fn snapshot(&mut self) -> Snapshot {
         self.try_snapshot().unwrap_or_else(|e| panic!("sph: CUDA backend failed while copying the state: {e}"))
+    }
+
+    /// Panics with the `CudaError` when the device fails (`try_load` returns it).
+    fn load(&mut self, particles: &Particles) {
+        self.try_load(particles).unwrap_or_else(|e| panic!("sph: CUDA backend failed while loading particles: {e}"))
     }
 }
 

@@ -1,0 +1,221 @@
+//! Which rank owns which part of space: cut planes along each axis (a slab has cuts along one
+//! axis, a grid along two or three). The outermost subdomains extend to infinity, so every
+//! position has exactly one owner and no predefined region is needed.
+
+use crate::scene::{Decomposition, Scene};
+
+const AXIS: [&str; 3] = ["x", "y", "z"];
+
+/// Cut planes and the rank grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layout {
+    /// Ranks along each axis; their product is the number of ranks.
+    pub ranks: [usize; 3],
+    /// Interior cut coordinates along each axis, ascending (`ranks[a] - 1` of them) \[m\].
+    pub cuts: [Vec<f64>; 3],
+}
+
+impl Layout {
+    /// The scene's decomposition over `size` ranks, with cuts at the quantiles of `positions`
+    /// (equal particle counts per slab along each split axis).
+    pub fn new(scene: &Scene, size: usize, positions: &[[f32; 3]]) -> Result<Self, String> {
+        let mut ranks = [1usize; 3];
+        match scene.decomposition {
+            Decomposition::Slab { axis } | Decomposition::Dynamic { axis, .. } => ranks[axis] = size,
+            Decomposition::Grid { ranks: r } => {
+                ranks = r.map(|n| n as usize);
+                let product: usize = ranks.iter().product();
+                if product != size {
+                    return Err(format!(
+                        "the scene's decomposition grid has {} x {} x {} = {product} ranks, but the run has {size} \
+                         (mpiexec -n {product}, or change `decomposition \"grid\" {{ ranks .. }}`)",
+                        ranks[0], ranks[1], ranks[2]
+                    ));
+                }
+            }
+        }
+        for a in 0..3 {
+            if ranks[a] > 1 && scene.boundary.periodic[a] {
+                return Err(format!(
+                    "the decomposition splits the periodic axis {} into {} parts; periodic axes cannot be split \
+                     (decompose along another axis)",
+                    AXIS[a], ranks[a]
+                ));
+            }
+        }
+        let cuts = std::array::from_fn(|a| quantile_cuts(positions.iter().map(|p| p[a] as f64).collect(), ranks[a]));
+        Ok(Self { ranks, cuts })
+    }
+
+    pub fn size(&self) -> usize {
+        self.ranks.iter().product()
+    }
+
+    /// The subdomain index along `axis` of coordinate `x`.
+    fn index(&self, axis: usize, x: f64) -> usize {
+        self.cuts[axis].partition_point(|&c| c <= x)
+    }
+
+    fn rank_of(&self, c: [usize; 3]) -> usize {
+        c[0] + self.ranks[0] * (c[1] + self.ranks[1] * c[2])
+    }
+
+    fn cell_of(&self, rank: usize) -> [usize; 3] {
+        [rank % self.ranks[0], (rank / self.ranks[0]) % self.ranks[1], rank / (self.ranks[0] * self.ranks[1])]
+    }
+
+    /// The rank that owns position `x` (a non-finite coordinate counts as -infinity).
+    pub fn owner(&self, x: [f32; 3]) -> usize {
+        self.rank_of(std::array::from_fn(|a| self.index(a, finite_or_low(x[a]))))
+    }
+
+    /// The interval of subdomain index `i` along `axis` (infinite at the ends).
+    fn interval(&self, axis: usize, i: usize) -> (f64, f64) {
+        let cuts = &self.cuts[axis];
+        let lo = if i == 0 { f64::NEG_INFINITY } else { cuts[i - 1] };
+        let hi = if i == cuts.len() { f64::INFINITY } else { cuts[i] };
+        (lo, hi)
+    }
+
+    /// Every rank other than `me` whose subdomain meets the cube of half-width `h` around `x`.
+    pub fn near(&self, x: [f32; 3], h: f64, me: usize, out: &mut Vec<usize>) {
+        out.clear();
+        let range: [(usize, usize); 3] = std::array::from_fn(|a| {
+            let c = finite_or_low(x[a]);
+            (self.index(a, c - h), self.index(a, c + h))
+        });
+        for k in range[2].0..=range[2].1 {
+            for j in range[1].0..=range[1].1 {
+                for i in range[0].0..=range[0].1 {
+                    let r = self.rank_of([i, j, k]);
+                    if r != me {
+                        out.push(r);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The ranks (other than `rank`) whose subdomains come within `h` of `rank`'s on every
+    /// axis: all the ranks a ghost of width `h` or a move of at most `h` can reach. The relation
+    /// is symmetric.
+    pub fn partners(&self, rank: usize, h: f64) -> Vec<usize> {
+        let mine = self.cell_of(rank);
+        (0..self.size())
+            .filter(|&r| r != rank)
+            .filter(|&r| {
+                let other = self.cell_of(r);
+                (0..3).all(|a| {
+                    let (lo, hi) = self.interval(a, mine[a]);
+                    let (olo, ohi) = self.interval(a, other[a]);
+                    let gap = (olo - hi).max(lo - ohi).max(0.0);
+                    gap <= h
+                })
+            })
+            .collect()
+    }
+
+    /// Cuts along `axis` that split the weighted histogram `weights` over `[lo, hi]` into
+    /// `ranks[axis]` equal parts (linear within a bin).
+    pub fn rebalanced(&self, axis: usize, lo: f64, hi: f64, weights: &[f64]) -> Layout {
+        let parts = self.ranks[axis];
+        let total: f64 = weights.iter().sum();
+        if total <= 0.0 || hi <= lo || parts < 2 {
+            return self.clone();
+        }
+        let width = (hi - lo) / weights.len() as f64;
+        let mut cuts = Vec::with_capacity(parts - 1);
+        let mut below = 0.0;
+        let mut bin = 0;
+        for k in 1..parts {
+            let target = total * k as f64 / parts as f64;
+            while bin < weights.len() && below + weights[bin] < target {
+                below += weights[bin];
+                bin += 1;
+            }
+            let within = if bin < weights.len() && weights[bin] > 0.0 { (target - below) / weights[bin] } else { 0.0 };
+            cuts.push(lo + (bin as f64 + within.clamp(0.0, 1.0)) * width);
+        }
+        let mut next = self.clone();
+        next.cuts[axis] = cuts;
+        next
+    }
+}
+
+fn finite_or_low(c: f32) -> f64 {
+    if c.is_finite() {
+        c as f64
+    } else {
+        f64::NEG_INFINITY
+    }
+}
+
+/// `parts - 1` cuts splitting the coordinates into parts of equal counts, each halfway between
+/// the neighbouring coordinates (so that a lattice plane is not cut through).
+fn quantile_cuts(mut coords: Vec<f64>, parts: usize) -> Vec<f64> {
+    if parts < 2 {
+        return Vec::new();
+    }
+    coords.retain(|c| c.is_finite());
+    if coords.is_empty() {
+        return vec![0.0; parts - 1];
+    }
+    coords.sort_unstable_by(f64::total_cmp);
+    let n = coords.len();
+    (1..parts)
+        .map(|k| {
+            let i = (k * n / parts).clamp(1, n - 1);
+            0.5 * (coords[i - 1] + coords[i])
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid(ranks: [usize; 3], cuts: [Vec<f64>; 3]) -> Layout {
+        Layout { ranks, cuts }
+    }
+
+    #[test]
+    fn owner_and_near_cover_every_rank_once() {
+        let l = grid([2, 3, 1], [vec![0.0], vec![-1.0, 1.0], vec![]]);
+        assert_eq!(l.owner([-5.0, -5.0, 0.0]), 0);
+        assert_eq!(l.owner([5.0, 0.0, 0.0]), 3);
+        assert_eq!(l.owner([0.0, 1.0, 0.0]), 5, "a point on a cut belongs to the upper side");
+        assert_eq!(l.owner([f32::NAN, 0.0, 0.0]), 2);
+        let mut near = Vec::new();
+        l.near([0.05, 0.95, 0.0], 0.1, 3, &mut near);
+        near.sort_unstable();
+        assert_eq!(near, vec![2, 4, 5]);
+    }
+
+    #[test]
+    fn partners_are_symmetric_and_reach_past_thin_slabs() {
+        let l = grid([4, 1, 1], [vec![0.0, 0.1, 0.2], vec![], vec![]]);
+        assert_eq!(l.partners(0, 0.15), vec![1, 2]);
+        for a in 0..4 {
+            for b in l.partners(a, 0.15) {
+                assert!(l.partners(b, 0.15).contains(&a), "{a} -> {b} not symmetric");
+            }
+        }
+    }
+
+    #[test]
+    fn rebalanced_cuts_split_the_weight_equally() {
+        let l = grid([4, 1, 1], [vec![1.0, 2.0, 3.0], vec![], vec![]]);
+        let mut w = vec![0.0; 100];
+        w[..25].iter_mut().for_each(|v| *v = 1.0);
+        let r = l.rebalanced(0, 0.0, 100.0, &w);
+        for (c, want) in r.cuts[0].iter().zip([6.25, 12.5, 18.75]) {
+            assert!((c - want).abs() < 1e-9, "cut {c}, want {want}");
+        }
+    }
+
+    #[test]
+    fn quantile_cuts_fall_between_lattice_planes() {
+        let coords: Vec<f64> = (0..8).flat_map(|i| [i as f64; 3]).collect();
+        assert_eq!(quantile_cuts(coords, 4), vec![1.5, 3.5, 5.5]);
+    }
+}
