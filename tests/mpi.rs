@@ -1,0 +1,113 @@
+//! `sph run` under a real `mpiexec` (feature `mpi`; CI installs MPICH): for 1-4 ranks and each
+//! decomposition, the run reports the rank count it was started with (an MPICH binary launched
+//! by another MPI's mpiexec runs as N separate single-rank processes), conserves particles,
+//! checks after every migration that each id is on exactly one rank (`SPH_CHECK_OWNERSHIP=1`),
+//! and ends where the single-rank run ends.
+//!
+//! Tolerance: tests/decomposition.rs compares whole states in-process (decomposed runs stay
+//! within the float32 divergence of a one-ulp perturbation, about 1e-5 spacing and 1e-5 of the
+//! kinetic energy over 40 steps); here the probes of the last step are compared with 100 times
+//! that margin: the front within 1e-3 spacing, the kinetic energy within 1e-3 relative.
+#![cfg(feature = "mpi")]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const STEPS: u64 = 40;
+
+fn mpiexec() -> String {
+    std::env::var("SPH_MPIEXEC").unwrap_or_else(|_| "mpiexec.mpich".to_string())
+}
+
+/// A shipped scene with a decomposition node, written into `dir`.
+fn scene_file(dir: &Path, shipped: &str, decomposition: &str) -> PathBuf {
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(shipped)).expect("scene");
+    let path = dir.join(format!("{}.kdl", decomposition.replace(|c: char| !c.is_alphanumeric(), "_")));
+    std::fs::write(&path, format!("{text}\ndecomposition {decomposition}\n")).expect("writing the scene");
+    path
+}
+
+struct Run {
+    summary: serde_json::Value,
+    probe_names: Vec<String>,
+    last_probes: Vec<f64>,
+}
+
+fn run(ranks: usize, scene: &Path, out: &Path) -> Run {
+    let output = Command::new(mpiexec())
+        .args(["-n", &ranks.to_string(), env!("CARGO_BIN_EXE_sph"), "run"])
+        .arg(scene)
+        .args(["--backend", "cpu", "--quiet", "--steps", &STEPS.to_string(), "--out"])
+        .arg(out)
+        .env("SPH_CHECK_OWNERSHIP", "1")
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap_or_else(|e| panic!("cannot start {}: {e} (install MPICH, or set SPH_MPIEXEC)", mpiexec()));
+    assert!(
+        output.status.success(),
+        "{ranks} ranks, {}: {}\n{}",
+        scene.display(),
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).expect("json");
+    let probes = std::fs::read_to_string(out.join("probes.csv")).expect("probes.csv");
+    let probe_names = probes.lines().next().expect("a header").split(',').map(str::to_string).collect();
+    let last = probes.lines().last().expect("a probe row");
+    Run { summary, probe_names, last_probes: last.split(',').map(|v| v.parse().expect("a number")).collect() }
+}
+
+/// Runs `scene` on 1 and on each of `ranks`, checking conservation, ownership and the end state.
+fn check(shipped: &str, decomposition: &str, ranks: &[usize]) -> Vec<serde_json::Value> {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = scene_file(dir.path(), shipped, decomposition);
+    let single = run(1, &scene, &dir.path().join("r1"));
+    let spacing = single.summary["spacing"].as_f64().unwrap();
+    let mut summaries = Vec::new();
+    for &r in ranks {
+        let what = format!("{shipped} on {r} ranks, decomposition {decomposition}");
+        let got = run(r, &scene, &dir.path().join(format!("r{r}")));
+        let s = &got.summary;
+        assert_eq!(s["ranks"].as_u64(), Some(r as u64), "{what}: the run saw another rank count");
+        assert_eq!(s["particles"], single.summary["particles"], "{what}");
+        assert_eq!(s["lost_particles"].as_i64(), Some(0), "{what}");
+        assert_eq!(s["ownership_checks"].as_u64(), Some(if r > 1 { STEPS } else { 0 }), "{what}");
+        assert_eq!(s["steps"].as_u64(), Some(STEPS), "{what}");
+        for ((name, a), b) in single.probe_names.iter().zip(&got.last_probes).zip(&single.last_probes) {
+            let bound = match name.as_str() {
+                // dt follows max |a|, itself a sum in another order.
+                "t" => 1e-5 * b.abs(),
+                length if length.contains("front") || length.contains("height") => 1e-3 * spacing,
+                _ => 1e-3 * b.abs(),
+            };
+            assert!((a - b).abs() <= bound, "{what}: probe {name}: {a} vs {b} on one rank");
+        }
+        summaries.push(got.summary);
+    }
+    summaries
+}
+
+#[test]
+fn slabs_on_one_to_four_ranks() {
+    check("experiments/scenes/dam-break.kdl", r#""slab" axis="x""#, &[2, 3, 4]);
+}
+
+#[test]
+fn grids_on_two_to_four_ranks() {
+    check("experiments/scenes/dam-break.kdl", r#""grid" { ranks 1 1 2 }"#, &[2]);
+    check("experiments/scenes/dam-break.kdl", r#""grid" { ranks 3 1 1 }"#, &[3]);
+    check("experiments/scenes/dam-break.kdl", r#""grid" { ranks 2 1 2 }"#, &[4]);
+}
+
+#[test]
+fn dynamic_slabs_on_two_to_four_ranks() {
+    let summaries = check("experiments/scenes/dam-break.kdl", r#""dynamic" axis="x" interval=5"#, &[2, 3, 4]);
+    assert!(summaries.iter().all(|s| s["migrated"].as_u64().unwrap() > 0), "dynamic cuts migrate particles");
+}
+
+#[test]
+fn colliding_blocks_cross_ranks() {
+    let summaries = check("experiments/scenes/collision.kdl", r#""slab" axis="x""#, &[3]);
+    assert!(summaries[0]["migrated"].as_u64().unwrap() > 0, "particles cross the cuts");
+}
