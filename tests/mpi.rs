@@ -111,3 +111,36 @@ fn colliding_blocks_cross_ranks() {
     let summaries = check("experiments/scenes/collision.kdl", r#""slab" axis="x""#, &[3]);
     assert!(summaries[0]["migrated"].as_u64().unwrap() > 0, "particles cross the cuts");
 }
+
+#[test]
+fn empty_ranks_finish_under_mpiexec() {
+    // Two lattice planes along z over four slabs: two ranks own nothing (their messages are empty).
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = dir.path().join("thin.kdl");
+    std::fs::write(
+        &scene,
+        r#"
+        scene "thin"
+        fluid spacing=0.01
+        block { min 0 0 0; max 0.2 0.2 0.02; }
+        boundary { tank { min 0 0 0; max 0.2 0.2 0.2; open "z+"; }; }
+        effects { gravity 0 0 -9.81; pressure eos="tait" sound-speed=20 clamp-negative=#true; }
+        time steps=40 { cfl 0.25; }
+        probes { kinetic-energy "kinetic_energy"; }
+        decomposition "slab" axis="z"
+        "#,
+    )
+    .expect("writing the scene");
+    let single = run(1, &scene, &dir.path().join("r1"));
+    let four = run(4, &scene, &dir.path().join("r4"));
+    assert_eq!(four.summary["ranks"].as_u64(), Some(4));
+    assert_eq!(four.summary["lost_particles"].as_i64(), Some(0));
+    assert_eq!(four.summary["ownership_checks"].as_u64(), Some(STEPS));
+    let (a, b) = (four.last_probes[1], single.last_probes[1]);
+    assert!((a - b).abs() <= 1e-3 * b.abs(), "kinetic energy {a} on 4 ranks, {b} on one");
+    let timings = std::fs::read_to_string(dir.path().join("r4/timings.csv")).expect("timings.csv");
+    let header: Vec<&str> = timings.lines().next().unwrap().split(',').collect();
+    let owned = header.iter().position(|h| *h == "owned").expect("an owned column");
+    let empty = timings.lines().skip(1).filter(|l| l.split(',').nth(owned) == Some("0")).count();
+    assert!(empty >= STEPS as usize, "expected empty ranks in timings.csv, found {empty} rows");
+}
