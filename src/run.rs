@@ -5,7 +5,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::backend::{self, Backend, BackendChoice, GuardViolation, PhaseTimes};
+use crate::backend::{self, Backend, BackendChoice, GuardViolation, PhaseTimes, StepError};
 use crate::comm::Communicator;
 use crate::decomp::{DecompError, Distributed};
 use crate::io::summary::{self, StepPoint, Summary, TimingRow};
@@ -256,6 +256,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     let mut next_frame = scene.output.interval.unwrap_or(f64::INFINITY);
     let mut progress = Progress::new(opts.progress && root);
     let mut failure: Option<GuardViolation> = None;
+    let mut broken: Option<backend::BackendError> = None;
 
     while !stop.done(step, t) {
         let mut dt = rule.dt(report.max_speed, report.max_accel);
@@ -264,8 +265,12 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         }
         match backend.step(dt) {
             Ok(r) => report = r,
-            Err(v) => {
+            Err(StepError::Guard(v)) => {
                 failure = Some(v);
+                break;
+            }
+            Err(StepError::Backend(e)) => {
+                broken = Some(e);
                 break;
             }
         }
@@ -349,11 +354,17 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         None => None,
     };
     summary.wall_seconds = wall.elapsed().as_secs_f64();
+    if let Some(e) = &broken {
+        summary.status = format!("the backend failed at step {}: {e}", step + 1);
+    }
     if root {
         let path = out.join("summary.json");
         let json = serde_json::to_string_pretty(&summary)
             .map_err(|source| OutputError::Json { path: path.clone(), source })?;
         std::fs::write(&path, json + "\n").map_err(|source| OutputError::Io { path, source })?;
+    }
+    if let Some(e) = broken {
+        return Err(RunError::Backend(e));
     }
     match guard {
         Some((message, frame)) => {

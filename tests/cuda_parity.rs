@@ -29,7 +29,7 @@ mod common;
 
 use common::{advance, all_finite, diff, one_ulp, scene, shipped, steps, velocity_sum};
 use sph::backend::cuda::{self, CudaSolver};
-use sph::backend::{cpu, Backend, Particles};
+use sph::backend::{cpu, Backend, Particles, StepError};
 use sph::physics::timestep::StepRule;
 use sph::scene::Scene;
 
@@ -440,7 +440,7 @@ fn a_guard_violation_rolls_back_to_the_last_good_state() {
     for k in 0..200 {
         match (c.step(2e-3), g.try_step(2e-3).expect("cuda")) {
             (Ok(_), Ok(_)) => before = g.snapshot().sorted_by_id(),
-            (Err(vc), Err(vg)) => {
+            (Err(StepError::Guard(vc)), Err(vg)) => {
                 println!("step {k}: CPU {vc:?}\n         GPU {vg:?}");
                 assert_eq!(vc.quantity, vg.quantity);
                 assert!(vg.value > vg.limit && (vg.limit - 0.05).abs() < 1e-6, "{vg:?}");

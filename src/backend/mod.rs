@@ -153,6 +153,17 @@ pub struct GuardViolation {
     pub limit: f64,
 }
 
+/// Why a step did not complete.
+#[derive(Debug, thiserror::Error)]
+pub enum StepError {
+    /// The step guard found a bad value; the backend rolled back to the last good state.
+    #[error("the step guard stopped particle {}: {} = {}", .0.particle, .0.quantity.name(), .0.value)]
+    Guard(GuardViolation),
+    /// The device failed; the backend's state is lost.
+    #[error(transparent)]
+    Backend(#[from] BackendError),
+}
+
 /// Host copy of the fluid state (for frames and tests), in the backend's current order.
 #[derive(Debug, Clone, Default)]
 pub struct Snapshot {
@@ -284,8 +295,8 @@ pub trait Backend {
     /// accelerations computed).
     fn report(&self) -> StepReport;
     /// Advances one leapfrog step of `dt` \[s\]. On a guard violation the state is rolled back
-    /// to the last good one and the violation returned.
-    fn step(&mut self, dt: f64) -> Result<StepReport, GuardViolation>;
+    /// to the last good one and the violation returned; a device failure is returned as such.
+    fn step(&mut self, dt: f64) -> Result<StepReport, StepError>;
     /// Samples the probes, in order.
     fn probe(&mut self, probes: &[Probe]) -> Vec<f64>;
     /// Host copy of the fluid state.
@@ -293,7 +304,7 @@ pub trait Backend {
     /// Replaces the fluid particles (a rank's owned particles and its ghosts, `GHOST_BIT`)
     /// between steps; the next step starts with their accelerations. The state stays valid for
     /// `step` only: densities and neighbour counts are those of the next step.
-    fn load(&mut self, particles: &Particles);
+    fn load(&mut self, particles: &Particles) -> Result<(), BackendError>;
     /// Each rank's figures of the last step.
     fn ranks(&self) -> Vec<RankStep> {
         let owned = self.fluid_particles() as u64;
@@ -318,6 +329,8 @@ pub enum BackendError {
     NoGpu(String),
     #[error("the CUDA backend failed: {0}")]
     Cuda(#[from] cuda::CudaError),
+    #[error("rank {0}'s backend failed (its own error says why); every rank stops")]
+    RankFailed(usize),
 }
 
 /// Whether a CUDA GPU is usable (driver and NVRTC load, at least one device), and if not, why.

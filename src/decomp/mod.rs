@@ -32,7 +32,7 @@ pub use layout::Layout;
 
 use crate::backend::{
     self, is_ghost, timed, Backend, BackendChoice, BackendError, GuardViolation, Particles, PhaseTimes, Quantity,
-    RankStep, Snapshot, StepReport, GHOST_BIT,
+    RankStep, Snapshot, StepError, StepReport, GHOST_BIT,
 };
 use crate::comm::Communicator;
 use crate::scene::{Decomposition, Probe, Scene};
@@ -107,6 +107,8 @@ struct StepRow {
     neighbour_sum: f64,
     /// 1 when the rank's guard found a violation.
     violation: f64,
+    /// 1 when the rank's backend failed.
+    failed: f64,
     particle: f64,
     quantity: f64,
     value: f64,
@@ -459,7 +461,7 @@ impl Backend for Distributed<'_> {
         self.report
     }
 
-    fn step(&mut self, dt: f64) -> Result<StepReport, GuardViolation> {
+    fn step(&mut self, dt: f64) -> Result<StepReport, StepError> {
         let mut times = PhaseTimes::default();
         if let Decomposition::Dynamic { axis, interval, tolerance } = self.decomposition {
             if self.steps > 0 && self.steps.is_multiple_of(interval.max(1) as u64) {
@@ -471,20 +473,21 @@ impl Backend for Distributed<'_> {
         // 0.1 % and a micro-support over the drift bound absorb float32 rounding.
         let h = 2.0 * self.support * (1.0 + 1e-6) + 2.0 * drift * 1.001;
         let partners = self.layout.partners(me, h);
-        let (ghosts, halo_bytes) = timed(&mut times.exchange, || {
+        let (ghosts, halo_bytes, loaded) = timed(&mut times.exchange, || {
             let (set, ghosts, bytes) = self.with_ghosts(&partners, h);
-            self.local.load(&set);
-            (ghosts, bytes)
+            (ghosts, bytes, self.local.load(&set))
         });
-        let result = self.local.step(dt);
+        let result = loaded.map_err(StepError::Backend).and_then(|()| self.local.step(dt));
+        let failed = matches!(result, Err(StepError::Backend(_)));
         let local = match &result {
             Ok(r) => *r,
             Err(_) => self.local.report(),
         };
         let t = local.times;
         times = PhaseTimes { exchange: times.exchange, migrate: times.migrate, ..t };
+        // A failed device has no state to copy: the rank still takes part in the exchange.
         let (frame, owned, migrated, migrate_bytes) = timed(&mut times.migrate, || {
-            let frame = self.local.snapshot().without_ghosts();
+            let frame = if failed { self.frame.clone() } else { self.local.snapshot().without_ghosts() };
             let (owned, migrated, bytes) = self.migrate(&partners, &Particles::of_snapshot(&frame));
             (frame, owned, migrated, bytes)
         });
@@ -496,7 +499,8 @@ impl Backend for Distributed<'_> {
         row.migrated = migrated as f64;
         row.bytes_sent = (halo_bytes + migrate_bytes) as f64;
         row.checked = if self.check_ownership { 1.0 } else { 0.0 };
-        if let Err(v) = &result {
+        row.failed = if failed { 1.0 } else { 0.0 };
+        if let Err(StepError::Guard(v)) = &result {
             row.violation = 1.0;
             row.particle = v.particle as f64;
             row.quantity = Quantity::ALL.iter().position(|q| *q == v.quantity).unwrap_or(0) as f64;
@@ -504,8 +508,14 @@ impl Backend for Distributed<'_> {
             row.limit = v.limit;
         }
         let rows = self.gather(row);
+        if failed {
+            return result;
+        }
+        if let Some(rank) = rows.iter().position(|r| r.failed > 0.0) {
+            return Err(StepError::Backend(BackendError::RankFailed(rank)));
+        }
         if let Some(bad) = rows.iter().find(|r| r.violation > 0.0) {
-            return Err(bad.violation());
+            return Err(StepError::Guard(bad.violation()));
         }
         self.owned = owned;
         self.frame = frame;
@@ -563,7 +573,7 @@ impl Backend for Distributed<'_> {
 
     /// Takes the particles of the whole fluid (every rank passes the same set) and keeps those
     /// this rank owns.
-    fn load(&mut self, particles: &Particles) {
+    fn load(&mut self, particles: &Particles) -> Result<(), BackendError> {
         let me = self.comm.rank();
         let mut owned = Particles::default();
         for i in (0..particles.len()).filter(|&i| !is_ghost(particles.id[i])) {
@@ -572,6 +582,7 @@ impl Backend for Distributed<'_> {
             }
         }
         self.owned = owned;
+        Ok(())
     }
 
     fn ranks(&self) -> Vec<RankStep> {

@@ -14,8 +14,8 @@
 use rayon::prelude::*;
 
 use super::{
-    is_ghost, probe_frame, timed, Backend, GuardViolation, Particles, PhaseTimes, ProbeFrame, Quantity, Snapshot,
-    StepReport,
+    is_ghost, probe_frame, timed, Backend, BackendError, GuardViolation, Particles, PhaseTimes, ProbeFrame, Quantity,
+    Snapshot, StepError, StepReport,
 };
 use crate::neighbour::{self, BlockHash, BlockList, NeighbourTable};
 use crate::physics::body_force::BodyForce;
@@ -470,7 +470,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
         self.report
     }
 
-    fn step(&mut self, dt: f64) -> Result<StepReport, GuardViolation> {
+    fn step(&mut self, dt: f64) -> Result<StepReport, StepError> {
         let dt = dt as f32;
         let mut times = PhaseTimes::default();
         timed(&mut times.integrate, || {
@@ -488,7 +488,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
         if let Some(v) = violation {
             std::mem::swap(&mut self.fluid, &mut self.last_good);
             self.neighbours(&mut PhaseTimes::default());
-            return Err(v);
+            return Err(StepError::Guard(v));
         }
         let report = timed(&mut times.integrate, || self.reductions(PhaseTimes::default()));
         self.report = StepReport { times, ..report };
@@ -530,7 +530,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
         }
     }
 
-    fn load(&mut self, particles: &Particles) {
+    fn load(&mut self, particles: &Particles) -> Result<(), BackendError> {
         let f = &mut self.fluid;
         let n = particles.len();
         f.pos.clone_from(&particles.position);
@@ -543,5 +543,6 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
         }
         f.neighbours.clear();
         f.neighbours.resize(n, 0);
+        Ok(())
     }
 }

@@ -35,7 +35,8 @@ use super::params::{
 };
 use super::{nvrtc, CudaError};
 use crate::backend::{
-    is_ghost, probe_frame, Backend, GuardViolation, Particles, PhaseTimes, ProbeFrame, Snapshot, StepReport,
+    is_ghost, probe_frame, Backend, BackendError, GuardViolation, Particles, PhaseTimes, ProbeFrame, Snapshot,
+    StepError, StepReport,
 };
 use crate::neighbour::BlockHash;
 use crate::scene::{geometry, Probe, Scene};
@@ -878,10 +879,12 @@ impl Backend for CudaSolver {
         self.report
     }
 
-    /// Panics with the `CudaError` when the device fails (the trait has no error channel for
-    /// that; `try_step` returns it).
-    fn step(&mut self, dt: f64) -> Result<StepReport, GuardViolation> {
-        self.try_step(dt).unwrap_or_else(|e| panic!("sph: CUDA backend failed during a step: {e}"))
+    fn step(&mut self, dt: f64) -> Result<StepReport, StepError> {
+        match self.try_step(dt) {
+            Ok(Ok(report)) => Ok(report),
+            Ok(Err(violation)) => Err(StepError::Guard(violation)),
+            Err(e) => Err(StepError::Backend(e.into())),
+        }
     }
 
     /// Panics with the `CudaError` when the device fails (`try_probe` returns it).
@@ -894,9 +897,8 @@ impl Backend for CudaSolver {
         self.try_snapshot().unwrap_or_else(|e| panic!("sph: CUDA backend failed while copying the state: {e}"))
     }
 
-    /// Panics with the `CudaError` when the device fails (`try_load` returns it).
-    fn load(&mut self, particles: &Particles) {
-        self.try_load(particles).unwrap_or_else(|e| panic!("sph: CUDA backend failed while loading particles: {e}"))
+    fn load(&mut self, particles: &Particles) -> Result<(), BackendError> {
+        Ok(self.try_load(particles)?)
     }
 }
 
