@@ -1,4 +1,5 @@
-//! Command-line interface (clap derive): `sph check`, `sph run`.
+//! Command-line interface (clap derive): `sph check`, `sph run`, `sph devices`, `sph exp run`,
+//! `sph report`.
 
 use std::path::PathBuf;
 
@@ -46,29 +47,37 @@ pub enum Command {
     },
     /// List CUDA GPUs (name, memory, compute capability) and the NVRTC version.
     Devices,
-    /// Single-GPU scaling benchmark (the seed report's Table 1 setting: a dam break with the
-    /// seed's water) at several sizes; writes OUT/results.json and OUT/README.md.
-    Bench {
-        /// Fluid particles, in millions, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "0.1,0.5,1,2,4,8,16,32")]
-        sizes: Vec<f64>,
-        /// Kernel support radius over the spacing (seed: 1.74; GPUSPH-like: 2.6).
-        #[arg(long, default_value_t = 1.74)]
-        radius: f64,
-        /// Kernel family: muller2003, cubic-spline or wendland-c2.
-        #[arg(long, default_value = "muller2003")]
-        kernel: String,
-        /// Measured steps per size (after 3 warm-up steps); the table quotes medians.
-        #[arg(long, default_value_t = 20)]
-        steps: usize,
-        /// Also run each size with each effect removed and with none (effects cost).
+    /// Run experiments (`experiments/*.kdl`): every point of every sweep, one row per run in
+    /// OUT/<experiment>/results.parquet, then the report.
+    Exp {
+        #[command(subcommand)]
+        command: ExpCommand,
+    },
+    /// Write OUT/<experiment>/report.md (tables, figures) from its results.parquet.
+    Report {
+        /// The report folder, e.g. reports/accuracy-cost.
+        dir: PathBuf,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ExpCommand {
+    /// Run experiment files; points already done (same settings) are skipped.
+    Run {
+        #[arg(required = true, value_name = "EXP.kdl")]
+        experiments: Vec<PathBuf>,
+        /// Re-run points already done.
         #[arg(long)]
-        effects_cost: bool,
-        /// Output folder.
-        #[arg(long, value_name = "DIR")]
+        force: bool,
+        /// Run each experiment's `quick` profile (into OUT/<experiment>-quick).
+        #[arg(long)]
+        quick: bool,
+        /// MPI launcher for points with more than one rank (default: `mpiexec.mpich`, else
+        /// `mpiexec`, on PATH).
+        #[arg(long, value_name = "PATH")]
+        mpiexec: Option<PathBuf>,
+        /// Reports folder.
+        #[arg(long, value_name = "DIR", default_value = "reports")]
         out: PathBuf,
-        /// Provenance written into the report (commit, date, command).
-        #[arg(long, default_value = "")]
-        provenance: String,
     },
 }

@@ -2,16 +2,18 @@
 
 /// Solvers behind one trait: CPU (reference) and CUDA.
 pub mod backend;
-/// `sph bench`: single-GPU scaling and effects-cost tables.
-pub mod bench;
 /// Command-line interface definitions.
 pub mod cli;
+/// Experiments: the experiment language, sweeps, launching runs, run records.
+pub mod experiment;
 /// Run outputs: VTU frames, timings and probes CSV, summary JSON.
 pub mod io;
 /// Block hashing, sorting and neighbour-block ranges.
 pub mod neighbour;
 /// Kernels, equations of state, viscosity, body forces, time-step control.
 pub mod physics;
+/// Reports: polars tables, plotters figures, markdown.
+pub mod report;
 /// The run driver.
 pub mod run;
 /// KDL scenes: parse, validate, typed model, initial lattices.

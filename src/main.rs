@@ -4,7 +4,8 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use sph::cli::{Cli, Command};
+use sph::cli::{Cli, Command, ExpCommand};
+use sph::experiment;
 use sph::run::{run, RunOptions};
 use sph::scene;
 
@@ -31,28 +32,27 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
-        Command::Bench { sizes, radius, kernel, steps, effects_cost, out, provenance } => {
-            let kernel = match kernel.as_str() {
-                "muller2003" => scene::KernelKind::Muller2003,
-                "cubic-spline" => scene::KernelKind::CubicSpline,
-                "wendland-c2" => scene::KernelKind::WendlandC2,
-                other => {
-                    eprintln!("sph: error: unknown kernel `{other}` (muller2003, cubic-spline, wendland-c2)");
-                    return ExitCode::from(2);
+        Command::Exp { command: ExpCommand::Run { experiments, force, quick, mpiexec, out } } => {
+            let exe = match std::env::current_exe() {
+                Ok(exe) => exe,
+                Err(e) => {
+                    eprintln!("sph: error: cannot find this binary to run the points: {e}");
+                    return ExitCode::from(1);
                 }
             };
-            let opts = sph::bench::BenchOptions { sizes, kernel, radius, steps, effects_cost, provenance };
-            match sph::bench::run(&opts, &out) {
-                Ok(rows) => {
-                    println!("sph bench: {} runs; results in {}", rows.len(), out.display());
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("sph: error: {e}");
-                    ExitCode::from(1)
-                }
-            }
+            let opts = experiment::RunnerOptions { force, quick, mpiexec, out, exe };
+            exp_run(&experiments, &opts)
         }
+        Command::Report { dir } => match sph::report::write(&dir) {
+            Ok(path) => {
+                println!("sph report: {}", path.display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("sph: error: {e}");
+                ExitCode::from(1)
+            }
+        },
         Command::Run { scene: path, backend, steps, until, out, overrides, quiet } => {
             let scene = match scene::load(&path, &overrides) {
                 Ok(scene) => scene,
@@ -87,4 +87,49 @@ fn main() -> ExitCode {
             }
         }
     }
+}
+
+/// Loads every experiment first (a bad file stops before anything runs), then runs each and
+/// writes its report. Exit 2 for a bad experiment, 1 when a run failed or a report could not be
+/// written.
+fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> ExitCode {
+    let mut experiments = Vec::new();
+    for f in files {
+        match experiment::load(f) {
+            Ok(e) => experiments.push(e),
+            Err(report) => {
+                eprintln!("{report:?}");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    let mut code = ExitCode::SUCCESS;
+    for exp in &experiments {
+        let outcome = match experiment::run(exp, opts) {
+            Ok(o) => o,
+            Err(e) => {
+                eprintln!("sph: error: {e}");
+                return ExitCode::from(1);
+            }
+        };
+        println!(
+            "sph exp: {}: {} runs, {} skipped (done), {} failed; results in {}",
+            exp.name,
+            outcome.ran,
+            outcome.skipped,
+            outcome.failed,
+            outcome.dir.join("results.parquet").display()
+        );
+        match sph::report::write(&outcome.dir) {
+            Ok(path) => println!("sph exp: report {}", path.display()),
+            Err(e) => {
+                eprintln!("sph: error: report of {}: {e}", exp.name);
+                code = ExitCode::from(1);
+            }
+        }
+        if outcome.failed > 0 {
+            code = ExitCode::from(1);
+        }
+    }
+    code
 }

@@ -5,6 +5,7 @@ mod common;
 
 use common::{advance, shipped};
 use sph::backend::cpu;
+use sph::experiment::metrics;
 use sph::scene::Probe;
 
 #[test]
@@ -37,20 +38,6 @@ fn hydrostatic_tank_settles_to_rho_g_h() {
     assert!(last < 0.2 * peak, "kinetic energy did not decay: peak {peak} J, end {last} J");
 }
 
-/// (T, Z) of Martin & Moyce 1952, square column, surge front.
-fn martin_moyce() -> Vec<(f64, f64)> {
-    let text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/mm1952_n2-1_a2.25in_front.csv"))
-            .expect("validation data");
-    text.lines()
-        .filter(|l| l.starts_with(|c: char| c.is_ascii_digit()))
-        .map(|l| {
-            let (t, z) = l.split_once(',').unwrap();
-            (t.trim().parse().unwrap(), z.trim().parse().unwrap())
-        })
-        .collect()
-}
-
 #[test]
 fn dam_break_front_follows_martin_and_moyce() {
     let a: f64 = 0.05715;
@@ -59,23 +46,18 @@ fn dam_break_front_follows_martin_and_moyce() {
     let mut backend = cpu::build(&scene);
     let front = scene.probes.iter().position(|p| matches!(p, Probe::SurgeFront { .. })).unwrap();
     let probes = scene.probes.clone();
-    let mut curve: Vec<(f64, f64)> = Vec::new();
+    let mut front_x: Vec<(f64, f64)> = Vec::new();
     let t_end = 2.5 / (g / a).sqrt();
-    advance(&scene, backend.as_mut(), t_end, |t, b| curve.push((t * (g / a).sqrt(), b.probe(&probes)[front] / a)));
-    let data = martin_moyce();
-    let mut sq = 0.0;
-    let mut count = 0;
-    for (t, z) in data.iter().filter(|(t, _)| *t <= 2.5) {
-        let i = curve.partition_point(|(ct, _)| ct < t).min(curve.len() - 1);
-        let (t0, z0) = curve[i.saturating_sub(1)];
-        let (t1, z1) = curve[i];
-        let zi = if t1 > t0 { z0 + (z1 - z0) * (t - t0) / (t1 - t0) } else { z1 };
-        sq += (zi - z).powi(2);
-        count += 1;
+    advance(&scene, backend.as_mut(), t_end, |t, b| front_x.push((t, b.probe(&probes)[front])));
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mm1952_n2-1_a2.25in_front.csv");
+    let reference = metrics::read_curve(&path).expect("validation data");
+    let pairs = metrics::compare(&metrics::normalise(&front_x, a, g), &reference, 2.5);
+    for &(t, _, zi) in &pairs {
         // The shallow-water limit dZ/dT = 2 bounds any physical front.
         assert!(zi <= 1.0 + 2.0 * t + 0.05, "front Z = {zi} at T = {t} beyond the shallow-water bound");
     }
-    let rms = (sq / count as f64).sqrt();
+    let count = pairs.len();
+    let rms = metrics::rms(&pairs).expect("compared points");
     // Measured at a / s = 20 (3200 particles, Wendland C2 with support 2.6 s, alpha = 0.05):
     // RMS 0.066 a over T <= 3.2; the SPH front leads the experiment early on (its gate opening)
     // by up to 0.08 a. The bound leaves room for float32 reordering, not for a regression.

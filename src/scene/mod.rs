@@ -13,8 +13,8 @@
 //! `--set` text the value came from.
 
 mod check;
-mod doc;
-mod error;
+pub(crate) mod doc;
+pub(crate) mod error;
 pub mod geometry;
 pub mod model;
 mod overrides;

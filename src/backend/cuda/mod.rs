@@ -9,7 +9,6 @@
 //! cudarc opens libcuda and libnvrtc with dlopen and panics when one is missing; every entry
 //! point here checks first, so a machine without CUDA gets a `CudaError`, never a panic.
 
-pub mod bench;
 pub mod config;
 pub mod grid;
 pub mod kernels;

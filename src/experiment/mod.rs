@@ -1,0 +1,122 @@
+//! Experiments: the experiment language (`spec`), sweep expansion (`sweep`), generated scenes
+//! (`generate`), launching runs (`runner`), run records (`record`) and error metrics
+//! (`metrics`). `sph exp run` loads each file with [`load`], runs it with [`runner::run`] and
+//! then writes the report (`crate::report`).
+
+pub mod generate;
+pub mod metrics;
+pub mod record;
+pub mod runner;
+pub mod spec;
+pub mod sweep;
+
+use std::path::{Path, PathBuf};
+
+use kdl::KdlDocument;
+
+pub use record::RunRecord;
+pub use runner::{run, RunnerOptions};
+pub use spec::Experiment;
+
+use crate::scene::error::{ErrorKind, Problem};
+use crate::scene::SceneError;
+use spec::{SceneSource, SettingKind};
+
+/// A runtime failure of the runner or the report (usage errors are diagnostics).
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    #[error("cannot write {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{0}")]
+    Results(String),
+}
+
+/// Reads and checks an experiment file: the language, the scene it names, every sweep
+/// setting's path against that scene (with "did you mean" from the scene language), `without`
+/// paths, and the columns that tables and plots name.
+pub fn load(path: &Path) -> Result<Experiment, miette::Report> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        miette::Report::new(SceneError::bare(
+            ErrorKind::Io,
+            format!("cannot read experiment file `{}`: {e}", path.display()),
+            Some("check the path of the experiment file".into()),
+        ))
+    })?;
+    let exp = spec::parse(path, &text)?;
+    let mut problems = scene_problems(&exp);
+    if let Ok(document) = KdlDocument::parse_v2(&text) {
+        let columns = record::columns();
+        let columns: Vec<&str> = columns.iter().map(String::as_str).collect();
+        problems.extend(spec::check_columns(&exp, &document, &columns));
+    }
+    if problems.is_empty() {
+        Ok(exp)
+    } else {
+        Err(spec::report(path, &text, problems))
+    }
+}
+
+/// The scene must load, and each setting must name something in it.
+fn scene_problems(exp: &Experiment) -> Vec<Problem> {
+    let base = sweep::Point {
+        index: 0,
+        label: String::new(),
+        params: Default::default(),
+        run: exp.run.clone(),
+        particles: None,
+        aspect: None,
+        without: Vec::new(),
+        overrides: Vec::new(),
+    };
+    let text = match runner::scene_text(exp, &base) {
+        Ok(t) => t,
+        Err(e) => {
+            let span = match &exp.scene {
+                SceneSource::File { span, .. } => *span,
+                SceneSource::Box(_) => (0, 0).into(),
+            };
+            return vec![Problem::new(ErrorKind::Io, e)
+                .label(span, "this scene")
+                .help("scene paths are relative to the experiment file")];
+        }
+    };
+    let mut problems = Vec::new();
+    let axes = exp.axes.iter().chain(exp.quick.iter().flat_map(|q| &q.axes));
+    for setting in axes.flat_map(|a| &a.points).flat_map(|p| &p.settings) {
+        match &setting.what {
+            SettingKind::Scene(o) => {
+                let Err(report) = crate::scene::parse_str("check", "scene", &text, std::slice::from_ref(o)) else {
+                    continue;
+                };
+                let Some(e) = report.downcast_ref::<SceneError>().filter(|e| e.kind() == ErrorKind::Override) else {
+                    continue;
+                };
+                let help = miette::Diagnostic::help(e).map(|h| h.to_string()).unwrap_or_default();
+                problems.push(
+                    Problem::new(ErrorKind::Override, format!("`{}`: {}", o.path, e.message()))
+                        .label(setting.span, "this setting")
+                        .help(format!(
+                            "{help}\nsettings are `--set` paths of the scene (docs/scenes.md) or {}",
+                            crate::scene::schema::ticked_list(&spec::RUN_SETTINGS)
+                        )),
+                );
+            }
+            SettingKind::Without(paths) => {
+                let Ok(mut document) = KdlDocument::parse_v2(&text) else { continue };
+                let missing = generate::remove_nodes(&mut document, paths);
+                if !missing.is_empty() {
+                    problems.push(
+                        Problem::new(
+                            ErrorKind::Override,
+                            format!("`without`: the scene has no node {}", missing.join(", ")),
+                        )
+                        .label(setting.span, "removes nothing")
+                        .help("`without` names scene nodes by dotted path, e.g. `effects.viscosity`"),
+                    );
+                }
+            }
+            _ => {}
+        }
+    }
+    problems
+}

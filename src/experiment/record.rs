@@ -1,0 +1,296 @@
+//! Run records: one [`RunRecord`] per run is the schema of `results.parquet` (derived from the
+//! struct, never listed by hand), filled from the run's `summary.json`, `timings.csv` and
+//! `probes.csv`. The readers take the fields they need with `#[serde(default)]` for those that
+//! older summaries lack (the multi-rank figures).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::backend::median;
+
+/// One run of one point: the row of `results.parquet`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    pub experiment: String,
+    /// The experiment file as given to `sph exp run`.
+    pub experiment_file: String,
+    /// "full" or "quick".
+    pub profile: String,
+    pub point_index: u64,
+    /// `sweep=label, ...`.
+    pub point: String,
+    /// Everything that determines the run (`Point::settings`); re-runs match on it.
+    pub settings: String,
+    pub repeat: u64,
+    /// The command that ran.
+    pub command: String,
+    /// `git rev-parse --short HEAD` of the working directory (`-dirty` with local changes).
+    pub commit: String,
+    /// UTC, ISO 8601.
+    pub date: String,
+    pub host: String,
+    pub cpu: String,
+    pub device: String,
+    pub backend: String,
+    pub ranks: u64,
+    pub particles: u64,
+    pub boundary_particles: u64,
+    /// Steps run, warm-up included.
+    pub steps: u64,
+    pub warmup: u64,
+    /// Steps measured (after the warm-up).
+    pub measured: u64,
+    /// Simulated time reached \[s\].
+    pub sim_time: f64,
+    /// Wall time of the whole run, set-up included \[s\].
+    pub wall_seconds: f64,
+    /// Median over the measured steps of the step time \[s\].
+    pub step_seconds: f64,
+    /// Median over the measured steps of each phase \[s\].
+    pub hash: f64,
+    pub sort: f64,
+    pub blocks: f64,
+    pub density: f64,
+    pub force: f64,
+    pub integrate: f64,
+    /// Ghost/halo exchange \[s\].
+    pub exchange: f64,
+    /// Migration of particles between ranks \[s\].
+    pub migrate: f64,
+    /// particles / step_seconds.
+    pub particle_updates_per_second: f64,
+    pub mean_neighbours: f64,
+    /// Neighbour pairs evaluated per second: 2 passes (density, force) x particles x
+    /// neighbours / step_seconds.
+    pub interactions_per_second: f64,
+    /// Mean ghost particles per rank per step.
+    pub ghosts: Option<f64>,
+    /// Particles migrated in total.
+    pub migrated: Option<u64>,
+    /// Median over steps of max/mean step time across ranks.
+    pub imbalance: Option<f64>,
+    /// Bytes exchanged in total.
+    pub bytes_exchanged: Option<f64>,
+    /// Device memory over fluid particles (not yet in `summary.json`).
+    pub bytes_per_particle: Option<f64>,
+    /// Largest (rho - rho0) / rho0 over the run.
+    pub max_density_error: f64,
+    /// RMS surge-front error against the reference, in column widths (`metrics surge-front`).
+    pub front_rms: Option<f64>,
+    /// "ok" or "failed".
+    pub status: String,
+    pub error: Option<String>,
+    /// The point's label on each sweep, as columns `sweep.NAME`.
+    #[serde(flatten)]
+    pub params: BTreeMap<String, String>,
+}
+
+/// The column names of a record (sweep columns excluded), in schema order.
+pub fn columns() -> Vec<String> {
+    match serde_json::to_value(RunRecord::default()) {
+        Ok(serde_json::Value::Object(map)) => map.keys().cloned().collect(),
+        _ => Vec::new(),
+    }
+}
+
+/// What the runner reads of `summary.json`.
+#[derive(Debug, Clone, Deserialize)]
+pub struct SummaryIn {
+    pub backend: String,
+    pub device: String,
+    #[serde(default = "one")]
+    pub ranks: u64,
+    pub particles: u64,
+    pub boundary_particles: u64,
+    pub steps: u64,
+    pub sim_time: f64,
+    pub wall_seconds: f64,
+    pub mean_neighbours: f64,
+    pub max_density_error: f64,
+    pub status: String,
+    #[serde(default)]
+    pub ghosts: Option<f64>,
+    #[serde(default)]
+    pub migrated: Option<u64>,
+    #[serde(default)]
+    pub imbalance: Option<f64>,
+    #[serde(default)]
+    pub bytes_exchanged: Option<f64>,
+}
+
+fn one() -> u64 {
+    1
+}
+
+/// One row of `timings.csv`.
+#[derive(Debug, Clone, Deserialize)]
+struct TimingIn {
+    step: u64,
+    hash: f64,
+    sort: f64,
+    blocks: f64,
+    density: f64,
+    force: f64,
+    integrate: f64,
+    #[serde(default)]
+    exchange: f64,
+    #[serde(default)]
+    migrate: f64,
+    total: f64,
+}
+
+/// Per-phase medians over the steps after `warmup`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepMedians {
+    pub measured: u64,
+    pub total: f64,
+    pub hash: f64,
+    pub sort: f64,
+    pub blocks: f64,
+    pub density: f64,
+    pub force: f64,
+    pub integrate: f64,
+    pub exchange: f64,
+    pub migrate: f64,
+}
+
+pub fn read_summary(path: &Path) -> Result<SummaryIn, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Medians of `timings.csv` over the rows with step > `warmup`.
+pub fn read_timings(path: &Path, warmup: u64) -> Result<StepMedians, String> {
+    let mut reader = csv::Reader::from_path(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let rows: Vec<TimingIn> = reader
+        .deserialize()
+        .collect::<Result<Vec<TimingIn>, _>>()
+        .map_err(|e| format!("{}: {e}", path.display()))?
+        .into_iter()
+        .filter(|r| r.step > warmup)
+        .collect();
+    let of = |f: fn(&TimingIn) -> f64| median(rows.iter().map(f).collect());
+    Ok(StepMedians {
+        measured: rows.len() as u64,
+        total: of(|r| r.total),
+        hash: of(|r| r.hash),
+        sort: of(|r| r.sort),
+        blocks: of(|r| r.blocks),
+        density: of(|r| r.density),
+        force: of(|r| r.force),
+        integrate: of(|r| r.integrate),
+        exchange: of(|r| r.exchange),
+        migrate: of(|r| r.migrate),
+    })
+}
+
+/// The (t, value) samples of one probe column of `probes.csv`.
+pub fn read_probe(path: &Path, probe: &str) -> Result<Vec<(f64, f64)>, String> {
+    let mut reader = csv::Reader::from_path(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let header = reader.headers().map_err(|e| format!("{}: {e}", path.display()))?.clone();
+    let column = header.iter().position(|h| h == probe).ok_or_else(|| {
+        format!("{} has no probe `{probe}` (columns: {})", path.display(), header.iter().collect::<Vec<_>>().join(", "))
+    })?;
+    reader
+        .records()
+        .map(|r| {
+            let r = r.map_err(|e| format!("{}: {e}", path.display()))?;
+            let value =
+                |k: usize| r.get(k).and_then(|v| v.parse::<f64>().ok()).ok_or(format!("{}: bad row", path.display()));
+            Ok((value(0)?, value(column)?))
+        })
+        .collect()
+}
+
+/// `git rev-parse --short HEAD` of the working directory, `-dirty` with tracked changes,
+/// "unknown" outside a repository.
+pub fn git_commit() -> String {
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match git(&["rev-parse", "--short", "HEAD"]) {
+        Some(c) if git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty()) => {
+            format!("{c}-dirty")
+        }
+        Some(c) => c,
+        None => "unknown".into(),
+    }
+}
+
+/// The host name (`/proc/sys/kernel/hostname`).
+pub fn host() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname").map(|s| s.trim().to_string()).unwrap_or_default()
+}
+
+/// The CPU model and the number of logical CPUs, e.g. "AMD EPYC 9554 (2 CPUs)".
+pub fn cpu() -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, m)| m.trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!("{model} ({n} CPUs)")
+}
+
+/// Now in UTC, ISO 8601 (`2026-12-12T09:50:00Z`).
+pub fn now_utc() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let (y, m, d) = civil_from_days((secs / 86_400) as i64);
+    let s = secs % 86_400;
+    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", s / 3600, s / 60 % 60, s % 60)
+}
+
+/// Days since 1970-01-01 to (year, month, day) in the proleptic Gregorian calendar
+/// (H. Hinnant, "chrono-Compatible Low-Level Date Algorithms", `civil_from_days`).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (yoe + era * 400 + i64::from(m <= 2), m, d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn civil_dates() {
+        assert_eq!(civil_from_days(0), (1970, 1, 1));
+        assert_eq!(civil_from_days(11_016), (2000, 2, 29));
+        assert_eq!(civil_from_days(20_800), (2026, 12, 13));
+    }
+
+    #[test]
+    fn timing_medians_skip_the_warm_up() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("timings.csv");
+        std::fs::write(
+            &path,
+            "step,time,dt,hash,sort,blocks,density,force,integrate,total,max_speed,max_density_error\n\
+             1,0,0,9,9,9,9,9,9,54,0,0\n2,0,0,1,1,1,1,1,1,6,0,0\n3,0,0,3,1,1,1,1,1,8,0,0\n",
+        )
+        .unwrap();
+        let m = read_timings(&path, 1).unwrap();
+        assert_eq!(m.measured, 2);
+        assert_eq!(m.hash, 2.0);
+        assert_eq!(m.total, 7.0);
+        assert_eq!(m.exchange, 0.0, "older timings have no exchange column");
+    }
+}

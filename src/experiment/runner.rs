@@ -1,0 +1,267 @@
+//! The runner: every point x repeat of an experiment as a child process of this binary
+//! (`sph run SCENE --backend B --steps N --out DIR --quiet --set ...`, under `MPIEXEC -n R` for
+//! R > 1 ranks), one [`RunRecord`] per run appended to `results.parquet` after every run (a
+//! crash keeps what finished). Points already done with the same settings are skipped unless
+//! `force`; a failed run is recorded with its error and the others go on.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use kdl::KdlDocument;
+
+use super::generate;
+use super::metrics;
+use super::record::{self, RunRecord};
+use super::spec::{Experiment, Metric, SceneSource};
+use super::sweep::{self, Point};
+use super::ExperimentError;
+use crate::report::frame;
+
+/// How to run an experiment.
+#[derive(Debug, Clone)]
+pub struct RunnerOptions {
+    /// Re-run points already done.
+    pub force: bool,
+    /// Run the `quick` profile.
+    pub quick: bool,
+    /// The MPI launcher for points with more than one rank (else found on PATH).
+    pub mpiexec: Option<PathBuf>,
+    /// Reports folder: results go to `OUT/<experiment>[-quick]/`.
+    pub out: PathBuf,
+    /// The `sph` binary that runs each point.
+    pub exe: PathBuf,
+}
+
+/// What an experiment run did.
+#[derive(Debug, Clone, Default)]
+pub struct Outcome {
+    pub dir: PathBuf,
+    pub ran: usize,
+    pub skipped: usize,
+    pub failed: usize,
+}
+
+/// The report folder of an experiment.
+pub fn report_dir(exp: &Experiment, opts: &RunnerOptions) -> PathBuf {
+    opts.out.join(if opts.quick { format!("{}-quick", exp.name) } else { exp.name.clone() })
+}
+
+/// The launcher for multi-rank points: `--mpiexec`, else `mpiexec.mpich`, else `mpiexec` on PATH.
+fn find_mpiexec(given: &Option<PathBuf>) -> Result<PathBuf, String> {
+    if let Some(p) = given {
+        return Ok(p.clone());
+    }
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    ["mpiexec.mpich", "mpiexec"]
+        .iter()
+        .flat_map(|name| std::env::split_paths(&path).map(move |dir| dir.join(name)))
+        .find(|p| p.is_file())
+        .ok_or_else(|| "more than one rank needs mpiexec: none on PATH (install MPICH or pass --mpiexec PATH)".into())
+}
+
+/// Runs every point of `exp`; writes `results.parquet` and a copy of the experiment file into
+/// the report folder.
+pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, ExperimentError> {
+    let dir = report_dir(exp, opts);
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| ExperimentError::Io { path, source }
+    };
+    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    let copy = dir.join("experiment.kdl");
+    std::fs::write(&copy, &exp.text).map_err(io(&copy))?;
+    let results = dir.join("results.parquet");
+    let mut records: Vec<RunRecord> = if results.exists() { frame::read(&results)? } else { Vec::new() };
+    let points = sweep::points(exp, opts.quick);
+    let (run, _) = exp.plan(opts.quick);
+    let jobs: Vec<(&Point, u64)> =
+        points.iter().flat_map(|p| (0..u64::from(run.repeats)).map(move |r| (p, r))).collect();
+    let done = |records: &[RunRecord], p: &Point, r: u64| {
+        records.iter().any(|x| x.settings == p.settings() && x.repeat == r && x.status == "ok")
+    };
+    let todo: Vec<&(&Point, u64)> = jobs.iter().filter(|(p, r)| opts.force || !done(&records, p, *r)).collect();
+    let mut outcome = Outcome { dir: dir.clone(), skipped: jobs.len() - todo.len(), ..Outcome::default() };
+    let bar = progress(todo.len() as u64);
+    let commit = record::git_commit();
+    for (k, (point, repeat)) in todo.iter().enumerate() {
+        bar.set_message(format!("{} #{repeat}", point.label));
+        let row = run_one(exp, opts, &dir, point, *repeat, &commit);
+        let line = match &row.error {
+            None => {
+                format!("ok, {:.3e} particle-updates/s, {:.2} s", row.particle_updates_per_second, row.wall_seconds)
+            }
+            Some(e) => format!("FAILED: {}", e.lines().next().unwrap_or_default()),
+        };
+        if bar.is_hidden() {
+            eprintln!("sph exp: [{}/{}] {} {} #{repeat}: {line}", k + 1, todo.len(), exp.name, point.label);
+        } else {
+            bar.println(format!("{} #{repeat}: {line}", point.label));
+        }
+        outcome.ran += 1;
+        outcome.failed += usize::from(row.status != "ok");
+        records.retain(|x| !(x.settings == row.settings && x.repeat == row.repeat));
+        records.push(row);
+        records.sort_by_key(|x| (x.profile != "full", x.point_index, x.repeat));
+        frame::write(&results, &records)?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    if todo.is_empty() && !results.exists() {
+        frame::write(&results, &records)?;
+    }
+    Ok(outcome)
+}
+
+fn progress(total: u64) -> indicatif::ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs {elapsed_precise} eta {eta} {msg}")
+            .expect("static template"),
+    );
+    bar
+}
+
+/// The scene text of a point: the file or generated box, without its `without` nodes and
+/// without frame output.
+pub fn scene_text(exp: &Experiment, point: &Point) -> Result<String, String> {
+    let text = match &exp.scene {
+        SceneSource::Box(b) => {
+            generate::box_scene(b, point.particles.unwrap_or(b.particles), point.aspect.unwrap_or(b.aspect))
+        }
+        SceneSource::File { path, .. } => {
+            let path = scene_path(exp, path);
+            std::fs::read_to_string(&path).map_err(|e| format!("cannot read scene {}: {e}", path.display()))?
+        }
+    };
+    let mut document = KdlDocument::parse_v2(&text).map_err(|e| format!("the scene is not valid KDL: {e}"))?;
+    let missing = generate::remove_nodes(&mut document, &point.without);
+    if !missing.is_empty() {
+        return Err(format!("`without`: the scene has no node {}", missing.join(", ")));
+    }
+    generate::without_frames(&mut document);
+    Ok(document.to_string())
+}
+
+/// A path named in the experiment, relative to the experiment file.
+pub fn scene_path(exp: &Experiment, path: &Path) -> PathBuf {
+    exp.file.parent().unwrap_or(Path::new(".")).join(path)
+}
+
+fn run_one(exp: &Experiment, opts: &RunnerOptions, dir: &Path, point: &Point, repeat: u64, commit: &str) -> RunRecord {
+    let run_dir = dir.join("runs").join(format!("{}-{repeat}", point.index));
+    let mut row = RunRecord {
+        experiment: exp.name.clone(),
+        experiment_file: exp.file.display().to_string(),
+        profile: if opts.quick { "quick" } else { "full" }.into(),
+        point_index: point.index as u64,
+        point: point.label.clone(),
+        settings: point.settings(),
+        repeat,
+        commit: commit.to_string(),
+        date: record::now_utc(),
+        host: record::host(),
+        cpu: record::cpu(),
+        backend: point.run.backend.clone(),
+        ranks: u64::from(point.run.ranks),
+        warmup: point.run.warmup,
+        status: "failed".into(),
+        params: point.params.iter().map(|(k, v)| (format!("sweep.{k}"), v.clone())).collect(),
+        ..RunRecord::default()
+    };
+    match launch(exp, opts, &run_dir, point, &mut row) {
+        Ok(()) => {
+            row.status = "ok".into();
+            // Successful run folders are not kept: the record holds what the report needs.
+            let _ = std::fs::remove_dir_all(&run_dir);
+        }
+        Err(e) => row.error = Some(e),
+    }
+    row
+}
+
+/// Runs the point's child process and fills `row` from its outputs.
+fn launch(
+    exp: &Experiment,
+    opts: &RunnerOptions,
+    run_dir: &Path,
+    point: &Point,
+    row: &mut RunRecord,
+) -> Result<(), String> {
+    let _ = std::fs::remove_dir_all(run_dir);
+    std::fs::create_dir_all(run_dir).map_err(|e| format!("cannot create {}: {e}", run_dir.display()))?;
+    let scene = run_dir.join("scene.kdl");
+    std::fs::write(&scene, scene_text(exp, point)?).map_err(|e| format!("cannot write {}: {e}", scene.display()))?;
+    let r = &point.run;
+    let mut args: Vec<String> = vec![
+        "run".into(),
+        scene.display().to_string(),
+        "--backend".into(),
+        r.backend.clone(),
+        "--out".into(),
+        run_dir.display().to_string(),
+        "--quiet".into(),
+    ];
+    match (r.steps, r.until) {
+        (Some(n), _) => args.extend(["--steps".into(), (r.warmup + n).to_string()]),
+        (None, Some(t)) => args.extend(["--until".into(), t.to_string()]),
+        (None, None) => {}
+    }
+    for o in &point.overrides {
+        args.extend(["--set".into(), o.to_string()]);
+    }
+    let mut command = if r.ranks > 1 {
+        let mut c = Command::new(find_mpiexec(&opts.mpiexec)?);
+        c.arg("-n").arg(r.ranks.to_string()).arg(&opts.exe);
+        c
+    } else {
+        Command::new(&opts.exe)
+    };
+    command.args(&args);
+    row.command = format!("{command:?}").replace('"', "");
+    let output = command.output().map_err(|e| format!("cannot start {}: {e}", row.command))?;
+    let summary = record::read_summary(&run_dir.join("summary.json"));
+    if !output.status.success() {
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        let tail: Vec<&str> = stderr.lines().rev().take(20).collect::<Vec<_>>().into_iter().rev().collect();
+        let status = summary.as_ref().map(|s| s.status.clone()).unwrap_or_default();
+        let why = if status.is_empty() || status == "ok" { tail.join("\n") } else { status };
+        return Err(format!("{} ({}): {why}", output.status, row.command));
+    }
+    let s = summary?;
+    let t = record::read_timings(&run_dir.join("timings.csv"), r.warmup)?;
+    row.device = s.device;
+    row.backend = s.backend;
+    row.ranks = s.ranks;
+    row.particles = s.particles;
+    row.boundary_particles = s.boundary_particles;
+    row.steps = s.steps;
+    row.measured = t.measured;
+    row.sim_time = s.sim_time;
+    row.wall_seconds = s.wall_seconds;
+    row.step_seconds = t.total;
+    (row.hash, row.sort, row.blocks, row.density, row.force, row.integrate) =
+        (t.hash, t.sort, t.blocks, t.density, t.force, t.integrate);
+    (row.exchange, row.migrate) = (t.exchange, t.migrate);
+    let per_second = |x: f64| if t.total > 0.0 { x / t.total } else { 0.0 };
+    row.particle_updates_per_second = per_second(s.particles as f64);
+    row.mean_neighbours = s.mean_neighbours;
+    row.interactions_per_second = per_second(2.0 * s.particles as f64 * s.mean_neighbours);
+    (row.ghosts, row.migrated, row.imbalance, row.bytes_exchanged) =
+        (s.ghosts, s.migrated, s.imbalance, s.bytes_exchanged);
+    row.max_density_error = s.max_density_error;
+    for m in &exp.metrics {
+        match m {
+            Metric::SurgeFront { probe, reference, length, gravity, t_max } => {
+                let samples = record::read_probe(&run_dir.join("probes.csv"), probe)?;
+                let reference = metrics::read_curve(&scene_path(exp, reference))?;
+                let pairs = metrics::compare(&metrics::normalise(&samples, *length, *gravity), &reference, *t_max);
+                row.front_rms = metrics::rms(&pairs);
+            }
+        }
+    }
+    Ok(())
+}

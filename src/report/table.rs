@@ -1,0 +1,191 @@
+//! Tables: the successful runs of `results.parquet` grouped by point (polars), with the
+//! median, minimum and maximum over repeats of every numeric column; markdown rendering with
+//! units.
+
+use std::collections::BTreeMap;
+
+use polars::prelude::*;
+
+/// One point's statistics over its repeats.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointStats {
+    pub index: u64,
+    pub point: String,
+    /// `sweep.NAME` -> label.
+    pub params: BTreeMap<String, String>,
+    pub runs: u64,
+    /// column -> (median, min, max).
+    pub values: BTreeMap<String, (f64, f64, f64)>,
+}
+
+impl PointStats {
+    pub fn median(&self, column: &str) -> Option<f64> {
+        self.values.get(column).map(|v| v.0)
+    }
+
+    /// A column's value or, for `sweep.NAME`, the label read as a number.
+    pub fn number(&self, column: &str) -> Option<f64> {
+        self.median(column).or_else(|| self.params.get(column).and_then(|l| l.parse().ok()))
+    }
+
+    /// A column for grouping: the sweep label, or the median as text.
+    pub fn label(&self, column: &str) -> String {
+        self.params.get(column).cloned().or_else(|| self.median(column).map(fmt_num)).unwrap_or_default()
+    }
+}
+
+/// Groups the runs with status "ok" by point: median, min and max of every numeric column.
+pub fn point_stats(df: &DataFrame) -> PolarsResult<Vec<PointStats>> {
+    if df.height() == 0 {
+        return Ok(Vec::new());
+    }
+    let numeric: Vec<String> = df
+        .columns()
+        .iter()
+        .filter(|c| c.dtype().is_primitive_numeric() && c.name().as_str() != "point_index")
+        .map(|c| c.name().to_string())
+        .collect();
+    let sweeps: Vec<String> =
+        df.get_column_names().iter().filter(|n| n.starts_with("sweep.")).map(|n| n.to_string()).collect();
+    let mut keys: Vec<Expr> = vec![col("point_index"), col("point")];
+    keys.extend(sweeps.iter().map(|s| col(s.as_str())));
+    let mut aggs: Vec<Expr> = vec![col("repeat").count().alias("runs")];
+    for c in &numeric {
+        let x = col(c.as_str()).cast(DataType::Float64);
+        aggs.push(x.clone().median().alias(c.as_str()));
+        aggs.push(x.clone().min().alias(format!("{c}:min")));
+        aggs.push(x.max().alias(format!("{c}:max")));
+    }
+    let grouped = df
+        .clone()
+        .lazy()
+        .filter(col("status").eq(lit("ok")))
+        .group_by(keys)
+        .agg(aggs)
+        .sort(["point_index"], SortMultipleOptions::default())
+        .collect()?;
+    let f = |name: &str, i: usize| -> PolarsResult<Option<f64>> {
+        Ok(match grouped.column(name)?.get(i)? {
+            AnyValue::Float64(x) => Some(x),
+            AnyValue::Null => None,
+            other => other.extract::<f64>(),
+        })
+    };
+    let s = |name: &str, i: usize| -> PolarsResult<String> {
+        Ok(match grouped.column(name)?.get(i)? {
+            AnyValue::String(s) => s.to_string(),
+            AnyValue::StringOwned(s) => s.to_string(),
+            AnyValue::Null => String::new(),
+            other => other.to_string(),
+        })
+    };
+    (0..grouped.height())
+        .map(|i| {
+            let mut values = BTreeMap::new();
+            for c in &numeric {
+                if let (Some(m), Some(lo), Some(hi)) =
+                    (f(c, i)?, f(&format!("{c}:min"), i)?, f(&format!("{c}:max"), i)?)
+                {
+                    values.insert(c.clone(), (m, lo, hi));
+                }
+            }
+            Ok(PointStats {
+                index: f("point_index", i)?.unwrap_or(0.0) as u64,
+                point: s("point", i)?,
+                params: sweeps.iter().map(|n| Ok((n.clone(), s(n, i)?))).collect::<PolarsResult<_>>()?,
+                runs: f("runs", i)?.unwrap_or(0.0) as u64,
+                values,
+            })
+        })
+        .collect()
+}
+
+/// Title, unit and scale of a result column for tables and axes.
+pub fn describe(column: &str) -> (String, &'static str, f64) {
+    let (title, unit, scale) = match column {
+        "step_seconds" => ("time per step", "ms", 1e3),
+        "hash" | "sort" | "blocks" | "density" | "force" | "integrate" | "exchange" | "migrate" => (column, "ms", 1e3),
+        "wall_seconds" => ("wall time", "s", 1.0),
+        "sim_time" => ("simulated time", "s", 1.0),
+        "particle_updates_per_second" => ("particle-updates/s", "1/s", 1.0),
+        "interactions_per_second" => ("G interactions/s", "1e9/s", 1e-9),
+        "front_rms" => ("front RMS error", "column widths a", 1.0),
+        "max_density_error" => ("max density error", "", 1.0),
+        "mean_neighbours" => ("neighbours per particle", "", 1.0),
+        "ghosts" => ("ghosts per rank", "particles", 1.0),
+        "bytes_exchanged" => ("bytes exchanged", "MB", 1e-6),
+        "imbalance" => ("imbalance max/mean", "", 1.0),
+        "bytes_per_particle" => ("device bytes/particle", "B", 1.0),
+        other => (other.strip_prefix("sweep.").unwrap_or(other), "", 1.0),
+    };
+    (title.to_string(), unit, scale)
+}
+
+/// A column header with its unit: "time per step (ms)".
+pub fn header(column: &str) -> String {
+    match describe(column) {
+        (title, "", _) => title,
+        (title, unit, _) => format!("{title} ({unit})"),
+    }
+}
+
+/// A number with 4 significant digits: integers as integers, very large or small in
+/// scientific notation.
+pub fn fmt_num(x: f64) -> String {
+    let a = x.abs();
+    if x == 0.0 {
+        "0".into()
+    } else if !x.is_finite() {
+        x.to_string()
+    } else if x.fract() == 0.0 && a < 1e7 {
+        format!("{x:.0}")
+    } else if (1e-3..1e5).contains(&a) {
+        let decimals = (3 - a.log10().floor() as i32).max(0) as usize;
+        format!("{x:.decimals$}")
+    } else {
+        format!("{x:.3e}")
+    }
+}
+
+/// A cell: the scaled median, with the min–max spread when the repeats differ.
+pub fn cell(stats: &PointStats, column: &str) -> String {
+    if let Some(label) = stats.params.get(column) {
+        return label.clone();
+    }
+    let (_, _, scale) = describe(column);
+    match stats.values.get(column) {
+        None => "–".into(),
+        Some(&(m, lo, hi)) if lo == hi => fmt_num(m * scale),
+        Some(&(m, lo, hi)) => format!("{} ({}–{})", fmt_num(m * scale), fmt_num(lo * scale), fmt_num(hi * scale)),
+    }
+}
+
+/// A markdown table: one row per point (its sweep labels first), the given columns.
+pub fn markdown(stats: &[PointStats], columns: &[String]) -> String {
+    let sweeps: Vec<String> = stats.first().map(|s| s.params.keys().cloned().collect()).unwrap_or_default();
+    let shown: Vec<&String> = sweeps.iter().chain(columns.iter().filter(|c| !sweeps.contains(c))).collect();
+    let mut out = format!("| {} | runs |\n", shown.iter().map(|c| header(c)).collect::<Vec<_>>().join(" | "));
+    out.push_str(&format!("|{}---|\n", "---|".repeat(shown.len())));
+    for s in stats {
+        let cells: Vec<String> = shown.iter().map(|c| cell(s, c)).collect();
+        out.push_str(&format!("| {} | {} |\n", cells.join(" | "), s.runs));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_keep_four_significant_digits() {
+        assert_eq!(fmt_num(0.0), "0");
+        assert_eq!(fmt_num(3.15712), "3.157");
+        assert_eq!(fmt_num(0.0661), "0.06610");
+        assert_eq!(fmt_num(1234.4), "1234");
+        assert_eq!(fmt_num(8000000.0), "8000000");
+        assert_eq!(fmt_num(3.2e7), "3.200e7");
+        assert_eq!(fmt_num(97336.0), "97336");
+        assert_eq!(fmt_num(1.249e9), "1.249e9");
+    }
+}

@@ -1,0 +1,295 @@
+//! Experiments end to end: diagnostics of bad experiment files, sweep expansion, the runner on
+//! the real binary (skip-done and `--force`, a failed point recorded while the rest go on, the
+//! multi-rank path through a stand-in `mpiexec`), and every shipped experiment's quick profile
+//! on the CPU with its report, tables and figures checked against `results.parquet`.
+//!
+//! Every `tests/experiments/bad/*.kdl` starts with `// expect: LINE:COL TEXT`, as the bad scenes.
+
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use miette::{Diagnostic, GraphicalReportHandler, GraphicalTheme, Report};
+use sph::experiment::{self, spec, sweep, RunRecord};
+use sph::report::{frame, table};
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn render(report: &Report) -> String {
+    let mut out = String::new();
+    GraphicalReportHandler::new_themed(GraphicalTheme::unicode_nocolor())
+        .with_width(200)
+        .render_report(&mut out, report.as_ref())
+        .expect("rendering a diagnostic");
+    out
+}
+
+fn primary_location(diagnostic: &dyn Diagnostic) -> Option<(usize, usize)> {
+    let labels: Vec<_> = diagnostic.labels()?.collect();
+    let label = labels.iter().find(|l| l.primary()).or(labels.first())?;
+    let contents = diagnostic.source_code()?.read_span(label.inner(), 0, 0).ok()?;
+    Some((contents.line() + 1, contents.column() + 1))
+}
+
+fn check_bad(path: &Path) -> Result<(), String> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let rest = text.lines().next().and_then(|l| l.strip_prefix("// expect: ")).ok_or("no `// expect:` line")?;
+    let (position, wanted) = rest.split_once(' ').ok_or("expected `LINE:COL TEXT`")?;
+    let (line, col) = position.split_once(':').ok_or("expected `LINE:COL`")?;
+    let at = (line.parse::<usize>().unwrap(), col.parse::<usize>().unwrap());
+    let report = match experiment::load(path) {
+        Ok(_) => return Err("loaded without error".into()),
+        Err(r) => r,
+    };
+    let rendered = render(&report);
+    if primary_location(report.as_ref()) != Some(at) {
+        return Err(format!("primary label at {:?}, expected {at:?}\n{rendered}", primary_location(report.as_ref())));
+    }
+    if !rendered.contains(wanted) {
+        return Err(format!("diagnostic lacks `{wanted}`\n{rendered}"));
+    }
+    if report.help().is_none() {
+        return Err(format!("no help\n{rendered}"));
+    }
+    Ok(())
+}
+
+#[test]
+fn bad_experiments_fail_with_the_expected_diagnostic() {
+    let dir = root().join("tests/experiments/bad");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    assert!(files.len() >= 15, "only {} bad experiments", files.len());
+    let failures: Vec<String> =
+        files.iter().filter_map(|p| check_bad(p).err().map(|e| format!("{}: {e}", p.display()))).collect();
+    assert!(failures.is_empty(), "{}", failures.join("\n\n"));
+}
+
+#[test]
+fn shipped_experiments_load() {
+    let mut n = 0;
+    for entry in std::fs::read_dir(root().join("experiments")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "kdl") {
+            let exp = experiment::load(&path).unwrap_or_else(|e| panic!("{}: {}", path.display(), render(&e)));
+            assert!(exp.quick.is_some(), "{} has no quick profile", path.display());
+            n += 1;
+        }
+    }
+    assert!(n >= 8, "the eight experiments of issue 5, found {n}");
+}
+
+const TINY: &str = r#"
+experiment "tiny"
+box particles=1000 {
+    aspect 1 1 1
+}
+run backend="cpu" steps=2 warmup=1 repeats=2
+sweep "particles" 1000 8000
+sweep "effects" {
+    point "all"
+    point "no viscosity" without="effects.viscosity" effects.pressure.stiffness=3
+}
+table "t" columns="particles step_seconds"
+plot "p" x="particles" y="step_seconds" series="sweep.effects" log-x=#true
+quick {
+    run steps=1
+    sweep "particles" 512
+}
+"#;
+
+#[test]
+fn sweeps_expand_to_the_product_in_order() {
+    let exp = spec::parse(Path::new("tiny.kdl"), TINY).unwrap_or_else(|e| panic!("{}", render(&e)));
+    let points = sweep::points(&exp, false);
+    let labels: Vec<&str> = points.iter().map(|p| p.label.as_str()).collect();
+    assert_eq!(
+        labels,
+        [
+            "particles=1000, effects=all",
+            "particles=1000, effects=no viscosity",
+            "particles=8000, effects=all",
+            "particles=8000, effects=no viscosity",
+        ]
+    );
+    assert_eq!(points[3].particles, Some(8000));
+    assert_eq!(points[3].without, ["effects.viscosity"]);
+    assert_eq!(points[3].overrides.len(), 1);
+    assert_eq!(points[3].overrides[0].to_string(), "effects.pressure.stiffness=3");
+    assert!(points[2].overrides.is_empty());
+    assert_eq!(points.iter().map(|p| p.index).collect::<Vec<_>>(), [0, 1, 2, 3]);
+    let quick = sweep::points(&exp, true);
+    assert_eq!(quick.len(), 2, "quick replaces the particles sweep, keeps the effects sweep");
+    assert!(quick.iter().all(|p| p.particles == Some(512) && p.run.steps == Some(1) && p.run.warmup == 1));
+    assert_ne!(points[0].settings(), points[2].settings());
+}
+
+#[test]
+fn point_scene_removes_nodes_and_frames() {
+    let exp = experiment::load(&root().join("experiments/accuracy-cost.kdl")).unwrap();
+    let point = &sweep::points(&exp, true)[0];
+    let text = experiment::runner::scene_text(&exp, point).unwrap();
+    assert!(!text.contains("interval=0.01"), "frames are off:\n{text}");
+    assert!(text.contains("probe-interval"), "probes stay:\n{text}");
+    let exp = spec::parse(Path::new("tiny.kdl"), TINY).unwrap();
+    let point = &sweep::points(&exp, false)[1];
+    let text = experiment::runner::scene_text(&exp, point).unwrap();
+    assert!(!text.contains("viscosity"), "{text}");
+    let scene = sph::scene::parse_str("p", "p.kdl", &text, &point.overrides).unwrap();
+    assert_eq!(sph::backend::Particles::of_scene(&scene).position.len(), 1000, "10 x 10 x 10 lattice sites");
+    assert!(scene.effects.viscosity.is_none() && scene.effects.gravity.is_some());
+}
+
+fn sph(args: &[&str], dir: &Path) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_sph")).args(args).current_dir(dir).output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+}
+
+fn records(dir: &Path) -> Vec<RunRecord> {
+    frame::read(&dir.join("results.parquet")).unwrap()
+}
+
+#[test]
+fn reruns_skip_points_done_and_force_reruns_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("tiny.kdl"), TINY).unwrap();
+    let (ok, out, err) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r"], tmp.path());
+    assert!(ok, "{out}\n{err}");
+    assert!(out.contains("4 runs, 0 skipped"), "{out}");
+    let dir = tmp.path().join("r/tiny-quick");
+    let first = records(&dir);
+    assert_eq!(first.len(), 4);
+    assert!(
+        first.iter().all(|r| r.status == "ok" && r.particles == 512 && r.measured == 1 && r.steps == 2),
+        "{first:#?}"
+    );
+    assert!(!dir.join("runs").join("0-0").exists(), "successful run folders are removed");
+    let (ok, out, _) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r"], tmp.path());
+    assert!(ok && out.contains("0 runs, 4 skipped"), "{out}");
+    assert_eq!(records(&dir), first, "a re-run changes nothing");
+    let (ok, out, _) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r", "--force"], tmp.path());
+    assert!(ok && out.contains("4 runs, 0 skipped"), "{out}");
+    let again = records(&dir);
+    assert_eq!(again.len(), 4, "forced runs replace their records");
+    assert_ne!(again, first);
+}
+
+#[test]
+fn a_failed_point_is_recorded_and_the_rest_go_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = r#"
+experiment "failing"
+box particles=1000 {
+    aspect 1 1 1
+}
+run backend="cpu" steps=2
+sweep "stiffness" {
+    point "fine"
+    point "broken" fluid.spacing=-1
+    point "also fine" fluid.stiffness=3
+}
+table "t" columns="particles step_seconds"
+"#;
+    std::fs::write(tmp.path().join("failing.kdl"), text).unwrap();
+    let (ok, out, err) = sph(&["exp", "run", "failing.kdl", "--out", "r"], tmp.path());
+    assert!(!ok, "a failed point makes the exit status 1");
+    assert!(out.contains("3 runs, 0 skipped (done), 1 failed"), "{out}\n{err}");
+    let rows = records(&tmp.path().join("r/failing"));
+    let status: Vec<(&str, &str)> = rows.iter().map(|r| (r.point.as_str(), r.status.as_str())).collect();
+    assert_eq!(status, [("stiffness=fine", "ok"), ("stiffness=broken", "failed"), ("stiffness=also fine", "ok")]);
+    let error = rows[1].error.as_deref().unwrap();
+    assert!(
+        error.contains("out_of_range") && error.contains("spacing"),
+        "the scene's diagnostic is the error: {error}"
+    );
+    let report = std::fs::read_to_string(tmp.path().join("r/failing/report.md")).unwrap();
+    assert!(report.contains("## Failed runs") && report.contains("stiffness=broken"), "{report}");
+}
+
+#[test]
+fn multi_rank_points_run_under_mpiexec() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A stand-in launcher: drops `-n R` and runs one process (real MPI runs are tested with the
+    // MPI build).
+    let fake = tmp.path().join("fake-mpiexec");
+    std::fs::write(&fake, "#!/bin/sh\nprintf '%s ' \"$@\" > \"$(dirname \"$0\")/launched\"\n[ \"$1\" = \"-n\" ] && shift 2\nexec \"$@\"\n").unwrap();
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let text = r#"
+experiment "ranks"
+box particles=1000 {
+    aspect 1 1 1
+}
+run backend="cpu" steps=1
+sweep "ranks" 1 3
+"#;
+    std::fs::write(tmp.path().join("ranks.kdl"), text).unwrap();
+    let (ok, out, err) =
+        sph(&["exp", "run", "ranks.kdl", "--out", "r", "--mpiexec", fake.to_str().unwrap()], tmp.path());
+    assert!(ok, "{out}\n{err}");
+    let rows = records(&tmp.path().join("r/ranks"));
+    assert!(rows.iter().all(|r| r.status == "ok"));
+    assert!(!rows[0].command.contains("fake-mpiexec"), "one rank runs without mpiexec: {}", rows[0].command);
+    assert!(rows[1].command.contains("fake-mpiexec -n 3 "), "{}", rows[1].command);
+    let launched = std::fs::read_to_string(tmp.path().join("launched")).unwrap();
+    assert!(launched.starts_with("-n 3 ") && launched.contains(" run "), "{launched}");
+}
+
+/// Every shipped experiment's quick profile on the CPU: the report, its tables and figures
+/// exist, and the table's numbers are the medians of `results.parquet`.
+#[test]
+fn quick_profiles_run_end_to_end_on_the_cpu() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut files: Vec<String> = std::fs::read_dir(root().join("experiments"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "kdl"))
+        .map(|p| p.display().to_string())
+        .collect();
+    files.sort();
+    let out = tmp.path().join("reports");
+    let mut args = vec!["exp", "run", "--quick", "--out", out.to_str().unwrap()];
+    args.extend(files.iter().map(String::as_str));
+    let (ok, stdout, stderr) = sph(&args, root());
+    assert!(ok, "{stdout}\n{stderr}");
+    for f in &files {
+        let exp = experiment::load(Path::new(f)).unwrap();
+        let dir = out.join(format!("{}-quick", exp.name));
+        let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+        assert!(report.contains(&format!("sph exp run {f} --quick")), "{report}");
+        for p in exp.plots.iter().map(|p| &p.name).chain(exp.pareto.iter().map(|p| &p.name)) {
+            for ext in ["svg", "png"] {
+                let fig = dir.join(format!("{p}.{ext}"));
+                assert!(std::fs::metadata(&fig).is_ok_and(|m| m.len() > 1000), "{} missing or empty", fig.display());
+                assert!(report.contains(&format!("{p}.{ext}")), "report does not link {p}.{ext}");
+            }
+        }
+        for t in &exp.tables {
+            assert!(report.contains(&format!("## Table: {}", t.name)), "{report}");
+        }
+        let rows = records(&dir);
+        assert!(!rows.is_empty() && rows.iter().all(|r| r.status == "ok"), "{f}: {rows:#?}");
+        // The first table's first data row holds the medians over the repeats of point 0.
+        let Some(t) = exp.tables.first() else { continue };
+        let point0: Vec<&RunRecord> = rows.iter().filter(|r| r.point_index == 0).collect();
+        let mut steps: Vec<f64> = point0.iter().map(|r| r.step_seconds).collect();
+        steps.sort_by(f64::total_cmp);
+        let m = steps.len() / 2;
+        let median = if steps.len() % 2 == 1 { steps[m] } else { 0.5 * (steps[m - 1] + steps[m]) };
+        let section = &report[report.find(&format!("## Table: {}", t.name)).unwrap()..];
+        let first_row = section.lines().nth(4).unwrap();
+        let wanted = if t.columns.iter().any(|c| c == "step_seconds") {
+            table::fmt_num(median * 1e3)
+        } else {
+            table::fmt_num(point0[0].particles as f64)
+        };
+        assert!(first_row.contains(&wanted), "{f}: table row `{first_row}` lacks the parquet median {wanted}");
+    }
+    let png = out.join("single-gpu-scaling-quick/time-per-step.png");
+    assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+    let seed = std::fs::read_to_string(out.join("single-gpu-scaling-quick/report.md")).unwrap();
+    assert!(seed.contains("Table 1 beside ours") && seed.contains("| 0.1 | 37.83 |"), "{seed}");
+    let accuracy = records(&out.join("accuracy-cost-quick"));
+    assert!(accuracy.iter().all(|r| r.front_rms.is_some_and(|e| e > 0.0 && e < 1.0)), "{accuracy:#?}");
+}
