@@ -107,6 +107,8 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
         bar.inc(1);
     }
     bar.finish_and_clear();
+    // Only the folders of failed runs are kept; `runs` goes when there are none.
+    let _ = std::fs::remove_dir(dir.join("runs"));
     if todo.is_empty() && !results.exists() {
         frame::write(&results, &records)?;
     }

@@ -70,8 +70,14 @@ fn range(values: impl Iterator<Item = f64>, log: bool) -> std::ops::Range<f64> {
     lo..hi + pad
 }
 
+/// A tick label: the value (on a log axis, 10^v rounded to two significant digits).
 fn tick(v: f64, log: bool) -> String {
-    super::table::fmt_num(if log { 10f64.powf(v) } else { v })
+    if !log {
+        return super::table::fmt_num(v);
+    }
+    let x = 10f64.powf(v);
+    let unit = 10f64.powf(x.log10().floor() - 1.0);
+    super::table::fmt_num((x / unit).round() * unit)
 }
 
 fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, f: &Figure) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>

@@ -68,7 +68,7 @@ fn ranks(s: &PointStats) -> u32 {
 }
 
 /// Our point with `ranks` ranks nearest to `millions` particles (within 20 %).
-fn nearest<'a>(stats: &'a [PointStats], millions: f64, ranks_wanted: u32) -> Option<&'a PointStats> {
+fn nearest(stats: &[PointStats], millions: f64, ranks_wanted: u32) -> Option<&PointStats> {
     let off = |s: &PointStats| (s.median("particles").unwrap_or(0.0) / 1e6 - millions).abs();
     stats
         .iter()

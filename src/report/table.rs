@@ -116,13 +116,17 @@ pub fn describe(column: &str) -> (String, &'static str, f64) {
         "bytes_exchanged" => ("bytes exchanged", "MB", 1e-6),
         "imbalance" => ("imbalance max/mean", "", 1.0),
         "bytes_per_particle" => ("device bytes/particle", "B", 1.0),
+        "boundary_particles" => ("boundary particles", "", 1.0),
         other => (other.strip_prefix("sweep.").unwrap_or(other), "", 1.0),
     };
     (title.to_string(), unit, scale)
 }
 
-/// A column header with its unit: "time per step (ms)".
+/// A column header with its unit: "time per step (ms)"; a sweep's labels "particles (sweep)".
 pub fn header(column: &str) -> String {
+    if let Some(name) = column.strip_prefix("sweep.") {
+        return format!("{name} (sweep)");
+    }
     match describe(column) {
         (title, "", _) => title,
         (title, unit, _) => format!("{title} ({unit})"),
