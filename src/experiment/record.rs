@@ -73,7 +73,7 @@ pub struct RunRecord {
     pub imbalance: Option<f64>,
     /// Bytes exchanged in total.
     pub bytes_exchanged: Option<f64>,
-    /// Device memory over fluid particles (not yet in `summary.json`).
+    /// Device memory over fluid particles (`summary.json` `bytes_per_particle`, when present).
     pub bytes_per_particle: Option<f64>,
     /// Largest (rho - rho0) / rho0 over the run.
     pub max_density_error: f64,
@@ -118,6 +118,9 @@ pub struct SummaryIn {
     pub imbalance: Option<f64>,
     #[serde(default)]
     pub bytes_exchanged: Option<f64>,
+    /// Device memory over fluid particles (GPU runs; absent from summaries that predate it).
+    #[serde(default)]
+    pub bytes_per_particle: Option<f64>,
 }
 
 fn one() -> u64 {

@@ -254,6 +254,7 @@ fn launch(
     row.interactions_per_second = per_second(2.0 * s.particles as f64 * s.mean_neighbours);
     (row.ghosts, row.migrated, row.imbalance, row.bytes_exchanged) =
         (s.ghosts, s.migrated, s.imbalance, s.bytes_exchanged);
+    row.bytes_per_particle = s.bytes_per_particle;
     row.max_density_error = s.max_density_error;
     for m in &exp.metrics {
         match m {
