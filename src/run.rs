@@ -335,6 +335,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         bytes_exchanged: totals.bytes,
         imbalance: backend::median(totals.imbalance.clone()),
         ownership_checks: totals.ownership_checks,
+        bytes_per_particle: backend.bytes_per_particle(),
     };
     let guard = match failure {
         Some(v) => {

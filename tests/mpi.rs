@@ -144,3 +144,29 @@ fn empty_ranks_finish_under_mpiexec() {
     let empty = timings.lines().skip(1).filter(|l| l.split(',').nth(owned) == Some("0")).count();
     assert!(empty >= STEPS as usize, "expected empty ranks in timings.csv, found {empty} rows");
 }
+
+#[test]
+fn the_experiment_runner_launches_ranks_with_mpiexec() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::write(
+        dir.path().join("ranks.kdl"),
+        "experiment \"ranks\"\nbox particles=8000 {\n    aspect 2 1 1\n}\nrun backend=\"cpu\" steps=4\nsweep \"ranks\" 1 2 3\n",
+    )
+    .expect("writing the experiment");
+    let output = Command::new(env!("CARGO_BIN_EXE_sph"))
+        .args(["exp", "run", "ranks.kdl", "--out", "r", "--mpiexec", &mpiexec()])
+        .current_dir(dir.path())
+        .output()
+        .expect("sph exp run");
+    assert!(
+        output.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let rows = sph::report::frame::read(&dir.path().join("r/ranks/results.parquet")).expect("results.parquet");
+    let ranks: Vec<u64> = rows.iter().map(|r| r.ranks).collect();
+    assert_eq!(ranks, vec![1, 2, 3], "the records hold the rank counts the runs saw");
+    assert!(rows.iter().all(|r| r.status == "ok" && r.particles == rows[0].particles));
+    assert!(rows[1..].iter().all(|r| r.ghosts.is_some_and(|g| g > 0.0)), "multi-rank runs have ghosts");
+}

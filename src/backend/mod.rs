@@ -305,6 +305,10 @@ pub trait Backend {
     /// between steps; the next step starts with their accelerations. The state stays valid for
     /// `step` only: densities and neighbour counts are those of the next step.
     fn load(&mut self, particles: &Particles) -> Result<(), BackendError>;
+    /// Device bytes per fluid particle, every buffer counted (GPU backends).
+    fn bytes_per_particle(&self) -> Option<f64> {
+        None
+    }
     /// Each rank's figures of the last step.
     fn ranks(&self) -> Vec<RankStep> {
         let owned = self.fluid_particles() as u64;

@@ -588,4 +588,9 @@ impl Backend for Distributed<'_> {
     fn ranks(&self) -> Vec<RankStep> {
         self.ranks.clone()
     }
+
+    /// Rank 0's device memory per particle it holds (owned and ghosts).
+    fn bytes_per_particle(&self) -> Option<f64> {
+        self.local.bytes_per_particle()
+    }
 }

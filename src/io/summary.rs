@@ -51,6 +51,8 @@ pub struct Summary {
     pub imbalance: f64,
     /// Steps after which every particle id was checked to be on exactly one rank.
     pub ownership_checks: u64,
+    /// Device bytes per fluid particle, every buffer counted (GPU backends; rank 0's).
+    pub bytes_per_particle: Option<f64>,
 }
 
 /// One row of `timings.csv`: one step of one rank.

@@ -900,6 +900,10 @@ impl Backend for CudaSolver {
     fn load(&mut self, particles: &Particles) -> Result<(), BackendError> {
         Ok(self.try_load(particles)?)
     }
+
+    fn bytes_per_particle(&self) -> Option<f64> {
+        Some(CudaSolver::bytes_per_particle(self))
+    }
 }
 
 impl std::fmt::Debug for CudaSolver {
