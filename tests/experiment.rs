@@ -209,10 +209,10 @@ table "t" columns="particles step_seconds"
 }
 
 #[test]
-fn multi_rank_points_run_under_mpiexec() {
+fn multi_rank_points_launch_mpiexec_and_check_the_rank_count() {
     let tmp = tempfile::tempdir().unwrap();
-    // A stand-in launcher: drops `-n R` and runs one process (real MPI runs are tested with the
-    // MPI build).
+    // A stand-in launcher: drops `-n R` and runs one process, as another MPI's mpiexec would with
+    // an MPICH binary; the runner must notice (real MPI runs: tests/mpi.rs, feature `mpi`).
     let fake = tmp.path().join("fake-mpiexec");
     std::fs::write(&fake, "#!/bin/sh\nprintf '%s ' \"$@\" > \"$(dirname \"$0\")/launched\"\n[ \"$1\" = \"-n\" ] && shift 2\nexec \"$@\"\n").unwrap();
     std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
@@ -227,9 +227,11 @@ sweep "ranks" 1 3
     std::fs::write(tmp.path().join("ranks.kdl"), text).unwrap();
     let (ok, out, err) =
         sph(&["exp", "run", "ranks.kdl", "--out", "r", "--mpiexec", fake.to_str().unwrap()], tmp.path());
-    assert!(ok, "{out}\n{err}");
+    assert!(!ok, "a 3-rank point that ran as one process must fail: {out}\n{err}");
     let rows = records(&tmp.path().join("r/ranks"));
-    assert!(rows.iter().all(|r| r.status == "ok"));
+    assert_eq!(rows[0].status, "ok");
+    let error = rows[1].error.clone().unwrap_or_default();
+    assert!(rows[1].status == "failed" && error.contains("asked for 3 ranks, the run saw 1"), "{error}");
     assert!(!rows[0].command.contains("fake-mpiexec"), "one rank runs without mpiexec: {}", rows[0].command);
     assert!(rows[1].command.contains("fake-mpiexec -n 3 "), "{}", rows[1].command);
     let launched = std::fs::read_to_string(tmp.path().join("launched")).unwrap();

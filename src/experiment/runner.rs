@@ -234,6 +234,13 @@ fn launch(
         return Err(format!("{} ({}): {why}", output.status, row.command));
     }
     let s = summary?;
+    if s.ranks != u64::from(r.ranks) {
+        return Err(format!(
+            "asked for {} ranks, the run saw {} ({}): build sph with `--features mpi` against the MPI whose \
+             mpiexec launches it (MPICH; see README)",
+            r.ranks, s.ranks, row.command
+        ));
+    }
     let t = record::read_timings(&run_dir.join("timings.csv"), r.warmup)?;
     row.device = s.device;
     row.backend = s.backend;
