@@ -145,18 +145,11 @@ struct TimingIn {
 }
 
 /// Per-phase medians over the steps after `warmup`.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default)]
 pub struct StepMedians {
     pub measured: u64,
     pub total: f64,
-    pub hash: f64,
-    pub sort: f64,
-    pub blocks: f64,
-    pub density: f64,
-    pub force: f64,
-    pub integrate: f64,
-    pub exchange: f64,
-    pub migrate: f64,
+    pub phases: crate::backend::PhaseTimes,
 }
 
 pub fn read_summary(path: &Path) -> Result<SummaryIn, String> {
@@ -182,18 +175,23 @@ pub fn read_timings(path: &Path, warmup: u64) -> Result<StepMedians, String> {
         }
     }
     let rows: Vec<TimingIn> = slowest.into_values().collect();
-    let of = |f: fn(&TimingIn) -> f64| median(rows.iter().map(f).collect());
+    let phases: Vec<crate::backend::PhaseTimes> = rows
+        .iter()
+        .map(|r| crate::backend::PhaseTimes {
+            hash: r.hash,
+            sort: r.sort,
+            blocks: r.blocks,
+            density: r.density,
+            force: r.force,
+            integrate: r.integrate,
+            exchange: r.exchange,
+            migrate: r.migrate,
+        })
+        .collect();
     Ok(StepMedians {
         measured: rows.len() as u64,
-        total: of(|r| r.total),
-        hash: of(|r| r.hash),
-        sort: of(|r| r.sort),
-        blocks: of(|r| r.blocks),
-        density: of(|r| r.density),
-        force: of(|r| r.force),
-        integrate: of(|r| r.integrate),
-        exchange: of(|r| r.exchange),
-        migrate: of(|r| r.migrate),
+        total: median(rows.iter().map(|r| r.total).collect()),
+        phases: crate::backend::PhaseTimes::median(&phases),
     })
 }
 
@@ -276,9 +274,9 @@ mod tests {
         .unwrap();
         let m = read_timings(&path, 1).unwrap();
         assert_eq!(m.measured, 2);
-        assert_eq!(m.hash, 2.0);
+        assert_eq!(m.phases.hash, 2.0);
         assert_eq!(m.total, 7.0);
-        assert_eq!(m.exchange, 0.0, "older timings have no exchange column");
+        assert_eq!(m.phases.exchange, 0.0, "older timings have no exchange column");
     }
 
     #[test]
@@ -294,6 +292,6 @@ mod tests {
         let m = read_timings(&path, 0).unwrap();
         assert_eq!(m.measured, 2, "two steps, not four rows");
         assert_eq!(m.total, 4.0, "median of the slowest ranks' 3 and 5");
-        assert_eq!(m.exchange, 0.5, "step 1 from rank 1 (exchange 1), step 2 from rank 0 (exchange 0)");
+        assert_eq!(m.phases.exchange, 0.5, "step 1 from rank 1 (exchange 1), step 2 from rank 0 (exchange 0)");
     }
 }
