@@ -261,29 +261,89 @@ SPH_DEVICE float3 body_accel() {
 // ---------------------------------------------------------------------------------------------
 // Block hashing (seed report section 3.1) into a spatial hash table (Teschner et al. 2003).
 //
-// Blocks are cubes of the support radius as on the CPU (neighbour::BlockHash). A block's cell is
-// its row-major index over the scene's region (origin, strides), wrapped modulo the power-of-two
-// table size: z-neighbours are adjacent cells, blocks outside the region (a particle flung far
-// away) share cells with others, which only adds candidates since every pair is distance-tested.
-// The host picks the table size so that the 27 neighbour blocks of any block have distinct cells
-// (backend::cuda::grid::CellGrid), so no range is visited twice.
+// The GPU's blocks ("cells") are cubes of 1 / SPH_CELL_SPAN of the support radius (the CPU's
+// neighbour::BlockHash with that block size; SPH_CELL_SPAN = 1 is the CPU's own blocks), so the
+// neighbours of a particle lie within SPH_CELL_SPAN cells on each axis. Smaller cells fit the
+// support sphere more tightly: the walk visits only the columns of cells (fixed x, y) that come
+// within the support of the particle and, in each, only the z-cells the sphere reaches there, as
+// GPUSPH and DualSPHysics do with cells of half the support (Hérault et al. 2010; Domínguez et al.
+// 2011). A cell's index is its row-major index over the scene's region (origin, strides), wrapped
+// modulo the power-of-two table size: z-neighbours are adjacent cells, cells outside the region
+// (a particle flung far away) share indices with others, which only adds candidates since every
+// pair is distance-tested. The host picks the table size so that the (2 SPH_CELL_SPAN + 1)^3
+// neighbour cells of any cell have distinct indices (backend::cuda::grid::CellGrid), so no range
+// is visited twice.
 
 #if defined(SPH_HAS_HASH)
 
-// Rust twin: neighbour::BlockHash::coords (one axis)
-SPH_DEVICE int block_coord(float v, int axis, const StepParams& p) {
+// The position along one axis in cells (periodic axes: from the period's lower end).
+SPH_DEVICE float cell_units(float v, int axis, const StepParams& p) {
 #if SPH_PERIODIC
     if (p.period_blocks[axis] > 0) {
-        const int c = __float2int_rd((v - p.period_min[axis]) * p.period_inv_block[axis]);
+        return (v - p.period_min[axis]) * p.period_inv_block[axis];
+    }
+#endif
+    return v * SPH_INV_CELL;
+}
+
+// The cell coordinate of cell units t (periodic axes: clamped into the period).
+// Rust twin: neighbour::BlockHash::coords (one axis)
+SPH_DEVICE int cell_of_units(float t, int axis, const StepParams& p) {
+    const int c = __float2int_rd(t);
+#if SPH_PERIODIC
+    if (p.period_blocks[axis] > 0) {
         return min(max(c, 0), p.period_blocks[axis] - 1);
     }
 #endif
-    return __float2int_rd(v * SPH_INV_CELL);
+    return c;
 }
 
 // Rust twin: neighbour::BlockHash::coords
 SPH_DEVICE int3 block_coords(float3 x, const StepParams& p) {
-    return make_int3(block_coord(x.x, 0, p), block_coord(x.y, 1, p), block_coord(x.z, 2, p));
+    return make_int3(cell_of_units(cell_units(x.x, 0, p), 0, p), cell_of_units(cell_units(x.y, 1, p), 1, p),
+                     cell_of_units(cell_units(x.z, 2, p), 2, p));
+}
+
+// The edge of a cell along one axis [m] (periodic axes: period / blocks).
+SPH_DEVICE float cell_size(int axis, const StepParams& p) {
+#if SPH_PERIODIC
+    if (p.period_blocks[axis] > 0) {
+        return p.period[axis] / (float)p.period_blocks[axis];
+    }
+#endif
+    return SPH_CELL;
+}
+
+// A point's cell, where it lies inside it, and the cell's edges: what the walk prunes with.
+struct CellPos {
+    int3 c;       // cell coordinates (block_coords)
+    float3 frac;  // position inside the cell, in cells, clamped to [0, 1]
+    float3 size;  // cell edges [m]
+};
+
+SPH_DEVICE float cell_frac(float t, int c) { return fminf(fmaxf(t - (float)c, 0.0f), 1.0f); }
+
+// Rust twin (host model): the tests of backend::cuda::grid, `locate`
+SPH_DEVICE CellPos locate(float3 x, const StepParams& p) {
+    const float3 t = make_float3(cell_units(x.x, 0, p), cell_units(x.y, 1, p), cell_units(x.z, 2, p));
+    CellPos at;
+    at.c = make_int3(cell_of_units(t.x, 0, p), cell_of_units(t.y, 1, p), cell_of_units(t.z, 2, p));
+    at.frac = make_float3(cell_frac(t.x, at.c.x), cell_frac(t.y, at.c.y), cell_frac(t.z, at.c.z));
+    at.size = make_float3(cell_size(0, p), cell_size(1, p), cell_size(2, p));
+    return at;
+}
+
+// The distance [m] along one axis from a point at `frac` in its cell to the cells d away (0 for
+// d = 0). Clamping frac into [0, 1] only shortens it, so the pruning stays conservative.
+// Rust twin (host model): the tests of backend::cuda::grid, `gap`
+SPH_DEVICE float gap(float frac, int d, float size) {
+    if (d > 0) {
+        return ((float)d - frac) * size;
+    }
+    if (d < 0) {
+        return (frac - (float)(d + 1)) * size;
+    }
+    return 0.0f;
 }
 
 // Rust twin: neighbour::BlockHash::wrap (one axis)
@@ -315,7 +375,7 @@ SPH_DEVICE unsigned int cell_index(unsigned int x, unsigned int y, unsigned int 
 
 // The neighbour coordinate c + d on one axis (wrapped on a periodic axis), and the shift to
 // subtract from the querying position.
-// Rust twin: neighbour::BlockHash::neighbour (one axis) with BlockHash::shifts
+// Rust twin (host model): the tests of backend::cuda::grid, `neighbour_coord`
 SPH_DEVICE unsigned int neighbour_coord(int c, int d, int axis, const StepParams& p, float& shift) {
     shift = 0.0f;
 #if SPH_PERIODIC
@@ -335,37 +395,56 @@ SPH_DEVICE unsigned int neighbour_coord(int c, int d, int axis, const StepParams
     return (unsigned int)c + (unsigned int)d;
 }
 
-// Calls f(q, begin, end) for the particle ranges of the 27 blocks around block `c`, in a table
-// `start` (cell c holds particles start[c] .. start[c + 1]); q is the querying position minus the
-// range's periodic shift. Column by column (dx, dy); a column's three z-blocks are one range when
-// their cells are consecutive (the common case: two loads of `start`, as the CPU merges contiguous
-// ranges), else one range per block (a periodic wrap along z, or the end of the table). Either way
-// the same particles are visited in the same order, and f has a single call site, so it inlines.
-// Rust twin: neighbour::neighbour_table (block_ranges), walked per particle.
+// Calls f(q, begin, end) for the particle ranges of the cells around `at` (the cell of x) that
+// the support sphere can reach, in a table `start` (cell c holds particles start[c] ..
+// start[c + 1]); q is the querying position minus the range's periodic shift. Column by column
+// (dx, dy), skipping a column farther than the search radius SPH_SEARCH2 (the support plus a
+// margin for the rounding of cell units); in a column, the z-cells [lo, hi] within the radius are
+// one range when their indices are consecutive (the common case: two loads of `start`), else one
+// range per cell (a periodic wrap along z, or the end of the table). Every particle within the
+// support is visited once, and f has a single call site, so it inlines.
+// Rust twin (host model): the tests of backend::cuda::grid, `for_each_range`; CPU counterpart:
+// neighbour::neighbour_table (block_ranges), walked per particle.
 template <typename F>
-SPH_DEVICE void for_each_range(float3 x, int3 c, const unsigned int* __restrict__ start, unsigned int mask,
-                               const StepParams& p, F&& f) {
-    for (int dx = -1; dx <= 1; ++dx) {
+SPH_DEVICE void for_each_range(float3 x, const CellPos& at, const unsigned int* __restrict__ start,
+                               unsigned int mask, const StepParams& p, F&& f) {
+    const int3 c = at.c;
+#pragma unroll 1
+    for (int dx = -SPH_CELL_SPAN; dx <= SPH_CELL_SPAN; ++dx) {
+        const float gx = gap(at.frac.x, dx, at.size.x);
+        const float rest_x = SPH_SEARCH2 - gx * gx;
+        if (rest_x < 0.0f) {
+            continue;
+        }
         float sx;
         const unsigned int nx = neighbour_coord(c.x, dx, 0, p, sx);
-        for (int dy = -1; dy <= 1; ++dy) {
+#pragma unroll 1
+        for (int dy = -SPH_CELL_SPAN; dy <= SPH_CELL_SPAN; ++dy) {
+            const float gy = gap(at.frac.y, dy, at.size.y);
+            const float rest = rest_x - gy * gy;
+            if (rest < 0.0f) {
+                continue;
+            }
             float sy;
             const unsigned int ny = neighbour_coord(c.y, dy, 1, p, sy);
-            const unsigned int cell0 = cell_index(nx, ny, (unsigned int)c.z - 1u, p, mask);
-            bool consecutive = cell0 + 2u <= mask;
+            const float reach = sqrtf(rest) / at.size.z;
+            const int lo = max(__float2int_rd(at.frac.z - reach), -SPH_CELL_SPAN);
+            const int hi = min(__float2int_rd(at.frac.z + reach), SPH_CELL_SPAN);
+            const unsigned int cells = (unsigned int)(hi - lo + 1);
+            const unsigned int cell0 = cell_index(nx, ny, (unsigned int)(c.z + lo), p, mask);
+            bool consecutive = cell0 + cells - 1u <= mask;
 #if SPH_PERIODIC
-            consecutive = consecutive && (p.period_blocks[2] == 0 || (c.z > 0 && c.z < p.period_blocks[2] - 1));
+            consecutive = consecutive && (p.period_blocks[2] == 0 || (c.z + lo >= 0 && c.z + hi < p.period_blocks[2]));
 #endif
-            const int pieces = consecutive ? 1 : 3;
-            for (int k = 0; k < pieces; ++k) {
+            const unsigned int pieces = consecutive ? 1u : cells;
+            for (unsigned int k = 0; k < pieces; ++k) {
                 unsigned int b, e;
                 float sz = 0.0f;
                 if (consecutive) {
                     b = start[cell0];
-                    e = start[cell0 + 3u];
+                    e = start[cell0 + cells];
                 } else {
-                    const unsigned int nz = neighbour_coord(c.z, k - 1, 2, p, sz);
-                    const unsigned int cell = cell_index(nx, ny, nz, p, mask);
+                    const unsigned int cell = cell_index(nx, ny, neighbour_coord(c.z, lo + (int)k, 2, p, sz), p, mask);
                     b = start[cell];
                     e = start[cell + 1u];
                 }

@@ -17,10 +17,10 @@ extern "C" __global__ void density(
         return;
     }
     const float3 xi = xyz(pos[i]);
-    const int3 c = block_coords(xi, p);
+    const CellPos cell = locate(xi, p);
     float sum = 0.0f;
     unsigned int count = 0;
-    for_each_range(xi, c, start, p.cell_mask, p, [&](float3 q, unsigned int begin, unsigned int end) {
+    for_each_range(xi, cell, start, p.cell_mask, p, [&](float3 q, unsigned int begin, unsigned int end) {
         for (unsigned int j = begin; j < end; ++j) {
             const float3 d = sub3(q, xyz(pos[j]));
             const float r2 = dot3(d, d);
@@ -32,7 +32,7 @@ extern "C" __global__ void density(
     });
     float rho_i = SPH_MASS * sum;
 #if SPH_BOUNDARY
-    for_each_range(xi, c, boundary_start, p.boundary_cell_mask, p,
+    for_each_range(xi, cell, boundary_start, p.boundary_cell_mask, p,
                    [&](float3 q, unsigned int begin, unsigned int end) {
                        for (unsigned int j = begin; j < end; ++j) {
                            const float4 b = boundary[j];

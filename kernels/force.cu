@@ -26,8 +26,8 @@ extern "C" __global__ void force(
     const float3 vi = vel[i];
     const float rho_i = rho[i];
     const float p_i = eos_pressure(rho_i);
-    const int3 c = block_coords(xi, p);
-    for_each_range(xi, c, start, p.cell_mask, p, [&](float3 q, unsigned int begin, unsigned int end) {
+    const CellPos cell = locate(xi, p);
+    for_each_range(xi, cell, start, p.cell_mask, p, [&](float3 q, unsigned int begin, unsigned int end) {
         for (unsigned int j = begin; j < end; ++j) {
             const float3 xij = sub3(q, xyz(pos[j]));
             const float r2 = dot3(xij, xij);
@@ -51,7 +51,7 @@ extern "C" __global__ void force(
         }
     });
 #if SPH_BOUNDARY
-    for_each_range(xi, c, boundary_start, p.boundary_cell_mask, p,
+    for_each_range(xi, cell, boundary_start, p.boundary_cell_mask, p,
                    [&](float3 q, unsigned int begin, unsigned int end) {
                        for (unsigned int j = begin; j < end; ++j) {
                            const float4 b = boundary[j];

@@ -27,7 +27,8 @@
 
 mod common;
 
-use common::{advance, all_finite, diff, one_ulp, scene, shipped, steps, velocity_sum};
+use common::hard_cases::{self, Build};
+use common::{all_finite, diff, one_ulp, scene, scene_with, shipped, steps};
 use sph::backend::cuda::{self, CudaSolver};
 use sph::backend::{cpu, Backend, Particles, StepError};
 use sph::physics::timestep::StepRule;
@@ -230,6 +231,11 @@ fn gpu_matches_cpu_over_a_short_horizon() {
         Case::of(shipped("experiments/scenes/hydrostatic.kdl", &[])),
         Case::of(shipped("experiments/scenes/dam-break.kdl", &[])),
         Case::of(shipped("experiments/scenes/collision.kdl", &[])),
+        // Every cell span of the GPU's neighbour search, on open and periodic axes (the scenes
+        // above get the automatic choice: span 1 at r = 1.74 s, 2 from r = 2 s).
+        Case::of(scene_with(SEED, &["scene=parity-seed-cells-3", "neighbour-search.cells-per-radius=3"])),
+        Case::of(scene_with(PERIODIC, &["scene=parity-periodic-cells-1", "neighbour-search.cells-per-radius=1"])),
+        Case::of(scene_with(PERIODIC, &["scene=parity-periodic-cells-3", "neighbour-search.cells-per-radius=3"])),
     ];
     let mut failures = Vec::new();
     for case in &cases {
@@ -253,30 +259,24 @@ fn guard_scene() -> Scene {
     scene(&SEED.replace("time steps=40", "guard max-speed=0.05\n    time steps=40"))
 }
 
-fn stiff_scene() -> Scene {
-    shipped(
-        "experiments/scenes/hydrostatic.kdl",
-        &["effects.pressure.sound-speed=1500", "fluid.spacing=0.01", "fluid.mass=0.001", "fluid.kernel-radius=0.02"],
-    )
-}
-
-fn inviscid_dam_break() -> Scene {
-    let text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/scenes/dam-break.kdl")).unwrap();
-    let text = text.lines().filter(|l| !l.trim_start().starts_with("viscosity")).collect::<Vec<_>>().join("\n");
-    scene(&text)
-}
-
 #[test]
 fn the_parity_scenes_parse() {
-    for s in
-        [scene(SEED), scene(PERIODIC), scene(BLOCK), probe_scene(), guard_scene(), stiff_scene(), inviscid_dam_break()]
-    {
+    for s in [
+        scene(SEED),
+        scene(PERIODIC),
+        scene(hard_cases::BLOCK),
+        probe_scene(),
+        guard_scene(),
+        hard_cases::stiff_scene(),
+        hard_cases::inviscid_dam_break(),
+    ] {
         assert!(!s.blocks.is_empty(), "{}", s.name);
     }
     assert!(scene(PERIODIC).boundary.periodic[0]);
     assert_eq!(probe_scene().probes.len(), 5);
-    assert!(inviscid_dam_break().effects.viscosity.is_none());
+    assert!(hard_cases::inviscid_dam_break().effects.viscosity.is_none());
+    let forced = scene_with(SEED, &["scene=parity-seed-cells-3", "neighbour-search.cells-per-radius=3"]);
+    assert_eq!((forced.name.as_str(), forced.search.cells_per_radius), ("parity-seed-cells-3", Some(3)));
 }
 
 #[test]
@@ -305,63 +305,29 @@ fn probes_match_the_cpu() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// The hard cases of tests/stability.rs, on the GPU.
+// The hard cases of tests/stability.rs (tests/common/hard_cases.rs), on the GPU.
+
+fn gpu_backend(scene: &Scene, particles: Particles) -> Box<dyn Backend> {
+    Box::new(gpu(scene, particles))
+}
+
+const GPU: Build = &gpu_backend;
 
 #[test]
 fn violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu() {
     if !gpu_or_skip("violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu") {
         return;
     }
-    let scene = shipped("experiments/scenes/collision.kdl", &["time.end=0.01"]);
-    let mut g = gpu(&scene, Particles::of_scene(&scene));
-    let p0 = velocity_sum(&g.snapshot().velocity);
-    let mut worst: f64 = 0.0;
-    advance(&scene, &mut g, 0.01, |_, b| worst = worst.max(b.report().max_density_error));
-    let s = g.snapshot();
-    assert!(all_finite(&s));
-    assert!(worst > 0.01, "the blocks never compressed (max density error {worst})");
-    assert!(worst < 0.2, "density error {worst} beyond 20 %");
-    let p1 = velocity_sum(&s.velocity);
-    let n = s.velocity.len() as f64;
-    for k in 0..3 {
-        assert!((p1[k] - p0[k]).abs() < 1e-4 * n, "momentum[{k}] {} -> {}", p0[k], p1[k]);
-    }
+    let (worst, p0, p1) = hard_cases::violent_impact(GPU);
     println!("violent impact: max density error {worst:.4}, momentum {p0:?} -> {p1:?}");
 }
-
-const BLOCK: &str = r#"
-    fluid spacing=0.01 mass=0.001 kernel-radius=0.0174
-    block {
-        min 0 0 0
-        max 0.1 0.1 0.1
-    }
-    effects {
-        pressure eos="tait" sound-speed=20
-        viscosity model="muller2003" mu=0.01
-    }
-    guard max-speed=1e6
-    time steps=50 {
-        fixed dt=1e-4
-    }
-"#;
 
 #[test]
 fn two_particles_at_the_same_position_stay_finite_on_the_gpu() {
     if !gpu_or_skip("two_particles_at_the_same_position_stay_finite_on_the_gpu") {
         return;
     }
-    let scene = scene(BLOCK);
-    let mut particles = Particles::of_scene(&scene);
-    let n = particles.position.len() as u32;
-    particles.position.push(particles.position[500]);
-    particles.velocity.push([0.0; 3]);
-    particles.id.push(n);
-    let mut g = gpu(&scene, particles.clone());
-    steps(&scene, &mut g, 50);
-    let s = g.snapshot();
-    assert!(all_finite(&s));
-    assert_eq!(s.position.len() as u32, n + 1);
-    assert!(g.report().max_density_error < 0.5);
+    let (scene, particles) = hard_cases::two_particles_at_one_position(GPU);
     let (table, failures) = parity(&Case { dt: 1e-4, scene, particles }, 50);
     println!("{table}");
     assert!(failures.is_empty(), "{failures:?}");
@@ -372,24 +338,18 @@ fn a_particle_flung_far_away_changes_nothing_else_on_the_gpu() {
     if !gpu_or_skip("a_particle_flung_far_away_changes_nothing_else_on_the_gpu") {
         return;
     }
-    // 1e5 m away at 1000 m/s: far outside the hashed region, its cell collides with cells of the
-    // block; the distance test must keep it out of every sum.
-    let scene = scene(BLOCK);
-    let base = Particles::of_scene(&scene);
-    let n = base.position.len();
-    let mut flung = base.clone();
-    flung.position.push([1.0e5, 0.05, 0.05]);
-    flung.velocity.push([1000.0, 0.0, 0.0]);
-    flung.id.push(n as u32);
-    let mut g = gpu(&scene, flung.clone());
-    steps(&scene, &mut g, 30);
-    let s = g.snapshot().sorted_by_id();
-    let far = s.position[n];
-    assert!(far[0] > 1.0e5 && far.iter().all(|c| c.is_finite()), "far particle at {far:?}");
+    // The far particle's cell collides with cells of the block; the distance test must keep it
+    // out of every sum, and the block must match the CPU's.
+    let (scene, _, flung, s) = hard_cases::a_particle_flung_far_away(GPU);
+    let n = flung.position.len() - 1;
     assert_eq!(s.neighbours[n], 0, "the far particle has no neighbours");
     let mut c = cpu::build_from(&scene, flung.clone());
     steps(&scene, c.as_mut(), 30);
-    assert_eq!(c.snapshot().sorted_by_id().position[n], far, "a lone particle moves identically on both backends");
+    assert_eq!(
+        c.snapshot().sorted_by_id().position[n],
+        s.position[n],
+        "a lone particle moves identically on both backends"
+    );
     let (table, failures) = parity(&Case { dt: 1e-4, scene, particles: flung }, 30);
     println!("{table}");
     assert!(failures.is_empty(), "{failures:?}");
@@ -400,12 +360,8 @@ fn a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu() {
     if !gpu_or_skip("a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu") {
         return;
     }
-    let scene = stiff_scene();
-    let mut g = gpu(&scene, Particles::of_scene(&scene));
-    let report = steps(&scene, &mut g, 300);
-    assert!(all_finite(&g.snapshot()));
-    assert!(report.max_density_error < 1e-3, "density error {}", report.max_density_error);
-    println!("very stiff fluid: 300 CFL steps, density error {:.3e}", report.max_density_error);
+    let error = hard_cases::a_very_stiff_fluid_with_cfl_stepping(GPU);
+    println!("very stiff fluid: 300 CFL steps, density error {error:.3e}");
 }
 
 #[test]
@@ -413,19 +369,17 @@ fn zero_viscosity_dam_break_stays_finite_on_the_gpu() {
     if !gpu_or_skip("zero_viscosity_dam_break_stays_finite_on_the_gpu") {
         return;
     }
-    let inviscid = {
-        let text =
-            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/scenes/dam-break.kdl")).unwrap();
-        let text = text.lines().filter(|l| !l.trim_start().starts_with("viscosity")).collect::<Vec<_>>().join("\n");
-        scene(&text)
-    };
-    assert!(inviscid.effects.viscosity.is_none());
-    let mut g = gpu(&inviscid, Particles::of_scene(&inviscid));
-    let mut worst: f64 = 0.0;
-    advance(&inviscid, &mut g, 0.05, |_, b| worst = worst.max(b.report().max_density_error));
-    assert!(all_finite(&g.snapshot()));
-    assert!(worst < 0.3, "density error {worst}");
+    let worst = hard_cases::zero_viscosity_dam_break(GPU);
     println!("zero viscosity dam break: 0.05 s, max density error {worst:.4}");
+}
+
+#[test]
+fn walls_hold_a_falling_block_without_leaks_on_the_gpu() {
+    if !gpu_or_skip("walls_hold_a_falling_block_without_leaks_on_the_gpu") {
+        return;
+    }
+    let depth = hard_cases::walls_hold_a_falling_block(GPU);
+    println!("falling block: deepest penetration beyond a wall face {depth} m");
 }
 
 #[test]

@@ -26,6 +26,7 @@ pub struct Scene {
     pub output: Output,
     pub probes: Vec<Probe>,
     pub guard: Guard,
+    pub search: NeighbourSearch,
 }
 
 /// The fluid material and the resolution.
@@ -250,6 +251,14 @@ pub struct Guard {
     pub max_density_ratio: f64,
     /// Largest allowed speed \[m/s\], > 0. Default: 50 times the scene's reference speed.
     pub max_speed: f64,
+}
+
+/// How the GPU finds neighbours (the CPU backend always uses blocks of one kernel radius).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct NeighbourSearch {
+    /// The GPU's cells are `kernel-radius / cells_per_radius` wide; `None`: the backend's choice
+    /// by resolution (`backend::cuda::config::auto_cell_span`).
+    pub cells_per_radius: Option<u32>,
 }
 
 impl Face {

@@ -179,6 +179,11 @@ impl Builder {
             output,
             probes,
             guard: Guard { max_density_ratio: 2.0, max_speed: 0.0 },
+            search: NeighbourSearch {
+                cells_per_radius: find(root, "neighbour-search")
+                    .and_then(|n| int(n, "cells-per-radius"))
+                    .map(|n| n as u32),
+            },
         };
         scene.guard = guard(find(root, "guard"), scene.sound_speed(), reference);
         (scene, SceneSpans { resolution, blocks: block_spans, tank, solids, periodic })

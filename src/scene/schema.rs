@@ -554,6 +554,29 @@ const GUARD: Node = with_props(
     ],
 );
 
+/// The largest `neighbour-search cells-per-radius`.
+pub const MAX_CELLS_PER_RADIUS: u64 = 3;
+
+const NEIGHBOUR_SEARCH: Node = with_props(
+    leaf(
+        "neighbour-search",
+        Args::None,
+        "",
+        "",
+        "How the GPU finds neighbours; results change only in float32 summation order. The CPU backend \
+         always uses blocks of one kernel radius.",
+    ),
+    &[prop(
+        "cells-per-radius",
+        Value::Int { min: 1, max: MAX_CELLS_PER_RADIUS },
+        "",
+        "2 when kernel-radius >= 2 spacing, else 1",
+        "The GPU's hash cells are kernel-radius / N wide; each particle visits only the columns of cells \
+         and the cells in them that its support sphere reaches (smaller cells: fewer candidates, more \
+         cell bounds to read).",
+    )],
+);
+
 /// The document itself: its children are the top-level nodes.
 pub const ROOT: Node = with_children(
     leaf("", Args::None, "", "", "A scene file."),
@@ -569,6 +592,7 @@ pub const ROOT: Node = with_children(
         OUTPUT,
         PROBES,
         GUARD,
+        NEIGHBOUR_SEARCH,
     ],
 );
 

@@ -110,3 +110,4 @@ pub fn diff(scene: &Scene, reference: &Snapshot, other: &Snapshot) -> Diff {
     }
     d
 }
+pub mod hard_cases;

@@ -25,7 +25,7 @@ pub const BLOCK: u32 = 256;
 /// A group of defines; each kernel file declares the groups it reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Group {
-    /// Block hashing: support radius, inverse block size, periodicity.
+    /// Block hashing: support radius, cell size and span, periodicity.
     Hash,
     /// The smoothing kernel family and its constants.
     Kernel,
@@ -161,6 +161,21 @@ pub enum ViscositySpec {
     Artificial { alpha_c_h: f32, eps_h2: f32 },
 }
 
+/// The cell span (cells per kernel radius) the GPU picks when the scene does not say: cells of
+/// half the support once they hold about a particle (kernel radius >= 2 spacings), else cells of
+/// one support (at the seed's 1.74 spacings, half-cells are mostly empty and cost more bound reads
+/// than the candidates they save).
+pub fn auto_cell_span(kernel_radius_in_spacings: f64) -> u32 {
+    if kernel_radius_in_spacings >= 2.0 {
+        2
+    } else {
+        1
+    }
+}
+
+/// The cell spans the kernels are compiled for (`scene::schema::MAX_CELLS_PER_RADIUS`).
+pub const CELL_SPANS: [u32; 3] = [1, 2, 3];
+
 /// Everything the kernels of one scene are compiled with.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Specialisation {
@@ -168,6 +183,8 @@ pub struct Specialisation {
     pub kernel: KernelSpec,
     /// Support radius H \[m\].
     pub support: f32,
+    /// Cells per support radius: the GPU's cells are `support / cell_span` wide.
+    pub cell_span: u32,
     pub eos: Option<EosSpec>,
     pub clamp_negative: bool,
     /// The pressure-force formulation (meaningful with an equation of state).
@@ -221,6 +238,10 @@ impl Specialisation {
             kernel_kind: scene.kernel,
             kernel: KernelSpec::new(scene.kernel, support),
             support,
+            cell_span: scene
+                .search
+                .cells_per_radius
+                .unwrap_or_else(|| auto_cell_span(scene.fluid.kernel_radius / scene.fluid.spacing)),
             eos,
             clamp_negative,
             pressure_form,
@@ -263,6 +284,7 @@ impl Specialisation {
             kernel_kind: variant.kernel,
             kernel: KernelSpec::new(variant.kernel, support),
             support,
+            cell_span: variant.cell_span,
             eos,
             clamp_negative: variant.eos.clamp(),
             pressure_form: variant.eos.form(),
@@ -297,7 +319,21 @@ impl Specialisation {
             gravity: self.gravity.is_some(),
             periodic: self.periodic,
             boundary: self.boundary,
+            cell_span: self.cell_span,
         }
+    }
+
+    /// The edge of the GPU's cells \[m\] (CUDA twin: `SPH_CELL`).
+    pub fn cell_size(&self) -> f32 {
+        self.support / self.cell_span as f32
+    }
+
+    /// The squared radius the cell walk prunes with \[m^2\]: the support plus 1/32 cell, so that
+    /// the rounding of a position in cell units (under 2^-7 cells below 2^16 cells from the
+    /// origin) never prunes a cell that holds a neighbour (CUDA twin: `SPH_SEARCH2`).
+    pub fn search_radius2(&self) -> f32 {
+        let r = self.support + self.cell_size() / 32.0;
+        r * r
     }
 
     /// The text of `sph_config.cuh` for a kernel file that reads `groups`.
@@ -314,7 +350,10 @@ impl Specialisation {
                 Group::Hash => {
                     h.float("SPH_SUPPORT", self.support, "support radius H [m] (SmoothingKernel::support)");
                     h.float("SPH_SUPPORT2", self.support * self.support, "H^2 (CpuSolver::support2)");
-                    h.float("SPH_INV_CELL", 1.0 / self.support, "1 / block size (BlockHash::inv_cell)");
+                    h.int("SPH_CELL_SPAN", self.cell_span as i64, "cells per support radius (cell_span)");
+                    h.float("SPH_CELL", self.cell_size(), "cell edge [m] (Specialisation::cell_size)");
+                    h.float("SPH_INV_CELL", 1.0 / self.cell_size(), "1 / cell edge (BlockHash::inv_cell)");
+                    h.float("SPH_SEARCH2", self.search_radius2(), "pruning radius^2 (Specialisation::search_radius2)");
                     h.flag("SPH_PERIODIC", self.periodic, "some axis is periodic");
                 }
                 Group::Kernel => self.kernel_defines(&mut h),
@@ -518,11 +557,14 @@ pub struct Variant {
     pub gravity: bool,
     pub periodic: bool,
     pub boundary: bool,
+    /// Cells per support radius (one of `CELL_SPANS`).
+    pub cell_span: u32,
 }
 
 impl Variant {
     /// Every combination: 3 kernels x 9 pressure models (none; linear or tait, clamped or not,
-    /// with either force formulation) x 3 viscosities x gravity x periodicity x boundary = 648.
+    /// with either force formulation) x 3 viscosities x gravity x periodicity x boundary x 3 cell
+    /// spans = 1944.
     pub fn all() -> Vec<Variant> {
         let kernels = [KernelKind::Muller2003, KernelKind::CubicSpline, KernelKind::WendlandC2];
         let mut eos = vec![EosChoice::None];
@@ -540,7 +582,17 @@ impl Variant {
                     for gravity in [false, true] {
                         for periodic in [false, true] {
                             for boundary in [false, true] {
-                                out.push(Variant { kernel, eos, viscosity, gravity, periodic, boundary });
+                                for cell_span in CELL_SPANS {
+                                    out.push(Variant {
+                                        kernel,
+                                        eos,
+                                        viscosity,
+                                        gravity,
+                                        periodic,
+                                        boundary,
+                                        cell_span,
+                                    });
+                                }
                             }
                         }
                     }
@@ -600,9 +652,9 @@ mod tests {
     }
 
     #[test]
-    fn there_are_648_variants_and_examples_keep_their_structure() {
+    fn there_are_1944_variants_and_examples_keep_their_structure() {
         let all = Variant::all();
-        assert_eq!(all.len(), 648);
+        assert_eq!(all.len(), 1944);
         for v in all {
             assert_eq!(Specialisation::example(v).variant(), v);
         }
@@ -617,6 +669,7 @@ mod tests {
             gravity: false,
             periodic: false,
             boundary: false,
+            cell_span: 1,
         };
         let h = Specialisation::example(v).header(&[Group::Pressure, Group::Viscosity, Group::Gravity]);
         assert!(h.contains("#define SPH_PRESSURE 0"));

@@ -216,20 +216,21 @@ impl CudaSolver {
             .map_err(driver("reading the multiprocessor count"))?;
         let arch = nvrtc::arch_for(major, minor)?;
 
-        let support = scene.fluid.kernel_radius as f32;
+        let (mut bpos, bvolume) = geometry::boundary_samples(scene);
+        let spec = Specialisation::from_scene(scene, !bpos.is_empty());
+        let cell = spec.cell_size();
         let periodic_bounds: [Option<(f32, f32)>; 3] = std::array::from_fn(|a| {
             let tank = scene.boundary.tank.as_ref().filter(|_| scene.boundary.periodic[a]);
             tank.map(|t| (t.min[a] as f32, t.max[a] as f32))
         });
-        let hash = BlockHash::new(support, periodic_bounds);
-        let periodic = periodic_bounds.map(|b| b.map(|(lo, hi)| PeriodicAxis::new(lo, hi, support)));
+        let hash = BlockHash::new(cell, periodic_bounds);
+        let periodic = periodic_bounds.map(|b| b.map(|(lo, hi)| PeriodicAxis::new(lo, hi, cell)));
 
         let owned = particles.id.iter().filter(|&&i| !is_ghost(i)).count();
         let Particles { position: mut pos, velocity: vel, id, .. } = particles;
         for p in &mut pos {
             hash.wrap(p);
         }
-        let (mut bpos, bvolume) = geometry::boundary_samples(scene);
         for p in &mut bpos {
             hash.wrap(p);
         }
@@ -240,12 +241,11 @@ impl CudaSolver {
             return Err(CudaError::TooManyParticles { fluid: n, boundary: nb });
         }
         let all: Vec<[f32; 3]> = pos.iter().chain(bpos.iter()).copied().collect();
-        let grid = CellGrid::new(&hash, periodic, &all);
+        let grid = CellGrid::new(&hash, periodic, &all, spec.cell_span);
         drop(all);
         let cell_mask = grid.table_mask(capacity);
         let boundary_cell_mask = grid.table_mask(nb);
 
-        let spec = Specialisation::from_scene(scene, nb > 0);
         let functions = load_functions(&ctx, &spec, arch)?;
 
         let params = StepParams {

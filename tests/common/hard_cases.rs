@@ -1,0 +1,158 @@
+//! The hard cases of the stability suite as functions of how a backend is built, so that
+//! tests/stability.rs runs them on the CPU and tests/cuda_parity.rs on the GPU with the same
+//! scenes, steps and bounds; each returns what the caller prints or compares further.
+
+use sph::backend::{Backend, Particles, Snapshot};
+use sph::scene::Scene;
+
+use super::{advance, all_finite, scene, shipped, steps, velocity_sum};
+
+/// Builds a backend for a scene from given particles.
+pub type Build<'a> = &'a dyn Fn(&Scene, Particles) -> Box<dyn Backend>;
+
+/// A 10 x 10 x 10 block of Tait fluid in open space with a fixed step.
+pub const BLOCK: &str = r#"
+    fluid spacing=0.01 mass=0.001 kernel-radius=0.0174
+    block {
+        min 0 0 0
+        max 0.1 0.1 0.1
+    }
+    effects {
+        pressure eos="tait" sound-speed=20
+        viscosity model="muller2003" mu=0.01
+    }
+    guard max-speed=1e6
+    time steps=50 {
+        fixed dt=1e-4
+    }
+"#;
+
+/// Two blocks meeting head-on at 10 m/s relative speed with c0 = 100 m/s (water-hammer density
+/// jump ~ v / c0 = 5 %): the density error rises above 1 % and stays below 20 %, momentum is
+/// conserved to 1e-4 m/s per particle. Returns the largest density error and the momentum
+/// (sum of velocities) before and after.
+pub fn violent_impact(build: Build) -> (f64, [f64; 3], [f64; 3]) {
+    let scene = shipped("experiments/scenes/collision.kdl", &["time.end=0.01"]);
+    let mut backend = build(&scene, Particles::of_scene(&scene));
+    let p0 = velocity_sum(&backend.snapshot().velocity);
+    let mut worst: f64 = 0.0;
+    advance(&scene, backend.as_mut(), 0.01, |_, b| worst = worst.max(b.report().max_density_error));
+    let s = backend.snapshot();
+    assert!(all_finite(&s));
+    assert!(worst > 0.01, "the blocks never compressed (max density error {worst})");
+    assert!(worst < 0.2, "density error {worst} beyond 20 %");
+    let p1 = velocity_sum(&s.velocity);
+    let n = s.velocity.len() as f64;
+    for k in 0..3 {
+        assert!((p1[k] - p0[k]).abs() < 1e-4 * n, "momentum[{k}] {} -> {}", p0[k], p1[k]);
+    }
+    (worst, p0, p1)
+}
+
+/// A second particle at the position of another (r = 0 in every kernel) stays finite over 50
+/// steps with the density error below 50 %. Returns the scene and its particles.
+pub fn two_particles_at_one_position(build: Build) -> (Scene, Particles) {
+    let scene = scene(BLOCK);
+    let mut particles = Particles::of_scene(&scene);
+    let n = particles.position.len() as u32;
+    particles.position.push(particles.position[500]);
+    particles.velocity.push([0.0; 3]);
+    particles.id.push(n);
+    let mut backend = build(&scene, particles.clone());
+    steps(&scene, backend.as_mut(), 50);
+    let s = backend.snapshot();
+    assert!(all_finite(&s));
+    assert_eq!(s.position.len() as u32, n + 1);
+    assert!(backend.report().max_density_error < 0.5);
+    (scene, particles)
+}
+
+/// The block with one particle 1e5 m away at 1000 m/s (beyond the CPU's 2^21 block wrap and
+/// far outside the GPU's hashed region, so its cell collides with cells of the block), after 30
+/// steps: every particle is there and the far one moved on, finite. Returns the scene, the
+/// particles without and with the far one, and the state after the steps sorted by id (the far
+/// particle last).
+pub fn a_particle_flung_far_away(build: Build) -> (Scene, Particles, Particles, Snapshot) {
+    let scene = scene(BLOCK);
+    let base = Particles::of_scene(&scene);
+    let n = base.position.len();
+    let mut flung = base.clone();
+    flung.position.push([1.0e5, 0.05, 0.05]);
+    flung.velocity.push([1000.0, 0.0, 0.0]);
+    flung.id.push(n as u32);
+    let mut backend = build(&scene, flung.clone());
+    steps(&scene, backend.as_mut(), 30);
+    let s = backend.snapshot().sorted_by_id();
+    assert_eq!(s.position.len(), n + 1);
+    let far = s.position[n];
+    assert!(far[0] > 1.0e5 && far.iter().all(|c| c.is_finite()), "far particle at {far:?}");
+    (scene, base, flung, s)
+}
+
+/// c0 = 1500 m/s (real water) with gravity in a tank: CFL gives dt ~ 3e-6 s; over 300 steps the
+/// density stays within 0.1 % (weakly compressible with Mach ~ 1e-3). Returns the density error.
+pub fn a_very_stiff_fluid_with_cfl_stepping(build: Build) -> f64 {
+    let scene = stiff_scene();
+    let mut backend = build(&scene, Particles::of_scene(&scene));
+    let report = steps(&scene, backend.as_mut(), 300);
+    assert!(all_finite(&backend.snapshot()));
+    assert!(report.max_density_error < 1e-3, "density error {}", report.max_density_error);
+    report.max_density_error
+}
+
+pub fn stiff_scene() -> Scene {
+    shipped(
+        "experiments/scenes/hydrostatic.kdl",
+        &["effects.pressure.sound-speed=1500", "fluid.spacing=0.01", "fluid.mass=0.001", "fluid.kernel-radius=0.02"],
+    )
+}
+
+/// The shipped dam break with its viscosity line removed: nothing damps the splash; over 0.05 s
+/// everything stays finite and the density error below 30 %. Returns the largest density error.
+pub fn zero_viscosity_dam_break(build: Build) -> f64 {
+    let scene = inviscid_dam_break();
+    assert!(scene.effects.viscosity.is_none());
+    let mut backend = build(&scene, Particles::of_scene(&scene));
+    let mut worst: f64 = 0.0;
+    advance(&scene, backend.as_mut(), 0.05, |_, b| worst = worst.max(b.report().max_density_error));
+    assert!(all_finite(&backend.snapshot()));
+    assert!(worst < 0.3, "density error {worst}");
+    worst
+}
+
+pub fn inviscid_dam_break() -> Scene {
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/scenes/dam-break.kdl")).unwrap();
+    let text = text.lines().filter(|l| !l.trim_start().starts_with("viscosity")).collect::<Vec<_>>().join("\n");
+    scene(&text)
+}
+
+/// The drop scene at a coarse resolution: a block falls 0.1 m into a pool and splashes for
+/// 0.3 s; no fluid particle gets half a spacing beyond a wall face (it could only by tunnelling
+/// through the boundary layers, whose first layer is s/2 behind the face) and none is lost.
+/// Returns the deepest penetration beyond a wall face [m].
+pub fn walls_hold_a_falling_block(build: Build) -> f32 {
+    let scene = shipped(
+        "experiments/scenes/drop.kdl",
+        &["fluid.spacing=0.0075", "fluid.mass=4.21875e-4", "fluid.kernel-radius=0.0195"],
+    );
+    let tank = scene.boundary.tank.clone().expect("the drop scene has a tank");
+    let mut backend = build(&scene, Particles::of_scene(&scene));
+    let n = backend.fluid_particles();
+    let mut depth = 0f32;
+    advance(&scene, backend.as_mut(), 0.3, |_, b| {
+        for p in &b.snapshot().position {
+            for (a, &c) in p.iter().enumerate() {
+                depth = depth.max(tank.min[a] as f32 - c);
+                if a < 2 {
+                    depth = depth.max(c - tank.max[a] as f32);
+                }
+            }
+        }
+    });
+    let s = scene.fluid.spacing as f32;
+    assert!(depth < 0.5 * s, "a particle reached {depth} m beyond a wall face (the first layer is s/2 behind it)");
+    assert_eq!(backend.fluid_particles(), n);
+    assert!(all_finite(&backend.snapshot()));
+    depth
+}
