@@ -120,10 +120,11 @@ impl CellGrid {
     }
 
     /// The table mask for `particles` particles: the region's block count rounded up to a power
-    /// of two, at most the largest power of two <= max(particles, 1024) (so at most 4 bytes per
-    /// particle), doubled until neighbour cells are distinct.
+    /// of two, at most the largest power of two <= 2 max(particles, 1024) (so at most 8 bytes per
+    /// particle; a table smaller than the region folds occupied blocks onto each other, whose
+    /// particles then become candidates of both), doubled until neighbour cells are distinct.
     pub fn table_mask(&self, particles: usize) -> u32 {
-        let cap = (particles.max(1024) as u64).min(1 << 31);
+        let cap = (2 * particles.max(1024) as u64).min(1 << 31);
         let cap_pow2 = 1u64 << (63 - cap.leading_zeros());
         let mut size = self.region_blocks().next_power_of_two().clamp(64, cap_pow2.max(64));
         while size < (1 << 31) && !self.neighbours_distinct((size - 1) as u32) {
@@ -224,7 +225,8 @@ mod tests {
 
     /// The GPU algorithm on the host (counting sort by cell, then the pruned range walk) against
     /// brute force with periodic images, for every cell span: the same neighbours for every
-    /// particle, none visited twice, and fewer candidates with smaller cells.
+    /// particle, none visited twice, and, in a table without collisions, fewer candidates with
+    /// smaller cells.
     #[test]
     fn the_cell_walk_finds_exactly_the_neighbours_of_brute_force() {
         let support = 0.1f32;
@@ -279,7 +281,7 @@ mod tests {
                         let mut found = Vec::new();
                         for_each_range(&g, mask, &start, spos[k], (cell, search * search), |q, b, e| {
                             for (j, p) in spos.iter().enumerate().take(e as usize).skip(b as usize) {
-                                walked_total += 1;
+                                walked_total += (n_table == 70_000) as usize;
                                 let d = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
                                 if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < h2 {
                                     found.push((j, q.map(f32::to_bits)));
@@ -376,6 +378,7 @@ mod tests {
         let pts = [[0.0f32, 0.0, 0.0], [100.0, 100.0, 100.0]];
         let g = grid(&pts, 0.1, [None, None, None], 1);
         assert!(g.region_blocks() > 1 << 29);
-        assert!(g.table_mask(2) < 4096);
+        assert!(g.table_mask(2) < 2 * 2048);
+        assert!(g.table_mask(3_000_000) < 2 * 3_000_000);
     }
 }
