@@ -108,6 +108,16 @@ fn grids_match_one_rank_on_the_dam_break() {
 }
 
 #[test]
+fn a_grid_chosen_by_rank_count_matches_one_rank_on_the_dam_break() {
+    // The column is a x 0.4a x a with y periodic: on 4 ranks, 2 x 1 x 2 cuts 2 a x 0.4a, a slab 3.
+    let scene = dam_break(r#""grid""#);
+    let grids =
+        threads::run(4, |comm| Distributed::new(comm, &scene, BackendChoice::Cpu).map(|(d, _)| d.layout().ranks));
+    assert!(grids.iter().all(|g| g.as_ref().is_ok_and(|r| *r == [2, 1, 2])), "{grids:?}");
+    matches_single_rank(&scene, 4, STEPS);
+}
+
+#[test]
 fn dynamic_slabs_move_and_match_one_rank_on_the_dam_break() {
     for ranks in 2..=4 {
         let o = matches_single_rank(&dam_break(r#""dynamic" axis="x" interval=5 tolerance=0.01"#), ranks, STEPS);

@@ -98,6 +98,11 @@ fn grids_on_two_to_four_ranks() {
     check("experiments/scenes/dam-break.kdl", r#""grid" { ranks 1 1 2 }"#, &[2]);
     check("experiments/scenes/dam-break.kdl", r#""grid" { ranks 3 1 1 }"#, &[3]);
     check("experiments/scenes/dam-break.kdl", r#""grid" { ranks 2 1 2 }"#, &[4]);
+    // Chosen by rank count (least cut area; y is periodic): 3 x 1 x 1 on 3, 2 x 1 x 2 on 4.
+    for s in check("experiments/scenes/dam-break.kdl", r#""grid""#, &[3, 4]) {
+        let placement = s["placement"].as_str().unwrap_or_default();
+        assert!(placement.starts_with("ranks 3 x 1 x 1;") || placement.starts_with("ranks 2 x 1 x 2;"), "{placement}");
+    }
 }
 
 #[test]

@@ -306,7 +306,15 @@ fn variant_defaults_come_from_the_fluid() {
 #[test]
 fn grid_with_two_ranks_means_one_along_z() {
     let s = parse(&format!("fluid spacing=0.01\n{ONE_BLOCK}decomposition grid {{\n ranks 4 2\n}}\n"));
-    assert_eq!(s.decomposition, scene::Decomposition::Grid { ranks: [4, 2, 1] });
+    assert_eq!(s.decomposition, scene::Decomposition::Grid { ranks: Some([4, 2, 1]), dims: 3 });
+}
+
+#[test]
+fn grid_without_ranks_is_chosen_by_the_run() {
+    let s = parse(&format!("fluid spacing=0.01\n{ONE_BLOCK}decomposition grid dims=2\n"));
+    assert_eq!(s.decomposition, scene::Decomposition::Grid { ranks: None, dims: 2 });
+    let s = parse(&format!("fluid spacing=0.01\n{ONE_BLOCK}decomposition grid\n"));
+    assert_eq!(s.decomposition, scene::Decomposition::Grid { ranks: None, dims: 3 });
 }
 
 fn tait_speed(s: &Scene) -> f64 {

@@ -22,7 +22,10 @@ impl Layout {
         let mut ranks = [1usize; 3];
         match scene.decomposition {
             Decomposition::Slab { axis } | Decomposition::Dynamic { axis, .. } => ranks[axis] = size,
-            Decomposition::Grid { ranks: r } => {
+            Decomposition::Grid { ranks: None, dims } => {
+                ranks = least_cut_grid(size, extent(positions), scene.boundary.periodic, dims as usize)?;
+            }
+            Decomposition::Grid { ranks: Some(r), .. } => {
                 ranks = r.map(|n| n as usize);
                 let product: usize = ranks.iter().product();
                 if product != size {
@@ -150,6 +153,53 @@ fn finite_or_low(c: f32) -> f64 {
     }
 }
 
+/// The extent of the finite positions along each axis \[m\] (0 without any).
+fn extent(positions: &[[f32; 3]]) -> [f64; 3] {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in positions.iter().filter(|p| p.iter().all(|c| c.is_finite())) {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a] as f64);
+            hi[a] = hi[a].max(p[a] as f64);
+        }
+    }
+    std::array::from_fn(|a| (hi[a] - lo[a]).max(0.0))
+}
+
+/// The grid of `size` ranks over the `dims` longest open axes of a domain of `extent` with the
+/// least cut area, sum over axes of (n_a - 1) times the cross-section across a: the ghost layers
+/// grow with it (as MPI_Dims_create, but weighted by the domain's shape). Ties go to more ranks
+/// along x, then y.
+pub fn least_cut_grid(size: usize, extent: [f64; 3], periodic: [bool; 3], dims: usize) -> Result<[usize; 3], String> {
+    let mut open: Vec<usize> = (0..3).filter(|&a| !periodic[a]).collect();
+    open.sort_by(|&a, &b| extent[b].total_cmp(&extent[a]).then(a.cmp(&b)));
+    open.truncate(dims);
+    let section = |a: usize| -> f64 { (0..3).filter(|&b| b != a).map(|b| extent[b].max(f64::MIN_POSITIVE)).product() };
+    let allowed = |a: usize, n: usize| n == 1 || open.contains(&a);
+    let mut best: Option<(f64, [usize; 3])> = None;
+    for nx in (1..=size).rev().filter(|n| size % n == 0 && allowed(0, *n)) {
+        for ny in (1..=size / nx).rev().filter(|n| (size / nx) % n == 0 && allowed(1, *n)) {
+            let nz = size / nx / ny;
+            if !allowed(2, nz) {
+                continue;
+            }
+            let ranks = [nx, ny, nz];
+            let cut: f64 = (0..3).map(|a| (ranks[a] - 1) as f64 * section(a)).sum();
+            if best.is_none_or(|(c, _)| cut < c) {
+                best = Some((cut, ranks));
+            }
+        }
+    }
+    best.map(|(_, r)| r).ok_or_else(|| {
+        format!(
+            "no grid of {size} ranks splits only the {} longest open axes ({}); use more `dims`, a slab, or \
+             `decomposition \"grid\" {{ ranks .. }}`",
+            dims,
+            open.iter().map(|&a| AXIS[a]).collect::<Vec<_>>().join(", ")
+        )
+    })
+}
+
 /// `parts - 1` cuts splitting the coordinates into parts of equal counts, each halfway between
 /// the neighbouring coordinates (so that a lattice plane is not cut through).
 fn quantile_cuts(mut coords: Vec<f64>, parts: usize) -> Vec<f64> {
@@ -173,6 +223,22 @@ fn quantile_cuts(mut coords: Vec<f64>, parts: usize) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_least_cut_grid_follows_the_domain_shape() {
+        let (open, box421) = ([false; 3], [4.0, 2.0, 1.0]);
+        // 8 ranks: 4x2x1 cuts 3 x 2 + 1 x 4 = 10; 8x1x1 and 2x2x2 cut 14.
+        assert_eq!(least_cut_grid(8, box421, open, 3), Ok([4, 2, 1]));
+        assert_eq!(least_cut_grid(8, [1.0, 1.0, 1.0], open, 3), Ok([2, 2, 2]));
+        assert_eq!(least_cut_grid(4, [1.0, 1.0, 1.0], open, 1), Ok([4, 1, 1]));
+        assert_eq!(least_cut_grid(12, [1.0, 3.0, 1.0], open, 2), Ok([2, 6, 1]));
+        assert_eq!(least_cut_grid(7, box421, open, 3), Ok([7, 1, 1]));
+        assert_eq!(least_cut_grid(1, box421, open, 3), Ok([1, 1, 1]));
+        // A periodic axis is never split: the dam break's y.
+        assert_eq!(least_cut_grid(4, [2.0, 0.4, 2.0], [false, true, false], 3), Ok([2, 1, 2]));
+        let e = least_cut_grid(2, box421, [true; 3], 3).unwrap_err();
+        assert!(e.contains("no grid of 2 ranks"), "{e}");
+    }
 
     fn grid(ranks: [usize; 3], cuts: [Vec<f64>; 3]) -> Layout {
         Layout { ranks, cuts }

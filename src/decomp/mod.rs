@@ -268,7 +268,8 @@ impl<'c> Distributed<'c> {
             .into_iter()
             .map(|b| String::from_utf8_lossy(&b).into_owned())
             .collect();
-        let mut device = lines.join("; ");
+        let r = layout.ranks;
+        let mut device = format!("ranks {} x {} x {}; {}", r[0], r[1], r[2], lines.join("; "));
         let key = format!("{} {}", placement.host, local.device());
         let keys = comm.all_gather_bytes(key.as_bytes());
         let distinct: std::collections::BTreeSet<&Vec<u8>> = keys.iter().collect();

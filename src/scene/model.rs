@@ -196,8 +196,10 @@ pub enum StepControl {
 pub enum Decomposition {
     /// Slabs along one axis (0 = x, 1 = y, 2 = z). Default: slab along x.
     Slab { axis: usize },
-    /// A 2D or 3D grid of ranks: ranks per axis, each >= 1; product = the number of ranks.
-    Grid { ranks: [u32; 3] },
+    /// A 2D or 3D grid of ranks: ranks per axis, each >= 1, product = the number of ranks; or,
+    /// when `ranks` is `None`, the grid over the `dims` longest open axes of the fluid with the
+    /// least cut area for the run's rank count (`decomp::Layout::new`).
+    Grid { ranks: Option<[u32; 3]>, dims: u32 },
     /// Boundaries that move every `interval` steps to equalise measured cost per rank, once the
     /// imbalance (max/mean - 1) exceeds `tolerance` (hysteresis). `axis` as for slabs.
     Dynamic { axis: usize, interval: u32, tolerance: f64 },

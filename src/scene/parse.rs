@@ -348,15 +348,24 @@ impl Builder {
         match kind {
             "grid" => {
                 self.reject(node, path, &["axis", "interval", "tolerance"], "decomposition \"grid\"");
-                Decomposition::Grid { ranks: self.ranks(node, ranks) }
+                let dims = int(node, "dims").map(|d| d as u32);
+                if let (Some(r), Some(_)) = (ranks, dims) {
+                    self.push(
+                        Problem::new(ErrorKind::Conflict, "`dims` and `ranks` cannot both be given")
+                            .label(name_span(r), "the grid is given here")
+                            .help("remove `dims` to use these ranks, or `ranks` to let the run choose the grid"),
+                    );
+                }
+                Decomposition::Grid { ranks: ranks.map(|r| self.ranks(r)), dims: dims.unwrap_or(3) }
             }
             "dynamic" => {
+                self.reject(node, path, &["dims"], "decomposition \"dynamic\"");
                 self.reject_ranks(ranks, "dynamic");
                 let interval = int(node, "interval").map_or(50, |i| u32::try_from(i).unwrap_or(u32::MAX));
                 Decomposition::Dynamic { axis, interval, tolerance: real(node, "tolerance").unwrap_or(0.1) }
             }
             _ => {
-                self.reject(node, path, &["interval", "tolerance"], "decomposition \"slab\"");
+                self.reject(node, path, &["interval", "tolerance", "dims"], "decomposition \"slab\"");
                 self.reject_ranks(ranks, "slab");
                 Decomposition::Slab { axis }
             }
@@ -373,15 +382,7 @@ impl Builder {
         }
     }
 
-    fn ranks(&mut self, node: &KdlNode, ranks: Option<&KdlNode>) -> [u32; 3] {
-        let Some(ranks) = ranks else {
-            self.push(
-                Problem::new(ErrorKind::Missing, "decomposition \"grid\" needs `ranks`")
-                    .label(name_span(node), "no `ranks` here")
-                    .help("write `decomposition \"grid\" { ranks NX NY NZ }` (two values mean NZ = 1)"),
-            );
-            return [1; 3];
-        };
+    fn ranks(&mut self, ranks: &KdlNode) -> [u32; 3] {
         let mut out = [1u32; 3];
         for (slot, e) in out.iter_mut().zip(doc::args(ranks)) {
             *slot = e.value().as_integer().and_then(|i| u32::try_from(i).ok()).unwrap_or(1);

@@ -448,8 +448,8 @@ const DECOMPOSITION: Node = with_children(
             Args::Optional(Value::Choice(&DECOMPOSITIONS)),
             "",
             "slab",
-            "How the domain is split across MPI ranks: `slab` (slabs along `axis`), `grid` (a grid of `ranks`) \
-             or `dynamic` (slabs whose boundaries move to balance cost).",
+            "How the domain is split across MPI ranks: `slab` (slabs along `axis`), `grid` (a grid of `ranks`, \
+             or chosen for the run's rank count) or `dynamic` (slabs whose boundaries move to balance cost).",
         ),
         &[
             prop("axis", Value::Choice(&AXES), "", "x", "Slab axis (`slab` and `dynamic` only)."),
@@ -461,9 +461,17 @@ const DECOMPOSITION: Node = with_children(
                 "0.1",
                 "Imbalance max/mean - 1 above which boundaries move (`dynamic` only).",
             ),
+            prop(
+                "dims",
+                Value::Int { min: 1, max: 3 },
+                "",
+                "3",
+                "`grid` without `ranks`: split the `dims` longest open axes of the fluid, with the rank count \
+                 factorised for the least cut area.",
+            ),
         ],
     ),
-    &[leaf("ranks", Args::Ranks, "", "", "Ranks per axis (`grid` only, required there); two values mean z = 1.")],
+    &[leaf("ranks", Args::Ranks, "", "chosen by rank count", "Ranks per axis (`grid` only); two values mean z = 1.")],
 );
 
 const OUTPUT: Node = with_children(

@@ -113,7 +113,8 @@ fn time_stepping(t: &TimeStepping) -> String {
 fn decomposition(d: &Decomposition) -> String {
     match d {
         Decomposition::Slab { axis } => format!("slab along {}", AXIS[*axis]),
-        Decomposition::Grid { ranks } => format!("grid {} x {} x {}", ranks[0], ranks[1], ranks[2]),
+        Decomposition::Grid { ranks: Some(r), .. } => format!("grid {} x {} x {}", r[0], r[1], r[2]),
+        Decomposition::Grid { ranks: None, dims } => format!("grid over the {dims} longest open axes, by rank count"),
         Decomposition::Dynamic { axis, interval, tolerance } => {
             format!("dynamic slabs along {}, every {interval} steps above {tolerance} imbalance", AXIS[*axis])
         }
