@@ -177,8 +177,8 @@ pub fn least_cut_grid(size: usize, extent: [f64; 3], periodic: [bool; 3], dims: 
     let section = |a: usize| -> f64 { (0..3).filter(|&b| b != a).map(|b| extent[b].max(f64::MIN_POSITIVE)).product() };
     let allowed = |a: usize, n: usize| n == 1 || open.contains(&a);
     let mut best: Option<(f64, [usize; 3])> = None;
-    for nx in (1..=size).rev().filter(|n| size % n == 0 && allowed(0, *n)) {
-        for ny in (1..=size / nx).rev().filter(|n| (size / nx) % n == 0 && allowed(1, *n)) {
+    for nx in (1..=size).rev().filter(|n| size.is_multiple_of(*n) && allowed(0, *n)) {
+        for ny in (1..=size / nx).rev().filter(|n| (size / nx).is_multiple_of(*n) && allowed(1, *n)) {
             let nz = size / nx / ny;
             if !allowed(2, nz) {
                 continue;
