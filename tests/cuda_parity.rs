@@ -232,10 +232,15 @@ fn gpu_matches_cpu_over_a_short_horizon() {
         Case::of(shipped("experiments/scenes/dam-break.kdl", &[])),
         Case::of(shipped("experiments/scenes/collision.kdl", &[])),
         // Every cell span of the GPU's neighbour search, on open and periodic axes (the scenes
-        // above get the automatic choice: span 1 at r = 1.74 s, 2 from r = 2 s).
+        // above use the default span, 1).
+        Case::of(scene_with(SEED, &["scene=parity-seed-cells-2", "neighbour-search.cells-per-radius=2"])),
         Case::of(scene_with(SEED, &["scene=parity-seed-cells-3", "neighbour-search.cells-per-radius=3"])),
-        Case::of(scene_with(PERIODIC, &["scene=parity-periodic-cells-1", "neighbour-search.cells-per-radius=1"])),
+        Case::of(scene_with(PERIODIC, &["scene=parity-periodic-cells-2", "neighbour-search.cells-per-radius=2"])),
         Case::of(scene_with(PERIODIC, &["scene=parity-periodic-cells-3", "neighbour-search.cells-per-radius=3"])),
+        Case::of(shipped(
+            "experiments/scenes/dam-break.kdl",
+            &["scene=dam-break-cells-2", "neighbour-search.cells-per-radius=2"],
+        )),
     ];
     let mut failures = Vec::new();
     for case in &cases {

@@ -578,7 +578,7 @@ const NEIGHBOUR_SEARCH: Node = with_props(
         "cells-per-radius",
         Value::Int { min: 1, max: MAX_CELLS_PER_RADIUS },
         "",
-        "2 when kernel-radius >= 2 spacing, else 1",
+        "1 (backend::cuda::config::DEFAULT_CELL_SPAN)",
         "The GPU's hash cells are kernel-radius / N wide; each particle visits only the columns of cells \
          and the cells in them that its support sphere reaches (smaller cells: fewer candidates, more \
          cell bounds to read).",

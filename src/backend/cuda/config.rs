@@ -161,17 +161,11 @@ pub enum ViscositySpec {
     Artificial { alpha_c_h: f32, eps_h2: f32 },
 }
 
-/// The cell span (cells per kernel radius) the GPU picks when the scene does not say: cells of
-/// half the support once they hold about a particle (kernel radius >= 2 spacings), else cells of
-/// one support (at the seed's 1.74 spacings, half-cells are mostly empty and cost more bound reads
-/// than the candidates they save).
-pub fn auto_cell_span(kernel_radius_in_spacings: f64) -> u32 {
-    if kernel_radius_in_spacings >= 2.0 {
-        2
-    } else {
-        1
-    }
-}
+/// The cell span (cells per kernel radius) when the scene does not say: cells of one support, the
+/// configuration the single-GPU tables were measured with, until experiments/cell-size.kdl has
+/// measured the smaller cells on a GPU (expected to pay from about 2 spacings of kernel radius,
+/// where a half-cell holds a particle; docs/cuda.md).
+pub const DEFAULT_CELL_SPAN: u32 = 1;
 
 /// The cell spans the kernels are compiled for (`scene::schema::MAX_CELLS_PER_RADIUS`).
 pub const CELL_SPANS: [u32; 3] = [1, 2, 3];
@@ -238,10 +232,7 @@ impl Specialisation {
             kernel_kind: scene.kernel,
             kernel: KernelSpec::new(scene.kernel, support),
             support,
-            cell_span: scene
-                .search
-                .cells_per_radius
-                .unwrap_or_else(|| auto_cell_span(scene.fluid.kernel_radius / scene.fluid.spacing)),
+            cell_span: scene.search.cells_per_radius.unwrap_or(DEFAULT_CELL_SPAN),
             eos,
             clamp_negative,
             pressure_form,
