@@ -191,12 +191,7 @@ pub fn least_cut_grid(size: usize, extent: [f64; 3], periodic: [bool; 3], dims: 
         }
     }
     best.map(|(_, r)| r).ok_or_else(|| {
-        format!(
-            "no grid of {size} ranks splits only the {} longest open axes ({}); use more `dims`, a slab, or \
-             `decomposition \"grid\" {{ ranks .. }}`",
-            dims,
-            open.iter().map(|&a| AXIS[a]).collect::<Vec<_>>().join(", ")
-        )
+        format!("no grid of {size} ranks: every axis is periodic, and periodic axes cannot be split (run on one rank)")
     })
 }
 

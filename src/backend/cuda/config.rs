@@ -167,8 +167,8 @@ pub enum ViscositySpec {
 /// where a half-cell holds a particle; docs/cuda.md).
 pub const DEFAULT_CELL_SPAN: u32 = 1;
 
-/// The cell spans the kernels are compiled for (`scene::schema::MAX_CELLS_PER_RADIUS`).
-pub const CELL_SPANS: [u32; 3] = [1, 2, 3];
+/// The cell spans a scene can ask for, so the ones the compile test builds.
+pub const CELL_SPANS: std::ops::RangeInclusive<u32> = 1..=crate::scene::schema::MAX_CELLS_PER_RADIUS as u32;
 
 /// Everything the kernels of one scene are compiled with.
 #[derive(Debug, Clone, PartialEq)]
@@ -323,7 +323,7 @@ impl Specialisation {
     /// the rounding of a position in cell units (under 2^-7 cells below 2^16 cells from the
     /// origin) never prunes a cell that holds a neighbour (CUDA twin: `SPH_SEARCH2`).
     pub fn search_radius2(&self) -> f32 {
-        let r = self.support + self.cell_size() / 32.0;
+        let r = super::grid::search_radius(self.support, self.cell_size());
         r * r
     }
 

@@ -30,6 +30,12 @@ impl PeriodicAxis {
     }
 }
 
+/// The radius the cell walk prunes with for cells of edge `cell`: the support plus 1/32 cell
+/// (`Specialisation::search_radius2` gives the kernels its square).
+pub fn search_radius(support: f32, cell: f32) -> f32 {
+    support + cell / 32.0
+}
+
 /// Cell indexing of blocks (CUDA twin: `cell_index` in kernels/common.cuh).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CellGrid {
@@ -250,7 +256,7 @@ mod tests {
             let mut candidates = Vec::new();
             for span in [1u32, 2, 3] {
                 let cell = support / span as f32;
-                let search = support + cell / 32.0;
+                let search = search_radius(support, cell);
                 let hash = BlockHash::new(cell, periodic);
                 let axes = periodic.map(|p| p.map(|(lo, hi)| PeriodicAxis::new(lo, hi, cell)));
                 let g = CellGrid::new(&hash, axes, &pos[..600], span);
