@@ -67,14 +67,15 @@ fn ranks(s: &PointStats) -> u32 {
     s.median("ranks").unwrap_or(1.0) as u32
 }
 
-/// Our point with `ranks` ranks nearest to `millions` particles (within 20 %).
+/// Our point with `ranks` ranks nearest to `millions` particles, within 5 %: the box lattice rounds
+/// a requested count by under 2 %, so only the same requested size matches.
 fn nearest(stats: &[PointStats], millions: f64, ranks_wanted: u32) -> Option<&PointStats> {
     let off = |s: &PointStats| (s.median("particles").unwrap_or(0.0) / 1e6 - millions).abs();
     stats
         .iter()
         .filter(|s| ranks(s) == ranks_wanted)
         .min_by(|a, b| off(a).total_cmp(&off(b)))
-        .filter(|s| off(s) < 0.2 * millions)
+        .filter(|s| off(s) < 0.05 * millions)
 }
 
 fn ms(s: &PointStats) -> f64 {

@@ -259,7 +259,7 @@ pub struct Guard {
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct NeighbourSearch {
     /// The GPU's cells are `kernel-radius / cells_per_radius` wide; `None`: the backend's choice
-    /// `backend::cuda::config::DEFAULT_CELL_SPAN`.
+    /// `backend::cuda::config::default_cell_span`.
     pub cells_per_radius: Option<u32>,
 }
 

@@ -161,11 +161,20 @@ pub enum ViscositySpec {
     Artificial { alpha_c_h: f32, eps_h2: f32 },
 }
 
-/// The cell span (cells per kernel radius) when the scene does not say: cells of one support, the
-/// configuration the single-GPU tables were measured with, until experiments/cell-size.kdl has
-/// measured the smaller cells on a GPU (expected to pay from about 2 spacings of kernel radius,
-/// where a half-cell holds a particle; docs/cuda.md).
-pub const DEFAULT_CELL_SPAN: u32 = 1;
+/// The smallest cell edge, in initial spacings, that the default cell span goes down to. Measured on
+/// an H100 at 4M particles (reports/cell-size): at r = 1.74 s cells of r/1 were fastest (3.49 ms per
+/// step; r/2, 0.87 s cells: 4.18 ms), at support 2.6 s cells of r/2 (1.3 s: 6.13 ms; r/1: 8.24 ms;
+/// r/3, 0.87 s: 9.99 ms). Below about one spacing a cell holds less than one particle and the cell
+/// bounds the walk reads cost more than the candidates it skips. The threshold lies between 0.87 and
+/// 1.3; 1.25 keeps the measured 1.3 s cells clear of rounding in kernel-radius / spacing.
+pub const MIN_DEFAULT_CELL_SPACINGS: f64 = 1.25;
+
+/// The cell span (cells per kernel radius) when the scene does not say: the most cells per radius
+/// whose edge is still at least `MIN_DEFAULT_CELL_SPACINGS` initial spacings (1 at the seed's
+/// r = 1.74 s, 2 at 2.6 s, 3 from 3.75 s).
+pub fn default_cell_span(kernel_radius: f64, spacing: f64) -> u32 {
+    CELL_SPANS.rev().find(|&n| kernel_radius / n as f64 >= MIN_DEFAULT_CELL_SPACINGS * spacing).unwrap_or(1)
+}
 
 /// The cell spans a scene can ask for, so the ones the compile test builds.
 pub const CELL_SPANS: std::ops::RangeInclusive<u32> = 1..=crate::scene::schema::MAX_CELLS_PER_RADIUS as u32;
@@ -232,7 +241,10 @@ impl Specialisation {
             kernel_kind: scene.kernel,
             kernel: KernelSpec::new(scene.kernel, support),
             support,
-            cell_span: scene.search.cells_per_radius.unwrap_or(DEFAULT_CELL_SPAN),
+            cell_span: scene
+                .search
+                .cells_per_radius
+                .unwrap_or_else(|| default_cell_span(scene.fluid.kernel_radius, scene.fluid.spacing)),
             eos,
             clamp_negative,
             pressure_form,
@@ -604,6 +616,16 @@ mod tests {
 
     fn radii(support: f32) -> Vec<f32> {
         (0..=64).map(|k| (k as f32 / 60.0 * support).powi(2)).collect()
+    }
+
+    #[test]
+    fn the_default_cell_span_follows_the_kernel_radius_in_spacings() {
+        // (kernel radius / spacing, expected span) at spacings 1 cm and 0.37 mm.
+        for spacing in [0.01, 3.7e-4] {
+            for (radius, span) in [(1.0, 1), (1.74, 1), (2.49, 1), (2.6, 2), (3.7, 2), (3.8, 3), (6.0, 3)] {
+                assert_eq!(default_cell_span(radius * spacing, spacing), span, "r = {radius} s at s = {spacing} m");
+            }
+        }
     }
 
     #[test]
