@@ -335,6 +335,24 @@ pub enum BackendError {
     Cuda(#[from] cuda::CudaError),
     #[error("rank {0}'s backend failed (its own error says why); every rank stops")]
     RankFailed(usize),
+    #[error(
+        "the CPU backend needs {particles} particles x {} B = {} of memory, but only {} is available; \
+         use a larger spacing, or a GPU (--backend cuda keeps the particles on the device)",
+        crate::scene::BYTES_PER_PARTICLE,
+        crate::scene::bytes(*needed as f64),
+        crate::scene::bytes(*available as f64)
+    )]
+    HostMemory { particles: u64, needed: u64, available: u64 },
+}
+
+/// The CPU backend's working set (`scene::BYTES_PER_PARTICLE` per fluid and boundary particle)
+/// against `available` bytes of host memory (no check when unknown).
+fn cpu_fits(particles: u64, available: Option<u64>) -> Result<(), BackendError> {
+    let needed = particles * crate::scene::BYTES_PER_PARTICLE;
+    match available {
+        Some(available) if needed > available => Err(BackendError::HostMemory { particles, needed, available }),
+        _ => Ok(()),
+    }
 }
 
 /// Whether a CUDA GPU is usable (driver and NVRTC load, at least one device), and if not, why.
@@ -363,15 +381,36 @@ pub fn create_from(
         let count = cuda::probe().map_err(|e| BackendError::NoGpu(e.to_string()))?.len();
         Ok(cuda::build_from(scene, particles, gpu % count.max(1))?)
     };
+    let on_cpu = |particles: Particles| -> Result<Box<dyn Backend>, BackendError> {
+        let count = particles.len() as u64 + crate::scene::geometry::count_boundary(scene);
+        cpu_fits(count, crate::scene::mem_available())?;
+        Ok(cpu::build_from(scene, particles))
+    };
     match choice {
-        BackendChoice::Cpu => Ok((cpu::build_from(scene, particles), None)),
+        BackendChoice::Cpu => Ok((on_cpu(particles)?, None)),
         BackendChoice::Cuda => match cuda_driver() {
             Err(why) => Err(BackendError::NoGpu(why)),
             Ok(()) => Ok((on_gpu(particles)?, None)),
         },
         BackendChoice::Auto => match cuda_driver() {
-            Err(why) => Ok((cpu::build_from(scene, particles), Some(format!("backend auto: using the CPU ({why})")))),
+            Err(why) => Ok((on_cpu(particles)?, Some(format!("backend auto: using the CPU ({why})")))),
             Ok(()) => Ok((on_gpu(particles)?, Some("backend auto: using the GPU".to_string()))),
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_cpu_backend_refuses_what_the_host_cannot_hold() {
+        let per = crate::scene::BYTES_PER_PARTICLE;
+        assert!(cpu_fits(1000, Some(1000 * per)).is_ok());
+        assert!(cpu_fits(1000, None).is_ok());
+        let e = cpu_fits(1001, Some(1000 * per)).expect_err("one particle too many");
+        let text = e.to_string();
+        assert!(text.contains("1001 particles x 256 B = 250.2 KiB"), "{text}");
+        assert!(text.contains("only 250.0 KiB is available") && text.contains("--backend cuda"), "{text}");
     }
 }

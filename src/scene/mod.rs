@@ -31,7 +31,8 @@ pub use error::{ErrorKind, SceneError};
 pub use model::*;
 pub use overrides::{InvalidOverride, Override};
 pub use summary::{expected_neighbours, summary};
-pub use validate::{BYTES_PER_PARTICLE, MAX_PARTICLES};
+pub(crate) use validate::bytes;
+pub use validate::{mem_available, BYTES_PER_PARTICLE, HOST_BYTES_PER_PARTICLE, MAX_PARTICLES};
 
 use error::{Problem, Sources};
 

@@ -578,7 +578,7 @@ const NEIGHBOUR_SEARCH: Node = with_props(
         "cells-per-radius",
         Value::Int { min: 1, max: MAX_CELLS_PER_RADIUS },
         "",
-        "the most cells whose edge is at least 1.25 spacings (backend::cuda::config::default_cell_span): 1 at r = 1.74 s, 2 at 2.6 s, 3 from 3.75 s",
+        "2 from a kernel radius of 1.87 spacings, else 1 (backend::cuda::config::default_cell_span, measured in reports/cell-size)",
         "The GPU's hash cells are kernel-radius / N wide; each particle visits only the columns of cells \
          and the cells in them that its support sphere reaches (smaller cells: fewer candidates, more \
          cell bounds to read).",

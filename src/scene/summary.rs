@@ -61,7 +61,10 @@ pub fn summary(scene: &Scene) -> String {
         let _ = writeln!(out, "{key:<14} {value}");
     };
     line("scene", scene.name.clone());
-    line("particles", format!("{fluid} fluid + {boundary} boundary = {total} (about {} of memory)", mib(total)));
+    line(
+        "particles",
+        format!("{fluid} fluid + {boundary} boundary = {total} (about {} of memory on the CPU backend)", mib(total)),
+    );
     line("spacing", format!("{} m", num(f.spacing)));
     line("mass", format!("{:.4e} kg (rest density {} kg/m^3)", f.mass, num(f.rest_density)));
     line(

@@ -9,9 +9,16 @@ use super::error::{ErrorKind, Problem};
 use super::model::{Scene, Vec3};
 use super::parse::{BoxSpans, SceneSpans};
 
-/// Estimated working set of one particle on the CPU \[bytes\]: state, sort buffers and neighbour
-/// ranges, generously rounded up. Used to reject scenes that cannot fit in memory.
+/// Estimated working set of one particle on the CPU backend \[bytes\]: state, sort buffers and
+/// neighbour ranges, generously rounded up. The CPU backend checks it when it is built
+/// (`backend::create_from`).
 pub const BYTES_PER_PARTICLE: u64 = 256;
+
+/// What every backend holds on the host per particle \[bytes\]: the initial state (position,
+/// velocity, acceleration, id: 40 B) while it is handed over, and the copy an output or the final
+/// summary downloads, rounded up. The CUDA backend's working set is on the device (docs/cuda.md),
+/// so a scene is checked against this; the CPU backend's larger one is checked when it is built.
+pub const HOST_BYTES_PER_PARTICLE: u64 = 128;
 
 /// Relative tolerance of geometric comparisons (in spacings) and of the period checks.
 const TOLERANCE: f64 = 1e-6;
@@ -276,7 +283,7 @@ fn size(scene: &Scene, spans: &SceneSpans, available: Option<u64>) -> Option<Pro
 
 fn size_problem(particles: f64, scene: &Scene, spans: &SceneSpans, available: Option<u64>) -> Option<Problem> {
     let s = scene.fluid.spacing;
-    let needed = particles * BYTES_PER_PARTICLE as f64;
+    let needed = particles * HOST_BYTES_PER_PARTICLE as f64;
     if particles > MAX_PARTICLES as f64 {
         let spacing = suggested_spacing(s, particles, MAX_PARTICLES as f64);
         return Some(
@@ -297,11 +304,11 @@ fn size_problem(particles: f64, scene: &Scene, spans: &SceneSpans, available: Op
     }
     let available = available? as f64;
     (needed > available).then(|| {
-        let spacing = suggested_spacing(s, particles, available / BYTES_PER_PARTICLE as f64);
+        let spacing = suggested_spacing(s, particles, available / HOST_BYTES_PER_PARTICLE as f64);
         Problem::new(
             ErrorKind::TooLarge,
             format!(
-                "the scene needs {particles:.0} particles x {BYTES_PER_PARTICLE} B = {} of memory, but only {} is available",
+                "the scene needs {particles:.0} particles x {HOST_BYTES_PER_PARTICLE} B = {} of memory, but only {} is available",
                 bytes(needed),
                 bytes(available)
             ),
@@ -316,7 +323,7 @@ fn suggested_spacing(s: f64, particles: f64, allowed: f64) -> f64 {
     round_up(s * (particles / allowed.max(1.0)).cbrt() * 1.1)
 }
 
-fn bytes(b: f64) -> String {
+pub(crate) fn bytes(b: f64) -> String {
     const UNITS: [&str; 5] = ["B", "KiB", "MiB", "GiB", "TiB"];
     let mut value = b;
     let mut unit = 0;
@@ -393,8 +400,8 @@ boundary layers=3 {
             .expect("valid scene");
         let spans =
             SceneSpans { resolution: (0, 0).into(), blocks: vec![], tank: None, solids: vec![], periodic: [None; 3] };
-        assert!(size_problem(1000.0, &scene, &spans, Some(1000 * BYTES_PER_PARTICLE)).is_none());
-        let p = size_problem(1001.0, &scene, &spans, Some(1000 * BYTES_PER_PARTICLE)).expect("too large");
+        assert!(size_problem(1000.0, &scene, &spans, Some(1000 * HOST_BYTES_PER_PARTICLE)).is_none());
+        let p = size_problem(1001.0, &scene, &spans, Some(1000 * HOST_BYTES_PER_PARTICLE)).expect("too large");
         assert!(p.message.contains("1001 particles"), "{}", p.message);
         assert!(size_problem(1e6, &scene, &spans, None).is_none());
         assert!(size_problem(5e9, &scene, &spans, None).is_some());

@@ -161,19 +161,22 @@ pub enum ViscositySpec {
     Artificial { alpha_c_h: f32, eps_h2: f32 },
 }
 
-/// The smallest cell edge, in initial spacings, that the default cell span goes down to. Measured on
-/// an H100 at 4M particles (reports/cell-size): at r = 1.74 s cells of r/1 were fastest (3.49 ms per
-/// step; r/2, 0.87 s cells: 4.18 ms), at support 2.6 s cells of r/2 (1.3 s: 6.13 ms; r/1: 8.24 ms;
-/// r/3, 0.87 s: 9.99 ms). Below about one spacing a cell holds less than one particle and the cell
-/// bounds the walk reads cost more than the candidates it skips. The threshold lies between 0.87 and
-/// 1.3; 1.25 keeps the measured 1.3 s cells clear of rounding in kernel-radius / spacing.
-pub const MIN_DEFAULT_CELL_SPACINGS: f64 = 1.25;
+/// The kernel radius, in initial spacings, from which the default cells are half a kernel radius.
+/// Measured on an H100 at 4M particles (reports/cell-size), time per step with cells of r/1, r/2,
+/// r/3: r = 1.74 s 3.49, 4.18, 7.85 ms; 2.0 s 3.94, 3.65, 7.93 ms; 2.6 s 8.24, 6.13, 9.99 ms;
+/// 3.5 s 16.2, 10.9, 12.0 ms. Half-radius cells win from 2.0 s on and lose at 1.74 s (cells of
+/// 0.87 s hold less than a particle: the cell bounds read cost more than the candidates skipped);
+/// the threshold is placed between the two. Thirds never won up to 3.5 s.
+pub const HALF_RADIUS_CELLS_FROM: f64 = 1.87;
 
-/// The cell span (cells per kernel radius) when the scene does not say: the most cells per radius
-/// whose edge is still at least `MIN_DEFAULT_CELL_SPACINGS` initial spacings (1 at the seed's
-/// r = 1.74 s, 2 at 2.6 s, 3 from 3.75 s).
+/// The cell span (cells per kernel radius) when the scene does not say: 2 from a kernel radius of
+/// `HALF_RADIUS_CELLS_FROM` spacings, else 1.
 pub fn default_cell_span(kernel_radius: f64, spacing: f64) -> u32 {
-    CELL_SPANS.rev().find(|&n| kernel_radius / n as f64 >= MIN_DEFAULT_CELL_SPACINGS * spacing).unwrap_or(1)
+    if kernel_radius >= HALF_RADIUS_CELLS_FROM * spacing {
+        2
+    } else {
+        1
+    }
 }
 
 /// The cell spans a scene can ask for, so the ones the compile test builds.
@@ -622,7 +625,7 @@ mod tests {
     fn the_default_cell_span_follows_the_kernel_radius_in_spacings() {
         // (kernel radius / spacing, expected span) at spacings 1 cm and 0.37 mm.
         for spacing in [0.01, 3.7e-4] {
-            for (radius, span) in [(1.0, 1), (1.74, 1), (2.49, 1), (2.6, 2), (3.7, 2), (3.8, 3), (6.0, 3)] {
+            for (radius, span) in [(1.0, 1), (1.74, 1), (1.86, 1), (2.0, 2), (2.6, 2), (3.5, 2), (6.0, 2)] {
                 assert_eq!(default_cell_span(radius * spacing, spacing), span, "r = {radius} s at s = {spacing} m");
             }
         }
