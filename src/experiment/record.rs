@@ -214,8 +214,12 @@ pub fn read_probe(path: &Path, probe: &str) -> Result<Vec<(f64, f64)>, String> {
 }
 
 /// `git rev-parse --short HEAD` of the working directory, `-dirty` with tracked changes,
-/// "unknown" outside a repository.
+/// "unknown" outside a repository; `SPH_GIT_COMMIT` when set, for runs from a copy of the tree
+/// whose `.git` is not the one it was built from (a cluster's scratch copy, a device machine).
 pub fn git_commit() -> String {
+    if let Some(c) = std::env::var_os("SPH_GIT_COMMIT").filter(|c| !c.is_empty()) {
+        return c.to_string_lossy().into_owned();
+    }
     let git = |args: &[&str]| {
         std::process::Command::new("git")
             .args(args)
