@@ -18,6 +18,8 @@ pub const BYTES_PER_PARTICLE: u64 = 256;
 /// velocity, acceleration, id: 40 B) while it is handed over, and the copy an output or the final
 /// summary downloads, rounded up. The CUDA backend's working set is on the device (docs/cuda.md),
 /// so a scene is checked against this; the CPU backend's larger one is checked when it is built.
+/// Measured: 44 B per particle of host high-water mark for 527M particles on the CUDA backend
+/// (docs/cuda.md).
 pub const HOST_BYTES_PER_PARTICLE: u64 = 128;
 
 /// Relative tolerance of geometric comparisons (in spacings) and of the period checks.
