@@ -270,9 +270,9 @@ SPH_DEVICE float3 body_accel() {
 // 2011, "Neighbour lists in smoothed particle hydrodynamics"). A cell's index is its row-major
 // index over the scene's region (origin, strides), wrapped modulo the power-of-two table size:
 // z-neighbours are adjacent cells, cells outside the region (a particle flung far away) share
-// indices with others, which only adds candidates since every pair is distance-tested. The host picks the table size so that the (2 SPH_CELL_SPAN + 1)^3
-// neighbour cells of any cell have distinct indices (backend::cuda::grid::CellGrid), so no range
-// is visited twice.
+// indices with others, which only adds candidates since every pair is distance-tested. The host
+// picks the table size so that the (2 SPH_CELL_SPAN + 1)^3 neighbour cells of any cell have
+// distinct indices (backend::cuda::grid::CellGrid), so no range is visited twice.
 
 #if defined(SPH_HAS_HASH)
 

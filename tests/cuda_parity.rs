@@ -231,15 +231,16 @@ fn gpu_matches_cpu_over_a_short_horizon() {
         Case::of(shipped("experiments/scenes/hydrostatic.kdl", &[])),
         Case::of(shipped("experiments/scenes/dam-break.kdl", &[])),
         Case::of(shipped("experiments/scenes/collision.kdl", &[])),
-        // Every cell span of the GPU's neighbour search, on open and periodic axes (the scenes
-        // above use the default span, 1).
+        // Every cell span of the GPU's neighbour search, on open and periodic axes: the scenes
+        // above get the default (`default_cell_span`: 1 for the seed's r = 1.74 s, 2 for the
+        // others at 2 s and 2.6 s), these force the spans the default does not pick.
         Case::of(scene_with(SEED, &["scene=parity-seed-cells-2", "neighbour-search.cells-per-radius=2"])),
         Case::of(scene_with(SEED, &["scene=parity-seed-cells-3", "neighbour-search.cells-per-radius=3"])),
-        Case::of(scene_with(PERIODIC, &["scene=parity-periodic-cells-2", "neighbour-search.cells-per-radius=2"])),
+        Case::of(scene_with(PERIODIC, &["scene=parity-periodic-cells-1", "neighbour-search.cells-per-radius=1"])),
         Case::of(scene_with(PERIODIC, &["scene=parity-periodic-cells-3", "neighbour-search.cells-per-radius=3"])),
         Case::of(shipped(
             "experiments/scenes/dam-break.kdl",
-            &["scene=dam-break-cells-2", "neighbour-search.cells-per-radius=2"],
+            &["scene=dam-break-cells-1", "neighbour-search.cells-per-radius=1"],
         )),
     ];
     let mut failures = Vec::new();
