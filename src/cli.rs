@@ -69,9 +69,13 @@ pub enum ExpCommand {
         /// Re-run points already done.
         #[arg(long)]
         force: bool,
-        /// Run each experiment's `quick` profile (into OUT/<experiment>-quick).
-        #[arg(long)]
+        /// Run each experiment's `quick` profile (into OUT/<experiment>-quick): `--profile quick`.
+        #[arg(long, conflicts_with = "profile")]
         quick: bool,
+        /// Run each experiment's profile NAME (into OUT/<experiment>-NAME); experiments
+        /// without it are skipped.
+        #[arg(long, value_name = "NAME")]
+        profile: Option<String>,
         /// MPI launcher for points with more than one rank (default: `mpiexec.mpich`, else
         /// `mpiexec`, on PATH).
         #[arg(long, value_name = "PATH")]

@@ -33,7 +33,7 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
-        Command::Exp { command: ExpCommand::Run { experiments, force, quick, mpiexec, out } } => {
+        Command::Exp { command: ExpCommand::Run { experiments, force, quick, profile, mpiexec, out } } => {
             let exe = match std::env::current_exe() {
                 Ok(exe) => exe,
                 Err(e) => {
@@ -41,7 +41,8 @@ fn main() -> ExitCode {
                     return ExitCode::from(1);
                 }
             };
-            let opts = experiment::RunnerOptions { force, quick, mpiexec, out, exe };
+            let profile = if quick { Some(experiment::spec::QUICK.to_string()) } else { profile };
+            let opts = experiment::RunnerOptions { force, profile, mpiexec, out, exe };
             exp_run(&experiments, &opts)
         }
         Command::Report { dir } => match sph::report::write(&dir) {
@@ -134,9 +135,9 @@ fn share_cores(comm: &dyn Communicator) {
     }
 }
 
-/// Loads every experiment first (a bad file stops before anything runs), then runs each and
-/// writes its report. Exit 2 for a bad experiment, 1 when a run failed or a report could not be
-/// written.
+/// Loads every experiment first (a bad file, or a profile that none has, stops before anything
+/// runs), then runs each (those without the profile are skipped, said so) and writes its report.
+/// Exit 2 for a bad experiment or profile, 1 when a run failed or a report could not be written.
 fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> ExitCode {
     let mut experiments = Vec::new();
     for f in files {
@@ -147,6 +148,26 @@ fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> Ex
                 return ExitCode::from(2);
             }
         }
+    }
+    if let Some(name) = &opts.profile {
+        let (with, without): (Vec<_>, Vec<_>) = experiments.into_iter().partition(|e| e.profile(name).is_some());
+        if with.is_empty() {
+            let mut known: Vec<&str> =
+                without.iter().flat_map(|e| e.profiles.iter().map(|p| p.name.as_str())).collect();
+            known.sort_unstable();
+            known.dedup();
+            eprintln!(
+                "sph: error: no experiment given has a profile `{name}` (profiles: {})",
+                if known.is_empty() { "none".into() } else { known.join(", ") }
+            );
+            return ExitCode::from(2);
+        }
+        for e in &without {
+            let names: Vec<&str> = e.profiles.iter().map(|p| p.name.as_str()).collect();
+            let has = if names.is_empty() { "none".into() } else { names.join(", ") };
+            println!("sph exp: {}: no profile `{name}` (has: {has}), skipped", e.name);
+        }
+        experiments = with;
     }
     let mut code = ExitCode::SUCCESS;
     for exp in &experiments {

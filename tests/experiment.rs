@@ -74,7 +74,7 @@ fn shipped_experiments_load() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "kdl") {
             let exp = experiment::load(&path).unwrap_or_else(|e| panic!("{}: {}", path.display(), render(&e)));
-            assert!(exp.quick.is_some(), "{} has no quick profile", path.display());
+            assert!(exp.profile("quick").is_some(), "{} has no quick profile", path.display());
             n += 1;
         }
     }
@@ -94,16 +94,21 @@ sweep "effects" {
 }
 table "t" columns="particles step_seconds"
 plot "p" x="particles" y="step_seconds" series="sweep.effects" log-x=#true
-quick {
+profile "quick" {
     run steps=1
     sweep "particles" 512
+}
+profile "cpu" {
+    description "One thread per run."
+    run threads=1 repeats=1
+    sweep "particles" 1000
 }
 "#;
 
 #[test]
 fn sweeps_expand_to_the_product_in_order() {
     let exp = spec::parse(Path::new("tiny.kdl"), TINY).unwrap_or_else(|e| panic!("{}", render(&e)));
-    let points = sweep::points(&exp, false);
+    let points = sweep::points(&exp, None);
     let labels: Vec<&str> = points.iter().map(|p| p.label.as_str()).collect();
     assert_eq!(
         labels,
@@ -120,7 +125,7 @@ fn sweeps_expand_to_the_product_in_order() {
     assert_eq!(points[3].overrides[0].to_string(), "effects.pressure.stiffness=3");
     assert!(points[2].overrides.is_empty());
     assert_eq!(points.iter().map(|p| p.index).collect::<Vec<_>>(), [0, 1, 2, 3]);
-    let quick = sweep::points(&exp, true);
+    let quick = sweep::points(&exp, Some("quick"));
     assert_eq!(quick.len(), 2, "quick replaces the particles sweep, keeps the effects sweep");
     assert!(quick.iter().all(|p| p.particles == Some(512) && p.run.steps == Some(1) && p.run.warmup == 1));
     assert_ne!(points[0].settings(), points[2].settings());
@@ -129,12 +134,12 @@ fn sweeps_expand_to_the_product_in_order() {
 #[test]
 fn point_scene_removes_nodes_and_frames() {
     let exp = experiment::load(&root().join("experiments/accuracy-cost.kdl")).unwrap();
-    let point = &sweep::points(&exp, true)[0];
+    let point = &sweep::points(&exp, Some("quick"))[0];
     let text = experiment::runner::scene_text(&exp, point).unwrap();
     assert!(!text.contains("interval=0.01"), "frames are off:\n{text}");
     assert!(text.contains("probe-interval"), "probes stay:\n{text}");
     let exp = spec::parse(Path::new("tiny.kdl"), TINY).unwrap();
-    let point = &sweep::points(&exp, false)[1];
+    let point = &sweep::points(&exp, None)[1];
     let text = experiment::runner::scene_text(&exp, point).unwrap();
     assert!(!text.contains("viscosity"), "{text}");
     let scene = sph::scene::parse_str("p", "p.kdl", &text, &point.overrides).unwrap();
@@ -174,6 +179,37 @@ fn reruns_skip_points_done_and_force_reruns_them() {
     let again = records(&dir);
     assert_eq!(again.len(), 4, "forced runs replace their records");
     assert_ne!(again, first);
+}
+
+/// `--profile NAME` runs that profile into `OUT/<experiment>-NAME`, its `threads` reach every
+/// run (the CPU backend reports its pool), experiments without it are skipped and a profile
+/// that no experiment has is an error before anything runs.
+#[test]
+fn named_profiles_run_into_their_own_folders() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("tiny.kdl"), TINY).unwrap();
+    let other = "experiment \"other\"\nbox particles=1000 {\n    aspect 1 1 1\n}\nrun backend=\"cpu\" steps=1\n";
+    std::fs::write(tmp.path().join("other.kdl"), other).unwrap();
+    let (ok, out, err) = sph(&["exp", "run", "tiny.kdl", "other.kdl", "--profile", "cpu", "--out", "r"], tmp.path());
+    assert!(ok, "{out}\n{err}");
+    assert!(out.contains("other: no profile `cpu` (has: none), skipped"), "{out}");
+    assert!(!tmp.path().join("r/other").exists() && !tmp.path().join("r/other-cpu").exists());
+    let dir = tmp.path().join("r/tiny-cpu");
+    let rows = records(&dir);
+    assert_eq!(rows.len(), 2, "particles 1000 x two effects points, one repeat: {rows:#?}");
+    for r in &rows {
+        assert!(r.status == "ok" && r.profile == "cpu" && r.particles == 1000, "{r:#?}");
+        assert_eq!(r.device, "1 rayon threads", "threads=1 reaches the run");
+        assert!(r.settings.contains("threads=1") && r.command.contains("RAYON_NUM_THREADS=1"), "{r:#?}");
+    }
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(
+        report.starts_with("# tiny (cpu profile)") && report.contains("sph exp run tiny.kdl --profile cpu"),
+        "{report}"
+    );
+    assert!(report.contains("**The `cpu` profile:** One thread per run."), "{report}");
+    let (ok, _, err) = sph(&["exp", "run", "tiny.kdl", "other.kdl", "--profile", "cpus", "--out", "r"], tmp.path());
+    assert!(!ok && err.contains("no experiment given has a profile `cpus` (profiles: cpu, quick)"), "{err}");
 }
 
 #[test]

@@ -81,8 +81,7 @@ fn scene_problems(exp: &Experiment) -> Vec<Problem> {
         }
     };
     let mut problems = Vec::new();
-    let axes = exp.axes.iter().chain(exp.quick.iter().flat_map(|q| &q.axes));
-    for setting in axes.flat_map(|a| &a.points).flat_map(|p| &p.settings) {
+    for setting in exp.all_axes().flat_map(|a| &a.points).flat_map(|p| &p.settings) {
         match &setting.what {
             SettingKind::Scene(o) => {
                 let Err(report) = crate::scene::parse_str("check", "scene", &text, std::slice::from_ref(o)) else {

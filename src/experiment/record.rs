@@ -16,7 +16,7 @@ pub struct RunRecord {
     pub experiment: String,
     /// The experiment file as given to `sph exp run`.
     pub experiment_file: String,
-    /// "full" or "quick".
+    /// "full", or the profile's name ("quick", "cpu", ...).
     pub profile: String,
     pub point_index: u64,
     /// `sweep=label, ...`.

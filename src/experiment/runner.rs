@@ -23,11 +23,11 @@ use crate::report::frame;
 pub struct RunnerOptions {
     /// Re-run points already done.
     pub force: bool,
-    /// Run the `quick` profile.
-    pub quick: bool,
+    /// Run this profile of each experiment (`None`: the full experiment).
+    pub profile: Option<String>,
     /// The MPI launcher for points with more than one rank (else found on PATH).
     pub mpiexec: Option<PathBuf>,
-    /// Reports folder: results go to `OUT/<experiment>[-quick]/`.
+    /// Reports folder: results go to `OUT/<experiment>[-<profile>]/`.
     pub out: PathBuf,
     /// The `sph` binary that runs each point.
     pub exe: PathBuf,
@@ -44,7 +44,10 @@ pub struct Outcome {
 
 /// The report folder of an experiment.
 pub fn report_dir(exp: &Experiment, opts: &RunnerOptions) -> PathBuf {
-    opts.out.join(if opts.quick { format!("{}-quick", exp.name) } else { exp.name.clone() })
+    opts.out.join(match &opts.profile {
+        Some(p) => format!("{}-{p}", exp.name),
+        None => exp.name.clone(),
+    })
 }
 
 /// The launcher for multi-rank points: `--mpiexec`, else `mpiexec.mpich`, else `mpiexec` on PATH.
@@ -73,8 +76,8 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
     std::fs::write(&copy, &exp.text).map_err(io(&copy))?;
     let results = dir.join("results.parquet");
     let mut records: Vec<RunRecord> = if results.exists() { frame::read(&results)? } else { Vec::new() };
-    let points = sweep::points(exp, opts.quick);
-    let (run, _) = exp.plan(opts.quick);
+    let points = sweep::points(exp, opts.profile.as_deref());
+    let (run, _) = exp.plan(opts.profile.as_deref());
     let jobs: Vec<(&Point, u64)> =
         points.iter().flat_map(|p| (0..u64::from(run.repeats)).map(move |r| (p, r))).collect();
     let done = |records: &[RunRecord], p: &Point, r: u64| {
@@ -158,7 +161,7 @@ fn run_one(exp: &Experiment, opts: &RunnerOptions, dir: &Path, point: &Point, re
     let mut row = RunRecord {
         experiment: exp.name.clone(),
         experiment_file: exp.file.display().to_string(),
-        profile: if opts.quick { "quick" } else { "full" }.into(),
+        profile: opts.profile.clone().unwrap_or_else(|| "full".into()),
         point_index: point.index as u64,
         point: point.label.clone(),
         settings: point.settings(),
@@ -223,6 +226,9 @@ fn launch(
         Command::new(&opts.exe)
     };
     command.args(&args);
+    if let Some(n) = r.threads {
+        command.env("RAYON_NUM_THREADS", n.to_string());
+    }
     row.command = format!("{command:?}").replace('"', "");
     let output = command.output().map_err(|e| format!("cannot start {}: {e}", row.command))?;
     let summary = record::read_summary(&run_dir.join("summary.json"));

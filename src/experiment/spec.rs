@@ -16,7 +16,8 @@
 //! plot "pareto" x="wall_seconds" y="front_rms" series="sweep.form" log-x=#true
 //! pareto "worth-it" cost="wall_seconds" error="front_rms"
 //! seed table=3 by="sweep.decomposition"
-//! quick { run backend="cpu" steps=3; sweep "time.cfl" 0.25 }
+//! profile "quick" { run backend="cpu" steps=3; sweep "time.cfl" 0.25 }
+//! profile "cpu" { run backend="cpu" threads=2 }
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -52,8 +53,8 @@ pub struct Experiment {
     pub plots: Vec<PlotSpec>,
     pub pareto: Vec<ParetoSpec>,
     pub seed: Option<SeedSpec>,
-    /// The `quick` profile: run parameters and sweeps that replace the full ones.
-    pub quick: Option<Profile>,
+    /// Named profiles (`quick`, `cpu`, ...): run parameters and sweeps that replace the full ones.
+    pub profiles: Vec<Profile>,
 }
 
 /// Where the scene of every point comes from.
@@ -78,7 +79,7 @@ pub struct BoxScene {
     pub kernel: String,
 }
 
-/// How each point runs (`run` node; `quick` replaces the properties it names).
+/// How each point runs (`run` node; a profile's `run` replaces the properties it names).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunParams {
     pub backend: String,
@@ -90,6 +91,9 @@ pub struct RunParams {
     /// Steps run first and not measured.
     pub warmup: u64,
     pub repeats: u32,
+    /// CPU threads per rank (`RAYON_NUM_THREADS` of each run); `None`: ranks on one host
+    /// split its cores.
+    pub threads: Option<u32>,
 }
 
 /// One sweep: its points, crossed with every other sweep's.
@@ -177,19 +181,38 @@ pub struct SeedSpec {
     pub by: Option<String>,
 }
 
+/// A named variant of the experiment (`profile "NAME" { run ...; sweep ... }`), e.g. `quick`
+/// (small, CI runs it on the CPU) or `cpu` (multi-rank on CPU cores).
 #[derive(Debug, Clone)]
 pub struct Profile {
+    pub name: String,
+    /// What the profile changes, for its report (`description "..."`).
+    pub description: String,
     pub run: RunParams,
     pub axes: Vec<Axis>,
+    pub span: SourceSpan,
 }
 
+/// The profile `--quick` names.
+pub const QUICK: &str = "quick";
+
 impl Experiment {
-    /// The run parameters and sweeps of the full or the quick profile.
-    pub fn plan(&self, quick: bool) -> (&RunParams, &[Axis]) {
-        match (&self.quick, quick) {
-            (Some(q), true) => (&q.run, &q.axes),
-            _ => (&self.run, &self.axes),
+    /// The named profile.
+    pub fn profile(&self, name: &str) -> Option<&Profile> {
+        self.profiles.iter().find(|p| p.name == name)
+    }
+
+    /// The run parameters and sweeps of the full experiment (`None`) or of a profile it has.
+    pub fn plan(&self, profile: Option<&str>) -> (&RunParams, &[Axis]) {
+        match profile.and_then(|name| self.profile(name)) {
+            Some(p) => (&p.run, &p.axes),
+            None => (&self.run, &self.axes),
         }
+    }
+
+    /// Every sweep, of the full experiment and of each profile.
+    pub fn all_axes(&self) -> impl Iterator<Item = &Axis> {
+        self.axes.iter().chain(self.profiles.iter().flat_map(|p| &p.axes))
     }
 }
 
@@ -211,9 +234,9 @@ pub(crate) fn report(file: &Path, text: &str, problems: Vec<Problem>) -> miette:
 }
 
 const TOP: [&str; 11] =
-    ["experiment", "scene", "box", "run", "sweep", "metrics", "table", "plot", "pareto", "seed", "quick"];
-const QUICK_NODES: [&str; 2] = ["run", "sweep"];
-const RUN_PROPS: [&str; 6] = ["backend", "ranks", "steps", "until", "warmup", "repeats"];
+    ["experiment", "scene", "box", "run", "sweep", "metrics", "table", "plot", "pareto", "seed", "profile"];
+const PROFILE_NODES: [&str; 3] = ["description", "run", "sweep"];
+const RUN_PROPS: [&str; 7] = ["backend", "ranks", "steps", "until", "warmup", "repeats", "threads"];
 
 struct Parser {
     problems: Vec<Problem>,
@@ -395,11 +418,11 @@ impl Parser {
         let mut metrics = Vec::new();
         let (mut tables, mut plots, mut pareto) = (Vec::new(), Vec::new(), Vec::new());
         let mut seed = None;
-        let mut quick = None;
+        let mut profile_nodes = Vec::new();
         let mut seen: Vec<(&str, SourceSpan)> = Vec::new();
         for node in document.nodes() {
             let kind = node.name().value();
-            let repeatable = matches!(kind, "sweep" | "table" | "plot" | "pareto");
+            let repeatable = matches!(kind, "sweep" | "table" | "plot" | "pareto" | "profile");
             if let Some((_, first)) = seen.iter().find(|(n, _)| *n == kind).filter(|_| !repeatable) {
                 self.push(
                     Problem::new(ErrorKind::Duplicate, format!("`{kind}` may appear only once"))
@@ -416,10 +439,7 @@ impl Parser {
                     name = self.text_arg(node, "a name").map(|(n, span)| self.folder_name(n, span));
                     for child in doc::nodes(node.children()) {
                         match child.name().value() {
-                            "description" => {
-                                self.shape(child, &[], 1);
-                                description = self.text_arg(child, "a text").map(|t| t.0).unwrap_or_default();
-                            }
+                            "description" => description = self.description(child),
                             _ => self.unknown_node(child, &["description"], "`experiment`"),
                         }
                     }
@@ -490,7 +510,12 @@ impl Parser {
                     let by = self.text_prop(node, "by");
                     seed = self.seed(node).map(|table| SeedSpec { table, by });
                 }
-                "quick" => quick = Some(node),
+                "profile" => profile_nodes.push(node),
+                "quick" => self.push(
+                    Problem::new(ErrorKind::UnknownNode, "unknown node `quick` in an experiment")
+                        .label(name_span(node), "profiles are named")
+                        .help("write `profile \"quick\" { ... }` (run with `--quick` or `--profile quick`)"),
+                ),
                 _ => self.unknown_node(node, &TOP, "an experiment"),
             }
         }
@@ -510,10 +535,15 @@ impl Parser {
             self.push(missing("run", "run backend=\"cpu\" steps=20 warmup=3 repeats=3"));
         }
         let run = run.flatten()?;
-        let quick = quick.and_then(|node| self.quick(node, &run, &axes));
+        let mut profiles: Vec<Profile> = Vec::new();
+        for node in profile_nodes {
+            if let Some(p) = self.profile(node, &run, &axes, &profiles) {
+                profiles.push(p);
+            }
+        }
         let (scene, _) = scene?;
         if let SceneSource::File { .. } = scene {
-            for axis in axes.iter().chain(quick.iter().flat_map(|q| &q.axes)) {
+            for axis in axes.iter().chain(profiles.iter().flat_map(|p| &p.axes)) {
                 for s in axis.points.iter().flat_map(|p| &p.settings) {
                     if let SettingKind::Particles(_) | SettingKind::Aspect(_) = s.what {
                         self.push(
@@ -541,8 +571,14 @@ impl Parser {
             plots,
             pareto,
             seed,
-            quick,
+            profiles,
         })
+    }
+
+    /// A `description "TEXT"` node.
+    fn description(&mut self, node: &KdlNode) -> String {
+        self.shape(node, &[], 1);
+        self.text_arg(node, "a text").map(|t| t.0).unwrap_or_default()
     }
 
     fn folder_name(&mut self, name: String, span: SourceSpan) -> String {
@@ -617,7 +653,7 @@ impl Parser {
         })
     }
 
-    /// A `run` node; in `quick`, unset properties keep the full profile's values (`base`).
+    /// A `run` node; in a profile, unset properties keep the full experiment's values (`base`).
     fn run(&mut self, node: &KdlNode, base: Option<&RunParams>) -> Option<RunParams> {
         self.shape(node, &RUN_PROPS, 0);
         let mut run = base.cloned().unwrap_or(RunParams {
@@ -627,6 +663,7 @@ impl Parser {
             until: None,
             warmup: 0,
             repeats: 1,
+            threads: None,
         });
         if let Some(e) = doc::prop(node, "backend") {
             run.backend = self.backend(e)?;
@@ -639,6 +676,9 @@ impl Parser {
         }
         if let Some(e) = doc::prop(node, "repeats") {
             run.repeats = self.whole(e, "`repeats`", 1)? as u32;
+        }
+        if let Some(e) = doc::prop(node, "threads") {
+            run.threads = Some(self.whole(e, "`threads`", 1)? as u32);
         }
         let steps = doc::prop(node, "steps");
         let until = doc::prop(node, "until");
@@ -836,14 +876,28 @@ impl Parser {
         })
     }
 
-    /// The `quick` profile: its `run` properties replace the full ones, its sweeps replace
-    /// the full sweeps of the same name.
-    fn quick(&mut self, node: &KdlNode, full: &RunParams, axes: &[Axis]) -> Option<Profile> {
-        self.shape(node, &[], 0);
+    /// A `profile "NAME"`: its `run` properties replace the full ones, its sweeps replace the
+    /// full sweeps of the same name.
+    fn profile(&mut self, node: &KdlNode, full: &RunParams, axes: &[Axis], earlier: &[Profile]) -> Option<Profile> {
+        self.shape(node, &[], 1);
+        let (name, span) = self.text_arg(node, "a name")?;
+        if let Some(other) = earlier.iter().find(|p| p.name == name) {
+            self.push(
+                Problem::new(ErrorKind::Duplicate, format!("profile `{name}` is given twice"))
+                    .label(span, "second one here")
+                    .label(other.span, "first one here")
+                    .help("give each profile its own name, or merge the two"),
+            );
+            return None;
+        }
+        let name = self.folder_name(name, span);
+        let context = format!("profile `{name}`");
         let mut run = full.clone();
+        let mut description = String::new();
         let mut replaced: Vec<Axis> = Vec::new();
         for child in doc::nodes(node.children()) {
             match child.name().value() {
+                "description" => description = self.description(child),
                 "run" => run = self.run(child, Some(full))?,
                 "sweep" => {
                     let Some(axis) = self.sweep(child, &replaced) else { continue };
@@ -852,18 +906,25 @@ impl Parser {
                     } else {
                         let names: Vec<&str> = axes.iter().map(|a| a.name.as_str()).collect();
                         self.push(
-                            Problem::new(ErrorKind::UnknownValue, format!("`quick` replaces no sweep `{}`", axis.name))
-                                .label(axis.span, "no full sweep of this name")
-                                .help(unknown_name_help(&axis.name, &names, "the experiment has no sweeps")),
+                            Problem::new(
+                                ErrorKind::UnknownValue,
+                                format!("{context} replaces no sweep `{}`", axis.name),
+                            )
+                            .label(axis.span, "no full sweep of this name")
+                            .help(unknown_name_help(
+                                &axis.name,
+                                &names,
+                                "the experiment has no sweeps",
+                            )),
                         );
                     }
                 }
-                _ => self.unknown_node(child, &QUICK_NODES, "`quick`"),
+                _ => self.unknown_node(child, &PROFILE_NODES, &context),
             }
         }
         let axes =
             axes.iter().map(|a| replaced.iter().find(|r| r.name == a.name).unwrap_or(a).clone()).collect::<Vec<_>>();
-        Some(Profile { run, axes })
+        Some(Profile { name, description, run, axes, span })
     }
 }
 

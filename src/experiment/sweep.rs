@@ -29,6 +29,9 @@ impl Point {
     pub fn settings(&self) -> String {
         let r = &self.run;
         let mut s = format!("backend={} ranks={} warmup={}", r.backend, r.ranks, r.warmup);
+        if let Some(n) = r.threads {
+            s.push_str(&format!(" threads={n}"));
+        }
         if let Some(n) = r.steps {
             s.push_str(&format!(" steps={n}"));
         }
@@ -51,9 +54,9 @@ impl Point {
     }
 }
 
-/// The points of the full or the quick profile.
-pub fn points(exp: &Experiment, quick: bool) -> Vec<Point> {
-    let (run, axes) = exp.plan(quick);
+/// The points of the full experiment (`None`) or of a profile.
+pub fn points(exp: &Experiment, profile: Option<&str>) -> Vec<Point> {
+    let (run, axes) = exp.plan(profile);
     let base = Point {
         index: 0,
         label: String::new(),

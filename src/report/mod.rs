@@ -91,18 +91,25 @@ fn distinct<'a>(records: &'a [RunRecord], f: impl Fn(&'a RunRecord) -> &'a str) 
 }
 
 fn header_section(exp: &Experiment, records: &[RunRecord], dir: &Path) -> String {
-    let quick = records.iter().any(|r| r.profile == "quick");
+    let profile = records.iter().map(|r| r.profile.as_str()).find(|p| *p != "full");
     let file = records.first().map_or(format!("experiments/{}.kdl", exp.name), |r| r.experiment_file.clone());
     let ok = records.iter().filter(|r| r.status == "ok").count();
     let dates: BTreeSet<&str> = records.iter().map(|r| r.date.as_str()).collect();
     let (first, last) = (dates.first().copied().unwrap_or("–"), dates.last().copied().unwrap_or("–"));
-    let mut md = format!("# {}{}\n\n", exp.name, if quick { " (quick profile)" } else { "" });
+    let mut md = format!("# {}{}\n\n", exp.name, profile.map(|p| format!(" ({p} profile)")).unwrap_or_default());
     if !exp.description.is_empty() {
         md.push_str(&format!("{}\n\n", exp.description));
     }
+    if let Some(p) = profile.and_then(|p| exp.profile(p)).filter(|p| !p.description.is_empty()) {
+        md.push_str(&format!("**The `{}` profile:** {}\n\n", p.name, p.description));
+    }
     md.push_str(&format!(
         "- Reproduce: `sph exp run {file}{}` (runs what is missing, then writes this report; `sph report {}` redraws it)\n",
-        if quick { " --quick" } else { "" },
+        match profile {
+            Some(spec::QUICK) => " --quick".to_string(),
+            Some(p) => format!(" --profile {p}"),
+            None => String::new(),
+        },
         dir.display()
     ));
     md.push_str(&format!("- Device: {}\n", distinct(records, |r| r.device.as_str())));
