@@ -728,17 +728,22 @@ impl Parser {
         }
     }
 
+    /// `Some(())` unless a `kind` of this name came `first` (then a diagnostic).
+    fn unique(&mut self, kind: &str, name: &str, span: SourceSpan, first: Option<SourceSpan>) -> Option<()> {
+        let Some(first) = first else { return Some(()) };
+        self.push(
+            Problem::new(ErrorKind::Duplicate, format!("{kind} `{name}` is given twice"))
+                .label(span, "second one here")
+                .label(first, "first one here")
+                .help(format!("give each {kind} its own name")),
+        );
+        None
+    }
+
     fn sweep(&mut self, node: &KdlNode, earlier: &[Axis]) -> Option<Axis> {
         let (name, span) = self.text_arg(node, "a name")?;
-        if let Some(other) = earlier.iter().find(|a| a.name == name) {
-            self.push(
-                Problem::new(ErrorKind::Duplicate, format!("sweep `{name}` is given twice"))
-                    .label(span, "second one here")
-                    .label(other.span, "first one here")
-                    .help("give each sweep its own name"),
-            );
-            return None;
-        }
+        let first = earlier.iter().find(|a| a.name == name).map(|a| a.span);
+        self.unique("sweep", &name, span, first)?;
         self.shape(node, &[], usize::MAX);
         let args = doc::args(node);
         let values = &args[1..];
@@ -881,15 +886,8 @@ impl Parser {
     fn profile(&mut self, node: &KdlNode, full: &RunParams, axes: &[Axis], earlier: &[Profile]) -> Option<Profile> {
         self.shape(node, &[], 1);
         let (name, span) = self.text_arg(node, "a name")?;
-        if let Some(other) = earlier.iter().find(|p| p.name == name) {
-            self.push(
-                Problem::new(ErrorKind::Duplicate, format!("profile `{name}` is given twice"))
-                    .label(span, "second one here")
-                    .label(other.span, "first one here")
-                    .help("give each profile its own name, or merge the two"),
-            );
-            return None;
-        }
+        let first = earlier.iter().find(|p| p.name == name).map(|p| p.span);
+        self.unique("profile", &name, span, first)?;
         let name = self.folder_name(name, span);
         let context = format!("profile `{name}`");
         let mut run = full.clone();
