@@ -212,6 +212,55 @@ fn named_profiles_run_into_their_own_folders() {
     assert!(!ok && err.contains("no experiment given has a profile `cpus` (profiles: cpu, quick)"), "{err}");
 }
 
+/// A scene written inside the experiment runs as a file would, and a setting that names nothing
+/// in it is an error against the experiment's own lines.
+#[test]
+fn inline_scenes_run_and_check_their_settings() {
+    let text = r#"
+experiment "inline"
+scene "inline-box" {
+    fluid spacing=0.01 kernel-radius=0.0174
+    block {
+        min 0 0 0
+        max 0.1 0.1 0.1
+    }
+    boundary layers=2 {
+        tank {
+            min 0 0 0
+            max 0.2 0.1 0.2
+            open "z+"
+        }
+    }
+    effects {
+        gravity 0 0 -9.81
+        pressure eos="linear"
+    }
+    time {
+        fixed dt=1e-4
+    }
+}
+run backend="cpu" steps=1
+sweep "stiffness" {
+    point "default"
+    point "stiff" fluid.stiffness=3
+}
+"#;
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("inline.kdl"), text).unwrap();
+    let (ok, out, err) = sph(&["exp", "run", "inline.kdl", "--out", "r"], tmp.path());
+    assert!(ok, "{out}\n{err}");
+    let rows = records(&tmp.path().join("r/inline"));
+    assert_eq!(rows.len(), 2);
+    assert!(rows.iter().all(|r| r.status == "ok" && r.particles == 1000), "10 x 10 x 10 sites: {rows:#?}");
+    let bad = text.replace("fluid.stiffness=3", "fluid.stifness=3");
+    let report = spec::parse(Path::new("inline.kdl"), &bad).map(|_| ()).and_then(|()| {
+        std::fs::write(tmp.path().join("bad.kdl"), &bad).unwrap();
+        experiment::load(&tmp.path().join("bad.kdl")).map(|_| ())
+    });
+    let rendered = render(&report.expect_err("a misspelt path is an error"));
+    assert!(rendered.contains("stifness") && rendered.contains("bad.kdl:27"), "{rendered}");
+}
+
 #[test]
 fn a_failed_point_is_recorded_and_the_rest_go_on() {
     let tmp = tempfile::tempdir().unwrap();

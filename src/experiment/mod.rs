@@ -43,6 +43,9 @@ pub fn load(path: &Path) -> Result<Experiment, miette::Report> {
         ))
     })?;
     let exp = spec::parse(path, &text)?;
+    if let SceneSource::Inline { text: scene } = &exp.scene {
+        crate::scene::parse_str("inline", &path.display().to_string(), scene, &[])?;
+    }
     let mut problems = scene_problems(&exp);
     if let Ok(document) = KdlDocument::parse_v2(&text) {
         let columns = record::columns();
@@ -73,7 +76,7 @@ fn scene_problems(exp: &Experiment) -> Vec<Problem> {
         Err(e) => {
             let span = match &exp.scene {
                 SceneSource::File { span, .. } => *span,
-                SceneSource::Box(_) => (0, 0).into(),
+                SceneSource::Box(_) | SceneSource::Inline { .. } => (0, 0).into(),
             };
             return vec![Problem::new(ErrorKind::Io, e)
                 .label(span, "this scene")

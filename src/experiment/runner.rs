@@ -141,6 +141,7 @@ pub fn scene_text(exp: &Experiment, point: &Point) -> Result<String, String> {
             let path = scene_path(exp, path);
             std::fs::read_to_string(&path).map_err(|e| format!("cannot read scene {}: {e}", path.display()))?
         }
+        SceneSource::Inline { text } => text.clone(),
     };
     let mut document = KdlDocument::parse_v2(&text).map_err(|e| format!("the scene is not valid KDL: {e}"))?;
     let missing = generate::remove_nodes(&mut document, &point.without);

@@ -5,6 +5,7 @@
 //! ```kdl
 //! experiment "accuracy-cost" { description "..." }
 //! scene "scenes/dam-break.kdl"                 // or: box particles=1000000 { aspect 4 2 1 }
+//!                                              // or: scene "NAME" { fluid ...; block { ... } ... }
 //! run backend="cpu" until=0.25 warmup=0 repeats=1 ranks=1
 //! sweep "time.cfl" 0.1 0.25                    // short form: one value per point
 //! sweep "form" {                               // labelled points, each a set of settings
@@ -62,6 +63,10 @@ pub struct Experiment {
 pub enum SceneSource {
     /// A scene file, relative to the experiment file; the span of its path.
     File { path: PathBuf, span: SourceSpan },
+    /// A scene written in the experiment (`scene "NAME" { ...scene nodes... }`): the experiment
+    /// text with everything but the scene blanked (newlines kept), so a scene diagnostic points
+    /// at the experiment file's own lines and columns.
+    Inline { text: String },
     /// A generated box (see `experiment::generate`).
     Box(BoxScene),
 }
@@ -454,7 +459,11 @@ impl Parser {
                         );
                         continue;
                     }
-                    let source = if kind == "scene" {
+                    let source = if kind == "scene" && node.children().is_some() {
+                        self.shape(node, &[], 1);
+                        self.text_arg(node, "a scene name")
+                            .map(|_| SceneSource::Inline { text: inline_scene(node, text) })
+                    } else if kind == "scene" {
                         self.shape(node, &[], 1);
                         self.text_arg(node, "a scene file path")
                             .map(|(p, span)| SceneSource::File { path: PathBuf::from(p), span })
@@ -542,7 +551,7 @@ impl Parser {
             }
         }
         let (scene, _) = scene?;
-        if let SceneSource::File { .. } = scene {
+        if let SceneSource::File { .. } | SceneSource::Inline { .. } = scene {
             for axis in axes.iter().chain(profiles.iter().flat_map(|p| &p.axes)) {
                 for s in axis.points.iter().flat_map(|p| &p.settings) {
                     if let SettingKind::Particles(_) | SettingKind::Aspect(_) = s.what {
@@ -552,7 +561,7 @@ impl Parser {
                                 "`particles` and `aspect` apply to a generated `box` only",
                             )
                             .label(s.span, "needs `box`")
-                            .help("scale a scene file with its own paths, e.g. `block.max=...`"),
+                            .help("scale a scene with its own paths, e.g. `block.max=...`"),
                         );
                     }
                 }
@@ -924,6 +933,27 @@ impl Parser {
             axes.iter().map(|a| replaced.iter().find(|r| r.name == a.name).unwrap_or(a).clone()).collect::<Vec<_>>();
         Some(Profile { name, description, run, axes, span })
     }
+}
+
+/// The scene of `scene "NAME" { ... }` at the offsets of `text`: the node without its braces,
+/// every other character of the experiment blanked (newlines kept).
+fn inline_scene(node: &KdlNode, text: &str) -> String {
+    let span = node.span();
+    let (start, end) = (span.offset(), (span.offset() + span.len()).min(text.len()));
+    let after_name = node.entries().last().map_or(name_span(node), |e| e.span());
+    let open =
+        text[after_name.offset() + after_name.len()..end].find('{').map(|i| i + after_name.offset() + after_name.len());
+    let close = text[..end].rfind('}');
+    text.char_indices()
+        .map(|(i, c)| {
+            let inside = (start..end).contains(&i) && Some(i) != open && Some(i) != close;
+            if inside || c == '\n' {
+                c
+            } else {
+                ' '
+            }
+        })
+        .collect()
 }
 
 /// Problems of names used by tables and plots: each must be a result column or `sweep.NAME`.

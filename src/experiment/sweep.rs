@@ -64,11 +64,11 @@ pub fn points(exp: &Experiment, profile: Option<&str>) -> Vec<Point> {
         run: run.clone(),
         particles: match &exp.scene {
             SceneSource::Box(b) => Some(b.particles),
-            SceneSource::File { .. } => None,
+            SceneSource::File { .. } | SceneSource::Inline { .. } => None,
         },
         aspect: match &exp.scene {
             SceneSource::Box(b) => Some(b.aspect),
-            SceneSource::File { .. } => None,
+            SceneSource::File { .. } | SceneSource::Inline { .. } => None,
         },
         without: Vec::new(),
         overrides: Vec::new(),
