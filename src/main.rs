@@ -151,21 +151,21 @@ fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> Ex
     }
     if let Some(name) = &opts.profile {
         let (with, without): (Vec<_>, Vec<_>) = experiments.into_iter().partition(|e| e.profile(name).is_some());
+        let names = |e: &[experiment::Experiment]| {
+            let set: std::collections::BTreeSet<&str> =
+                e.iter().flat_map(|e| e.profiles.iter().map(|p| p.name.as_str())).collect();
+            if set.is_empty() {
+                "none".to_string()
+            } else {
+                set.into_iter().collect::<Vec<_>>().join(", ")
+            }
+        };
         if with.is_empty() {
-            let mut known: Vec<&str> =
-                without.iter().flat_map(|e| e.profiles.iter().map(|p| p.name.as_str())).collect();
-            known.sort_unstable();
-            known.dedup();
-            eprintln!(
-                "sph: error: no experiment given has a profile `{name}` (profiles: {})",
-                if known.is_empty() { "none".into() } else { known.join(", ") }
-            );
+            eprintln!("sph: error: no experiment given has a profile `{name}` (profiles: {})", names(&without));
             return ExitCode::from(2);
         }
         for e in &without {
-            let names: Vec<&str> = e.profiles.iter().map(|p| p.name.as_str()).collect();
-            let has = if names.is_empty() { "none".into() } else { names.join(", ") };
-            println!("sph exp: {}: no profile `{name}` (has: {has}), skipped", e.name);
+            println!("sph exp: {}: no profile `{name}` (has: {}), skipped", e.name, names(std::slice::from_ref(e)));
         }
         experiments = with;
     }

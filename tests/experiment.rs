@@ -105,6 +105,17 @@ profile "cpu" {
 }
 "#;
 
+/// A problem in a full sweep that profiles keep is one diagnostic, not one per profile.
+#[test]
+fn a_bad_setting_is_reported_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bad = TINY.replace("effects.pressure.stiffness=3", "effects.pressure.stifness=3");
+    let bad = format!("{bad}profile \"other\" {{\n    run steps=1\n}}\n");
+    std::fs::write(tmp.path().join("bad.kdl"), bad).unwrap();
+    let rendered = render(&experiment::load(&tmp.path().join("bad.kdl")).expect_err("a misspelt path"));
+    assert_eq!(rendered.matches("this setting").count(), 1, "{rendered}");
+}
+
 #[test]
 fn sweeps_expand_to_the_product_in_order() {
     let exp = spec::parse(Path::new("tiny.kdl"), TINY).unwrap_or_else(|e| panic!("{}", render(&e)));
@@ -194,6 +205,7 @@ fn named_profiles_run_into_their_own_folders() {
     assert!(ok, "{out}\n{err}");
     assert!(out.contains("other: no profile `cpu` (has: none), skipped"), "{out}");
     assert!(!tmp.path().join("r/other").exists() && !tmp.path().join("r/other-cpu").exists());
+    assert!(!tmp.path().join("r/tiny").exists(), "the full experiment did not run");
     let dir = tmp.path().join("r/tiny-cpu");
     let rows = records(&dir);
     assert_eq!(rows.len(), 2, "particles 1000 x two effects points, one repeat: {rows:#?}");
@@ -252,6 +264,13 @@ sweep "stiffness" {
     let rows = records(&tmp.path().join("r/inline"));
     assert_eq!(rows.len(), 2);
     assert!(rows.iter().all(|r| r.status == "ok" && r.particles == 1000), "10 x 10 x 10 sites: {rows:#?}");
+    // One line, after a multi-byte character: the opening brace must end the `scene` node.
+    let one_line = "// Müller — one line\nexperiment \"one\"\nscene \"s\" { fluid spacing=0.01 kernel-radius=0.0174; block { min 0 0 0; max 0.1 0.1 0.1; }; boundary layers=2 { tank { min 0 0 0; max 0.2 0.1 0.2; open \"z+\"; }; }; effects { gravity 0 0 -9.81; pressure eos=\"linear\"; }; }\nrun backend=\"cpu\" steps=1\n";
+    std::fs::write(tmp.path().join("one.kdl"), one_line).unwrap();
+    let exp = experiment::load(&tmp.path().join("one.kdl")).unwrap_or_else(|e| panic!("{}", render(&e)));
+    let scene_text = experiment::runner::scene_text(&exp, &sweep::points(&exp, None)[0]).unwrap();
+    let scene = sph::scene::parse_str("s", "s.kdl", &scene_text, &[]).unwrap_or_else(|e| panic!("{}", render(&e)));
+    assert_eq!(sph::backend::Particles::of_scene(&scene).position.len(), 1000);
     let bad = text.replace("fluid.stiffness=3", "fluid.stifness=3");
     let report = spec::parse(Path::new("inline.kdl"), &bad).map(|_| ()).and_then(|()| {
         std::fs::write(tmp.path().join("bad.kdl"), &bad).unwrap();

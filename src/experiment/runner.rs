@@ -13,7 +13,7 @@ use kdl::KdlDocument;
 use super::generate;
 use super::metrics;
 use super::record::{self, RunRecord};
-use super::spec::{Experiment, Metric, SceneSource};
+use super::spec::{Experiment, Metric, SceneSource, FULL};
 use super::sweep::{self, Point};
 use super::ExperimentError;
 use crate::report::frame;
@@ -50,6 +50,11 @@ pub fn report_dir(exp: &Experiment, opts: &RunnerOptions) -> PathBuf {
     })
 }
 
+/// What the records of this run say in `profile`.
+fn profile_name(opts: &RunnerOptions) -> &str {
+    opts.profile.as_deref().unwrap_or(FULL)
+}
+
 /// The launcher for multi-rank points: `--mpiexec`, else `mpiexec.mpich`, else `mpiexec` on PATH.
 fn find_mpiexec(given: &Option<PathBuf>) -> Result<PathBuf, String> {
     if let Some(p) = given {
@@ -66,6 +71,9 @@ fn find_mpiexec(given: &Option<PathBuf>) -> Result<PathBuf, String> {
 /// Runs every point of `exp`; writes `results.parquet` and a copy of the experiment file into
 /// the report folder.
 pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, ExperimentError> {
+    if let Some(name) = opts.profile.as_deref().filter(|name| exp.profile(name).is_none()) {
+        return Err(ExperimentError::Results(format!("{} has no profile `{name}`", exp.name)));
+    }
     let dir = report_dir(exp, opts);
     let io = |path: &Path| {
         let path = path.to_path_buf();
@@ -80,8 +88,10 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
     let (run, _) = exp.plan(opts.profile.as_deref());
     let jobs: Vec<(&Point, u64)> =
         points.iter().flat_map(|p| (0..u64::from(run.repeats)).map(move |r| (p, r))).collect();
+    let profile = profile_name(opts);
+    let same = |x: &RunRecord, settings: &str, r: u64| x.profile == profile && x.settings == settings && x.repeat == r;
     let done = |records: &[RunRecord], p: &Point, r: u64| {
-        records.iter().any(|x| x.settings == p.settings() && x.repeat == r && x.status == "ok")
+        records.iter().any(|x| same(x, &p.settings(), r) && x.status == "ok")
     };
     let todo: Vec<&(&Point, u64)> = jobs.iter().filter(|(p, r)| opts.force || !done(&records, p, *r)).collect();
     let mut outcome = Outcome { dir: dir.clone(), skipped: jobs.len() - todo.len(), ..Outcome::default() };
@@ -103,9 +113,12 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
         }
         outcome.ran += 1;
         outcome.failed += usize::from(row.status != "ok");
-        records.retain(|x| !(x.settings == row.settings && x.repeat == row.repeat));
+        records.retain(|x| !same(x, &row.settings, row.repeat));
         records.push(row);
-        records.sort_by_key(|x| (x.profile != "full", x.point_index, x.repeat));
+        records.sort_by(|a, b| {
+            let key = |x: &RunRecord| (x.profile != FULL, x.profile.clone(), x.point_index, x.repeat);
+            key(a).cmp(&key(b))
+        });
         frame::write(&results, &records)?;
         bar.inc(1);
     }
@@ -162,7 +175,7 @@ fn run_one(exp: &Experiment, opts: &RunnerOptions, dir: &Path, point: &Point, re
     let mut row = RunRecord {
         experiment: exp.name.clone(),
         experiment_file: exp.file.display().to_string(),
-        profile: opts.profile.clone().unwrap_or_else(|| "full".into()),
+        profile: profile_name(opts).to_string(),
         point_index: point.index as u64,
         point: point.label.clone(),
         settings: point.settings(),

@@ -200,6 +200,8 @@ pub struct Profile {
 
 /// The profile `--quick` names.
 pub const QUICK: &str = "quick";
+/// What records of the full experiment (no profile) say in `profile`.
+pub const FULL: &str = "full";
 
 impl Experiment {
     /// The named profile.
@@ -215,9 +217,20 @@ impl Experiment {
         }
     }
 
-    /// Every sweep, of the full experiment and of each profile.
+    /// Every sweep written in the file: the full experiment's and those the profiles replace
+    /// them with (each once, so a problem in one is reported once).
     pub fn all_axes(&self) -> impl Iterator<Item = &Axis> {
-        self.axes.iter().chain(self.profiles.iter().flat_map(|p| &p.axes))
+        let replaced =
+            self.profiles.iter().flat_map(|p| &p.axes).filter(|a| !self.axes.iter().any(|f| f.span == a.span));
+        self.axes.iter().chain(replaced)
+    }
+
+    /// The generated box, when the scene is one.
+    pub fn box_scene(&self) -> Option<&BoxScene> {
+        match &self.scene {
+            SceneSource::Box(b) => Some(b),
+            SceneSource::File { .. } | SceneSource::Inline { .. } => None,
+        }
     }
 }
 
@@ -428,16 +441,11 @@ impl Parser {
         for node in document.nodes() {
             let kind = node.name().value();
             let repeatable = matches!(kind, "sweep" | "table" | "plot" | "pareto" | "profile");
-            if let Some((_, first)) = seen.iter().find(|(n, _)| *n == kind).filter(|_| !repeatable) {
-                self.push(
-                    Problem::new(ErrorKind::Duplicate, format!("`{kind}` may appear only once"))
-                        .label(name_span(node), "second one here")
-                        .label(*first, "first one here")
-                        .help(format!("merge the two `{kind}` nodes into one")),
-                );
+            if repeatable {
+                seen.push((kind, name_span(node)));
+            } else if !self.first_of_kind(node, &mut seen) {
                 continue;
             }
-            seen.push((kind, name_span(node)));
             match kind {
                 "experiment" => {
                     self.shape(node, &[], 1);
@@ -551,23 +559,7 @@ impl Parser {
             }
         }
         let (scene, _) = scene?;
-        if let SceneSource::File { .. } | SceneSource::Inline { .. } = scene {
-            for axis in axes.iter().chain(profiles.iter().flat_map(|p| &p.axes)) {
-                for s in axis.points.iter().flat_map(|p| &p.settings) {
-                    if let SettingKind::Particles(_) | SettingKind::Aspect(_) = s.what {
-                        self.push(
-                            Problem::new(
-                                ErrorKind::Conflict,
-                                "`particles` and `aspect` apply to a generated `box` only",
-                            )
-                            .label(s.span, "needs `box`")
-                            .help("scale a scene with its own paths, e.g. `block.max=...`"),
-                        );
-                    }
-                }
-            }
-        }
-        Some(Experiment {
+        let experiment = Experiment {
             name: name?,
             description,
             file: file.to_path_buf(),
@@ -581,7 +573,18 @@ impl Parser {
             pareto,
             seed,
             profiles,
-        })
+        };
+        if experiment.box_scene().is_none() {
+            let sized = experiment.all_axes().flat_map(|a| &a.points).flat_map(|p| &p.settings);
+            for s in sized.filter(|s| matches!(s.what, SettingKind::Particles(_) | SettingKind::Aspect(_))) {
+                self.push(
+                    Problem::new(ErrorKind::Conflict, "`particles` and `aspect` apply to a generated `box` only")
+                        .label(s.span, "needs `box`")
+                        .help("scale a scene with its own paths, e.g. `block.max=...`"),
+                );
+            }
+        }
+        Some(experiment)
     }
 
     /// A `description "TEXT"` node.
@@ -735,6 +738,22 @@ impl Parser {
                 None
             }
         }
+    }
+
+    /// False (and a diagnostic) when a node of this kind is in `seen` already.
+    fn first_of_kind<'a>(&mut self, node: &'a KdlNode, seen: &mut Vec<(&'a str, SourceSpan)>) -> bool {
+        let kind = node.name().value();
+        let Some((_, first)) = seen.iter().find(|(n, _)| *n == kind) else {
+            seen.push((kind, name_span(node)));
+            return true;
+        };
+        self.push(
+            Problem::new(ErrorKind::Duplicate, format!("`{kind}` may appear only once"))
+                .label(name_span(node), "second one here")
+                .label(*first, "first one here")
+                .help(format!("merge the two `{kind}` nodes into one")),
+        );
+        false
     }
 
     /// `Some(())` unless a `kind` of this name came `first` (then a diagnostic).
@@ -898,11 +917,23 @@ impl Parser {
         let first = earlier.iter().find(|p| p.name == name).map(|p| p.span);
         self.unique("profile", &name, span, first)?;
         let name = self.folder_name(name, span);
+        if name == FULL {
+            self.push(
+                Problem::new(ErrorKind::UnknownValue, format!("`{FULL}` is not a profile name"))
+                    .label(span, "names the experiment without a profile")
+                    .help("give the profile another name; `sph exp run` without `--profile` runs the full experiment"),
+            );
+            return None;
+        }
         let context = format!("profile `{name}`");
         let mut run = full.clone();
         let mut description = String::new();
         let mut replaced: Vec<Axis> = Vec::new();
+        let mut seen = Vec::new();
         for child in doc::nodes(node.children()) {
+            if child.name().value() != "sweep" && !self.first_of_kind(child, &mut seen) {
+                continue;
+            }
             match child.name().value() {
                 "description" => description = self.description(child),
                 "run" => run = self.run(child, Some(full))?,
@@ -935,8 +966,9 @@ impl Parser {
     }
 }
 
-/// The scene of `scene "NAME" { ... }` at the offsets of `text`: the node without its braces,
-/// every other character of the experiment blanked (newlines kept).
+/// The scene of `scene "NAME" { ... }` at the offsets of `text`: `scene "NAME"; ...` (the
+/// opening brace ends the `scene` node, the closing one goes), every other character of the
+/// experiment blanked (newlines kept).
 fn inline_scene(node: &KdlNode, text: &str) -> String {
     let span = node.span();
     let (start, end) = (span.offset(), (span.offset() + span.len()).min(text.len()));
@@ -945,13 +977,10 @@ fn inline_scene(node: &KdlNode, text: &str) -> String {
         text[after_name.offset() + after_name.len()..end].find('{').map(|i| i + after_name.offset() + after_name.len());
     let close = text[..end].rfind('}');
     text.char_indices()
-        .map(|(i, c)| {
-            let inside = (start..end).contains(&i) && Some(i) != open && Some(i) != close;
-            if inside || c == '\n' {
-                c
-            } else {
-                ' '
-            }
+        .map(|(i, c)| match i {
+            _ if Some(i) == open => ';',
+            _ if c == '\n' || ((start..end).contains(&i) && Some(i) != close) => c,
+            _ => ' ',
         })
         .collect()
 }

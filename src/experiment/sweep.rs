@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use super::spec::{Axis, Experiment, RunParams, SceneSource, SettingKind};
+use super::spec::{Axis, Experiment, RunParams, SettingKind};
 use crate::scene::Override;
 
 /// One point of an experiment: what one run (of each repeat) does.
@@ -62,14 +62,8 @@ pub fn points(exp: &Experiment, profile: Option<&str>) -> Vec<Point> {
         label: String::new(),
         params: BTreeMap::new(),
         run: run.clone(),
-        particles: match &exp.scene {
-            SceneSource::Box(b) => Some(b.particles),
-            SceneSource::File { .. } | SceneSource::Inline { .. } => None,
-        },
-        aspect: match &exp.scene {
-            SceneSource::Box(b) => Some(b.aspect),
-            SceneSource::File { .. } | SceneSource::Inline { .. } => None,
-        },
+        particles: exp.box_scene().map(|b| b.particles),
+        aspect: exp.box_scene().map(|b| b.aspect),
         without: Vec::new(),
         overrides: Vec::new(),
     };

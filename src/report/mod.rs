@@ -91,7 +91,7 @@ fn distinct<'a>(records: &'a [RunRecord], f: impl Fn(&'a RunRecord) -> &'a str) 
 }
 
 fn header_section(exp: &Experiment, records: &[RunRecord], dir: &Path) -> String {
-    let profile = records.iter().map(|r| r.profile.as_str()).find(|p| *p != "full");
+    let profile = records.iter().map(|r| r.profile.as_str()).find(|p| *p != spec::FULL);
     let file = records.first().map_or(format!("experiments/{}.kdl", exp.name), |r| r.experiment_file.clone());
     let ok = records.iter().filter(|r| r.status == "ok").count();
     let dates: BTreeSet<&str> = records.iter().map(|r| r.date.as_str()).collect();
