@@ -59,6 +59,25 @@ struct Scalars {
     double probe_weight;            // a probe's weight (pressure denominator)
 };
 
+// The layout and halo of one exchange. Rust twin: backend::cuda::params::RouteParams (layout
+// checked by tests/kernels_compile.rs).
+struct RouteParams {
+    unsigned int n;             // particles held
+    unsigned int me;            // this rank
+    unsigned int ranks[3];      // ranks along each axis
+    unsigned int cut_count[3];  // cuts along each axis (x cuts, then y, then z in `cuts`)
+    unsigned int partners;      // partner ranks (at most 64)
+    unsigned int pad;
+    double halo;                // half-width of the copy cube [m]
+};
+
+// The id of a particle the halo exchange dropped (kernels/halo.cu): the next sort leaves it out.
+// Rust twin: backend::cuda::params::DROPPED.
+#define SPH_DROPPED 0xffffffffu
+
+// The cell of a dropped particle in the sort's scratch.
+#define SPH_NO_CELL 0xffffffffu
+
 // ---------------------------------------------------------------------------------------------
 // Vector helpers. Rust twins: backend::cpu::{sub, dot, axpy}.
 

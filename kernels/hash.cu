@@ -7,7 +7,8 @@
 //   2. scan.cu: exclusive prefix sum of the counters = the start of every cell;
 //   3. scatter_fluid: kick-drift again (same instructions, same bits) and write the particle to
 //      B at start[cell] + slot.
-// Within a cell the order is that of the atomics (not deterministic); the cell order is.
+// Within a cell the order is that of the atomics (not deterministic); the cell order is. Particles
+// the halo exchange dropped (SPH_DROPPED) get no slot: the sorted state is the kept ones.
 
 #include "common.cuh"
 
@@ -20,7 +21,12 @@ extern "C" __global__ void count_fluid(
     if (i >= p.n) {
         return;
     }
-    float3 x = xyz(pos[i]);
+    const float4 x4 = pos[i];
+    if (particle_id(x4) == SPH_DROPPED) {
+        cell_of[i] = SPH_NO_CELL;
+        return;
+    }
+    float3 x = xyz(x4);
     if (p.flags & SPH_FLAG_KICK_DRIFT) {
         float3 v = vel[i];
         kick_drift(x, v, acc[i], p);
@@ -39,7 +45,7 @@ extern "C" __global__ void scatter_fluid(
     const unsigned int* __restrict__ cell_of, const unsigned int* __restrict__ slot_of,
     float4* __restrict__ pos_out, float3* __restrict__ vel_out, float3* __restrict__ acc_out) {
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
-    if (i >= p.n) {
+    if (i >= p.n || cell_of[i] == SPH_NO_CELL) {
         return;
     }
     const float4 x4 = pos[i];

@@ -228,7 +228,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     let (mut timings, mut probes) = if root {
         io::create_dir(out)?;
         (
-            Some(CsvLog::create_serialized(out.join("timings.csv"))?),
+            Some(CsvLog::create(out.join("timings.csv"), &TimingRow::header())?),
             Some(CsvLog::create(out.join("probes.csv"), &probe_names(&scene.probes))?),
         )
     } else {
@@ -289,7 +289,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
                 max_density_error: report.max_density_error,
             };
             for r in &ranks {
-                log.serialize(&TimingRow::new(&at, r, imbalance))?;
+                log.record(&TimingRow::new(&at, r, imbalance).values())?;
             }
         }
         if t >= next_probe {

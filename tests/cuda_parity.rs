@@ -30,7 +30,7 @@ mod common;
 use common::hard_cases::{self, Build};
 use common::{all_finite, diff, one_ulp, scene, scene_with, shipped, steps};
 use sph::backend::cuda::{self, CudaSolver};
-use sph::backend::{cpu, Backend, Particles, StepError};
+use sph::backend::{cpu, Backend, LocalBackend, Particles, StepError};
 use sph::physics::timestep::StepRule;
 use sph::scene::Scene;
 
@@ -313,7 +313,7 @@ fn probes_match_the_cpu() {
 // ---------------------------------------------------------------------------------------------
 // The hard cases of tests/stability.rs (tests/common/hard_cases.rs), on the GPU.
 
-fn gpu_backend(scene: &Scene, particles: Particles) -> Box<dyn Backend> {
+fn gpu_backend(scene: &Scene, particles: Particles) -> Box<dyn LocalBackend> {
     Box::new(gpu(scene, particles))
 }
 

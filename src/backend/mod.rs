@@ -5,35 +5,89 @@
 
 pub mod cpu;
 pub mod cuda;
+pub mod halo;
 
-use serde::Serialize;
+use bytemuck::{Pod, Zeroable};
+use serde::{Deserialize, Serialize};
 
 use crate::scene::Probe;
 
-/// Wall time of each phase of one step \[s\].
-#[derive(Debug, Clone, Copy, Default, Serialize)]
-pub struct PhaseTimes {
+/// Declares `PhaseTimes` from one list of phases: the struct, its names in order and every
+/// per-phase operation, so that a phase is added in one place.
+macro_rules! phase_times {
+    ($($(#[doc = $doc:literal])* $name:ident,)*) => {
+        /// Wall time of each phase of one step \[s\].
+        #[repr(C)]
+        #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, Pod, Zeroable)]
+        #[serde(default)]
+        pub struct PhaseTimes {
+            $($(#[doc = $doc])* pub $name: f64,)*
+        }
+
+        impl PhaseTimes {
+            /// The phase names, in order: the columns of `timings.csv` and of run records.
+            pub const NAMES: &'static [&'static str] = &[$(stringify!($name)),*];
+
+            /// The phase values, in `NAMES` order.
+            pub fn values(&self) -> Vec<f64> {
+                vec![$(self.$name),*]
+            }
+
+            /// Each phase from `value(name)`.
+            pub fn from_fn(mut value: impl FnMut(&str) -> f64) -> Self {
+                PhaseTimes { $($name: value(stringify!($name)),)* }
+            }
+
+            /// The median of each phase over `rows`.
+            pub fn median(rows: &[PhaseTimes]) -> PhaseTimes {
+                PhaseTimes { $($name: median(rows.iter().map(|t| t.$name).collect()),)* }
+            }
+        }
+
+        impl std::ops::Add for PhaseTimes {
+            type Output = PhaseTimes;
+
+            /// Phase by phase (the halo phases a decomposition measures and the backend's own).
+            fn add(self, other: PhaseTimes) -> PhaseTimes {
+                PhaseTimes { $($name: self.$name + other.$name,)* }
+            }
+        }
+    };
+}
+
+phase_times! {
     /// Block keys of every particle.
-    pub hash: f64,
+    hash,
     /// Sorting by key and reordering the particle arrays.
-    pub sort: f64,
+    sort,
     /// Block list and neighbour-block ranges.
-    pub blocks: f64,
+    blocks,
     /// Density and pressure.
-    pub density: f64,
+    density,
     /// Pressure, viscosity and body forces.
-    pub force: f64,
+    force,
     /// Kick-drift-kick, reductions and the step guard.
-    pub integrate: f64,
-    /// Decomposed runs: the ghost (halo) exchange and loading owned + ghost particles.
-    pub exchange: f64,
-    /// Decomposed runs: handing particles that left the subdomain to their new owners.
-    pub migrate: f64,
+    integrate,
+    /// Decomposed runs (dynamic): new cuts from the measured cost (extent and histogram of the
+    /// particles along the axis, two reductions over the ranks).
+    rebalance,
+    /// Decomposed runs: routing every particle held (ghosts and migrants selected, packed per
+    /// partner, leavers and old ghosts dropped).
+    pack,
+    /// Decomposed runs: the packed records to host memory (pinned; CUDA backend).
+    d2h,
+    /// Decomposed runs: the message round with the partners (sizes, then records).
+    mpi,
+    /// Decomposed runs: the received records to the device (CUDA backend).
+    h2d,
+    /// Decomposed runs: the received records appended to the particles held.
+    unpack,
 }
 
 impl PhaseTimes {
+    /// Every phase: the step's time.
     pub fn total(&self) -> f64 {
-        self.compute() + self.exchange + self.migrate
+        self.compute() + self.rebalance + self.exchange()
     }
 
     /// The solver's own work (no communication): the cost the dynamic decomposition balances.
@@ -41,19 +95,9 @@ impl PhaseTimes {
         self.hash + self.sort + self.blocks + self.density + self.force + self.integrate
     }
 
-    /// The median of each phase over `rows`.
-    pub fn median(rows: &[PhaseTimes]) -> PhaseTimes {
-        let of = |f: fn(&PhaseTimes) -> f64| median(rows.iter().map(f).collect());
-        PhaseTimes {
-            hash: of(|t| t.hash),
-            sort: of(|t| t.sort),
-            blocks: of(|t| t.blocks),
-            density: of(|t| t.density),
-            force: of(|t| t.force),
-            integrate: of(|t| t.integrate),
-            exchange: of(|t| t.exchange),
-            migrate: of(|t| t.migrate),
-        }
+    /// The halo exchange of a decomposed run (ghosts and migrants): pack to unpack.
+    pub fn exchange(&self) -> f64 {
+        self.pack + self.d2h + self.mpi + self.h2d + self.unpack
     }
 }
 
@@ -301,10 +345,6 @@ pub trait Backend {
     fn probe(&mut self, probes: &[Probe]) -> Vec<f64>;
     /// Host copy of the fluid state.
     fn snapshot(&mut self) -> Snapshot;
-    /// Replaces the fluid particles (a rank's owned particles and its ghosts, `GHOST_BIT`)
-    /// between steps; the next step starts with their accelerations. The state stays valid for
-    /// `step` only: densities and neighbour counts are those of the next step.
-    fn load(&mut self, particles: &Particles) -> Result<(), BackendError>;
     /// Device bytes per fluid particle, every buffer counted (GPU backends).
     fn bytes_per_particle(&self) -> Option<f64> {
         None
@@ -314,6 +354,33 @@ pub trait Backend {
         let owned = self.fluid_particles() as u64;
         vec![RankStep { owned, times: self.report().times, ..RankStep::default() }]
     }
+}
+
+/// A solver of one rank's particles (CPU or CUDA): what a decomposition (`decomp`) drives
+/// between steps, on the backend's own memory.
+pub trait LocalBackend: Backend {
+    /// Between steps: routes every particle held by `route` (see
+    /// `halo`): ghosts of the last step and leavers outside this rank's halo are dropped, the
+    /// records of every partner packed into the outbox. Until `unpack` the state is valid for
+    /// `staging` and `unpack` only.
+    fn route(&mut self, route: &halo::Route) -> Result<halo::Routed, BackendError>;
+    /// The records of the last `route`, partner after partner, in host memory (the CUDA
+    /// backend copies them to pinned memory: phase `d2h`), and host memory for `incoming`
+    /// records to receive.
+    #[allow(clippy::type_complexity)]
+    fn staging(&mut self, incoming: usize) -> Result<(&[halo::Record], &mut [halo::Record]), BackendError>;
+    /// Appends the first `len` inbox records after the particles `route` kept: owned ones, and
+    /// ghosts (`GHOST_BIT`). The next step starts with their accelerations; densities and
+    /// neighbour counts are those of that step.
+    fn unpack(&mut self, len: usize) -> Result<(), BackendError>;
+    /// The halo phases the backend measured since the last call (`pack`, `d2h`, `h2d`, `unpack`).
+    fn take_halo_times(&mut self) -> halo::HaloTimes;
+    /// The smallest and largest finite coordinate along `axis` of the owned particles
+    /// (+infinity, -infinity without any): the dynamic decomposition's range.
+    fn extent(&mut self, axis: usize) -> Result<(f64, f64), BackendError>;
+    /// Owned particles per bin of `bins` equal bins over [lo, hi] along `axis` (coordinates
+    /// outside fall into the end bins; non-finite ones are left out).
+    fn histogram(&mut self, axis: usize, lo: f64, hi: f64, bins: usize) -> Result<Vec<f64>, BackendError>;
 }
 
 /// Which backend the user asked for.
@@ -335,6 +402,8 @@ pub enum BackendError {
     Cuda(#[from] cuda::CudaError),
     #[error("rank {0}'s backend failed (its own error says why); every rank stops")]
     RankFailed(usize),
+    #[error("decomposition: {0}")]
+    Decomposition(String),
     #[error(
         "the CPU backend needs {particles} particles x {} B = {} of memory, but only {} is available; \
          use a larger spacing, or a GPU (--backend cuda keeps the particles on the device)",
@@ -364,7 +433,7 @@ pub fn cuda_driver() -> Result<(), String> {
 pub fn create(
     scene: &crate::scene::Scene,
     choice: BackendChoice,
-) -> Result<(Box<dyn Backend>, Option<String>), BackendError> {
+) -> Result<(Box<dyn LocalBackend>, Option<String>), BackendError> {
     create_from(scene, choice, Particles::of_scene(scene), 0)
 }
 
@@ -376,12 +445,12 @@ pub fn create_from(
     choice: BackendChoice,
     particles: Particles,
     gpu: usize,
-) -> Result<(Box<dyn Backend>, Option<String>), BackendError> {
-    let on_gpu = |particles| -> Result<Box<dyn Backend>, BackendError> {
+) -> Result<(Box<dyn LocalBackend>, Option<String>), BackendError> {
+    let on_gpu = |particles| -> Result<Box<dyn LocalBackend>, BackendError> {
         let count = cuda::probe().map_err(|e| BackendError::NoGpu(e.to_string()))?.len();
         Ok(cuda::build_from(scene, particles, gpu % count.max(1))?)
     };
-    let on_cpu = |particles: Particles| -> Result<Box<dyn Backend>, BackendError> {
+    let on_cpu = |particles: Particles| -> Result<Box<dyn LocalBackend>, BackendError> {
         let count = particles.len() as u64 + crate::scene::geometry::count_boundary(scene);
         cpu_fits(count, crate::scene::mem_available())?;
         Ok(cpu::build_from(scene, particles))

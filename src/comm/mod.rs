@@ -29,11 +29,15 @@ pub trait Communicator {
     fn gather_bytes(&self, mine: &[u8]) -> Option<Vec<Vec<u8>>>;
     /// Every rank's bytes on every rank (in rank order).
     fn all_gather_bytes(&self, mine: &[u8]) -> Vec<Vec<u8>>;
-    /// Non-blocking exchange with `partners`: sends `outgoing[k]` to `partners[k]` and returns
-    /// what each partner sent, in the same order. The relation must be symmetric (a partner of
-    /// mine lists me), which the decomposition guarantees; sizes travel first, so messages of
-    /// any length (also empty) are fine, and no rank order is imposed (no deadlock).
-    fn exchange(&self, partners: &[usize], outgoing: &[Vec<u8>]) -> Vec<Vec<u8>>;
+    /// Non-blocking exchange of one number with each of `partners` (message sizes): sends
+    /// `mine[k]` to `partners[k]` and returns what each partner sent, in the same order. The
+    /// relation must be symmetric (a partner of mine lists me), which the decomposition
+    /// guarantees; no rank order is imposed (no deadlock).
+    fn exchange_counts(&self, partners: &[usize], mine: &[u64]) -> Vec<u64>;
+    /// Non-blocking exchange of data with `partners`: sends `outgoing[k]` to `partners[k]` and
+    /// receives into `incoming[k]`, whose lengths are what the partners send (known from
+    /// `exchange_counts`; empty messages are fine).
+    fn exchange_into(&self, partners: &[usize], outgoing: &[&[u8]], incoming: &mut [&mut [u8]]);
 }
 
 /// The communicator of a run without MPI: one rank.
@@ -67,9 +71,13 @@ impl Communicator for Single {
         vec![mine.to_vec()]
     }
 
-    fn exchange(&self, partners: &[usize], _outgoing: &[Vec<u8>]) -> Vec<Vec<u8>> {
+    fn exchange_counts(&self, partners: &[usize], _mine: &[u64]) -> Vec<u64> {
         assert!(partners.is_empty(), "a single rank has no partners");
         Vec::new()
+    }
+
+    fn exchange_into(&self, partners: &[usize], _outgoing: &[&[u8]], _incoming: &mut [&mut [u8]]) {
+        assert!(partners.is_empty(), "a single rank has no partners");
     }
 }
 

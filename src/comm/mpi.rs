@@ -114,22 +114,29 @@ impl Communicator for World {
         Self::split(&buffer, &counts)
     }
 
-    fn exchange(&self, partners: &[usize], outgoing: &[Vec<u8>]) -> Vec<Vec<u8>> {
-        assert_eq!(partners.len(), outgoing.len(), "one message per partner");
-        let sizes: Vec<u64> = outgoing.iter().map(|b| b.len() as u64).collect();
-        let mut incoming_sizes = vec![0u64; partners.len()];
+    fn exchange_counts(&self, partners: &[usize], mine: &[u64]) -> Vec<u64> {
+        assert_eq!(partners.len(), mine.len(), "one count per partner");
+        let mut incoming = vec![0u64; partners.len()];
         mpi::request::scope(|scope| {
             let mut pending = Vec::with_capacity(2 * partners.len());
-            for (&p, size) in partners.iter().zip(incoming_sizes.iter_mut()) {
+            for (&p, count) in partners.iter().zip(incoming.iter_mut()) {
                 let from = self.world.process_at_rank(p as i32);
-                pending.push(WaitGuard::from(from.immediate_receive_into_with_tag(scope, size, TAG_SIZE)));
+                pending.push(WaitGuard::from(from.immediate_receive_into_with_tag(scope, count, TAG_SIZE)));
             }
-            for (&p, size) in partners.iter().zip(&sizes) {
+            for (&p, count) in partners.iter().zip(mine) {
                 let to = self.world.process_at_rank(p as i32);
-                pending.push(WaitGuard::from(to.immediate_send_with_tag(scope, size, TAG_SIZE)));
+                pending.push(WaitGuard::from(to.immediate_send_with_tag(scope, count, TAG_SIZE)));
             }
         });
-        let mut incoming: Vec<Vec<u8>> = incoming_sizes.iter().map(|&s| vec![0u8; s as usize]).collect();
+        incoming
+    }
+
+    fn exchange_into(&self, partners: &[usize], outgoing: &[&[u8]], incoming: &mut [&mut [u8]]) {
+        assert_eq!(partners.len(), outgoing.len(), "one message per partner");
+        assert_eq!(partners.len(), incoming.len(), "one buffer per partner");
+        // Each message must fit an MPI count (panics with the remedy otherwise).
+        outgoing.iter().for_each(|b| _ = count(b));
+        incoming.iter().for_each(|b| _ = count(b));
         mpi::request::scope(|scope| {
             let mut pending = Vec::with_capacity(2 * partners.len());
             for (&p, buffer) in partners.iter().zip(incoming.iter_mut()) {
@@ -141,6 +148,5 @@ impl Communicator for World {
                 pending.push(WaitGuard::from(to.immediate_send_with_tag(scope, &buffer[..], TAG_DATA)));
             }
         });
-        incoming
     }
 }

@@ -88,10 +88,24 @@ impl Communicator for ThreadRank {
         (0..self.size()).map(|r| if r == self.rank { mine.to_vec() } else { self.receive(r) }).collect()
     }
 
-    fn exchange(&self, partners: &[usize], outgoing: &[Vec<u8>]) -> Vec<Vec<u8>> {
-        for (&p, bytes) in partners.iter().zip(outgoing) {
-            self.send(p, bytes.clone());
+    fn exchange_counts(&self, partners: &[usize], mine: &[u64]) -> Vec<u64> {
+        for (&p, count) in partners.iter().zip(mine) {
+            self.send(p, count.to_le_bytes().to_vec());
         }
-        partners.iter().map(|&p| self.receive(p)).collect()
+        partners
+            .iter()
+            .map(|&p| u64::from_le_bytes(self.receive(p).try_into().expect("a count is 8 bytes")))
+            .collect()
+    }
+
+    fn exchange_into(&self, partners: &[usize], outgoing: &[&[u8]], incoming: &mut [&mut [u8]]) {
+        for (&p, bytes) in partners.iter().zip(outgoing) {
+            self.send(p, bytes.to_vec());
+        }
+        for (&p, into) in partners.iter().zip(incoming.iter_mut()) {
+            let bytes = self.receive(p);
+            assert_eq!(bytes.len(), into.len(), "rank {p} sent another size than it announced");
+            into.copy_from_slice(&bytes);
+        }
     }
 }

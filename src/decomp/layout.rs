@@ -2,6 +2,7 @@
 //! axis, a grid along two or three). The outermost subdomains extend to infinity, so every
 //! position has exactly one owner and no predefined region is needed.
 
+use crate::backend::halo::{axis_index, layout_coordinate, Route};
 use crate::scene::{Decomposition, Scene};
 
 const AXIS: [&str; 3] = ["x", "y", "z"];
@@ -54,11 +55,6 @@ impl Layout {
         self.ranks.iter().product()
     }
 
-    /// The subdomain index along `axis` of coordinate `x`.
-    fn index(&self, axis: usize, x: f64) -> usize {
-        self.cuts[axis].partition_point(|&c| c <= x)
-    }
-
     fn rank_of(&self, c: [usize; 3]) -> usize {
         c[0] + self.ranks[0] * (c[1] + self.ranks[1] * c[2])
     }
@@ -69,7 +65,13 @@ impl Layout {
 
     /// The rank that owns position `x` (a non-finite coordinate counts as -infinity).
     pub fn owner(&self, x: [f32; 3]) -> usize {
-        self.rank_of(std::array::from_fn(|a| self.index(a, finite_or_low(x[a]))))
+        self.rank_of(std::array::from_fn(|a| axis_index(&self.cuts[a], layout_coordinate(x[a]))))
+    }
+
+    /// The route of rank `me` by these cuts: copies to every partner whose subdomain meets the
+    /// cube of half-width `halo` around a particle.
+    pub fn route(&self, me: usize, halo: f64, partners: Vec<usize>) -> Route {
+        Route::new(me, self.ranks, self.cuts.clone(), halo, partners)
     }
 
     /// The interval of subdomain index `i` along `axis` (infinite at the ends).
@@ -80,46 +82,35 @@ impl Layout {
         (lo, hi)
     }
 
-    /// Every rank other than `me` whose subdomain meets the cube of half-width `h` around `x`.
-    pub fn near(&self, x: [f32; 3], h: f64, me: usize, out: &mut Vec<usize>) {
-        out.clear();
-        let range: [(usize, usize); 3] = std::array::from_fn(|a| {
-            let c = finite_or_low(x[a]);
-            (self.index(a, c - h), self.index(a, c + h))
-        });
-        for k in range[2].0..=range[2].1 {
-            for j in range[1].0..=range[1].1 {
-                for i in range[0].0..=range[0].1 {
-                    let r = self.rank_of([i, j, k]);
-                    if r != me {
-                        out.push(r);
-                    }
-                }
-            }
-        }
-    }
-
     /// The ranks (other than `rank`) whose subdomains come within `h` of `rank`'s on every
     /// axis: all the ranks a ghost of width `h` or a move of at most `h` can reach. The relation
     /// is symmetric.
     pub fn partners(&self, rank: usize, h: f64) -> Vec<usize> {
-        let mine = self.cell_of(rank);
+        self.partners_across(self, rank, h)
+    }
+
+    /// The partners of `rank` while particles placed by `self` are routed by `next` (the cuts
+    /// after a rebalance): the ranks whose new subdomain comes within `h` of `rank`'s old one, or
+    /// whose old one comes within `h` of `rank`'s new one. Symmetric, since every rank knows
+    /// both layouts.
+    pub fn partners_across(&self, next: &Layout, rank: usize, h: f64) -> Vec<usize> {
+        let within = |from: &Layout, a: usize, to: &Layout, b: usize| {
+            let (ca, cb) = (from.cell_of(a), to.cell_of(b));
+            (0..3).all(|axis| {
+                let (lo, hi) = from.interval(axis, ca[axis]);
+                let (olo, ohi) = to.interval(axis, cb[axis]);
+                (olo - hi).max(lo - ohi).max(0.0) <= h
+            })
+        };
         (0..self.size())
             .filter(|&r| r != rank)
-            .filter(|&r| {
-                let other = self.cell_of(r);
-                (0..3).all(|a| {
-                    let (lo, hi) = self.interval(a, mine[a]);
-                    let (olo, ohi) = self.interval(a, other[a]);
-                    let gap = (olo - hi).max(lo - ohi).max(0.0);
-                    gap <= h
-                })
-            })
+            .filter(|&r| within(self, rank, next, r) || within(self, r, next, rank))
             .collect()
     }
 
     /// Cuts along `axis` that split the weighted histogram `weights` over `[lo, hi]` into
-    /// `ranks[axis]` equal parts (linear within a bin).
+    /// `ranks[axis]` equal parts (linear within a bin), each kept between the old cuts on either
+    /// side of it.
     pub fn rebalanced(&self, axis: usize, lo: f64, hi: f64, weights: &[f64]) -> Layout {
         let parts = self.ranks[axis];
         let total: f64 = weights.iter().sum();
@@ -139,17 +130,17 @@ impl Layout {
             let within = if bin < weights.len() && weights[bin] > 0.0 { (target - below) / weights[bin] } else { 0.0 };
             cuts.push(lo + (bin as f64 + within.clamp(0.0, 1.0)) * width);
         }
+        // Each cut stays between its old neighbours, so a particle moves at most one subdomain:
+        // migration stays between neighbouring ranks.
+        let old = &self.cuts[axis];
+        for (k, c) in cuts.iter_mut().enumerate() {
+            let below = if k == 0 { f64::NEG_INFINITY } else { old[k - 1] };
+            let above = old.get(k + 1).copied().unwrap_or(f64::INFINITY);
+            *c = c.clamp(below, above);
+        }
         let mut next = self.clone();
         next.cuts[axis] = cuts;
         next
-    }
-}
-
-fn finite_or_low(c: f32) -> f64 {
-    if c.is_finite() {
-        c as f64
-    } else {
-        f64::NEG_INFINITY
     }
 }
 
@@ -240,16 +231,31 @@ mod tests {
     }
 
     #[test]
-    fn owner_and_near_cover_every_rank_once() {
+    fn owners_cover_every_rank_once() {
         let l = grid([2, 3, 1], [vec![0.0], vec![-1.0, 1.0], vec![]]);
         assert_eq!(l.owner([-5.0, -5.0, 0.0]), 0);
         assert_eq!(l.owner([5.0, 0.0, 0.0]), 3);
         assert_eq!(l.owner([0.0, 1.0, 0.0]), 5, "a point on a cut belongs to the upper side");
         assert_eq!(l.owner([f32::NAN, 0.0, 0.0]), 2);
-        let mut near = Vec::new();
-        l.near([0.05, 0.95, 0.0], 0.1, 3, &mut near);
-        near.sort_unstable();
-        assert_eq!(near, vec![2, 4, 5]);
+        let route = l.route(3, 0.1, l.partners(3, 0.1));
+        let d = route.destinations([0.05, 0.95, 0.0]);
+        let mut copies: Vec<usize> = (0..route.partners.len()).filter(|&k| d.sends_to(k as u32)).map(|k| route.partners[k]).collect();
+        copies.sort_unstable();
+        assert_eq!(copies, vec![2, 4, 5]);
+    }
+
+    #[test]
+    fn partners_across_a_rebalance_cover_both_layouts() {
+        let old = grid([4, 1, 1], [vec![1.0, 2.0, 3.0], vec![], vec![]]);
+        let new = grid([4, 1, 1], [vec![1.0, 2.9, 3.0], vec![], vec![]]);
+        // Rank 1's old slab [1, 2) reaches rank 2's new slab [2.9, 3) only beyond 0.5.
+        assert_eq!(old.partners_across(&new, 1, 0.5), vec![0]);
+        assert_eq!(old.partners_across(&new, 1, 0.95), vec![0, 2]);
+        for a in 0..4 {
+            for b in old.partners_across(&new, a, 0.3) {
+                assert!(old.partners_across(&new, b, 0.3).contains(&a), "{a} -> {b} not symmetric");
+            }
+        }
     }
 
     #[test]
@@ -265,13 +271,14 @@ mod tests {
 
     #[test]
     fn rebalanced_cuts_split_the_weight_equally() {
-        let l = grid([4, 1, 1], [vec![1.0, 2.0, 3.0], vec![], vec![]]);
         let mut w = vec![0.0; 100];
         w[..25].iter_mut().for_each(|v| *v = 1.0);
+        let l = grid([4, 1, 1], [vec![10.0, 20.0, 30.0], vec![], vec![]]);
         let r = l.rebalanced(0, 0.0, 100.0, &w);
-        for (c, want) in r.cuts[0].iter().zip([6.25, 12.5, 18.75]) {
+        for (c, want) in r.cuts[0].iter().zip([6.25, 12.5, 20.0]) {
             assert!((c - want).abs() < 1e-9, "cut {c}, want {want}");
         }
+        // The last cut wanted 18.75 but stays above its lower neighbour's old place, 20.
     }
 
     #[test]

@@ -25,14 +25,17 @@
 //! (a histogram of particles along the axis weighted by their rank's cost per particle).
 
 pub mod layout;
+pub mod transport;
 
 use bytemuck::{Pod, Zeroable};
 
 pub use layout::Layout;
+pub use transport::{HostStaging, Transport};
 
+use crate::backend::halo::MAX_PARTNERS;
 use crate::backend::{
-    self, is_ghost, timed, Backend, BackendChoice, BackendError, GuardViolation, Particles, PhaseTimes, Quantity,
-    RankStep, Snapshot, StepError, StepReport, GHOST_BIT,
+    self, timed, Backend, BackendChoice, LocalBackend, BackendError, GuardViolation, Particles, PhaseTimes, Quantity, RankStep,
+    Snapshot, StepError, StepReport, GHOST_BIT,
 };
 use crate::comm::Communicator;
 use crate::scene::{Decomposition, Probe, Scene};
@@ -47,29 +50,6 @@ pub enum DecompError {
     Layout(String),
     #[error(transparent)]
     Backend(#[from] BackendError),
-}
-
-/// A particle in a ghost or migration message.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct Record {
-    position: [f32; 3],
-    velocity: [f32; 3],
-    acceleration: [f32; 3],
-    id: u32,
-}
-
-impl Record {
-    fn of(p: &Particles, i: usize) -> Self {
-        Record { position: p.position[i], velocity: p.velocity[i], acceleration: p.acceleration[i], id: p.id[i] }
-    }
-
-    fn push_into(&self, p: &mut Particles, id_bits: u32) {
-        p.position.push(self.position);
-        p.velocity.push(self.velocity);
-        p.acceleration.push(self.acceleration);
-        p.id.push(self.id | id_bits);
-    }
 }
 
 /// A particle of a frame gathered on rank 0.
@@ -89,14 +69,7 @@ struct FrameRecord {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, Pod, Zeroable)]
 struct StepRow {
-    hash: f64,
-    sort: f64,
-    blocks: f64,
-    density: f64,
-    force: f64,
-    integrate: f64,
-    exchange: f64,
-    migrate: f64,
+    times: PhaseTimes,
     owned: f64,
     ghosts: f64,
     migrated: f64,
@@ -117,31 +90,6 @@ struct StepRow {
 }
 
 impl StepRow {
-    fn times(&self) -> PhaseTimes {
-        PhaseTimes {
-            hash: self.hash,
-            sort: self.sort,
-            blocks: self.blocks,
-            density: self.density,
-            force: self.force,
-            integrate: self.integrate,
-            exchange: self.exchange,
-            migrate: self.migrate,
-        }
-    }
-
-    fn with_times(mut self, t: &PhaseTimes) -> Self {
-        self.hash = t.hash;
-        self.sort = t.sort;
-        self.blocks = t.blocks;
-        self.density = t.density;
-        self.force = t.force;
-        self.integrate = t.integrate;
-        self.exchange = t.exchange;
-        self.migrate = t.migrate;
-        self
-    }
-
     fn with_report(mut self, r: &StepReport, owned: usize) -> Self {
         self.owned = owned as f64;
         self.max_speed = r.max_speed;
@@ -161,43 +109,12 @@ impl StepRow {
     }
 }
 
-/// Outgoing messages to the partner ranks.
-struct Outbox {
-    slot: Vec<usize>,
-    messages: Vec<Vec<Record>>,
-}
-
-impl Outbox {
-    fn new(size: usize, partners: &[usize]) -> Self {
-        let mut slot = vec![usize::MAX; size];
-        for (k, &p) in partners.iter().enumerate() {
-            slot[p] = k;
-        }
-        Self { slot, messages: vec![Vec::new(); partners.len()] }
-    }
-
-    /// Queues a record for `rank`; false when `rank` is not a partner.
-    fn push(&mut self, rank: usize, record: Record) -> bool {
-        match self.slot[rank] {
-            usize::MAX => false,
-            k => {
-                self.messages[k].push(record);
-                true
-            }
-        }
-    }
-
-    fn records(&self) -> u64 {
-        self.messages.iter().map(|m| m.len() as u64).sum()
-    }
-
-    /// Sends everything; returns the records received and the bytes sent.
-    fn send(self, comm: &dyn Communicator, partners: &[usize]) -> (Vec<Record>, u64) {
-        let bytes: Vec<Vec<u8>> = self.messages.iter().map(|m| bytemuck::cast_slice(m).to_vec()).collect();
-        let sent = bytes.iter().map(|b| b.len() as u64).sum();
-        let incoming = comm.exchange(partners, &bytes);
-        (incoming.iter().flat_map(|b| bytemuck::pod_collect_to_vec::<u8, Record>(b)).collect(), sent)
-    }
+/// What the halo exchange of one step left on this rank.
+struct Halo {
+    owned: usize,
+    ghosts: usize,
+    departures: usize,
+    bytes_sent: u64,
 }
 
 /// A backend over ranks.
@@ -206,24 +123,28 @@ pub struct Distributed<'c> {
     decomposition: Decomposition,
     layout: Layout,
     support: f64,
-    local: Box<dyn Backend>,
-    /// The owned particles the next step starts from.
-    owned: Particles,
-    /// The owned particles of the last good state, every field (for frames).
-    frame: Snapshot,
+    local: Box<dyn LocalBackend>,
+    transport: Box<dyn Transport>,
+    /// Owned particles after the last exchange.
+    owned: usize,
     report: StepReport,
     ranks: Vec<RankStep>,
     total: usize,
     /// Compute seconds per rank since the last rebalance.
     window: Vec<f64>,
     steps: u64,
+    /// The farthest an owned particle can be outside this rank's subdomain: the drift bound of
+    /// the last step \[m\].
+    drifted: f64,
     check_ownership: bool,
 }
 
 impl<'c> Distributed<'c> {
     /// Splits the scene's initial particles over the ranks of `comm` and builds each rank's
-    /// backend (a CUDA backend on the GPU of the rank's node-local index). The string says what
-    /// `auto` chose and where each rank runs (rank 0 prints it).
+    /// backend (a CUDA backend on the GPU of the rank's node-local index) with its own particles
+    /// and ghost copies of those within 2 r of its subdomain, so that its initial densities and
+    /// accelerations are those of one rank. The string says what `auto` chose and where each
+    /// rank runs (rank 0 prints it).
     pub fn new(
         comm: &'c dyn Communicator,
         scene: &Scene,
@@ -233,23 +154,20 @@ impl<'c> Distributed<'c> {
         let layout = Layout::new(scene, comm.size(), &all.position).map_err(DecompError::Layout)?;
         let me = comm.rank();
         let support = scene.fluid.kernel_radius;
+        let route = layout.route(me, 2.0 * support, Vec::new());
         let mut owned = Particles::default();
         let mut ghosts = Particles::default();
-        let mut near = Vec::new();
         for i in 0..all.len() {
-            let owner = layout.owner(all.position[i]);
-            if owner == me {
+            if route.owner(all.position[i]) == me {
                 owned.push_from(&all, i);
-            } else {
-                layout.near(all.position[i], 2.0 * support, owner, &mut near);
-                if near.contains(&me) {
-                    Record::of(&all, i).push_into(&mut ghosts, GHOST_BIT);
-                }
+            } else if route.near_me(all.position[i], 2.0 * support) {
+                ghosts.push_from(&all, i);
+                *ghosts.id.last_mut().expect("just pushed") |= GHOST_BIT;
             }
         }
-        let total = all.len();
         drop(all);
         let placement = comm.placement();
+        let owned_count = owned.len();
         let mut local_set = owned;
         for i in 0..ghosts.len() {
             local_set.push_from(&ghosts, i);
@@ -286,19 +204,18 @@ impl<'c> Distributed<'c> {
             layout,
             support,
             local,
-            owned: Particles::default(),
-            frame: Snapshot::default(),
+            transport: Box::new(HostStaging),
+            owned: owned_count,
             report: StepReport::default(),
             ranks: Vec::new(),
-            total,
+            total: 0,
             window: vec![0.0; comm.size()],
             steps: 0,
+            drifted: 0.0,
             check_ownership: std::env::var_os("SPH_CHECK_OWNERSHIP").is_some_and(|v| v != "0"),
         };
-        d.frame = d.local.snapshot().without_ghosts();
-        d.owned = Particles::of_snapshot(&d.frame);
         let report = d.local.report();
-        let row = StepRow::default().with_report(&report, d.owned.len());
+        let row = StepRow::default().with_report(&report, d.owned);
         d.absorb(&d.gather(row));
         Ok((d, placement))
     }
@@ -311,9 +228,9 @@ impl<'c> Distributed<'c> {
     /// The global report and per-rank figures of one step's rows.
     fn absorb(&mut self, rows: &[StepRow]) {
         let owned: f64 = rows.iter().map(|r| r.owned).sum();
-        let slowest = rows.iter().max_by(|a, b| a.times().total().total_cmp(&b.times().total())).copied();
+        let slowest = rows.iter().max_by(|a, b| a.times.total().total_cmp(&b.times.total())).copied();
         self.report = StepReport {
-            times: slowest.unwrap_or_default().times(),
+            times: slowest.unwrap_or_default().times,
             max_speed: rows.iter().map(|r| r.max_speed).fold(0.0, f64::max),
             max_accel: rows.iter().map(|r| r.max_accel).fold(0.0, f64::max),
             max_density_error: rows.iter().map(|r| r.max_density_error).fold(0.0, f64::max),
@@ -329,62 +246,59 @@ impl<'c> Distributed<'c> {
                 ghosts: r.ghosts as u64,
                 migrated: r.migrated as u64,
                 bytes_sent: r.bytes_sent as u64,
-                times: r.times(),
+                times: r.times,
                 ownership_checked: r.checked > 0.0,
             })
             .collect();
         for (w, r) in self.window.iter_mut().zip(rows) {
-            *w += r.times().compute();
+            *w += r.times.compute();
         }
     }
 
-    /// Hands the particles outside this rank's subdomain to their owners among `partners`.
-    /// Returns the rank's particles after the exchange, and the records and bytes sent. A
-    /// particle whose owner is out of reach (it moved farther than the halo bound, which only a
-    /// non-finite state allows; the guard stops such a run) stays where it is.
-    fn migrate(&self, partners: &[usize], particles: &Particles) -> (Particles, u64, u64) {
+    /// One halo exchange: every particle this rank holds is routed by `next` (ghosts of the
+    /// last step dropped, leavers handed to their owners, ghost copies to every partner within
+    /// `h`), the records travel, and what arrives is appended. A rank whose backend fails still
+    /// takes part with empty messages, so that no partner waits for it. Sets `times.mpi`; the
+    /// backend's own phases are read after the step.
+    fn exchange(&mut self, next: &Layout, h: f64, times: &mut PhaseTimes) -> Result<Halo, BackendError> {
         let me = self.comm.rank();
-        let mut out = Outbox::new(self.comm.size(), partners);
-        let mut kept = Particles::default();
-        for i in 0..particles.len() {
-            let owner = self.layout.owner(particles.position[i]);
-            if owner == me || !out.push(owner, Record::of(particles, i)) {
-                kept.push_from(particles, i);
-            }
+        // An owned particle is at most `drifted` outside the old subdomain.
+        let partners = self.layout.partners_across(next, me, h + self.drifted * 1.001);
+        let route = next.route(me, h, partners);
+        let routed = if route.partners.len() > MAX_PARTNERS {
+            Err(BackendError::Decomposition(format!(
+                "rank {me} has {} partner ranks within the halo of {h:.3e} m (at most {MAX_PARTNERS}): the subdomains are \
+                 thinner than the halo; use fewer ranks or a slab along a longer axis",
+                route.partners.len()
+            )))
+        } else {
+            self.local.route(&route)
+        };
+        let (counts, kept, kept_owned, failure) = match routed {
+            Ok(r) => (r.counts, r.kept, r.kept_owned, None),
+            Err(e) => (vec![0; route.partners.len()], 0, 0, Some(e)),
+        };
+        let moved = self.transport.exchange(self.comm, &route.partners, &counts, self.local.as_mut());
+        let unpacked = moved.and_then(|m| self.local.unpack(m.received).map(|()| m));
+        if let Some(e) = failure {
+            return Err(e);
         }
-        let migrated = out.records();
-        let (incoming, bytes) = out.send(self.comm, partners);
-        for r in &incoming {
-            r.push_into(&mut kept, 0);
-        }
-        (kept, migrated, bytes)
-    }
-
-    /// The owned particles plus ghost copies of the partners' particles within `h` of this
-    /// rank's subdomain; the ghost count and bytes sent.
-    fn with_ghosts(&self, partners: &[usize], h: f64) -> (Particles, u64, u64) {
-        let me = self.comm.rank();
-        let mut out = Outbox::new(self.comm.size(), partners);
-        let mut near = Vec::new();
-        for i in 0..self.owned.len() {
-            self.layout.near(self.owned.position[i], h, me, &mut near);
-            for &r in &near {
-                let queued = out.push(r, Record::of(&self.owned, i));
-                debug_assert!(queued, "rank {r} is within {h} m but not a partner");
-            }
-        }
-        let (incoming, bytes) = out.send(self.comm, partners);
-        let mut set = self.owned.clone();
-        for r in &incoming {
-            r.push_into(&mut set, GHOST_BIT);
-        }
-        (set, incoming.len() as u64, bytes)
+        let m = unpacked?;
+        times.mpi = m.mpi;
+        Ok(Halo {
+            owned: kept_owned + m.arrivals,
+            ghosts: kept - kept_owned + m.received - m.arrivals,
+            departures: m.departures,
+            bytes_sent: m.bytes_sent,
+        })
     }
 
     /// Every particle id on exactly one rank (gathered on every rank; `SPH_CHECK_OWNERSHIP=1`).
-    fn assert_ownership(&self, owned: &Particles) {
-        let lists = self.comm.all_gather_bytes(bytemuck::cast_slice(&owned.id));
-        let mut seen = vec![u32::MAX; self.total];
+    fn assert_ownership(&mut self) {
+        let ids = self.local.snapshot().without_ghosts().id;
+        let lists = self.comm.all_gather_bytes(bytemuck::cast_slice(&ids));
+        let total: usize = lists.iter().map(|l| l.len() / 4).sum();
+        let mut seen = vec![u32::MAX; total];
         for (rank, bytes) in lists.iter().enumerate() {
             for id in bytemuck::pod_collect_to_vec::<u8, u32>(bytes) {
                 let slot = seen.get_mut(id as usize).unwrap_or_else(|| panic!("rank {rank} holds unknown id {id}"));
@@ -397,35 +311,36 @@ impl<'c> Distributed<'c> {
         }
     }
 
-    /// Moves the cuts of a dynamic decomposition when the compute time of the last window is
-    /// imbalanced by more than `tolerance`; particles go to their new owners (any rank).
-    fn rebalance(&mut self, axis: usize, tolerance: f64) {
+    /// The cuts of a dynamic decomposition for the next step: moved when the compute time of the
+    /// last window is imbalanced by more than `tolerance`, so that each rank gets an equal share
+    /// of the measured cost (the particles along the axis, each weighted by its rank's cost per
+    /// particle); each cut moves at most to its neighbours' old places.
+    fn rebalanced(&mut self, axis: usize, tolerance: f64) -> Result<Layout, BackendError> {
         let size = self.comm.size();
         let mean = self.window.iter().sum::<f64>() / size as f64;
         let max = self.window.iter().copied().fold(0.0, f64::max);
         let cost = self.window[self.comm.rank()];
         self.window.iter_mut().for_each(|w| *w = 0.0);
         if mean <= 0.0 || max / mean - 1.0 <= tolerance {
-            return;
+            return Ok(self.layout.clone());
         }
-        let coords = || self.owned.position.iter().map(|p| p[axis] as f64).filter(|c| c.is_finite());
-        let lo_hi = [-coords().fold(f64::INFINITY, f64::min), coords().fold(f64::NEG_INFINITY, f64::max)];
-        let extent = self.comm.all_gather(&lo_hi);
+        // A failing backend still takes part in both collectives (with nothing to add).
+        let mine = self.local.extent(axis);
+        let (lo, hi) = mine.as_ref().map_or((f64::INFINITY, f64::NEG_INFINITY), |e| *e);
+        let extent = self.comm.all_gather(&[-lo, hi]);
         let lo = -extent.iter().step_by(2).copied().fold(f64::NEG_INFINITY, f64::max);
         let hi = extent.iter().skip(1).step_by(2).copied().fold(f64::NEG_INFINITY, f64::max);
-        let mut histogram = vec![0.0; BALANCE_BINS];
-        if hi > lo {
-            let per_particle = cost / self.owned.len().max(1) as f64;
-            let scale = BALANCE_BINS as f64 / (hi - lo);
-            for c in coords() {
-                histogram[(((c - lo) * scale) as usize).min(BALANCE_BINS - 1)] += per_particle;
-            }
-        }
+        let counts =
+            if hi > lo { self.local.histogram(axis, lo, hi, BALANCE_BINS) } else { Ok(vec![0.0; BALANCE_BINS]) };
+        let per_particle = cost / self.owned.max(1) as f64;
+        let mut histogram: Vec<f64> = match &counts {
+            Ok(c) => c.iter().map(|n| n * per_particle).collect(),
+            Err(_) => vec![0.0; BALANCE_BINS],
+        };
         self.comm.sum(&mut histogram);
-        self.layout = self.layout.rebalanced(axis, lo, hi, &histogram);
-        let everyone: Vec<usize> = (0..size).filter(|&r| r != self.comm.rank()).collect();
-        let owned = std::mem::take(&mut self.owned);
-        self.owned = self.migrate(&everyone, &owned).0;
+        mine?;
+        counts?;
+        Ok(self.layout.rebalanced(axis, lo, hi, &histogram))
     }
 
     /// The current cuts.
@@ -464,41 +379,49 @@ impl Backend for Distributed<'_> {
 
     fn step(&mut self, dt: f64) -> Result<StepReport, StepError> {
         let mut times = PhaseTimes::default();
+        let mut failure = None;
+        let mut next = self.layout.clone();
         if let Decomposition::Dynamic { axis, interval, tolerance } = self.decomposition {
             if self.steps > 0 && self.steps.is_multiple_of(interval.max(1) as u64) {
-                timed(&mut times.migrate, || self.rebalance(axis, tolerance));
+                match timed(&mut times.rebalance, || self.rebalanced(axis, tolerance)) {
+                    Ok(l) => next = l,
+                    Err(e) => failure = Some(e),
+                }
             }
         }
-        let me = self.comm.rank();
         let drift = (self.report.max_speed + 0.5 * self.report.max_accel * dt) * dt;
         // 0.1 % and a micro-support over the drift bound absorb float32 rounding.
         let h = 2.0 * self.support * (1.0 + 1e-6) + 2.0 * drift * 1.001;
-        let partners = self.layout.partners(me, h);
-        let (ghosts, halo_bytes, loaded) = timed(&mut times.exchange, || {
-            let (set, ghosts, bytes) = self.with_ghosts(&partners, h);
-            (ghosts, bytes, self.local.load(&set))
-        });
-        let result = loaded.map_err(StepError::Backend).and_then(|()| self.local.step(dt));
+        let halo = self.exchange(&next, h, &mut times);
+        self.layout = next;
+        self.drifted = drift;
+        let (halo, failure) = match (halo, failure) {
+            (Ok(h), None) => (Some(h), None),
+            (Err(e), _) | (Ok(_), Some(e)) => (None, Some(e)),
+        };
+        let result = match failure {
+            Some(e) => Err(StepError::Backend(e)),
+            None => self.local.step(dt),
+        };
         let failed = matches!(result, Err(StepError::Backend(_)));
         let local = match &result {
             Ok(r) => *r,
             Err(_) => self.local.report(),
         };
-        let t = local.times;
-        times = PhaseTimes { exchange: times.exchange, migrate: times.migrate, ..t };
-        // A failed device has no state to copy: the rank still takes part in the exchange.
-        let (frame, owned, migrated, migrate_bytes) = timed(&mut times.migrate, || {
-            let frame = if failed { self.frame.clone() } else { self.local.snapshot().without_ghosts() };
-            let (owned, migrated, bytes) = self.migrate(&partners, &Particles::of_snapshot(&frame));
-            (frame, owned, migrated, bytes)
-        });
-        if self.check_ownership {
-            self.assert_ownership(&owned);
+        // The backend's own halo timings are read after the step (its device events are done).
+        let measured = self.local.take_halo_times();
+        (times.pack, times.d2h, times.h2d, times.unpack) = (measured.pack, measured.d2h, measured.h2d, measured.unpack);
+        let owned = halo.as_ref().map_or(self.owned, |h| h.owned);
+        times = times + local.times;
+        if self.check_ownership && !failed {
+            self.assert_ownership();
         }
-        let mut row = StepRow::default().with_times(&times).with_report(&local, owned.len());
-        row.ghosts = ghosts as f64;
-        row.migrated = migrated as f64;
-        row.bytes_sent = (halo_bytes + migrate_bytes) as f64;
+        let mut row = StepRow { times, ..StepRow::default() }.with_report(&local, owned);
+        if let Some(h) = &halo {
+            row.ghosts = h.ghosts as f64;
+            row.migrated = h.departures as f64;
+            row.bytes_sent = h.bytes_sent as f64;
+        }
         row.checked = if self.check_ownership { 1.0 } else { 0.0 };
         row.failed = if failed { 1.0 } else { 0.0 };
         if let Err(StepError::Guard(v)) = &result {
@@ -519,7 +442,6 @@ impl Backend for Distributed<'_> {
             return Err(StepError::Guard(bad.violation()));
         }
         self.owned = owned;
-        self.frame = frame;
         self.absorb(&rows);
         self.steps += 1;
         Ok(self.report)
@@ -544,7 +466,7 @@ impl Backend for Distributed<'_> {
 
     /// The whole fluid on rank 0 (gathered); empty on the other ranks.
     fn snapshot(&mut self) -> Snapshot {
-        let f = &self.frame;
+        let f = self.local.snapshot().without_ghosts();
         let records: Vec<FrameRecord> = (0..f.id.len())
             .map(|i| FrameRecord {
                 position: f.position[i],
@@ -570,20 +492,6 @@ impl Backend for Distributed<'_> {
             s.neighbours.push(r.neighbours);
         }
         s
-    }
-
-    /// Takes the particles of the whole fluid (every rank passes the same set) and keeps those
-    /// this rank owns.
-    fn load(&mut self, particles: &Particles) -> Result<(), BackendError> {
-        let me = self.comm.rank();
-        let mut owned = Particles::default();
-        for i in (0..particles.len()).filter(|&i| !is_ghost(particles.id[i])) {
-            if self.layout.owner(particles.position[i]) == me {
-                owned.push_from(particles, i);
-            }
-        }
-        self.owned = owned;
-        Ok(())
     }
 
     fn ranks(&self) -> Vec<RankStep> {

@@ -8,7 +8,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::backend::median;
+use crate::backend::{median, PhaseTimes};
 
 /// One run of one point: the row of `results.parquet`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -48,17 +48,15 @@ pub struct RunRecord {
     pub wall_seconds: f64,
     /// Median over the measured steps of the step time \[s\].
     pub step_seconds: f64,
-    /// Median over the measured steps of each phase \[s\].
-    pub hash: f64,
-    pub sort: f64,
-    pub blocks: f64,
-    pub density: f64,
-    pub force: f64,
-    pub integrate: f64,
-    /// Ghost/halo exchange \[s\].
+    /// Median over the measured steps of each phase \[s\] (columns `hash` ... `unpack`).
+    #[serde(flatten)]
+    pub times: PhaseTimes,
+    /// Median over the measured steps of the halo exchange (pack to unpack) \[s\]; in records
+    /// from before the combined exchange: the ghost exchange alone.
     pub exchange: f64,
-    /// Migration of particles between ranks \[s\].
-    pub migrate: f64,
+    /// Records from before the combined exchange only: the migration after each step \[s\].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub migrate: Option<f64>,
     /// particles / step_seconds.
     pub particle_updates_per_second: f64,
     pub mean_neighbours: f64,
@@ -127,29 +125,14 @@ fn one() -> u64 {
     1
 }
 
-/// One row of `timings.csv`.
-#[derive(Debug, Clone, Deserialize)]
-struct TimingIn {
-    step: u64,
-    hash: f64,
-    sort: f64,
-    blocks: f64,
-    density: f64,
-    force: f64,
-    integrate: f64,
-    #[serde(default)]
-    exchange: f64,
-    #[serde(default)]
-    migrate: f64,
-    total: f64,
-}
-
 /// Per-phase medians over the steps after `warmup`.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StepMedians {
     pub measured: u64,
     pub total: f64,
-    pub phases: crate::backend::PhaseTimes,
+    /// Median of the exchange column.
+    pub exchange: f64,
+    pub phases: PhaseTimes,
 }
 
 pub fn read_summary(path: &Path) -> Result<SummaryIn, String> {
@@ -157,13 +140,46 @@ pub fn read_summary(path: &Path) -> Result<SummaryIn, String> {
     serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// One step of one rank in `timings.csv`.
+struct TimingIn {
+    step: u64,
+    times: PhaseTimes,
+    /// The exchange column (older files: the ghost exchange; newer: the halo phases' sum).
+    exchange: f64,
+    total: f64,
+}
+
 /// Medians of `timings.csv` over the steps after `warmup`; a multi-rank run has a row per rank
-/// and step, and a step counts with its slowest rank's row (the critical path).
+/// and step, and a step counts with its slowest rank's row (the critical path). Columns are read
+/// by name, so files from older versions (fewer phases) read with the missing ones at 0.
 pub fn read_timings(path: &Path, warmup: u64) -> Result<StepMedians, String> {
     let mut reader = csv::Reader::from_path(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let mut slowest: std::collections::BTreeMap<u64, TimingIn> = std::collections::BTreeMap::new();
-    for row in reader.deserialize::<TimingIn>() {
-        let row = row.map_err(|e| format!("{}: {e}", path.display()))?;
+    let header = reader.headers().map_err(|e| format!("{}: {e}", path.display()))?.clone();
+    let column = |name: &str| header.iter().position(|h| h == name);
+    let (step, total) = match (column("step"), column("total")) {
+        (Some(s), Some(t)) => (s, t),
+        _ => return Err(format!("{}: no step or total column", path.display())),
+    };
+    let mut slowest: BTreeMap<u64, TimingIn> = BTreeMap::new();
+    for record in reader.records() {
+        let record = record.map_err(|e| format!("{}: {e}", path.display()))?;
+        let number = |k: Option<usize>| -> Result<f64, String> {
+            k.map_or(Ok(0.0), |k| {
+                record
+                    .get(k)
+                    .and_then(|v| v.parse().ok())
+                    .ok_or_else(|| format!("{}: bad value in column {}", path.display(), &header[k]))
+            })
+        };
+        let mut bad = None;
+        let times = PhaseTimes::from_fn(|name| number(column(name)).unwrap_or_else(|e| {
+            bad = Some(e);
+            0.0
+        }));
+        if let Some(e) = bad {
+            return Err(e);
+        }
+        let row = TimingIn { step: number(Some(step))? as u64, times, exchange: number(column("exchange"))?, total: number(Some(total))? };
         if row.step <= warmup {
             continue;
         }
@@ -175,23 +191,12 @@ pub fn read_timings(path: &Path, warmup: u64) -> Result<StepMedians, String> {
         }
     }
     let rows: Vec<TimingIn> = slowest.into_values().collect();
-    let phases: Vec<crate::backend::PhaseTimes> = rows
-        .iter()
-        .map(|r| crate::backend::PhaseTimes {
-            hash: r.hash,
-            sort: r.sort,
-            blocks: r.blocks,
-            density: r.density,
-            force: r.force,
-            integrate: r.integrate,
-            exchange: r.exchange,
-            migrate: r.migrate,
-        })
-        .collect();
+    let phases: Vec<PhaseTimes> = rows.iter().map(|r| r.times).collect();
     Ok(StepMedians {
         measured: rows.len() as u64,
         total: median(rows.iter().map(|r| r.total).collect()),
-        phases: crate::backend::PhaseTimes::median(&phases),
+        exchange: median(rows.iter().map(|r| r.exchange).collect()),
+        phases: PhaseTimes::median(&phases),
     })
 }
 
@@ -280,7 +285,8 @@ mod tests {
         assert_eq!(m.measured, 2);
         assert_eq!(m.phases.hash, 2.0);
         assert_eq!(m.total, 7.0);
-        assert_eq!(m.phases.exchange, 0.0, "older timings have no exchange column");
+        assert_eq!(m.exchange, 0.0, "older timings have no exchange column");
+        assert_eq!(m.phases.pack, 0.0, "nor halo phases");
     }
 
     #[test]
@@ -296,6 +302,6 @@ mod tests {
         let m = read_timings(&path, 0).unwrap();
         assert_eq!(m.measured, 2, "two steps, not four rows");
         assert_eq!(m.total, 4.0, "median of the slowest ranks' 3 and 5");
-        assert_eq!(m.phases.exchange, 0.5, "step 1 from rank 1 (exchange 1), step 2 from rank 0 (exchange 0)");
+        assert_eq!(m.exchange, 0.5, "step 1 from rank 1 (exchange 1), step 2 from rank 0 (exchange 0)");
     }
 }

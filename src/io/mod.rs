@@ -37,19 +37,13 @@ impl CsvLog {
         Ok(Self { path, writer })
     }
 
-    /// A file whose header comes from the first serialized record.
-    pub fn create_serialized(path: PathBuf) -> Result<Self, OutputError> {
-        let writer = csv::Writer::from_path(&path).map_err(|source| OutputError::Csv { path: path.clone(), source })?;
-        Ok(Self { path, writer })
-    }
-
     pub fn row(&mut self, values: &[f64]) -> Result<(), OutputError> {
         let result = self.writer.write_record(values.iter().map(|v| v.to_string()));
         self.finish(result)
     }
 
-    pub fn serialize(&mut self, record: &impl serde::Serialize) -> Result<(), OutputError> {
-        let result = self.writer.serialize(record);
+    pub fn record(&mut self, values: &[String]) -> Result<(), OutputError> {
+        let result = self.writer.write_record(values);
         self.finish(result)
     }
 

@@ -55,23 +55,16 @@ pub struct Summary {
     pub bytes_per_particle: Option<f64>,
 }
 
-/// One row of `timings.csv`: one step of one rank.
-#[derive(Debug, Clone, Serialize)]
+/// One row of `timings.csv`: one step of one rank. Written through `header` and `values`
+/// (the phases come from `PhaseTimes::NAMES`, one list for every record that carries them).
+#[derive(Debug, Clone)]
 pub struct TimingRow {
     pub step: u64,
     pub rank: u32,
     /// Simulated time after the step \[s\].
     pub time: f64,
     pub dt: f64,
-    pub hash: f64,
-    pub sort: f64,
-    pub blocks: f64,
-    pub density: f64,
-    pub force: f64,
-    pub integrate: f64,
-    pub exchange: f64,
-    pub migrate: f64,
-    pub total: f64,
+    pub times: PhaseTimes,
     pub owned: u64,
     pub ghosts: u64,
     pub migrated: u64,
@@ -95,21 +88,12 @@ pub struct StepPoint {
 
 impl TimingRow {
     pub fn new(at: &StepPoint, r: &RankStep, imbalance: f64) -> Self {
-        let t = &r.times;
         Self {
             step: at.step,
             rank: r.rank,
             time: at.time,
             dt: at.dt,
-            hash: t.hash,
-            sort: t.sort,
-            blocks: t.blocks,
-            density: t.density,
-            force: t.force,
-            integrate: t.integrate,
-            exchange: t.exchange,
-            migrate: t.migrate,
-            total: t.total(),
+            times: r.times,
             owned: r.owned,
             ghosts: r.ghosts,
             migrated: r.migrated,
@@ -118,6 +102,29 @@ impl TimingRow {
             max_speed: at.max_speed,
             max_density_error: at.max_density_error,
         }
+    }
+
+    /// The column names: step, rank, time, dt, every phase, exchange (the halo phases' sum),
+    /// total, then the rank's figures.
+    pub fn header() -> Vec<String> {
+        let mut h: Vec<String> = ["step", "rank", "time", "dt"].map(String::from).to_vec();
+        h.extend(PhaseTimes::NAMES.iter().map(|n| n.to_string()));
+        h.extend(
+            ["exchange", "total", "owned", "ghosts", "migrated", "bytes_sent", "imbalance", "max_speed", "max_density_error"]
+                .map(String::from),
+        );
+        h
+    }
+
+    /// The row's values, in `header` order.
+    pub fn values(&self) -> Vec<String> {
+        let mut v = vec![self.step.to_string(), self.rank.to_string(), self.time.to_string(), self.dt.to_string()];
+        v.extend(self.times.values().iter().map(f64::to_string));
+        v.push(self.times.exchange().to_string());
+        v.push(self.times.total().to_string());
+        v.extend([self.owned, self.ghosts, self.migrated, self.bytes_sent].map(|c| c.to_string()));
+        v.extend([self.imbalance, self.max_speed, self.max_density_error].map(|x| x.to_string()));
+        v
     }
 }
 

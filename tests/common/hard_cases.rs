@@ -2,13 +2,13 @@
 //! tests/stability.rs runs them on the CPU and tests/cuda_parity.rs on the GPU with the same
 //! scenes, steps and bounds; each returns what the caller prints or compares further.
 
-use sph::backend::{Backend, Particles, Snapshot};
+use sph::backend::{LocalBackend, Particles, Snapshot};
 use sph::scene::Scene;
 
 use super::{advance, all_finite, scene, shipped, steps, velocity_sum};
 
 /// Builds a backend for a scene from given particles.
-pub type Build<'a> = &'a dyn Fn(&Scene, Particles) -> Box<dyn Backend>;
+pub type Build<'a> = &'a dyn Fn(&Scene, Particles) -> Box<dyn LocalBackend>;
 
 /// A 10 x 10 x 10 block of Tait fluid in open space with a fixed step.
 pub const BLOCK: &str = r#"

@@ -13,9 +13,10 @@
 
 use rayon::prelude::*;
 
+use super::halo::{Destinations, HaloTimes, Keep, Record, Route, Routed, NO_SLOT};
 use super::{
-    is_ghost, probe_frame, timed, Backend, BackendError, GuardViolation, Particles, PhaseTimes, ProbeFrame, Quantity,
-    Snapshot, StepError, StepReport,
+    is_ghost, probe_frame, timed, Backend, BackendError, GuardViolation, LocalBackend, Particles, PhaseTimes, ProbeFrame, Quantity,
+    Snapshot, StepError, StepReport, GHOST_BIT,
 };
 use crate::neighbour::{self, BlockHash, BlockList, NeighbourTable};
 use crate::physics::body_force::BodyForce;
@@ -55,7 +56,38 @@ struct FluidState {
     neighbours: Vec<u32>,
 }
 
+/// The elements of `v` at `keep` (ascending), in order.
+fn gather<T: Copy + Send + Sync>(v: &mut Vec<T>, keep: &[u32]) {
+    *v = keep.par_iter().map(|&i| v[i as usize]).collect();
+}
+
 impl FluidState {
+    /// Keeps the particles at `keep` (ascending); densities and neighbour counts are left for
+    /// the next step to compute.
+    fn retain(&mut self, keep: &[u32]) {
+        gather(&mut self.pos, keep);
+        gather(&mut self.vel, keep);
+        gather(&mut self.acc, keep);
+        gather(&mut self.id, keep);
+        self.resize_scalars();
+    }
+
+    /// Appends the particles of `records`.
+    fn append(&mut self, records: &[Record]) {
+        self.pos.extend(records.iter().map(|r| r.position));
+        self.vel.extend(records.iter().map(|r| r.velocity));
+        self.acc.extend(records.iter().map(|r| r.acceleration));
+        self.id.extend(records.iter().map(|r| r.id));
+        self.resize_scalars();
+    }
+
+    fn resize_scalars(&mut self) {
+        let n = self.pos.len();
+        self.rho.resize(n, 0.0);
+        self.pressure.resize(n, 0.0);
+        self.neighbours.resize(n, 0);
+    }
+
     fn copy_from(&mut self, other: &FluidState) {
         self.pos.clone_from(&other.pos);
         self.vel.clone_from(&other.vel);
@@ -103,6 +135,11 @@ pub struct CpuSolver<K, P, V, G> {
     work: Workspace,
     report: StepReport,
     threads: usize,
+    /// Decomposed runs: the records of the last `route`, partner after partner, and the
+    /// received ones.
+    outbox: Vec<Record>,
+    inbox: Vec<Record>,
+    halo_times: HaloTimes,
 }
 
 /// Builds a `CpuSolver` for the scene's model.
@@ -112,22 +149,22 @@ pub struct CpuBuilder<'a> {
 }
 
 impl ModelVisitor for CpuBuilder<'_> {
-    type Output = Box<dyn Backend>;
+    type Output = Box<dyn LocalBackend>;
     fn visit<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce>(
         self,
         model: Model<K, P, V, G>,
-    ) -> Box<dyn Backend> {
+    ) -> Box<dyn LocalBackend> {
         Box::new(CpuSolver::new(self.scene, model, self.particles))
     }
 }
 
 /// The CPU backend for a scene, with the scene's initial particles.
-pub fn build(scene: &Scene) -> Box<dyn Backend> {
+pub fn build(scene: &Scene) -> Box<dyn LocalBackend> {
     build_from(scene, Particles::of_scene(scene))
 }
 
 /// The CPU backend for a scene's physics and boundaries, with the given fluid particles.
-pub fn build_from(scene: &Scene, particles: Particles) -> Box<dyn Backend> {
+pub fn build_from(scene: &Scene, particles: Particles) -> Box<dyn LocalBackend> {
     crate::physics::dispatch(scene, CpuBuilder { scene, particles })
 }
 
@@ -164,6 +201,9 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             work: Workspace::default(),
             report: StepReport::default(),
             threads: rayon::current_num_threads(),
+            outbox: Vec::new(),
+            inbox: Vec::new(),
+            halo_times: HaloTimes::default(),
         };
         solver.init_boundary(geometry::boundary_samples(scene));
         for p in &mut solver.fluid.pos {
@@ -529,20 +569,92 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
             neighbours: f.neighbours.clone(),
         }
     }
+}
 
-    fn load(&mut self, particles: &Particles) -> Result<(), BackendError> {
-        let f = &mut self.fluid;
-        let n = particles.len();
-        f.pos.clone_from(&particles.position);
-        f.vel.clone_from(&particles.velocity);
-        f.acc.clone_from(&particles.acceleration);
-        f.id.clone_from(&particles.id);
-        for field in [&mut f.rho, &mut f.pressure] {
-            field.clear();
-            field.resize(n, 0.0);
+impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> LocalBackend for CpuSolver<K, P, V, G> {
+    /// The CPU twin of the route kernels (kernels/halo.cu): destinations per particle, the
+    /// records of every partner in particle order (so a run is reproducible), the kept particles
+    /// compacted in order.
+    fn route(&mut self, route: &Route) -> Result<Routed, BackendError> {
+        let start = std::time::Instant::now();
+        let f = &self.fluid;
+        let dest: Vec<Destinations> = (0..f.pos.len())
+            .into_par_iter()
+            .map(|i| if is_ghost(f.id[i]) { Destinations::DROPPED } else { route.destinations(f.pos[i]) })
+            .collect();
+        let sending: Vec<u32> = (0..dest.len() as u32)
+            .into_par_iter()
+            .filter(|&i| dest[i as usize].owner != NO_SLOT || dest[i as usize].ghosts != 0)
+            .collect();
+        self.outbox.clear();
+        let mut counts = Vec::with_capacity(route.partners.len());
+        for k in 0..route.partners.len() as u32 {
+            let before = self.outbox.len();
+            for &i in &sending {
+                let (d, i) = (&dest[i as usize], i as usize);
+                if d.sends_to(k) {
+                    self.outbox.push(d.record(k, f.pos[i], f.vel[i], f.acc[i], f.id[i]));
+                }
+            }
+            counts.push(self.outbox.len() - before);
         }
-        f.neighbours.clear();
-        f.neighbours.resize(n, 0);
+        let keep: Vec<u32> = (0..dest.len() as u32).into_par_iter().filter(|&i| dest[i as usize].keep != Keep::Drop).collect();
+        let kept_owned = keep.par_iter().filter(|&&i| dest[i as usize].keep == Keep::Owned).count();
+        for &i in &keep {
+            if dest[i as usize].keep == Keep::Ghost {
+                self.fluid.id[i as usize] |= GHOST_BIT;
+            }
+        }
+        self.fluid.retain(&keep);
+        self.halo_times.pack += start.elapsed().as_secs_f64();
+        Ok(Routed { counts, kept: keep.len(), kept_owned })
+    }
+
+    fn staging(&mut self, incoming: usize) -> Result<(&[Record], &mut [Record]), BackendError> {
+        self.inbox.resize(incoming, Record::default());
+        Ok((&self.outbox, &mut self.inbox))
+    }
+
+    fn unpack(&mut self, len: usize) -> Result<(), BackendError> {
+        let start = std::time::Instant::now();
+        self.fluid.append(&self.inbox[..len]);
+        self.halo_times.unpack += start.elapsed().as_secs_f64();
         Ok(())
+    }
+
+    fn take_halo_times(&mut self) -> HaloTimes {
+        std::mem::take(&mut self.halo_times)
+    }
+
+    fn extent(&mut self, axis: usize) -> Result<(f64, f64), BackendError> {
+        let f = &self.fluid;
+        Ok((0..f.pos.len())
+            .into_par_iter()
+            .filter(|&i| !is_ghost(f.id[i]) && f.pos[i][axis].is_finite())
+            .map(|i| (f.pos[i][axis] as f64, f.pos[i][axis] as f64))
+            .reduce(|| (f64::INFINITY, f64::NEG_INFINITY), |a, b| (a.0.min(b.0), a.1.max(b.1))))
+    }
+
+    fn histogram(&mut self, axis: usize, lo: f64, hi: f64, bins: usize) -> Result<Vec<f64>, BackendError> {
+        let f = &self.fluid;
+        let scale = bins as f64 / (hi - lo);
+        let counts = (0..f.pos.len())
+            .into_par_iter()
+            .filter(|&i| !is_ghost(f.id[i]) && f.pos[i][axis].is_finite())
+            .fold(
+                || vec![0u64; bins],
+                |mut h, i| {
+                    h[(((f.pos[i][axis] as f64 - lo) * scale) as usize).min(bins - 1)] += 1;
+                    h
+                },
+            )
+            .reduce(
+                || vec![0u64; bins],
+                |mut a, b| {
+                    a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+                    a
+                },
+            );
+        Ok(counts.into_iter().map(|c| c as f64).collect())
     }
 }

@@ -15,16 +15,18 @@ pub enum KernelFile {
     Force,
     Integrate,
     Probes,
+    Halo,
 }
 
 impl KernelFile {
-    pub const ALL: [KernelFile; 6] = [
+    pub const ALL: [KernelFile; 7] = [
         KernelFile::Hash,
         KernelFile::Scan,
         KernelFile::Density,
         KernelFile::Force,
         KernelFile::Integrate,
         KernelFile::Probes,
+        KernelFile::Halo,
     ];
 
     /// The file name under kernels/ (also the NVRTC program name, so it heads every log line).
@@ -36,6 +38,7 @@ impl KernelFile {
             KernelFile::Force => "force.cu",
             KernelFile::Integrate => "integrate.cu",
             KernelFile::Probes => "probes.cu",
+            KernelFile::Halo => "halo.cu",
         }
     }
 
@@ -47,6 +50,7 @@ impl KernelFile {
             KernelFile::Force => include_str!("../../../kernels/force.cu"),
             KernelFile::Integrate => include_str!("../../../kernels/integrate.cu"),
             KernelFile::Probes => include_str!("../../../kernels/probes.cu"),
+            KernelFile::Halo => include_str!("../../../kernels/halo.cu"),
         }
     }
 
@@ -68,6 +72,7 @@ impl KernelFile {
             ],
             KernelFile::Integrate => &[Group::Guard],
             KernelFile::Probes => &[Group::Hash, Group::Kernel, Group::Material, Group::Pressure],
+            KernelFile::Halo => &[],
         }
     }
 
@@ -95,10 +100,15 @@ pub enum Kernel {
     MaxCoordinate,
     KineticEnergy,
     PressureAt,
+    RouteCount,
+    RoutePack,
+    UnpackRecords,
+    AxisExtent,
+    AxisHistogram,
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 15] = [
+    pub const ALL: [Kernel; 20] = [
         Kernel::CountFluid,
         Kernel::ScatterFluid,
         Kernel::CountBoundary,
@@ -114,6 +124,11 @@ impl Kernel {
         Kernel::MaxCoordinate,
         Kernel::KineticEnergy,
         Kernel::PressureAt,
+        Kernel::RouteCount,
+        Kernel::RoutePack,
+        Kernel::UnpackRecords,
+        Kernel::AxisExtent,
+        Kernel::AxisHistogram,
     ];
 
     /// The function name in the source.
@@ -134,6 +149,11 @@ impl Kernel {
             Kernel::MaxCoordinate => "max_coordinate",
             Kernel::KineticEnergy => "kinetic_energy",
             Kernel::PressureAt => "pressure_at",
+            Kernel::RouteCount => "route_count",
+            Kernel::RoutePack => "route_pack",
+            Kernel::UnpackRecords => "unpack_records",
+            Kernel::AxisExtent => "axis_extent",
+            Kernel::AxisHistogram => "axis_histogram",
         }
     }
 
@@ -149,6 +169,11 @@ impl Kernel {
             Kernel::PressureField | Kernel::MaxCoordinate | Kernel::KineticEnergy | Kernel::PressureAt => {
                 KernelFile::Probes
             }
+            Kernel::RouteCount
+            | Kernel::RoutePack
+            | Kernel::UnpackRecords
+            | Kernel::AxisExtent
+            | Kernel::AxisHistogram => KernelFile::Halo,
         }
     }
 }

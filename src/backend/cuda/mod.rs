@@ -20,7 +20,7 @@ use cudarc::driver::{result, sys, DriverError};
 
 pub use solver::{Allocation, CudaSolver};
 
-use crate::backend::{Backend, Particles};
+use crate::backend::{LocalBackend, Particles};
 use crate::scene::Scene;
 
 /// What went wrong in the CUDA backend, and where.
@@ -154,6 +154,6 @@ pub fn probe() -> Result<Vec<DeviceInfo>, CudaError> {
 
 /// The CUDA backend for a scene's physics and boundaries on GPU `ordinal`, with the given fluid
 /// particles (CPU twin: `cpu::build_from`).
-pub fn build_from(scene: &Scene, particles: Particles, ordinal: usize) -> Result<Box<dyn Backend>, CudaError> {
+pub fn build_from(scene: &Scene, particles: Particles, ordinal: usize) -> Result<Box<dyn LocalBackend>, CudaError> {
     Ok(Box::new(CudaSolver::with_particles(scene, particles, ordinal)?))
 }

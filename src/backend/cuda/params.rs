@@ -93,6 +93,9 @@ pub const FLAG_COPY_ACCEL: u32 = 2;
 pub const FLAG_FINAL_KICK: u32 = 4;
 /// `Scalars::violator` when no particle broke the guard.
 pub const NO_VIOLATION: u32 = u32::MAX;
+/// The id a particle dropped by the halo exchange gets until the next sort leaves it out (CUDA
+/// twin: `SPH_DROPPED`). It has the ghost bit, so every reduction skips it too.
+pub const DROPPED: u32 = u32::MAX;
 
 device_struct! {
     /// Runtime parameters of a launch (CUDA twin: `StepParams` in kernels/common.cuh). Everything
@@ -149,6 +152,29 @@ device_struct! {
     }
 }
 
+device_struct! {
+    /// The layout and halo of one exchange (CUDA twin: `RouteParams` in kernels/common.cuh;
+    /// host twin: `backend::halo::Route`).
+    pub struct RouteParams {
+        /// Particles held.
+        pub n: u32,
+        pub me: u32,
+        pub ranks: [u32; 3],
+        /// Cuts per axis; the cut array holds the x cuts, then y, then z.
+        pub cut_count: [u32; 3],
+        pub partners: u32,
+        pub pad: u32,
+        /// Half-width of the copy cube \[m\].
+        pub halo: f64,
+    }
+}
+
+// SAFETY: `halo::Record` is a `#[repr(C)]` struct of f32 and u32 fields, copied to and from the
+// device as bytes; the kernels (kernels/halo.cu) read and write it as SPH_RECORD_FLOATS floats.
+unsafe impl DeviceRepr for crate::backend::halo::Record {}
+// SAFETY: all-zero bits are a valid Record (floats 0.0, id 0).
+unsafe impl ValidAsZeroBits for crate::backend::halo::Record {}
+
 /// A float as an unsigned key with the same order (CUDA twin: `ordered_key`).
 pub fn ordered_key(f: f32) -> u32 {
     let u = f.to_bits();
@@ -182,7 +208,7 @@ pub fn quantity(code: u32) -> Option<Quantity> {
 
 /// Every struct shared with the kernels.
 pub fn layouts() -> Vec<Layout> {
-    vec![StepParams::layout(), Scalars::layout()]
+    vec![StepParams::layout(), Scalars::layout(), RouteParams::layout()]
 }
 
 /// A CUDA translation unit that fails to compile unless the structs of kernels/common.cuh have
@@ -253,5 +279,6 @@ mod tests {
     fn layouts_have_no_implicit_padding_at_the_end() {
         assert_eq!(StepParams::layout().size, 96);
         assert_eq!(Scalars::layout().size, 56);
+        assert_eq!(RouteParams::layout().size, 48);
     }
 }

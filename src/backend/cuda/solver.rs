@@ -23,7 +23,7 @@ use std::sync::Arc;
 
 use cudarc::driver::{
     sys, CudaContext, CudaEvent, CudaFunction, CudaSlice, CudaStream, DeviceRepr, DriverError, LaunchConfig,
-    PushKernelArg, ValidAsZeroBits,
+    PinnedHostSlice, PushKernelArg, ValidAsZeroBits,
 };
 use cudarc::nvrtc::Ptx;
 
@@ -31,12 +31,14 @@ use super::config::{Specialisation, BLOCK};
 use super::grid::{CellGrid, PeriodicAxis};
 use super::kernels::{Kernel, KernelFile};
 use super::params::{
-    from_ordered_key, quantity, Scalars, StepParams, FLAG_COPY_ACCEL, FLAG_FINAL_KICK, FLAG_KICK_DRIFT, NO_VIOLATION,
+    from_ordered_key, ordered_key, quantity, RouteParams, Scalars, StepParams, FLAG_COPY_ACCEL, FLAG_FINAL_KICK,
+    FLAG_KICK_DRIFT, NO_VIOLATION,
 };
 use super::{nvrtc, CudaError};
+use crate::backend::halo::{HaloTimes, Record, Route, Routed, MAX_PARTNERS};
 use crate::backend::{
-    is_ghost, probe_frame, Backend, BackendError, GuardViolation, Particles, PhaseTimes, ProbeFrame, Snapshot,
-    StepError, StepReport,
+    is_ghost, probe_frame, Backend, BackendError, GuardViolation, LocalBackend, Particles, PhaseTimes, ProbeFrame,
+    Snapshot, StepError, StepReport,
 };
 use crate::neighbour::BlockHash;
 use crate::scene::{geometry, Probe, Scene};
@@ -147,14 +149,47 @@ pub struct CudaSolver {
     report: StepReport,
     memory: Vec<Allocation>,
     sync_each_launch: bool,
-    /// Fluid particles the buffers hold (>= n; `load` grows them by a quarter when exceeded).
+    /// Fluid particles the buffers hold (`unpack` grows them by a quarter when exceeded).
     capacity: usize,
+    /// Entries of the active state the next sort reads (the particles held, those the halo
+    /// exchange dropped among them, then the arrivals) and the particles it keeps; both are
+    /// `params.n` between steps of a run that is not decomposed.
+    input: usize,
+    sorted: usize,
     /// Fluid particles that are not ghosts (`backend::GHOST_BIT`).
     owned: usize,
-    /// For rebuilding with a larger capacity.
-    scene: Scene,
-    ordinal: usize,
-    _ctx: Arc<CudaContext>,
+    /// The cell region, for the table size when the buffers grow.
+    grid: CellGrid,
+    /// Decomposed runs: the halo buffers, made at the first exchange.
+    halo: Option<HaloBuffers>,
+    ctx: Arc<CudaContext>,
+}
+
+/// Device and pinned host buffers of the halo exchange (kernels/halo.cu), and the events that
+/// time its phases.
+struct HaloBuffers {
+    /// The cuts and the partner slot of every rank, as last uploaded (uploaded again when the
+    /// route changes).
+    route: Option<Route>,
+    cuts: CudaSlice<f64>,
+    slot: CudaSlice<u32>,
+    /// Records per partner, then kept and kept-owned counts; reused for the extent keys.
+    counts: CudaSlice<u32>,
+    offsets: CudaSlice<u32>,
+    fill: CudaSlice<u32>,
+    outbox: CudaSlice<Record>,
+    inbox: CudaSlice<Record>,
+    /// Page-locked host copies (not write-combined: the host reads them).
+    host_out: PinnedHostSlice<Record>,
+    host_in: PinnedHostSlice<Record>,
+    histogram: CudaSlice<u32>,
+    /// Records in the outbox, and owned particles kept by the last route.
+    sent: usize,
+    kept_owned: usize,
+    /// 0-1 pack, 1-2 d2h, 3-4 h2d, 4-5 unpack.
+    events: Vec<CudaEvent>,
+    /// The events of this exchange were recorded and not read yet.
+    pending: bool,
 }
 
 fn driver(what: impl Into<String>) -> impl FnOnce(DriverError) -> CudaError {
@@ -198,12 +233,6 @@ impl CudaSolver {
     /// fluid particles (CPU twin: `cpu::build_from`), sorts the boundary, and computes the
     /// initial densities and accelerations.
     pub fn with_particles(scene: &Scene, particles: Particles, ordinal: usize) -> Result<Self, CudaError> {
-        let capacity = particles.len();
-        Self::with_capacity(scene, particles, ordinal, capacity)
-    }
-
-    /// `with_particles` with buffers for `capacity` fluid particles.
-    fn with_capacity(scene: &Scene, particles: Particles, ordinal: usize, capacity: usize) -> Result<Self, CudaError> {
         super::require_libraries()?;
         let ctx = CudaContext::new(ordinal).map_err(|e| super::context_error(ordinal, e))?;
         // SAFETY: the solver uses one stream only, so no cross-stream synchronisation is needed.
@@ -235,7 +264,7 @@ impl CudaSolver {
             hash.wrap(p);
         }
         let n = pos.len();
-        let capacity = capacity.max(n);
+        let capacity = n;
         let nb = bpos.len();
         if capacity >= u32::MAX as usize || nb >= u32::MAX as usize {
             return Err(CudaError::TooManyParticles { fluid: n, boundary: nb });
@@ -325,10 +354,12 @@ impl CudaSolver {
             memory: Vec::new(),
             sync_each_launch: std::env::var_os("SPH_CUDA_SYNC").is_some_and(|v| v != "0"),
             capacity,
+            input: n,
+            sorted: n,
             owned,
-            scene: scene.clone(),
-            ordinal,
-            _ctx: ctx,
+            grid,
+            halo: None,
+            ctx,
         };
         if nb > 0 {
             solver.init_boundary(&mut alloc, &bpos, &bvolume)?;
@@ -413,14 +444,14 @@ impl CudaSolver {
     /// 0..=4 mark the phases.
     fn sort_and_density(&mut self, flags: u32) -> Result<(), CudaError> {
         self.params.flags = flags;
-        let n = self.params.n as usize;
-        let cfg = config(grid_for(n));
+        self.params.n = self.input as u32;
+        let cfg = config(grid_for(self.input));
         let (a, b) = (self.active, 1 - self.active);
         self.record(0)?;
         self.stream.memset_zeros(&mut self.cells).map_err(driver("clearing the cell table"))?;
         // SAFETY: count_fluid(StepParams, const float4*, const float3*, const float3*, unsigned*,
-        // unsigned*, unsigned*): state A has n particles, the table cell_mask + 2 counters, and
-        // the density and neighbour buffers n entries of 4 bytes each for cells and slots.
+        // unsigned*, unsigned*): state A has n = input entries, the table cell_mask + 2 counters,
+        // and the density and neighbour buffers n entries of 4 bytes each for cells and slots.
         launch!(
             self,
             Kernel::CountFluid,
@@ -437,8 +468,8 @@ impl CudaSolver {
         self.run_scan(Table::Fluid, self.params.cell_mask as usize + 2)?;
         self.record(2)?;
         // SAFETY: scatter_fluid(StepParams, const float4*, const float3*, const float3*, const
-        // unsigned*, const unsigned*, const unsigned*, float4*, float3*, float3*): A and B have n
-        // particles each and are distinct buffers; the starts sum to n.
+        // unsigned*, const unsigned*, const unsigned*, float4*, float3*, float3*): A has n = input
+        // entries, B room for them, distinct buffers; the starts sum to the kept ones (sorted).
         launch!(
             self,
             Kernel::ScatterFluid,
@@ -455,12 +486,13 @@ impl CudaSolver {
             &self.state[b].acc
         );
         self.record(3)?;
+        self.params.n = self.sorted as u32;
         // SAFETY: density(StepParams, const float4*, const unsigned*, const float4*, const
         // unsigned*, float*, unsigned*): B's positions, the fluid and boundary tables, n outputs.
         launch!(
             self,
             Kernel::Density,
-            cfg,
+            config(grid_for(self.sorted)),
             &self.params,
             &self.state[b].pos,
             &self.cells,
@@ -594,8 +626,10 @@ impl CudaSolver {
             // ones they came from.
             self.sort_and_density(FLAG_COPY_ACCEL)?;
             self.sync("rolling back to the last good state")?;
+            self.input = self.sorted;
             return Ok(Err(violation));
         }
+        self.input = self.sorted;
         let times = self.phase_times()?;
         self.report = self.report_of(&s, times);
         Ok(Ok(self.report))
@@ -651,28 +685,6 @@ impl CudaSolver {
             id: pos4.iter().take(n).map(|p| p[3].to_bits()).collect(),
             neighbours: neighbours.into_iter().take(n).collect(),
         })
-    }
-
-    /// Replaces the fluid particles (CPU twin: `CpuSolver::load`); the buffers grow by a quarter
-    /// (a rebuild of the solver) when the particles exceed them.
-    pub fn try_load(&mut self, particles: &Particles) -> Result<(), CudaError> {
-        let n = particles.len();
-        if n > self.capacity {
-            let capacity = n + n / 4;
-            *self = Self::with_capacity(&self.scene.clone(), particles.clone(), self.ordinal, capacity)?;
-        }
-        let what = "loading particles onto the device";
-        let pos4: Vec<[f32; 4]> =
-            particles.position.iter().zip(&particles.id).map(|(p, &i)| [p[0], p[1], p[2], f32::from_bits(i)]).collect();
-        let s = &mut self.state[self.active];
-        if n > 0 {
-            self.stream.memcpy_htod(&pos4, &mut s.pos.slice_mut(0..n)).map_err(driver(what))?;
-            self.stream.memcpy_htod(&particles.velocity, &mut s.vel.slice_mut(0..n)).map_err(driver(what))?;
-            self.stream.memcpy_htod(&particles.acceleration, &mut s.acc.slice_mut(0..n)).map_err(driver(what))?;
-        }
-        self.params.n = n as u32;
-        self.owned = particles.id.iter().filter(|&&i| !is_ghost(i)).count();
-        self.sync(what)
     }
 
     /// Samples the probes, in order.
@@ -764,6 +776,309 @@ impl CudaSolver {
             }
             Probe::DensityError { .. } => self.report.max_density_error,
         })
+    }
+
+    /// Page-locked host memory for `len` records (cacheable, not write-combined: the host reads
+    /// what the device writes).
+    fn pinned(&self, len: usize) -> Result<PinnedHostSlice<Record>, CudaError> {
+        // SAFETY: the memory is only read after a device copy has filled it (staging, unpack).
+        unsafe { self.ctx.alloc_pinned_with_flags::<Record>(len.max(1), 0) }
+            .map_err(driver(format!("allocating {len} records of page-locked host memory")))
+    }
+
+    /// The halo buffers, made at the first exchange.
+    fn halo_buffers(&mut self) -> Result<&mut HaloBuffers, CudaError> {
+        if self.halo.is_none() {
+            let mut alloc = Allocator { stream: self.stream.clone(), list: std::mem::take(&mut self.memory) };
+            let ranks = 1;
+            let buffers = HaloBuffers {
+                route: None,
+                cuts: alloc.zeros("halo: cuts", ranks)?,
+                slot: alloc.zeros("halo: partner slots", ranks)?,
+                counts: alloc.zeros("halo: counts", MAX_PARTNERS + 2)?,
+                offsets: alloc.zeros("halo: offsets", MAX_PARTNERS)?,
+                fill: alloc.zeros("halo: fill", MAX_PARTNERS)?,
+                outbox: alloc.zeros("halo: outbox", 1)?,
+                inbox: alloc.zeros("halo: inbox", 1)?,
+                host_out: self.pinned(1)?,
+                host_in: self.pinned(1)?,
+                histogram: alloc.zeros("halo: histogram", 1)?,
+                sent: 0,
+                kept_owned: 0,
+                events: (0..6)
+                    .map(|_| self.ctx.new_event(Some(sys::CUevent_flags::CU_EVENT_DEFAULT)))
+                    .collect::<Result<Vec<_>, _>>()
+                    .map_err(driver("creating timing events"))?,
+                pending: false,
+            };
+            self.memory = alloc.list;
+            self.halo = Some(buffers);
+        }
+        Ok(self.halo.as_mut().expect("just made"))
+    }
+
+    /// A device buffer of at least `len` elements in `slot` (regrown by a quarter, recorded as
+    /// `name`).
+    fn ensure<T: DeviceRepr + ValidAsZeroBits>(
+        stream: &Arc<CudaStream>,
+        memory: &mut Vec<Allocation>,
+        slot: &mut CudaSlice<T>,
+        name: &'static str,
+        len: usize,
+    ) -> Result<(), CudaError> {
+        if slot.len() >= len {
+            return Ok(());
+        }
+        let mut alloc = Allocator { stream: stream.clone(), list: std::mem::take(memory) };
+        alloc.release(name);
+        let fresh = alloc.zeros(name, len + len / 4);
+        *memory = alloc.list;
+        *slot = fresh?;
+        Ok(())
+    }
+
+    /// Grows the particle buffers to `capacity`, keeping the active state's `input` entries.
+    fn grow(&mut self, capacity: usize) -> Result<(), CudaError> {
+        let what = "growing the particle buffers";
+        let mut alloc = Allocator { stream: self.stream.clone(), list: std::mem::take(&mut self.memory) };
+        for name in [
+            "positions A (float4, id in w)",
+            "velocities A",
+            "accelerations A",
+            "positions B (float4, id in w)",
+            "velocities B",
+            "accelerations B",
+            "densities (cell scratch while sorting)",
+            "neighbour counts (slot scratch while sorting)",
+        ] {
+            alloc.release(name);
+        }
+        let keep = self.input;
+        let mut a = State {
+            pos: alloc.zeros("positions A (float4, id in w)", capacity)?,
+            vel: alloc.zeros("velocities A", capacity)?,
+            acc: alloc.zeros("accelerations A", capacity)?,
+        };
+        let old = &self.state[self.active];
+        if keep > 0 {
+            self.stream.memcpy_dtod(&old.pos.slice(0..keep), &mut a.pos.slice_mut(0..keep)).map_err(driver(what))?;
+            self.stream.memcpy_dtod(&old.vel.slice(0..keep), &mut a.vel.slice_mut(0..keep)).map_err(driver(what))?;
+            self.stream.memcpy_dtod(&old.acc.slice(0..keep), &mut a.acc.slice_mut(0..keep)).map_err(driver(what))?;
+        }
+        self.sync(what)?;
+        self.state = [
+            a,
+            State {
+                pos: alloc.zeros("positions B (float4, id in w)", capacity)?,
+                vel: alloc.zeros("velocities B", capacity)?,
+                acc: alloc.zeros("accelerations B", capacity)?,
+            },
+        ];
+        self.active = 0;
+        self.rho = alloc.zeros("densities (cell scratch while sorting)", capacity)?;
+        self.neighbours = alloc.zeros("neighbour counts (slot scratch while sorting)", capacity)?;
+        let mask = self.grid.table_mask(capacity);
+        if mask != self.params.cell_mask {
+            alloc.release("fluid cell table");
+            self.cells = alloc.zeros("fluid cell table", mask as usize + 2)?;
+            self.params.cell_mask = mask;
+            let longest = (mask as usize + 2).max(self.params.boundary_cell_mask as usize + 2);
+            if self.scan.lens[0] * SCAN_TILE < longest {
+                for _ in 0..self.scan.sums.len() {
+                    alloc.release("scan tile sums");
+                }
+                self.scan = Scan::new(&mut alloc, longest)?;
+            }
+        }
+        self.memory = alloc.list;
+        self.capacity = capacity;
+        Ok(())
+    }
+
+    /// Routes every particle held (CPU twin: `CpuSolver::route`): route_count, the counts to the
+    /// host (one small synchronous copy), the partners' offsets back, route_pack.
+    pub fn try_route(&mut self, route: &Route) -> Result<Routed, CudaError> {
+        let what = "routing the particles for the halo exchange";
+        self.halo_buffers()?;
+        let CudaSolver { stream, memory, halo, state, active, functions, params, .. } = self;
+        let h = halo.as_mut().expect("made above");
+        let n = params.n;
+        let partners = route.partners.len();
+        let (flat, cut_count) = route.flat_cuts();
+        if h.route.as_ref() != Some(route) {
+            Self::ensure(stream, memory, &mut h.cuts, "halo: cuts", flat.len().max(1))?;
+            Self::ensure(stream, memory, &mut h.slot, "halo: partner slots", route.slot.len())?;
+            if !flat.is_empty() {
+                stream.memcpy_htod(&flat, &mut h.cuts.slice_mut(0..flat.len())).map_err(driver(what))?;
+            }
+            stream.memcpy_htod(&route.slot, &mut h.slot.slice_mut(0..route.slot.len())).map_err(driver(what))?;
+            h.route = Some(route.clone());
+        }
+        let r = &state[*active];
+        let route_params = RouteParams {
+            n,
+            me: route.me as u32,
+            ranks: route.ranks.map(|c| c as u32),
+            cut_count,
+            partners: partners as u32,
+            pad: 0,
+            halo: route.halo,
+        };
+        h.events[0].record(stream).map_err(driver("recording a timing event"))?;
+        stream.memset_zeros(&mut h.counts).map_err(driver(what))?;
+        let cfg = config(grid_for(n as usize));
+        let mut b = stream.launch_builder(&functions[Kernel::RouteCount as usize]);
+        b.arg(&route_params).arg(&h.cuts).arg(&h.slot).arg(&r.pos).arg(&h.counts);
+        // SAFETY: route_count(RouteParams, const double*, const unsigned*, const float4*, unsigned*):
+        // the cuts (sum of cut_count), a slot per rank, n positions, MAX_PARTNERS + 2 counters.
+        unsafe { b.launch(cfg) }.map_err(|source| CudaError::Launch { kernel: Kernel::RouteCount.name(), source })?;
+        let counts = stream.clone_dtoh(&h.counts.slice(0..partners + 2)).map_err(driver(what))?;
+        stream.synchronize().map_err(|source| CudaError::Execution { what, source })?;
+        let mut offsets = Vec::with_capacity(partners);
+        let mut total = 0usize;
+        for &c in &counts[..partners] {
+            offsets.push(total as u32);
+            total += c as usize;
+        }
+        Self::ensure(stream, memory, &mut h.outbox, "halo: outbox", total)?;
+        if partners > 0 {
+            stream.memcpy_htod(&offsets, &mut h.offsets.slice_mut(0..partners)).map_err(driver(what))?;
+        }
+        stream.memset_zeros(&mut h.fill).map_err(driver(what))?;
+        let mut b = stream.launch_builder(&functions[Kernel::RoutePack as usize]);
+        b.arg(&route_params).arg(&h.cuts).arg(&h.slot).arg(&r.pos).arg(&r.vel).arg(&r.acc);
+        b.arg(&h.offsets).arg(&h.fill).arg(&h.outbox);
+        // SAFETY: route_pack(RouteParams, const double*, const unsigned*, float4*, const float3*,
+        // const float3*, const unsigned*, unsigned*, float*): as route_count, with n velocities
+        // and accelerations, the partners' offsets and fill counters, an outbox of `total` records.
+        unsafe { b.launch(cfg) }.map_err(|source| CudaError::Launch { kernel: Kernel::RoutePack.name(), source })?;
+        h.events[1].record(stream).map_err(driver("recording a timing event"))?;
+        h.sent = total;
+        h.kept_owned = counts[partners + 1] as usize;
+        h.pending = true;
+        let routed = Routed {
+            counts: counts[..partners].iter().map(|&c| c as usize).collect(),
+            kept: counts[partners] as usize,
+            kept_owned: h.kept_owned,
+        };
+        self.input = n as usize;
+        self.sorted = routed.kept;
+        Ok(routed)
+    }
+
+    /// The outbox copied to pinned host memory, and pinned memory for `incoming` records.
+    pub fn try_staging(&mut self, incoming: usize) -> Result<(&[Record], &mut [Record]), CudaError> {
+        let what = "copying the halo records to the host";
+        self.halo_buffers()?;
+        let sent = self.halo.as_ref().map_or(0, |h| h.sent);
+        let grow_out = self.halo.as_ref().is_some_and(|h| h.host_out.len() < sent);
+        let grow_in = self.halo.as_ref().is_some_and(|h| h.host_in.len() < incoming);
+        let out = if grow_out { Some(self.pinned(sent + sent / 4)?) } else { None };
+        let into = if grow_in { Some(self.pinned(incoming + incoming / 4)?) } else { None };
+        let CudaSolver { stream, halo, .. } = self;
+        let h = halo.as_mut().expect("made above");
+        if let Some(fresh) = out {
+            h.host_out = fresh;
+        }
+        if let Some(fresh) = into {
+            h.host_in = fresh;
+        }
+        if sent > 0 {
+            let host = &mut h.host_out.as_mut_slice().map_err(driver(what))?[..sent];
+            stream.memcpy_dtoh(&h.outbox.slice(0..sent), host).map_err(driver(what))?;
+        }
+        h.events[2].record(stream).map_err(driver("recording a timing event"))?;
+        stream.synchronize().map_err(|source| CudaError::Execution { what, source })?;
+        let out = &h.host_out.as_slice().map_err(driver(what))?[..sent];
+        let into = &mut h.host_in.as_mut_slice().map_err(driver(what))?[..incoming];
+        Ok((out, into))
+    }
+
+    /// Appends the first `len` received records after the held particles (CPU twin:
+    /// `CpuSolver::unpack`); the copy and the kernel run ahead of the next step on the stream.
+    pub fn try_unpack(&mut self, len: usize) -> Result<(), CudaError> {
+        let what = "appending the received halo records";
+        let need = self.input + len;
+        if need > self.capacity {
+            self.grow(need + need / 4)?;
+        }
+        self.halo_buffers()?;
+        let CudaSolver { stream, memory, halo, state, active, functions, .. } = self;
+        let h = halo.as_mut().expect("made above");
+        Self::ensure(stream, memory, &mut h.inbox, "halo: inbox", len)?;
+        h.events[3].record(stream).map_err(driver("recording a timing event"))?;
+        let records = &h.host_in.as_slice().map_err(driver(what))?[..len];
+        let arrivals = records.iter().filter(|r| !is_ghost(r.id)).count();
+        if len > 0 {
+            stream.memcpy_htod(records, &mut h.inbox.slice_mut(0..len)).map_err(driver(what))?;
+        }
+        h.events[4].record(stream).map_err(driver("recording a timing event"))?;
+        let a = &state[*active];
+        let (held, count) = (self.input as u32, len as u32);
+        let mut b = stream.launch_builder(&functions[Kernel::UnpackRecords as usize]);
+        b.arg(&held).arg(&count).arg(&h.inbox).arg(&a.pos).arg(&a.vel).arg(&a.acc);
+        // SAFETY: unpack_records(unsigned, unsigned, const float*, float4*, float3*, float3*): `len`
+        // records in the inbox; the active state has room for input + len (grown above).
+        unsafe { b.launch(config(grid_for(len))) }
+            .map_err(|source| CudaError::Launch { kernel: Kernel::UnpackRecords.name(), source })?;
+        h.events[5].record(stream).map_err(driver("recording a timing event"))?;
+        self.owned = h.kept_owned + arrivals;
+        self.input += len;
+        self.sorted += len;
+        Ok(())
+    }
+
+    /// The halo phases of the last exchange, from its events (after the step that followed it
+    /// synchronised the stream).
+    fn halo_times(&mut self) -> Result<HaloTimes, CudaError> {
+        let Some(h) = self.halo.as_mut().filter(|h| h.pending) else {
+            return Ok(HaloTimes::default());
+        };
+        h.pending = false;
+        let e = &h.events;
+        let seconds = |a: usize, b: usize| -> Result<f64, CudaError> {
+            Ok(e[a].elapsed_ms(&e[b]).map_err(driver("reading a timing event"))? as f64 * 1e-3)
+        };
+        Ok(HaloTimes { pack: seconds(0, 1)?, d2h: seconds(1, 2)?, mpi: 0.0, h2d: seconds(3, 4)?, unpack: seconds(4, 5)? })
+    }
+
+    /// The finite extent along `axis` of the owned particles (CPU twin: `CpuSolver::extent`).
+    pub fn try_extent(&mut self, axis: usize) -> Result<(f64, f64), CudaError> {
+        let what = "reducing the particles' extent";
+        self.halo_buffers()?;
+        let CudaSolver { stream, halo, state, active, functions, params, reduce_grid, .. } = self;
+        let h = halo.as_mut().expect("made above");
+        let start = [ordered_key(f32::NEG_INFINITY); 2];
+        stream.memcpy_htod(&start, &mut h.counts.slice_mut(0..2)).map_err(driver(what))?;
+        let (n, axis) = (params.n, axis as i32);
+        let mut b = stream.launch_builder(&functions[Kernel::AxisExtent as usize]);
+        b.arg(&n).arg(&axis).arg(&state[*active].pos).arg(&h.counts);
+        // SAFETY: axis_extent(unsigned, int, const float4*, unsigned*): n positions, two keys.
+        unsafe { b.launch(config(grid_for(n as usize).min(*reduce_grid))) }
+            .map_err(|source| CudaError::Launch { kernel: Kernel::AxisExtent.name(), source })?;
+        let keys = stream.clone_dtoh(&h.counts.slice(0..2)).map_err(driver(what))?;
+        stream.synchronize().map_err(|source| CudaError::Execution { what, source })?;
+        Ok((-(from_ordered_key(keys[1]) as f64), from_ordered_key(keys[0]) as f64))
+    }
+
+    /// Owned particles per bin along `axis` (CPU twin: `CpuSolver::histogram`).
+    pub fn try_histogram(&mut self, axis: usize, lo: f64, hi: f64, bins: usize) -> Result<Vec<f64>, CudaError> {
+        let what = "counting the particles along the balance axis";
+        self.halo_buffers()?;
+        let CudaSolver { stream, memory, halo, state, active, functions, params, reduce_grid, .. } = self;
+        let h = halo.as_mut().expect("made above");
+        Self::ensure(stream, memory, &mut h.histogram, "halo: histogram", bins)?;
+        stream.memset_zeros(&mut h.histogram).map_err(driver(what))?;
+        let (n, axis, scale, count) = (params.n, axis as i32, bins as f64 / (hi - lo), bins as u32);
+        let mut b = stream.launch_builder(&functions[Kernel::AxisHistogram as usize]);
+        b.arg(&n).arg(&axis).arg(&lo).arg(&scale).arg(&count).arg(&state[*active].pos).arg(&h.histogram);
+        // SAFETY: axis_histogram(unsigned, int, double, double, unsigned, const float4*, unsigned*):
+        // n positions, `bins` counters.
+        unsafe { b.launch(config(grid_for(n as usize).min(*reduce_grid))) }
+            .map_err(|source| CudaError::Launch { kernel: Kernel::AxisHistogram.name(), source })?;
+        let counts = stream.clone_dtoh(&h.histogram.slice(0..bins)).map_err(driver(what))?;
+        stream.synchronize().map_err(|source| CudaError::Execution { what, source })?;
+        Ok(counts.into_iter().map(|c| c as f64).collect())
     }
 
     /// Every device buffer of the solver with its size (the CUDA context's own memory aside).
@@ -897,12 +1212,35 @@ impl Backend for CudaSolver {
         self.try_snapshot().unwrap_or_else(|e| panic!("sph: CUDA backend failed while copying the state: {e}"))
     }
 
-    fn load(&mut self, particles: &Particles) -> Result<(), BackendError> {
-        Ok(self.try_load(particles)?)
-    }
-
     fn bytes_per_particle(&self) -> Option<f64> {
         Some(CudaSolver::bytes_per_particle(self))
+    }
+}
+
+impl LocalBackend for CudaSolver {
+    fn route(&mut self, route: &Route) -> Result<Routed, BackendError> {
+        Ok(self.try_route(route)?)
+    }
+
+    fn staging(&mut self, incoming: usize) -> Result<(&[Record], &mut [Record]), BackendError> {
+        Ok(self.try_staging(incoming)?)
+    }
+
+    fn unpack(&mut self, len: usize) -> Result<(), BackendError> {
+        Ok(self.try_unpack(len)?)
+    }
+
+    /// Zero when the events cannot be read (the step that follows reports the device failure).
+    fn take_halo_times(&mut self) -> HaloTimes {
+        self.halo_times().unwrap_or_default()
+    }
+
+    fn extent(&mut self, axis: usize) -> Result<(f64, f64), BackendError> {
+        Ok(self.try_extent(axis)?)
+    }
+
+    fn histogram(&mut self, axis: usize, lo: f64, hi: f64, bins: usize) -> Result<Vec<f64>, BackendError> {
+        Ok(self.try_histogram(axis, lo, hi, bins)?)
     }
 }
 

@@ -1,0 +1,256 @@
+//! The halo protocol between a decomposition (`decomp::Distributed`) and the rank-local backend
+//! that holds the particles: which particles go where after a step, in what wire format, and the
+//! memory they are staged in. Both backends keep their particles where they compute (host arrays,
+//! device buffers); only the routed particles (ghosts and migrants) ever leave it.
+//!
+//! At the start of every step the backend routes each particle it holds by a `Route`:
+//! - a ghost of the last step is dropped (its owner routes it afresh);
+//! - an owned particle goes, as an owned particle, to the rank whose subdomain now holds it (its
+//!   owner), and as a ghost to every other rank whose subdomain meets the cube of half-width
+//!   `halo` around it; this rank keeps it as owned (it is the owner) or as a ghost (within the
+//!   halo of this rank), else drops it.
+//!
+//! So migration and the ghost exchange are one message round per step, and every particle is
+//! routed by exactly one rank. The backend packs the records partner by partner (`outbox`), a
+//! `decomp::Transport` moves them, and the backend appends what arrives after the particles it
+//! kept (`unpack`); the next step's sort puts everything in cell order.
+
+use bytemuck::{Pod, Zeroable};
+
+/// The partner index of a rank that is not a partner.
+pub const NO_SLOT: u32 = u32::MAX;
+
+/// At most this many partners per rank (the destinations of a particle are a 64-bit mask).
+pub const MAX_PARTNERS: usize = 64;
+
+/// A particle in a halo or migration message: what the receiving rank needs to kick, drift,
+/// sum over and force-evaluate it like its owner does. 40 bytes, the wire format of every
+/// transport (CUDA twin: `SPH_RECORD_FLOATS` floats in kernels/halo.cu, the id as float bits).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct Record {
+    pub position: [f32; 3],
+    pub velocity: [f32; 3],
+    pub acceleration: [f32; 3],
+    /// The particle id; `GHOST_BIT` set for a ghost copy.
+    pub id: u32,
+}
+
+/// What becomes of a particle at this rank.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Keep {
+    /// This rank owns it.
+    Owned,
+    /// Another rank owns it now, and it lies within this rank's halo: kept as a ghost.
+    Ghost,
+    /// Neither: removed.
+    Drop,
+}
+
+/// Where one particle goes (CUDA twin: `route_particle` in kernels/halo.cu).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Destinations {
+    pub keep: Keep,
+    /// The partner index of its new owner (`NO_SLOT` when this rank keeps owning it).
+    pub owner: u32,
+    /// Bit k: partner k gets a ghost copy.
+    pub ghosts: u64,
+}
+
+impl Destinations {
+    /// No destination, nothing kept (a ghost of the last step).
+    pub const DROPPED: Destinations = Destinations { keep: Keep::Drop, owner: NO_SLOT, ghosts: 0 };
+
+    /// Whether partner `k` gets a record of the particle.
+    pub fn sends_to(&self, k: u32) -> bool {
+        self.owner == k || self.ghosts >> k & 1 == 1
+    }
+
+    /// Its record for partner `k` (a ghost copy unless `k` is the new owner).
+    pub fn record(&self, k: u32, position: [f32; 3], velocity: [f32; 3], acceleration: [f32; 3], id: u32) -> Record {
+        let id = if self.owner == k { id } else { id | super::GHOST_BIT };
+        Record { position, velocity, acceleration, id }
+    }
+}
+
+/// The subdomain index along one axis of coordinate `x`: the cuts at or below it (a point on a
+/// cut belongs to the upper side).
+pub fn axis_index(cuts: &[f64], x: f64) -> usize {
+    cuts.partition_point(|&c| c <= x)
+}
+
+/// A coordinate for the layout's comparisons: non-finite counts as -infinity, so that a particle
+/// that went bad still has exactly one owner.
+pub fn layout_coordinate(c: f32) -> f64 {
+    if c.is_finite() {
+        c as f64
+    } else {
+        f64::NEG_INFINITY
+    }
+}
+
+/// How a rank routes the particles it holds, for one step: the layout's cuts (the new ones after a
+/// rebalance), the halo width and the partner ranks the messages go to.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Route {
+    pub me: usize,
+    /// Ranks along each axis.
+    pub ranks: [usize; 3],
+    /// Interior cut coordinates along each axis, ascending \[m\].
+    pub cuts: [Vec<f64>; 3],
+    /// Half-width of the cube around a particle whose ranks get a copy \[m\].
+    pub halo: f64,
+    /// The partner ranks, in message order.
+    pub partners: Vec<usize>,
+    /// The partner index of every rank (`NO_SLOT` for the others).
+    pub slot: Vec<u32>,
+}
+
+impl Route {
+    /// A route over `partners` (at most `MAX_PARTNERS`: checked by the caller).
+    pub fn new(me: usize, ranks: [usize; 3], cuts: [Vec<f64>; 3], halo: f64, partners: Vec<usize>) -> Self {
+        debug_assert!(partners.len() <= MAX_PARTNERS);
+        let mut slot = vec![NO_SLOT; ranks.iter().product()];
+        for (k, &p) in partners.iter().enumerate() {
+            slot[p] = k as u32;
+        }
+        Route { me, ranks, cuts, halo, partners, slot }
+    }
+
+    fn rank_of(&self, c: [usize; 3]) -> usize {
+        c[0] + self.ranks[0] * (c[1] + self.ranks[1] * c[2])
+    }
+
+    fn cell_of(&self, rank: usize) -> [usize; 3] {
+        [rank % self.ranks[0], (rank / self.ranks[0]) % self.ranks[1], rank / (self.ranks[0] * self.ranks[1])]
+    }
+
+    /// The rank that owns position `x`.
+    pub fn owner(&self, x: [f32; 3]) -> usize {
+        self.rank_of(std::array::from_fn(|a| axis_index(&self.cuts[a], layout_coordinate(x[a]))))
+    }
+
+    /// Where an owned particle at `x` goes. A new owner that is not a partner (the particle moved
+    /// farther than the halo bound, which only a non-finite state allows; the step guard stops
+    /// such a run) keeps it here as owned.
+    pub fn destinations(&self, x: [f32; 3]) -> Destinations {
+        let c = x.map(layout_coordinate);
+        let owner = self.owner(x);
+        let range: [(usize, usize); 3] = std::array::from_fn(|a| {
+            (axis_index(&self.cuts[a], c[a] - self.halo), axis_index(&self.cuts[a], c[a] + self.halo))
+        });
+        let mut d = Destinations { keep: Keep::Drop, owner: NO_SLOT, ghosts: 0 };
+        for k in range[2].0..=range[2].1 {
+            for j in range[1].0..=range[1].1 {
+                for i in range[0].0..=range[0].1 {
+                    let r = self.rank_of([i, j, k]);
+                    if r == self.me {
+                        d.keep = Keep::Ghost;
+                    } else if r == owner {
+                        d.owner = self.slot[r];
+                    } else if self.slot[r] != NO_SLOT {
+                        d.ghosts |= 1 << self.slot[r];
+                    }
+                }
+            }
+        }
+        if d.owner == NO_SLOT {
+            d.keep = Keep::Owned;
+        }
+        d
+    }
+
+    /// Whether this rank's subdomain meets the cube of half-width `h` around `x` (a particle it
+    /// must hold as a ghost).
+    pub fn near_me(&self, x: [f32; 3], h: f64) -> bool {
+        let mine = self.cell_of(self.me);
+        (0..3).all(|a| {
+            let c = layout_coordinate(x[a]);
+            (axis_index(&self.cuts[a], c - h)..=axis_index(&self.cuts[a], c + h)).contains(&mine[a])
+        })
+    }
+
+    /// The cut coordinates as one array (x cuts, then y, then z) and the count per axis: what the
+    /// CUDA route kernels read.
+    pub fn flat_cuts(&self) -> (Vec<f64>, [u32; 3]) {
+        let flat = self.cuts.iter().flatten().copied().collect();
+        (flat, self.cuts.each_ref().map(|c| c.len() as u32))
+    }
+}
+
+/// What routing left in a backend: the records per partner (in `outbox` order) and the
+/// particles it kept.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Routed {
+    pub counts: Vec<usize>,
+    /// Particles kept (owned and ghosts), before anything arrives.
+    pub kept: usize,
+    /// Owned particles among them.
+    pub kept_owned: usize,
+}
+
+/// Host time of the halo phases of one step \[s\] (each backend measures its own; the CUDA
+/// backend's `unpack` comes from events on its stream).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct HaloTimes {
+    pub pack: f64,
+    pub d2h: f64,
+    pub mpi: f64,
+    pub h2d: f64,
+    pub unpack: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn slab3() -> Route {
+        // Slabs x < 0, 0 <= x < 1, x >= 1; rank 1 partners with both.
+        Route::new(1, [3, 1, 1], [vec![0.0, 1.0], vec![], vec![]], 0.1, vec![0, 2])
+    }
+
+    #[test]
+    fn a_record_is_forty_bytes() {
+        assert_eq!(std::mem::size_of::<Record>(), 40);
+    }
+
+    #[test]
+    fn interior_particles_stay_and_go_nowhere() {
+        let d = slab3().destinations([0.5, 7.0, -3.0]);
+        assert_eq!(d, Destinations { keep: Keep::Owned, owner: NO_SLOT, ghosts: 0 });
+    }
+
+    #[test]
+    fn a_particle_near_a_cut_is_a_ghost_for_the_rank_beyond() {
+        let d = slab3().destinations([0.95, 0.0, 0.0]);
+        assert_eq!(d, Destinations { keep: Keep::Owned, owner: NO_SLOT, ghosts: 0b10 });
+        assert!(d.sends_to(1) && !d.sends_to(0));
+        assert_eq!(d.record(1, [0.95, 0.0, 0.0], [0.0; 3], [0.0; 3], 7).id, 7 | crate::backend::GHOST_BIT);
+    }
+
+    #[test]
+    fn a_leaver_goes_to_its_owner_and_stays_as_a_ghost_while_near() {
+        let r = slab3();
+        let near = r.destinations([1.05, 0.0, 0.0]);
+        assert_eq!(near, Destinations { keep: Keep::Ghost, owner: 1, ghosts: 0 });
+        assert_eq!(near.record(1, [1.05, 0.0, 0.0], [0.0; 3], [0.0; 3], 7).id, 7, "owned at its new rank");
+        let far = r.destinations([1.5, 0.0, 0.0]);
+        assert_eq!(far, Destinations { keep: Keep::Drop, owner: 1, ghosts: 0 });
+    }
+
+    #[test]
+    fn a_particle_beyond_every_partner_stays_owned() {
+        let r = Route::new(0, [3, 1, 1], [vec![0.0, 1.0], vec![], vec![]], 0.1, vec![1]);
+        assert_eq!(r.destinations([5.0, 0.0, 0.0]).keep, Keep::Owned);
+        assert_eq!(r.owner([f32::NAN, 0.0, 0.0]), 0, "non-finite counts as -infinity");
+    }
+
+    #[test]
+    fn grid_corners_copy_to_every_rank_around() {
+        // 2 x 2 x 1 grid with cuts at 0: a point near the corner of rank 3 (x >= 0, y >= 0).
+        let r = Route::new(3, [2, 2, 1], [vec![0.0], vec![0.0], vec![]], 0.1, vec![0, 1, 2]);
+        let d = r.destinations([0.05, 0.05, 0.0]);
+        assert_eq!(d, Destinations { keep: Keep::Owned, owner: NO_SLOT, ghosts: 0b111 });
+        assert!(r.near_me([-0.05, -0.05, 0.0], 0.1) && !r.near_me([-0.5, 0.05, 0.0], 0.1));
+    }
+}

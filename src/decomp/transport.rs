@@ -1,0 +1,96 @@
+//! How the routed records of a step travel between partner ranks: the seam between the
+//! decomposition and the hardware path. `HostStaging` sends them through the communicator from
+//! host memory that the backend provides (plain memory on the CPU backend, pinned memory filled
+//! by an asynchronous device copy on the CUDA backend). A device-to-device transport (NCCL
+//! through cudarc, or CUDA-aware MPI) would implement the same trait over the backend's device
+//! buffers and skip the two host copies; docs/decomposition.md says what it would gain.
+
+use std::time::Instant;
+
+use crate::backend::halo::Record;
+use crate::backend::{is_ghost, BackendError, LocalBackend};
+use crate::comm::Communicator;
+
+/// What one exchange moved.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Exchanged {
+    /// Records received (now in the backend's inbox, in partner order).
+    pub received: usize,
+    /// Owned particles among them (migrants from the partners).
+    pub arrivals: usize,
+    /// Records this rank sent as owned particles to their new owners.
+    pub departures: usize,
+    pub bytes_sent: u64,
+    /// Wall time of the message round \[s\].
+    pub mpi: f64,
+}
+
+/// Moves the records a backend routed to the partner ranks, and theirs into it.
+pub trait Transport {
+    /// Sends `partners[k]` the `counts[k]` records of partner k from `local`'s outbox and
+    /// receives theirs into its inbox. Every rank calls it every step, also with nothing to send
+    /// (`counts` all 0): the partners wait for its messages.
+    fn exchange(
+        &mut self,
+        comm: &dyn Communicator,
+        partners: &[usize],
+        counts: &[usize],
+        local: &mut dyn LocalBackend,
+    ) -> Result<Exchanged, BackendError>;
+}
+
+/// Records staged in host memory and sent through the communicator (sizes first, then data,
+/// non-blocking, with every partner at once).
+#[derive(Debug, Default)]
+pub struct HostStaging;
+
+/// Splits `records` into consecutive parts of `counts` records, as bytes.
+fn parts<'a>(records: &'a [Record], counts: &[usize]) -> Vec<&'a [u8]> {
+    let mut at = 0;
+    counts
+        .iter()
+        .map(|&c| {
+            let part = bytemuck::cast_slice(&records[at..at + c]);
+            at += c;
+            part
+        })
+        .collect()
+}
+
+impl Transport for HostStaging {
+    fn exchange(
+        &mut self,
+        comm: &dyn Communicator,
+        partners: &[usize],
+        counts: &[usize],
+        local: &mut dyn LocalBackend,
+    ) -> Result<Exchanged, BackendError> {
+        let start = Instant::now();
+        let mine: Vec<u64> = counts.iter().map(|&c| c as u64).collect();
+        let theirs: Vec<usize> = comm.exchange_counts(partners, &mine).into_iter().map(|c| c as usize).collect();
+        let mut mpi = start.elapsed().as_secs_f64();
+        let received = theirs.iter().sum();
+        let (outbox, inbox) = local.staging(received)?;
+        let sent: usize = counts.iter().sum();
+        let outgoing = parts(&outbox[..sent], counts);
+        let start = Instant::now();
+        {
+            let mut incoming: Vec<&mut [u8]> = Vec::with_capacity(partners.len());
+            let mut rest: &mut [u8] = bytemuck::cast_slice_mut(&mut inbox[..received]);
+            for &c in &theirs {
+                let (part, tail) = std::mem::take(&mut rest).split_at_mut(c * std::mem::size_of::<Record>());
+                incoming.push(part);
+                rest = tail;
+            }
+            comm.exchange_into(partners, &outgoing, &mut incoming);
+        }
+        mpi += start.elapsed().as_secs_f64();
+        Ok(Exchanged {
+            received,
+            arrivals: inbox[..received].iter().filter(|r| !is_ghost(r.id)).count(),
+            departures: outbox[..sent].iter().filter(|r| !is_ghost(r.id)).count(),
+            bytes_sent: (sent * std::mem::size_of::<Record>()) as u64,
+            mpi,
+        })
+    }
+}
