@@ -27,10 +27,11 @@
 
 mod common;
 
+use common::decomposed::{collision, dam_break, matches_single_rank};
 use common::hard_cases::{self, Build};
 use common::{all_finite, diff, one_ulp, scene, scene_with, shipped, steps};
 use sph::backend::cuda::{self, CudaSolver};
-use sph::backend::{cpu, Backend, LocalBackend, Particles, StepError};
+use sph::backend::{cpu, Backend, BackendChoice, LocalBackend, Particles, StepError};
 use sph::physics::timestep::StepRule;
 use sph::scene::Scene;
 
@@ -308,6 +309,30 @@ fn probes_match_the_cpu() {
         let scale = if k >= 2 { a.abs().max(1e-12) } else { 1.0 };
         assert!((a - b).abs() / scale <= tol[k], "probe {k}: CPU {a} vs GPU {b}");
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Ranks sharing the GPU (in-process, `comm::threads`): the decomposition cases of
+// tests/decomposition.rs on CUDA backends, against the single-rank CPU run, with the harness's
+// tolerance (16 times the CPU's own one-ulp divergence): the halo kernels (kernels/halo.cu) route
+// every step, ghosts and migrants through pinned staging.
+
+#[test]
+fn ranks_sharing_the_gpu_match_one_cpu_rank() {
+    if !gpu_or_skip("ranks_sharing_the_gpu_match_one_cpu_rank") {
+        return;
+    }
+    for (ranks, decomposition) in [
+        (2, r#""slab" axis="x""#),
+        (4, r#""slab" axis="x""#),
+        (4, r#""grid" { ranks 2 1 2 }"#),
+        (3, r#""dynamic" axis="x" interval=5 tolerance=0.01"#),
+    ] {
+        let o = matches_single_rank(&dam_break(decomposition), ranks, 40, BackendChoice::Cuda);
+        assert!(!decomposition.contains("dynamic") || o.cuts_moved, "{ranks} ranks: the dynamic cuts never moved");
+    }
+    let o = matches_single_rank(&collision(r#""slab" axis="x""#), 3, 40, BackendChoice::Cuda);
+    assert!(o.migrated > 0, "nothing migrated between the colliding blocks");
 }
 
 // ---------------------------------------------------------------------------------------------

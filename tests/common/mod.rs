@@ -110,4 +110,5 @@ pub fn diff(scene: &Scene, reference: &Snapshot, other: &Snapshot) -> Diff {
     }
     d
 }
+pub mod decomposed;
 pub mod hard_cases;

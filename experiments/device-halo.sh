@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# On the GPU machine (see ../shared/device/README.md): the checks and measurements of the
+# device-resident halo, in one call. Expects .device/ from
+#   ../shared/device/prepare.sh .device target/release/sph <a copy of the cuda_parity test binary named cuda_parity>
+# and writes what comes back under $OUT:
+#   devices.txt, parity.log                the GPU test suite (ranks sharing the GPU included)
+#   <experiment>-<profile>.tgz             reports/<experiment>-<profile>/ from the runner
+# Usage: SPH_GIT_COMMIT=<commit> experiments/device-halo.sh EXPERIMENT:PROFILE...
+#   (e.g. strong-scaling:one-gpu weak-scaling:cpu); each experiment runs under its own timeout
+#   (TIMEOUT seconds, default 300), so one that overruns still leaves the others' reports.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+OUT="${OUT:-/tmp/out}"
+TIMEOUT="${TIMEOUT:-300}"
+mkdir -p "$OUT"
+. .device/device-env.sh
+sph devices 2>&1 | tee "$OUT/devices.txt"
+if [ "${PARITY:-1}" = 1 ]; then
+  SPH_REQUIRE_GPU=1 timeout 300 cuda_parity --test-threads 1 --nocapture >"$OUT/parity.log" 2>&1
+  echo "parity: exit $? ($(grep -E '^test result' "$OUT/parity.log"))"
+fi
+for job in "$@"; do
+  exp="${job%%:*}"
+  profile="${job#*:}"
+  timeout "$TIMEOUT" sph exp run "experiments/$exp.kdl" --profile "$profile" --force --mpiexec .device/mpirun \
+    >"$OUT/$exp-$profile.log" 2>&1
+  echo "$exp --profile $profile: exit $?"
+  tail -3 "$OUT/$exp-$profile.log"
+  tar czf "$OUT/$exp-$profile.tgz" --exclude "*.vtu" "reports/$exp-$profile" "$OUT/$exp-$profile.log" 2>/dev/null
+done
