@@ -10,6 +10,7 @@ pub mod halo;
 use bytemuck::{Pod, Zeroable};
 use serde::{Deserialize, Serialize};
 
+use crate::scene::geometry::Region;
 use crate::scene::Probe;
 
 /// Declares `PhaseTimes` from one list of phases: the struct, its names in order and every
@@ -375,6 +376,9 @@ pub trait LocalBackend: Backend {
     fn unpack(&mut self, len: usize) -> Result<(), BackendError>;
     /// The halo phases the backend measured since the last call (`pack`, `d2h`, `h2d`, `unpack`).
     fn take_halo_times(&mut self) -> halo::HaloTimes;
+    /// Replaces the boundary particles (positions and lattice cell volumes,
+    /// `geometry::boundary_samples_in`): a rank holds those within its reach.
+    fn set_boundary(&mut self, position: Vec<[f32; 3]>, volume: Vec<f32>) -> Result<(), BackendError>;
     /// The smallest and largest finite coordinate along `axis` of the owned particles
     /// (+infinity, -infinity without any): the dynamic decomposition's range.
     fn extent(&mut self, axis: usize) -> Result<(f64, f64), BackendError>;
@@ -434,26 +438,28 @@ pub fn create(
     scene: &crate::scene::Scene,
     choice: BackendChoice,
 ) -> Result<(Box<dyn LocalBackend>, Option<String>), BackendError> {
-    create_from(scene, choice, Particles::of_scene(scene), 0)
+    create_from(scene, choice, Particles::of_scene(scene), Region::ALL, 0)
 }
 
-/// Creates the backend with the given fluid particles; a CUDA backend runs on GPU `gpu` modulo
-/// the number of GPUs. The note says what `auto` chose and why. On a machine with a usable GPU,
-/// a CUDA failure (compile, out of memory) is an error, never a silent CPU fallback.
+/// Creates the backend with the given fluid particles and the boundary particles in `boundary`;
+/// a CUDA backend runs on GPU `gpu` modulo the number of GPUs. The note says what `auto` chose
+/// and why. On a machine with a usable GPU, a CUDA failure (compile, out of memory) is an error,
+/// never a silent CPU fallback.
 pub fn create_from(
     scene: &crate::scene::Scene,
     choice: BackendChoice,
     particles: Particles,
+    boundary: Region,
     gpu: usize,
 ) -> Result<(Box<dyn LocalBackend>, Option<String>), BackendError> {
     let on_gpu = |particles| -> Result<Box<dyn LocalBackend>, BackendError> {
         let count = cuda::probe().map_err(|e| BackendError::NoGpu(e.to_string()))?.len();
-        Ok(cuda::build_from(scene, particles, gpu % count.max(1))?)
+        Ok(cuda::build_in(scene, particles, boundary, gpu % count.max(1))?)
     };
     let on_cpu = |particles: Particles| -> Result<Box<dyn LocalBackend>, BackendError> {
-        let count = particles.len() as u64 + crate::scene::geometry::count_boundary(scene);
+        let count = particles.len() as u64 + crate::scene::geometry::count_boundary_in(scene, &boundary);
         cpu_fits(count, crate::scene::mem_available())?;
-        Ok(cpu::build_from(scene, particles))
+        Ok(cpu::build_in(scene, particles, boundary))
     };
     match choice {
         BackendChoice::Cpu => Ok((on_cpu(particles)?, None)),

@@ -3,6 +3,7 @@
 //! position has exactly one owner and no predefined region is needed.
 
 use crate::backend::halo::{axis_index, layout_coordinate, Route};
+use crate::scene::geometry::Region;
 use crate::scene::{Decomposition, Scene};
 
 const AXIS: [&str; 3] = ["x", "y", "z"];
@@ -17,14 +18,15 @@ pub struct Layout {
 }
 
 impl Layout {
-    /// The scene's decomposition over `size` ranks, with cuts at the quantiles of `positions`
-    /// (equal particle counts per slab along each split axis).
-    pub fn new(scene: &Scene, size: usize, positions: &[[f32; 3]]) -> Result<Self, String> {
+    /// The scene's decomposition over `size` ranks, with cuts at the quantiles of the particle
+    /// coordinates `counts` (per axis: coordinate and how many particles share it, e.g.
+    /// `geometry::fluid_axis_counts`), i.e. equal particle counts per slab along each split axis.
+    pub fn new(scene: &Scene, size: usize, counts: &[Vec<(f32, u64)>; 3]) -> Result<Self, String> {
         let mut ranks = [1usize; 3];
         match scene.decomposition {
             Decomposition::Slab { axis } | Decomposition::Dynamic { axis, .. } => ranks[axis] = size,
             Decomposition::Grid { ranks: None, dims } => {
-                ranks = least_cut_grid(size, extent(positions), scene.boundary.periodic, dims as usize)?;
+                ranks = least_cut_grid(size, extent(counts), scene.boundary.periodic, dims as usize)?;
             }
             Decomposition::Grid { ranks: Some(r), .. } => {
                 ranks = r.map(|n| n as usize);
@@ -47,7 +49,7 @@ impl Layout {
                 ));
             }
         }
-        let cuts = std::array::from_fn(|a| quantile_cuts(positions.iter().map(|p| p[a] as f64).collect(), ranks[a]));
+        let cuts = std::array::from_fn(|a| quantile_cuts(&counts[a], ranks[a]));
         Ok(Self { ranks, cuts })
     }
 
@@ -66,6 +68,16 @@ impl Layout {
     /// The rank that owns position `x` (a non-finite coordinate counts as -infinity).
     pub fn owner(&self, x: [f32; 3]) -> usize {
         self.rank_of(std::array::from_fn(|a| axis_index(&self.cuts[a], layout_coordinate(x[a]))))
+    }
+
+    /// The subdomain of `rank` (infinite at the outer ends).
+    pub fn subdomain(&self, rank: usize) -> Region {
+        let c = self.cell_of(rank);
+        let mut r = Region::ALL;
+        for a in 0..3 {
+            (r.min[a], r.max[a]) = self.interval(a, c[a]);
+        }
+        r
     }
 
     /// The route of rank `me` by these cuts: copies to every partner whose subdomain meets the
@@ -144,17 +156,12 @@ impl Layout {
     }
 }
 
-/// The extent of the finite positions along each axis \[m\] (0 without any).
-fn extent(positions: &[[f32; 3]]) -> [f64; 3] {
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for p in positions.iter().filter(|p| p.iter().all(|c| c.is_finite())) {
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a] as f64);
-            hi[a] = hi[a].max(p[a] as f64);
-        }
-    }
-    std::array::from_fn(|a| (hi[a] - lo[a]).max(0.0))
+/// The extent of the finite coordinates along each axis \[m\] (0 without any).
+fn extent(counts: &[Vec<(f32, u64)>; 3]) -> [f64; 3] {
+    std::array::from_fn(|a| {
+        let finite = || counts[a].iter().filter(|(c, n)| c.is_finite() && *n > 0).map(|(c, _)| *c as f64);
+        (finite().fold(f64::NEG_INFINITY, f64::max) - finite().fold(f64::INFINITY, f64::min)).max(0.0)
+    })
 }
 
 /// The grid of `size` ranks over the `dims` longest open axes of a domain of `extent` with the
@@ -186,22 +193,31 @@ pub fn least_cut_grid(size: usize, extent: [f64; 3], periodic: [bool; 3], dims: 
     })
 }
 
-/// `parts - 1` cuts splitting the coordinates into parts of equal counts, each halfway between
-/// the neighbouring coordinates (so that a lattice plane is not cut through).
-fn quantile_cuts(mut coords: Vec<f64>, parts: usize) -> Vec<f64> {
+/// `parts - 1` cuts splitting the coordinates (with their particle counts) into parts of equal
+/// counts, each halfway between the neighbouring coordinates of the sorted list of all particles
+/// (so that a lattice plane is not cut through).
+fn quantile_cuts(counts: &[(f32, u64)], parts: usize) -> Vec<f64> {
     if parts < 2 {
         return Vec::new();
     }
-    coords.retain(|c| c.is_finite());
-    if coords.is_empty() {
+    let mut sorted: Vec<(f64, u64)> =
+        counts.iter().filter(|(c, n)| c.is_finite() && *n > 0).map(|&(c, n)| (c as f64, n)).collect();
+    if sorted.is_empty() {
         return vec![0.0; parts - 1];
     }
-    coords.sort_unstable_by(f64::total_cmp);
-    let n = coords.len();
-    (1..parts)
+    sorted.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+    let mut below = Vec::with_capacity(sorted.len());
+    let mut n = 0u64;
+    for &(_, c) in &sorted {
+        n += c;
+        below.push(n);
+    }
+    // The coordinate of the i-th particle (0-based) in sorted order.
+    let at = |i: u64| sorted[below.partition_point(|&b| b <= i).min(sorted.len() - 1)].0;
+    (1..parts as u64)
         .map(|k| {
-            let i = (k * n / parts).clamp(1, n - 1);
-            0.5 * (coords[i - 1] + coords[i])
+            let i = (k * n / parts as u64).clamp(1, n.max(2) - 1);
+            0.5 * (at(i - 1) + at(i))
         })
         .collect()
 }
@@ -248,9 +264,11 @@ mod tests {
     fn partners_across_a_rebalance_cover_both_layouts() {
         let old = grid([4, 1, 1], [vec![1.0, 2.0, 3.0], vec![], vec![]]);
         let new = grid([4, 1, 1], [vec![1.0, 2.9, 3.0], vec![], vec![]]);
-        // Rank 1's old slab [1, 2) reaches rank 2's new slab [2.9, 3) only beyond 0.5.
-        assert_eq!(old.partners_across(&new, 1, 0.5), vec![0]);
-        assert_eq!(old.partners_across(&new, 1, 0.95), vec![0, 2]);
+        // Rank 1 grows to [1, 2.9): rank 2's old particles ([2, 3)) may now be rank 1's, and rank
+        // 3's old slab [3, inf) comes within 0.1 of it.
+        assert_eq!(old.partners_across(&new, 1, 0.05), vec![0, 2]);
+        assert_eq!(old.partners_across(&new, 1, 0.15), vec![0, 2, 3]);
+        assert_eq!(old.partners_across(&new, 3, 0.05), vec![2], "rank 3 sends into rank 2's new [2.9, 3)");
         for a in 0..4 {
             for b in old.partners_across(&new, a, 0.3) {
                 assert!(old.partners_across(&new, b, 0.3).contains(&a), "{a} -> {b} not symmetric");
@@ -283,7 +301,11 @@ mod tests {
 
     #[test]
     fn quantile_cuts_fall_between_lattice_planes() {
-        let coords: Vec<f64> = (0..8).flat_map(|i| [i as f64; 3]).collect();
-        assert_eq!(quantile_cuts(coords, 4), vec![1.5, 3.5, 5.5]);
+        let planes: Vec<(f32, u64)> = (0..8).map(|i| (i as f32, 3)).collect();
+        assert_eq!(quantile_cuts(&planes, 4), vec![1.5, 3.5, 5.5]);
+        // Two blocks listing the same planes: counted together.
+        let twice: Vec<(f32, u64)> = planes.iter().chain(&planes).copied().collect();
+        assert_eq!(quantile_cuts(&twice, 4), vec![1.5, 3.5, 5.5]);
+        assert_eq!(quantile_cuts(&[(1.0, 1)], 2), vec![1.0]);
     }
 }

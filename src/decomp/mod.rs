@@ -38,6 +38,7 @@ use crate::backend::{
     Snapshot, StepError, StepReport, GHOST_BIT,
 };
 use crate::comm::Communicator;
+use crate::scene::geometry::{self, Region};
 use crate::scene::{Decomposition, Probe, Scene};
 
 /// Bins of the cost histogram along the dynamic axis.
@@ -117,9 +118,22 @@ struct Halo {
     bytes_sent: u64,
 }
 
+/// How far from its subdomain a rank needs the boundary particles, for a halo of half-width `h`
+/// and a drift of `drift` in the step: its ghosts lie within h, move by the drift, and interact
+/// with boundary particles within the support.
+fn boundary_reach(h: f64, drift: f64, support: f64) -> f64 {
+    h + drift + support
+}
+
 /// A backend over ranks.
 pub struct Distributed<'c> {
     comm: &'c dyn Communicator,
+    /// For the boundary particles of a new reach.
+    scene: Scene,
+    /// The region whose boundary particles the local backend holds: the subdomain grown by twice
+    /// the reach it was made for, so that it is remade rarely.
+    held: Region,
+    boundary_total: usize,
     decomposition: Decomposition,
     layout: Layout,
     support: f64,
@@ -150,29 +164,36 @@ impl<'c> Distributed<'c> {
         scene: &Scene,
         choice: BackendChoice,
     ) -> Result<(Self, String), DecompError> {
-        let all = Particles::of_scene(scene);
-        let layout = Layout::new(scene, comm.size(), &all.position).map_err(DecompError::Layout)?;
+        let layout =
+            Layout::new(scene, comm.size(), &geometry::fluid_axis_counts(scene)).map_err(DecompError::Layout)?;
         let me = comm.rank();
         let support = scene.fluid.kernel_radius;
+        // The lattice of this rank's subdomain and of the 2 r around it, nothing more.
+        let mine = layout.subdomain(me);
+        let (position, velocity, id) = geometry::fluid_particles_in(scene, &mine.grown(2.0 * support));
         let route = layout.route(me, 2.0 * support, Vec::new());
-        let mut owned = Particles::default();
-        let mut ghosts = Particles::default();
-        for i in 0..all.len() {
-            if route.owner(all.position[i]) == me {
-                owned.push_from(&all, i);
-            } else if route.near_me(all.position[i], 2.0 * support) {
-                ghosts.push_from(&all, i);
-                *ghosts.id.last_mut().expect("just pushed") |= GHOST_BIT;
-            }
+        let (mut owned, mut ghosts) = (Particles::default(), Particles::default());
+        for ((x, v), id) in position.into_iter().zip(velocity).zip(id) {
+            let (set, id) = if route.owner(x) == me {
+                (&mut owned, id)
+            } else if route.near_me(x, 2.0 * support) {
+                (&mut ghosts, id | GHOST_BIT)
+            } else {
+                continue;
+            };
+            set.position.push(x);
+            set.velocity.push(v);
+            set.acceleration.push([0.0; 3]);
+            set.id.push(id);
         }
-        drop(all);
-        let placement = comm.placement();
         let owned_count = owned.len();
         let mut local_set = owned;
         for i in 0..ghosts.len() {
             local_set.push_from(&ghosts, i);
         }
-        let (local, note) = backend::create_from(scene, choice, local_set, placement.node_rank)?;
+        let held = mine.grown(2.0 * boundary_reach(2.0 * support, 0.0, support));
+        let placement = comm.placement();
+        let (local, note) = backend::create_from(scene, choice, local_set, held, placement.node_rank)?;
         let line = format!(
             "rank {me} on {} (node rank {} of {}): {} {}",
             placement.host,
@@ -200,6 +221,9 @@ impl<'c> Distributed<'c> {
         };
         let mut d = Distributed {
             comm,
+            scene: scene.clone(),
+            held,
+            boundary_total: geometry::count_boundary(scene) as usize,
             decomposition: scene.decomposition.clone(),
             layout,
             support,
@@ -370,7 +394,7 @@ impl Backend for Distributed<'_> {
     }
 
     fn boundary_particles(&self) -> usize {
-        self.local.boundary_particles()
+        self.boundary_total
     }
 
     fn report(&self) -> StepReport {
@@ -392,6 +416,15 @@ impl Backend for Distributed<'_> {
         let drift = (self.report.max_speed + 0.5 * self.report.max_accel * dt) * dt;
         // 0.1 % and a micro-support over the drift bound absorb float32 rounding.
         let h = 2.0 * self.support * (1.0 + 1e-6) + 2.0 * drift * 1.001;
+        let mine = next.subdomain(self.comm.rank());
+        let reach = boundary_reach(h, drift, self.support);
+        if failure.is_none() && !self.held.covers(&mine.grown(reach)) {
+            self.held = mine.grown(2.0 * reach);
+            let (position, volume) = geometry::boundary_samples_in(&self.scene, &self.held);
+            if let Err(e) = timed(&mut times.rebalance, || self.local.set_boundary(position, volume)) {
+                failure = Some(e);
+            }
+        }
         let halo = self.exchange(&next, h, &mut times);
         self.layout = next;
         self.drifted = drift;

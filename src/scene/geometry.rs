@@ -45,16 +45,6 @@ fn solid_axis(min: f64, max: f64, s: f64, layers: u32) -> Vec<AxisPoint> {
     (0..n).map(|i| AxisPoint { coord: min + (i as f64 + 0.5) * d, wall: i < l || i + l >= n, spacing: d }).collect()
 }
 
-fn product3<T: Copy>(axes: &[Vec<T>; 3], mut visit: impl FnMut([T; 3])) {
-    for &z in &axes[2] {
-        for &y in &axes[1] {
-            for &x in &axes[0] {
-                visit([x, y, z]);
-            }
-        }
-    }
-}
-
 /// Visits the points (position, cell volume) of a shell product whose coordinate on some axis
 /// is a wall coordinate, in O(shell) time: rows off the wall in y and z visit only their wall
 /// x coordinates.
@@ -69,8 +59,16 @@ fn visit_shell(axes: &[Vec<AxisPoint>; 3], visit: &mut impl FnMut(Vec3, f64)) {
     }
 }
 
-/// Visits every boundary particle (position, lattice cell volume) of the scene.
-fn visit_boundary(scene: &Scene, mut visit: impl FnMut(Vec3, f64)) {
+/// Visits the boundary particles (position, lattice cell volume) in `region`, each axis's
+/// lattice clipped to it first.
+fn visit_boundary_in(scene: &Scene, region: &Region, mut visit: impl FnMut(Vec3, f64)) {
+    let clip = |axes: [Vec<AxisPoint>; 3]| -> [Vec<AxisPoint>; 3] {
+        let mut axes = axes;
+        for (a, axis) in axes.iter_mut().enumerate() {
+            axis.retain(|p| region.holds(a, p.coord as f32));
+        }
+        axes
+    };
     let s = scene.fluid.spacing;
     let layers = scene.boundary.layers;
     if let Some(tank) = &scene.boundary.tank {
@@ -80,28 +78,92 @@ fn visit_boundary(scene: &Scene, mut visit: impl FnMut(Vec3, f64)) {
             let upper = if closed(2 * a + 1) { layers } else { 0 };
             shell_axis(tank.min[a], tank.max[a], s, lower, upper)
         });
-        visit_shell(&axes, &mut visit);
+        visit_shell(&clip(axes), &mut visit);
     }
     for solid in &scene.boundary.solids {
         let axes: [Vec<AxisPoint>; 3] = std::array::from_fn(|a| solid_axis(solid.min[a], solid.max[a], s, layers));
-        visit_shell(&axes, &mut visit);
+        visit_shell(&clip(axes), &mut visit);
     }
+}
+
+/// An axis-aligned box, its sides possibly at infinity: the part of space a rank generates or
+/// holds particles in. Coordinates are compared as the f32 positions particles get.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Region {
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+}
+
+impl Region {
+    /// All of space.
+    pub const ALL: Region = Region { min: [f64::NEG_INFINITY; 3], max: [f64::INFINITY; 3] };
+
+    /// Whether the coordinate `c` (a particle's f32 coordinate) is inside along `axis`.
+    pub fn holds(&self, axis: usize, c: f32) -> bool {
+        let c = c as f64;
+        self.min[axis] <= c && c <= self.max[axis]
+    }
+
+    /// The box grown by `by` on every side.
+    pub fn grown(&self, by: f64) -> Region {
+        Region { min: self.min.map(|c| c - by), max: self.max.map(|c| c + by) }
+    }
+
+    /// Whether `other` lies inside this box.
+    pub fn covers(&self, other: &Region) -> bool {
+        (0..3).all(|a| self.min[a] <= other.min[a] && other.max[a] <= self.max[a])
+    }
+}
+
+/// Fluid particles generated in `region`: positions, initial velocities and ids, an id being
+/// the particle's index in the whole scene's lattice order (block by block, x fastest), so
+/// every rank numbers its part as one rank numbers the whole. The work and memory follow the
+/// part: each block's axes are clipped to the region before their product is taken.
+pub fn fluid_particles_in(scene: &Scene, region: &Region) -> (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<u32>) {
+    let s = scene.fluid.spacing;
+    let (mut pos, mut vel, mut id) = (Vec::new(), Vec::new(), Vec::new());
+    let mut first = 0u64;
+    for block in &scene.blocks {
+        let axes: [Vec<f32>; 3] =
+            std::array::from_fn(|a| fluid_axis(block.min[a], block.max[a], s).iter().map(|&c| c as f32).collect());
+        let kept: [Vec<usize>; 3] =
+            std::array::from_fn(|a| (0..axes[a].len()).filter(|&i| region.holds(a, axes[a][i])).collect());
+        let (nx, ny) = (axes[0].len() as u64, axes[1].len() as u64);
+        let v = block.velocity.map(|c| c as f32);
+        for &k in &kept[2] {
+            for &j in &kept[1] {
+                for &i in &kept[0] {
+                    pos.push([axes[0][i], axes[1][j], axes[2][k]]);
+                    vel.push(v);
+                    id.push((first + (k as u64 * ny + j as u64) * nx + i as u64) as u32);
+                }
+            }
+        }
+        first += axes.iter().map(|a| a.len() as u64).product::<u64>();
+    }
+    (pos, vel, id)
 }
 
 /// Fluid particles: positions and initial velocities, block by block.
 pub fn fluid_particles(scene: &Scene) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+    let (pos, vel, _) = fluid_particles_in(scene, &Region::ALL);
+    (pos, vel)
+}
+
+/// The fluid's coordinates along each axis (as the f32 positions particles get) with the number
+/// of particles at each, block by block (not merged): the lattice's distribution without
+/// generating it, for the decomposition's cuts.
+pub fn fluid_axis_counts(scene: &Scene) -> [Vec<(f32, u64)>; 3] {
     let s = scene.fluid.spacing;
-    let mut pos = Vec::with_capacity(count_fluid(scene) as usize);
-    let mut vel = Vec::with_capacity(pos.capacity());
+    let mut out: [Vec<(f32, u64)>; 3] = Default::default();
     for block in &scene.blocks {
         let axes: [Vec<f64>; 3] = std::array::from_fn(|a| fluid_axis(block.min[a], block.max[a], s));
-        let v = block.velocity.map(|c| c as f32);
-        product3(&axes, |p| {
-            pos.push(p.map(|c| c as f32));
-            vel.push(v);
-        });
+        for (a, counts) in out.iter_mut().enumerate() {
+            let others: u64 = (0..3).filter(|&b| b != a).map(|b| axes[b].len() as u64).product();
+            counts.extend(axes[a].iter().map(|&c| (c as f32, others)));
+        }
     }
-    (pos, vel)
+    out
 }
 
 /// Boundary particle positions (walls and solids).
@@ -115,9 +177,13 @@ pub fn boundary_particles(scene: &Scene) -> Vec<[f32; 3]> {
 /// boundary neighbours alone would overestimate the volume of the layer facing the fluid, which
 /// lacks its fluid-side neighbours).
 pub fn boundary_samples(scene: &Scene) -> (Vec<[f32; 3]>, Vec<f32>) {
-    let n = count_boundary(scene) as usize;
-    let (mut pos, mut vol) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    visit_boundary(scene, |p, v| {
+    boundary_samples_in(scene, &Region::ALL)
+}
+
+/// `boundary_samples` of the particles in `region` (a rank's subdomain and its reach).
+pub fn boundary_samples_in(scene: &Scene, region: &Region) -> (Vec<[f32; 3]>, Vec<f32>) {
+    let (mut pos, mut vol) = (Vec::new(), Vec::new());
+    visit_boundary_in(scene, region, |p, v| {
         pos.push(p.map(|c| c as f32));
         vol.push(v as f32);
     });
@@ -132,7 +198,12 @@ pub fn count_fluid(scene: &Scene) -> u64 {
 
 /// Number of boundary particles the scene creates.
 pub fn count_boundary(scene: &Scene) -> u64 {
+    count_boundary_in(scene, &Region::ALL)
+}
+
+/// Number of boundary particles in `region`.
+pub fn count_boundary_in(scene: &Scene, region: &Region) -> u64 {
     let mut n = 0u64;
-    visit_boundary(scene, |_, _| n += 1);
+    visit_boundary_in(scene, region, |_, _| n += 1);
     n
 }

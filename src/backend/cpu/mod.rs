@@ -24,7 +24,8 @@ use crate::physics::eos::EquationOfState;
 use crate::physics::kernels::SmoothingKernel;
 use crate::physics::viscosity::{Pair, ViscosityModel};
 use crate::physics::{Model, ModelVisitor};
-use crate::scene::{geometry, Probe, Scene};
+use crate::scene::geometry::{self, Region};
+use crate::scene::{Probe, Scene};
 
 #[inline(always)]
 fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
@@ -146,6 +147,8 @@ pub struct CpuSolver<K, P, V, G> {
 pub struct CpuBuilder<'a> {
     pub scene: &'a Scene,
     pub particles: Particles,
+    /// The boundary particles it holds: those in this region.
+    pub boundary: Region,
 }
 
 impl ModelVisitor for CpuBuilder<'_> {
@@ -154,7 +157,7 @@ impl ModelVisitor for CpuBuilder<'_> {
         self,
         model: Model<K, P, V, G>,
     ) -> Box<dyn LocalBackend> {
-        Box::new(CpuSolver::new(self.scene, model, self.particles))
+        Box::new(CpuSolver::new(self.scene, model, self.particles, &self.boundary))
     }
 }
 
@@ -165,11 +168,16 @@ pub fn build(scene: &Scene) -> Box<dyn LocalBackend> {
 
 /// The CPU backend for a scene's physics and boundaries, with the given fluid particles.
 pub fn build_from(scene: &Scene, particles: Particles) -> Box<dyn LocalBackend> {
-    crate::physics::dispatch(scene, CpuBuilder { scene, particles })
+    build_in(scene, particles, Region::ALL)
+}
+
+/// `build_from` holding only the boundary particles in `boundary` (a rank's reach).
+pub fn build_in(scene: &Scene, particles: Particles, boundary: Region) -> Box<dyn LocalBackend> {
+    crate::physics::dispatch(scene, CpuBuilder { scene, particles, boundary })
 }
 
 impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> CpuSolver<K, P, V, G> {
-    pub fn new(scene: &Scene, model: Model<K, P, V, G>, particles: Particles) -> Self {
+    pub fn new(scene: &Scene, model: Model<K, P, V, G>, particles: Particles, boundary: &Region) -> Self {
         let support = model.kernel.support();
         let periodic = std::array::from_fn(|a| {
             let tank = scene.boundary.tank.as_ref().filter(|_| scene.boundary.periodic[a]);
@@ -205,7 +213,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             inbox: Vec::new(),
             halo_times: HaloTimes::default(),
         };
-        solver.init_boundary(geometry::boundary_samples(scene));
+        solver.init_boundary(geometry::boundary_samples_in(scene, boundary));
         for p in &mut solver.fluid.pos {
             solver.hash.wrap(p);
         }
@@ -624,6 +632,11 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Lo
 
     fn take_halo_times(&mut self) -> HaloTimes {
         std::mem::take(&mut self.halo_times)
+    }
+
+    fn set_boundary(&mut self, position: Vec<[f32; 3]>, volume: Vec<f32>) -> Result<(), BackendError> {
+        self.init_boundary((position, volume));
+        Ok(())
     }
 
     fn extent(&mut self, axis: usize) -> Result<(f64, f64), BackendError> {

@@ -21,6 +21,7 @@ use cudarc::driver::{result, sys, DriverError};
 pub use solver::{Allocation, CudaSolver};
 
 use crate::backend::{LocalBackend, Particles};
+use crate::scene::geometry::Region;
 use crate::scene::Scene;
 
 /// What went wrong in the CUDA backend, and where.
@@ -152,8 +153,13 @@ pub fn probe() -> Result<Vec<DeviceInfo>, CudaError> {
         .collect()
 }
 
-/// The CUDA backend for a scene's physics and boundaries on GPU `ordinal`, with the given fluid
-/// particles (CPU twin: `cpu::build_from`).
-pub fn build_from(scene: &Scene, particles: Particles, ordinal: usize) -> Result<Box<dyn LocalBackend>, CudaError> {
-    Ok(Box::new(CudaSolver::with_particles(scene, particles, ordinal)?))
+/// The CUDA backend for a scene's physics on GPU `ordinal`, with the given fluid particles and
+/// the boundary particles in `boundary` (CPU twin: `cpu::build_in`).
+pub fn build_in(
+    scene: &Scene,
+    particles: Particles,
+    boundary: Region,
+    ordinal: usize,
+) -> Result<Box<dyn LocalBackend>, CudaError> {
+    Ok(Box::new(CudaSolver::in_region(scene, particles, boundary, ordinal)?))
 }

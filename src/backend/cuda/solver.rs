@@ -41,7 +41,8 @@ use crate::backend::{
     Snapshot, StepError, StepReport,
 };
 use crate::neighbour::BlockHash;
-use crate::scene::{geometry, Probe, Scene};
+use crate::scene::geometry::{self, Region};
+use crate::scene::{Probe, Scene};
 
 /// Elements per scan tile (CUDA twin: `SPH_SCAN_TILE` in kernels/scan.cu).
 const SCAN_TILE: usize = BLOCK as usize * 8;
@@ -158,7 +159,9 @@ pub struct CudaSolver {
     sorted: usize,
     /// Fluid particles that are not ghosts (`backend::GHOST_BIT`).
     owned: usize,
-    /// The cell region, for the table size when the buffers grow.
+    /// The cell region, for the table size when the buffers grow, and the hash (periodic wraps)
+    /// for boundary particles set later.
+    hash: BlockHash,
     grid: CellGrid,
     /// Decomposed runs: the halo buffers, made at the first exchange.
     halo: Option<HaloBuffers>,
@@ -233,6 +236,11 @@ impl CudaSolver {
     /// fluid particles (CPU twin: `cpu::build_from`), sorts the boundary, and computes the
     /// initial densities and accelerations.
     pub fn with_particles(scene: &Scene, particles: Particles, ordinal: usize) -> Result<Self, CudaError> {
+        Self::in_region(scene, particles, Region::ALL, ordinal)
+    }
+
+    /// `with_particles` holding only the boundary particles in `region` (a rank's reach).
+    pub fn in_region(scene: &Scene, particles: Particles, region: Region, ordinal: usize) -> Result<Self, CudaError> {
         super::require_libraries()?;
         let ctx = CudaContext::new(ordinal).map_err(|e| super::context_error(ordinal, e))?;
         // SAFETY: the solver uses one stream only, so no cross-stream synchronisation is needed.
@@ -245,8 +253,11 @@ impl CudaSolver {
             .map_err(driver("reading the multiprocessor count"))?;
         let arch = nvrtc::arch_for(major, minor)?;
 
-        let (mut bpos, bvolume) = geometry::boundary_samples(scene);
-        let spec = Specialisation::from_scene(scene, !bpos.is_empty());
+        let (mut bpos, bvolume) = geometry::boundary_samples_in(scene, &region);
+        // The kernels walk a boundary table when the scene has boundary particles, also on a rank
+        // that holds none of them yet.
+        let any_boundary = !bpos.is_empty() || (region != Region::ALL && geometry::count_boundary(scene) > 0);
+        let spec = Specialisation::from_scene(scene, any_boundary);
         let cell = spec.cell_size();
         let periodic_bounds: [Option<(f32, f32)>; 3] = std::array::from_fn(|a| {
             let tank = scene.boundary.tank.as_ref().filter(|_| scene.boundary.periodic[a]);
@@ -357,6 +368,7 @@ impl CudaSolver {
             input: n,
             sorted: n,
             owned,
+            hash,
             grid,
             halo: None,
             ctx,
@@ -895,6 +907,38 @@ impl CudaSolver {
         Ok(())
     }
 
+    /// Replaces the boundary particles (CPU twin: `CpuSolver::init_boundary`): new buffers and
+    /// table for them, sorted as at construction.
+    pub fn try_set_boundary(&mut self, mut bpos: Vec<[f32; 3]>, volume: Vec<f32>) -> Result<(), CudaError> {
+        for p in &mut bpos {
+            self.hash.wrap(p);
+        }
+        let nb = bpos.len();
+        if nb >= u32::MAX as usize {
+            return Err(CudaError::TooManyParticles { fluid: self.params.n as usize, boundary: nb });
+        }
+        let mask = self.grid.table_mask(nb);
+        let mut alloc = Allocator { stream: self.stream.clone(), list: std::mem::take(&mut self.memory) };
+        alloc.release("boundary particles (float4, Psi in w)");
+        alloc.release("boundary cell table");
+        self.boundary = alloc.zeros("boundary particles (float4, Psi in w)", nb)?;
+        self.boundary_cells = alloc.zeros("boundary cell table", mask as usize + 2)?;
+        self.params.n_boundary = nb as u32;
+        self.params.boundary_cell_mask = mask;
+        let longest = (self.params.cell_mask as usize + 2).max(mask as usize + 2);
+        if self.scan.lens[0] * SCAN_TILE < longest {
+            for _ in 0..self.scan.sums.len() {
+                alloc.release("scan tile sums");
+            }
+            self.scan = Scan::new(&mut alloc, longest)?;
+        }
+        if nb > 0 {
+            self.init_boundary(&mut alloc, &bpos, &volume)?;
+        }
+        self.memory = alloc.list;
+        Ok(())
+    }
+
     /// Routes every particle held (CPU twin: `CpuSolver::route`): route_count, the counts to the
     /// host (one small synchronous copy), the partners' offsets back, route_pack.
     pub fn try_route(&mut self, route: &Route) -> Result<Routed, CudaError> {
@@ -1233,6 +1277,10 @@ impl LocalBackend for CudaSolver {
     /// Zero when the events cannot be read (the step that follows reports the device failure).
     fn take_halo_times(&mut self) -> HaloTimes {
         self.halo_times().unwrap_or_default()
+    }
+
+    fn set_boundary(&mut self, position: Vec<[f32; 3]>, volume: Vec<f32>) -> Result<(), BackendError> {
+        Ok(self.try_set_boundary(position, volume)?)
     }
 
     fn extent(&mut self, axis: usize) -> Result<(f64, f64), BackendError> {
