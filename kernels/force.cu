@@ -10,7 +10,7 @@
 #define SPH_NEEDS_GRAD (SPH_PRESSURE || SPH_VISCOSITY_USES_GRAD)
 
 // Rust twin: backend::cpu::CpuSolver::force (one particle; same loop order: body force, fluid
-// ranges, boundary ranges).
+// ranges, boundary ranges; ghosts get none).
 extern "C" __global__ void force(
     const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
     const float* __restrict__ rho, const unsigned int* __restrict__ start,
@@ -20,9 +20,15 @@ extern "C" __global__ void force(
     if (i >= p.n) {
         return;
     }
+    const float4 x4 = pos[i];
+    if (is_ghost(x4)) {
+        // Its owner computes a ghost's force; the copy here is dropped at the next exchange.
+        acc[i] = make_float3(0.0f, 0.0f, 0.0f);
+        return;
+    }
     float3 a = body_accel();
 #if SPH_PAIRS
-    const float3 xi = xyz(pos[i]);
+    const float3 xi = xyz(x4);
     const float3 vi = vel[i];
     const float rho_i = rho[i];
     const float p_i = eos_pressure(rho_i);

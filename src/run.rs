@@ -144,27 +144,49 @@ fn probe_names(probes: &[Probe]) -> Vec<String> {
     header
 }
 
-/// Frames written so far, with the `frames.pvd` collection kept current.
-struct Frames {
+/// Frames written so far, with the `frames.pvd` collection kept current. One rank writes a VTU
+/// per frame; several ranks write a piece each and rank 0 the `.pvtu` index of the pieces.
+struct Frames<'c> {
     dir: PathBuf,
     written: Vec<(f64, PathBuf)>,
-    /// Whether this rank writes files (rank 0); every rank takes part in the snapshot.
-    root: bool,
+    comm: &'c dyn Communicator,
 }
 
-impl Frames {
+impl Frames<'_> {
     fn write(&mut self, scene: &Scene, backend: &mut dyn Backend, t: f64) -> Result<PathBuf, OutputError> {
         let snapshot = backend.snapshot();
-        let path = if self.root {
-            vtu::write_frame(&self.dir, self.written.len(), &snapshot, &scene.output.fields)?
+        let (rank, ranks) = (self.comm.rank(), self.comm.size());
+        let (index, fields) = (self.written.len(), &scene.output.fields);
+        let path = if ranks == 1 {
+            vtu::write_frame(&self.dir, index, &snapshot, fields)?
         } else {
-            vtu::frame_path(&self.dir, self.written.len())
+            let piece = vtu::write_piece(&self.dir, index, rank, &snapshot, fields);
+            self.agree(piece)?;
+            let index_file = if rank == 0 {
+                vtu::write_parallel_frame(&self.dir, index, ranks, fields)
+            } else {
+                Ok(vtu::parallel_frame_path(&self.dir, index))
+            };
+            self.agree(index_file)?
         };
         self.written.push((t, path.clone()));
-        if self.root {
-            vtu::write_collection(&self.dir, &self.written)?;
-        }
+        let collection = if rank == 0 { vtu::write_collection(&self.dir, &self.written) } else { Ok(()) };
+        self.agree(collection)?;
         Ok(path)
+    }
+
+    /// Every rank learns whether every rank's write succeeded, so that none goes on alone into
+    /// the next step's collectives; a rank whose write failed returns its own error.
+    fn agree<T>(&self, result: Result<T, OutputError>) -> Result<T, OutputError> {
+        if self.comm.size() == 1 {
+            return result;
+        }
+        let mut failed = [if result.is_err() { 1.0 } else { 0.0 }];
+        self.comm.sum(&mut failed);
+        match result {
+            Ok(_) if failed[0] > 0.0 => Err(OutputError::OtherRank { dir: self.dir.clone() }),
+            other => other,
+        }
     }
 }
 
@@ -234,7 +256,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     } else {
         (None, None)
     };
-    let mut frames = Frames { dir: out.to_path_buf(), written: Vec::new(), root };
+    let mut frames = Frames { dir: out.to_path_buf(), written: Vec::new(), comm };
     let mut totals = RankTotals::default();
     let rule = StepRule::new(scene);
     let initial_particles = backend.fluid_particles() as i64;

@@ -96,3 +96,41 @@ fn splitting_a_periodic_axis_is_an_error() {
         assert!(e.expect("refused").contains("periodic axis y"));
     }
 }
+
+#[test]
+fn a_decomposed_run_writes_a_piece_per_rank_and_a_parallel_index_that_vtk_reads() {
+    use vtkio::model::{Attribute, DataSet, Vtk};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = dam_break(r#""grid" { ranks 2 1 2 }"#);
+    let opts = sph::run::RunOptions {
+        backend: BackendChoice::Cpu,
+        steps: Some(2),
+        until: None,
+        out: dir.path().to_path_buf(),
+        scene_file: "dam-break.kdl".into(),
+        progress: false,
+    };
+    let particles = threads::run(4, |comm| sph::run::run(&scene, &opts, comm).expect("run").particles);
+    let collection = std::fs::read_to_string(dir.path().join("frames.pvd")).expect("frames.pvd");
+    assert!(collection.contains("file=\"frame_00000.pvtu\""), "{collection}");
+    for rank in 0..4 {
+        assert!(dir.path().join(format!("frame_00000/piece_{rank:04}.vtu")).exists(), "rank {rank}'s piece");
+    }
+    let mut vtk = Vtk::import(dir.path().join("frame_00000.pvtu")).expect("vtkio reads the .pvtu");
+    vtk.load_all_pieces().expect("and its pieces");
+    let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else { panic!("an unstructured grid") };
+    assert_eq!(pieces.len(), 4, "one piece per rank");
+    let mut ids = Vec::new();
+    for piece in pieces {
+        let piece = piece.into_loaded_piece_data(None).expect("piece data");
+        let id = piece.data.point.iter().find_map(|a| match a {
+            Attribute::DataArray(d) if d.name == "id" => d.data.cast_into::<u32>(),
+            _ => None,
+        });
+        let id = id.expect("an id field");
+        assert_eq!(id.len(), piece.num_points(), "one id per point");
+        ids.extend(id);
+    }
+    ids.sort_unstable();
+    assert_eq!(ids, (0..particles[0] as u32).collect::<Vec<_>>(), "every particle once, in some piece");
+}

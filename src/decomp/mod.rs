@@ -53,19 +53,6 @@ pub enum DecompError {
     Backend(#[from] BackendError),
 }
 
-/// A particle of a frame gathered on rank 0.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct FrameRecord {
-    position: [f32; 3],
-    velocity: [f32; 3],
-    acceleration: [f32; 3],
-    density: f32,
-    pressure: f32,
-    id: u32,
-    neighbours: u32,
-}
-
 /// What every rank tells every other rank after each step (one all-gather).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, Pod, Zeroable)]
@@ -497,34 +484,9 @@ impl Backend for Distributed<'_> {
             .collect()
     }
 
-    /// The whole fluid on rank 0 (gathered); empty on the other ranks.
+    /// This rank's particles (the frames are written rank by rank).
     fn snapshot(&mut self) -> Snapshot {
-        let f = self.local.snapshot().without_ghosts();
-        let records: Vec<FrameRecord> = (0..f.id.len())
-            .map(|i| FrameRecord {
-                position: f.position[i],
-                velocity: f.velocity[i],
-                acceleration: f.acceleration[i],
-                density: f.density[i],
-                pressure: f.pressure[i],
-                id: f.id[i],
-                neighbours: f.neighbours[i],
-            })
-            .collect();
-        let Some(parts) = self.comm.gather_bytes(bytemuck::cast_slice(&records)) else {
-            return Snapshot::default();
-        };
-        let mut s = Snapshot::default();
-        for r in parts.iter().flat_map(|b| bytemuck::pod_collect_to_vec::<u8, FrameRecord>(b)) {
-            s.position.push(r.position);
-            s.velocity.push(r.velocity);
-            s.acceleration.push(r.acceleration);
-            s.density.push(r.density);
-            s.pressure.push(r.pressure);
-            s.id.push(r.id);
-            s.neighbours.push(r.neighbours);
-        }
-        s
+        self.local.snapshot().without_ghosts()
     }
 
     fn ranks(&self) -> Vec<RankStep> {

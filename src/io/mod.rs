@@ -16,6 +16,8 @@ pub enum OutputError {
     Csv { path: PathBuf, source: csv::Error },
     #[error("cannot write {path}: {source}")]
     Json { path: PathBuf, source: serde_json::Error },
+    #[error("another rank could not write its part of a frame in {dir} (its own error says why); every rank stops")]
+    OtherRank { dir: PathBuf },
 }
 
 /// Creates the output folder (and parents).

@@ -60,7 +60,20 @@ pub fn decomposed(scene: &Scene, ranks: usize, steps: usize, choice: BackendChoi
         let cuts_moved = d.layout() != &initial;
         Outcome { snapshot: d.snapshot(), migrated, empty_rank_steps: empty, ownership_checks: checks, cuts_moved }
     });
-    outcomes.swap_remove(0)
+    // Each rank's snapshot holds its own particles: the whole fluid is all of them.
+    let parts: Vec<Snapshot> = outcomes.iter_mut().map(|o| std::mem::take(&mut o.snapshot)).collect();
+    let mut outcome = outcomes.swap_remove(0);
+    for part in parts {
+        let s = &mut outcome.snapshot;
+        s.position.extend(part.position);
+        s.velocity.extend(part.velocity);
+        s.acceleration.extend(part.acceleration);
+        s.density.extend(part.density);
+        s.pressure.extend(part.pressure);
+        s.id.extend(part.id);
+        s.neighbours.extend(part.neighbours);
+    }
+    outcome
 }
 
 /// The single-rank run and its one-ulp twin after `steps` steps.

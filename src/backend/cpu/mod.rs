@@ -318,16 +318,22 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
     }
 
     /// Accelerations: pressure (a_i = -sum_j m C(p_i, rho_i, p_j, rho_j) grad W; boundary:
-    /// -Psi_b C(p_i, rho_i, p_i, rho_i) grad W, Akinci et al. 2012), viscosity, body force.
+    /// -Psi_b C(p_i, rho_i, p_i, rho_i) grad W, Akinci et al. 2012), viscosity, body force; none
+    /// for ghosts.
     fn force(&mut self) {
         let Model { kernel, eos, viscosity, gravity, mass, rest_density, wall_friction } = self.model;
         let (shifts, support2) = (self.shifts, self.support2);
         let w = &self.work;
         let b = &self.boundary;
         let f = &mut self.fluid;
-        let (pos, vel, rho, pressure) = (&f.pos, &f.vel, &f.rho, &f.pressure);
+        let (pos, vel, rho, pressure, id) = (&f.pos, &f.vel, &f.rho, &f.pressure, &f.id);
         let needs_pairs = P::ENABLED || V::ENABLED;
         f.acc.par_iter_mut().enumerate().for_each(|(i, acc)| {
+            if is_ghost(id[i]) {
+                // Its owner computes a ghost's force; the copy here is dropped at the next exchange.
+                *acc = [0.0; 3];
+                return;
+            }
             let mut a = if G::ENABLED { gravity.accel() } else { [0.0; 3] };
             if needs_pairs {
                 let block = w.blocks.block_of[i] as usize;
