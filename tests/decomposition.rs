@@ -134,3 +134,20 @@ fn a_decomposed_run_writes_a_piece_per_rank_and_a_parallel_index_that_vtk_reads(
     ids.sort_unstable();
     assert_eq!(ids, (0..particles[0] as u32).collect::<Vec<_>>(), "every particle once, in some piece");
 }
+
+#[test]
+fn ten_thousand_dynamic_steps_on_four_ranks_lose_no_particle() {
+    // The dam break's fluid runs along x, so the dynamic cuts keep moving; every step checks that
+    // each id is on exactly one rank (the decomposition's own check) and that none is lost.
+    let scene = dam_break(r#""dynamic" axis="x" interval=50 tolerance=0.05"#);
+    let steps = 10_000;
+    let outcome = common::decomposed::decomposed(&scene, 4, steps, BackendChoice::Cpu);
+    assert_eq!(outcome.ownership_checks, steps as u64);
+    assert!(outcome.cuts_moved, "the cuts never moved");
+    assert!(outcome.migrated > 0, "nothing migrated in {steps} steps");
+    let n = sph::scene::geometry::count_fluid(&scene) as usize;
+    let mut ids = outcome.snapshot.id.clone();
+    ids.sort_unstable();
+    assert_eq!(ids, (0..n as u32).collect::<Vec<_>>(), "every particle on exactly one rank at the end");
+    eprintln!("{steps} steps on 4 ranks: {} migrations, {} empty rank-steps", outcome.migrated, outcome.empty_rank_steps);
+}
