@@ -41,7 +41,30 @@ struct StepParams {
     float period_min[3];              // lower end of a periodic axis [m]
     float period[3];                  // period of a periodic axis [m]
     float period_inv_block[3];        // blocks / period [1/m]
+    // A decomposed step overlapped with its halo exchange sorts in two tables: the particles the
+    // rank kept owning (table 1, sorted to [0, n_first)) while the records travel, then the
+    // ghosts and arrivals (table 2, sorted after them). Otherwise all in table 1, n_first = n.
+    unsigned int sort_set;            // SPH_SORT_*: which particles a count/scatter takes
+    unsigned int first_appended;      // index of the first received record in the unsorted state
+    unsigned int sort_base;           // where a scatter writes its table's first particle
+    unsigned int n_first;             // particles sorted by table 1
+    unsigned int second_cell_mask;    // table 2 size - 1
+    unsigned int pass;                // SPH_PASS_*: which particles a density/force launch takes
+    float density_lo[3];              // the box of particles whose density no record reaches
+    float density_hi[3];
+    float force_lo[3];                // the box of particles whose force no record reaches
+    float force_hi[3];
 };
+
+// StepParams::sort_set. Rust twins: backend::cuda::params::SORT_*.
+#define SPH_SORT_ALL 0u
+#define SPH_SORT_KEPT 1u
+#define SPH_SORT_ARRIVED 2u
+
+// StepParams::pass. Rust twins: backend::cuda::params::PASS_*.
+#define SPH_PASS_ALL 0u
+#define SPH_PASS_INTERIOR 1u
+#define SPH_PASS_STRIP 2u
 
 // Reductions and guard results of a step, and probe accumulators.
 // Rust twin: backend::cuda::params::Scalars (layout checked by tests/kernels_compile.rs).
@@ -472,6 +495,30 @@ SPH_DEVICE void for_each_range(float3 x, const CellPos& at, const unsigned int* 
                 }
             }
         }
+    }
+}
+
+// Whether a particle belongs to the launch's pass: all; the interior (table 1, inside the box
+// no halo record reaches); or the strip (the rest, table 2 included).
+SPH_DEVICE bool in_pass(unsigned int i, float3 x, const float* lo, const float* hi, const StepParams& p) {
+    if (p.pass == SPH_PASS_ALL) {
+        return true;
+    }
+    const bool inside = i < p.n_first && x.x >= lo[0] && x.x <= hi[0] && x.y >= lo[1] && x.y <= hi[1] &&
+                        x.z >= lo[2] && x.z <= hi[2];
+    return (p.pass == SPH_PASS_INTERIOR) == inside;
+}
+
+// for_each_range over the fluid: table 1, and table 2 (its ranges shifted past table 1's
+// particles) unless the pass is the interior, which no table-2 particle can reach.
+template <typename F>
+SPH_DEVICE void for_each_fluid_range(float3 x, const CellPos& at, const unsigned int* __restrict__ start,
+                                     const unsigned int* __restrict__ second, const StepParams& p, F&& f) {
+    for_each_range(x, at, start, p.cell_mask, p, f);
+    if (p.pass != SPH_PASS_INTERIOR && p.n > p.n_first) {
+        const unsigned int base = p.n_first;
+        for_each_range(x, at, second, p.second_cell_mask, p,
+                       [&](float3 q, unsigned int begin, unsigned int end) { f(q, begin + base, end + base); });
     }
 }
 

@@ -7,20 +7,23 @@
 // rho_i = m sum_j W_ij + sum_b Psi_b W_ib, and the fluid neighbours within the support (self
 // excluded; boundary particles are not counted).
 // Rust twin: backend::cpu::CpuSolver::density (one particle; same loop order: fluid ranges, then
-// boundary ranges).
+// boundary ranges; an overlapped step's two tables in turn).
 extern "C" __global__ void density(
     const StepParams p, const float4* __restrict__ pos, const unsigned int* __restrict__ start,
-    const float4* __restrict__ boundary, const unsigned int* __restrict__ boundary_start,
-    float* __restrict__ rho, unsigned int* __restrict__ neighbours) {
+    const unsigned int* __restrict__ second, const float4* __restrict__ boundary,
+    const unsigned int* __restrict__ boundary_start, float* __restrict__ rho, unsigned int* __restrict__ neighbours) {
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= p.n) {
         return;
     }
     const float3 xi = xyz(pos[i]);
+    if (!in_pass(i, xi, p.density_lo, p.density_hi, p)) {
+        return;
+    }
     const CellPos cell = locate(xi, p);
     float sum = 0.0f;
     unsigned int count = 0;
-    for_each_range(xi, cell, start, p.cell_mask, p, [&](float3 q, unsigned int begin, unsigned int end) {
+    for_each_fluid_range(xi, cell, start, second, p, [&](float3 q, unsigned int begin, unsigned int end) {
         for (unsigned int j = begin; j < end; ++j) {
             const float3 d = sub3(q, xyz(pos[j]));
             const float r2 = dot3(d, d);

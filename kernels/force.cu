@@ -13,7 +13,7 @@
 // ranges, boundary ranges; ghosts get none).
 extern "C" __global__ void force(
     const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
-    const float* __restrict__ rho, const unsigned int* __restrict__ start,
+    const float* __restrict__ rho, const unsigned int* __restrict__ start, const unsigned int* __restrict__ second,
     const float4* __restrict__ boundary, const unsigned int* __restrict__ boundary_start,
     float3* __restrict__ acc) {
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
@@ -21,6 +21,9 @@ extern "C" __global__ void force(
         return;
     }
     const float4 x4 = pos[i];
+    if (!in_pass(i, xyz(x4), p.force_lo, p.force_hi, p)) {
+        return;
+    }
     if (is_ghost(x4)) {
         // Its owner computes a ghost's force; the copy here is dropped at the next exchange.
         acc[i] = make_float3(0.0f, 0.0f, 0.0f);
@@ -33,7 +36,7 @@ extern "C" __global__ void force(
     const float rho_i = rho[i];
     const float p_i = eos_pressure(rho_i);
     const CellPos cell = locate(xi, p);
-    for_each_range(xi, cell, start, p.cell_mask, p, [&](float3 q, unsigned int begin, unsigned int end) {
+    for_each_fluid_range(xi, cell, start, second, p, [&](float3 q, unsigned int begin, unsigned int end) {
         for (unsigned int j = begin; j < end; ++j) {
             const float3 xij = sub3(q, xyz(pos[j]));
             const float r2 = dot3(xij, xij);

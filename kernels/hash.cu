@@ -8,7 +8,9 @@
 //   3. scatter_fluid: kick-drift again (same instructions, same bits) and write the particle to
 //      B at start[cell] + slot.
 // Within a cell the order is that of the atomics (not deterministic); the cell order is. Particles
-// the halo exchange dropped (SPH_DROPPED) get no slot: the sorted state is the kept ones.
+// the halo exchange dropped (SPH_DROPPED) get no slot: the sorted state is the kept ones. An
+// overlapped step sorts twice (StepParams::sort_set): the kept owned particles, then the ghosts
+// and arrivals into a second table, written after the first (sort_base).
 
 #include "common.cuh"
 
@@ -22,7 +24,9 @@ extern "C" __global__ void count_fluid(
         return;
     }
     const float4 x4 = pos[i];
-    if (particle_id(x4) == SPH_DROPPED) {
+    const bool arrived = is_ghost(x4) || i >= p.first_appended;
+    if (particle_id(x4) == SPH_DROPPED || (p.sort_set == SPH_SORT_KEPT && arrived) ||
+        (p.sort_set == SPH_SORT_ARRIVED && !arrived)) {
         cell_of[i] = SPH_NO_CELL;
         return;
     }
@@ -55,7 +59,7 @@ extern "C" __global__ void scatter_fluid(
     if (p.flags & SPH_FLAG_KICK_DRIFT) {
         kick_drift(x, v, a, p);
     }
-    const unsigned int k = start[cell_of[i]] + slot_of[i];
+    const unsigned int k = p.sort_base + start[cell_of[i]] + slot_of[i];
     pos_out[k] = make_float4(x.x, x.y, x.z, x4.w);
     vel_out[k] = v;
     if (p.flags & SPH_FLAG_COPY_ACCEL) {

@@ -69,12 +69,13 @@ extern "C" __global__ void kinetic_energy(
 // Rust twin: backend::cpu::CpuSolver::pressure_at
 extern "C" __global__ void pressure_at(
     const StepParams p, float x, float y, float z, const float4* __restrict__ pos,
-    const float* __restrict__ rho, const unsigned int* __restrict__ start, Scalars* __restrict__ out) {
+    const float* __restrict__ rho, const unsigned int* __restrict__ start, const unsigned int* __restrict__ second,
+    Scalars* __restrict__ out) {
     const float3 at = make_float3(x, y, z);
     const CellPos cell = locate(at, p);
     double num = 0.0;
     double den = 0.0;
-    for_each_range(at, cell, start, p.cell_mask, p, [&](float3 q, unsigned int begin, unsigned int end) {
+    for_each_fluid_range(at, cell, start, second, p, [&](float3 q, unsigned int begin, unsigned int end) {
         for (unsigned int j = begin + threadIdx.x; j < end; j += blockDim.x) {
             const float3 d = sub3(q, xyz(pos[j]));
             const float r2 = dot3(d, d);

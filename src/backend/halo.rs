@@ -17,6 +17,8 @@
 
 use bytemuck::{Pod, Zeroable};
 
+use crate::scene::geometry::Region;
+
 /// The partner index of a rank that is not a partner.
 pub const NO_SLOT: u32 = u32::MAX;
 
@@ -189,15 +191,52 @@ pub struct Routed {
     pub kept_owned: usize,
 }
 
-/// Host time of the halo phases of one step \[s\] (each backend measures its own; the CUDA
-/// backend's `unpack` comes from events on its stream).
+/// The halo phases a backend measured in one step \[s\] (the CUDA backend from events on its
+/// streams); `mpi` is the transport's.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct HaloTimes {
     pub pack: f64,
     pub d2h: f64,
-    pub mpi: f64,
     pub h2d: f64,
     pub unpack: f64,
+    /// An overlapped step: what of the message round the device waited for.
+    pub overlap: Option<Overlap>,
+}
+
+/// How an overlapped step hid its exchange \[s\].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Overlap {
+    /// The device's idle time between the end of the interior work and the records' arrival:
+    /// the exposed part of the message round.
+    pub exposed: f64,
+    /// The copy of the records to the host, which ran beside the interior work.
+    pub d2h: f64,
+}
+
+/// The particles no halo record can reach in a step, which an overlapped step computes while
+/// the records travel: those inside `density` (all their neighbours are kept owned particles)
+/// and, for the force, inside `force` (their neighbours' densities are complete too).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Interior {
+    pub density: Region,
+    pub force: Region,
+}
+
+impl Interior {
+    /// For a subdomain whose `cut` sides face other ranks: ghosts come within the drift `d` of
+    /// it, arrivals lie within the last step's drift `d_last` inside it, a density reaches the
+    /// support `r`, a force the neighbours' densities (2 r). The margins grow by a millionth for
+    /// float32 rounding.
+    pub fn of(subdomain: &Region, r: f64, d: f64, d_last: f64) -> Interior {
+        let shrink = |m: f64| {
+            let m = m * (1.0 + 1e-6);
+            Region {
+                min: subdomain.min.map(|c| if c.is_finite() { c + m } else { c }),
+                max: subdomain.max.map(|c| if c.is_finite() { c - m } else { c }),
+            }
+        };
+        Interior { density: shrink(r + d + d_last), force: shrink(2.0 * r + d + d_last) }
+    }
 }
 
 #[cfg(test)]
@@ -207,6 +246,15 @@ mod tests {
     fn slab3() -> Route {
         // Slabs x < 0, 0 <= x < 1, x >= 1; rank 1 partners with both.
         Route::new(1, [3, 1, 1], [vec![0.0, 1.0], vec![], vec![]], 0.1, vec![0, 2])
+    }
+
+    #[test]
+    fn the_interior_shrinks_only_the_sides_that_face_other_ranks() {
+        let slab = Region { min: [0.0, f64::NEG_INFINITY, f64::NEG_INFINITY], max: [1.0, f64::INFINITY, f64::INFINITY] };
+        let i = Interior::of(&slab, 0.1, 0.01, 0.02);
+        assert!((i.density.min[0] - 0.13).abs() < 1e-6 && (i.density.max[0] - 0.87).abs() < 1e-6, "{i:?}");
+        assert!((i.force.min[0] - 0.23).abs() < 1e-6 && (i.force.max[0] - 0.77).abs() < 1e-6, "{i:?}");
+        assert_eq!(i.force.min[1], f64::NEG_INFINITY, "an open side stays open");
     }
 
     #[test]

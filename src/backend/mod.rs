@@ -321,6 +321,9 @@ pub struct RankStep {
     /// Bytes it sent (ghosts and migration).
     pub bytes_sent: u64,
     pub times: PhaseTimes,
+    /// Halo time the step did not wait for: the copies and the message round that ran beside
+    /// the interior work of an overlapped step (not in `times`) \[s\].
+    pub hidden: f64,
     /// Whether every particle id was checked to be on exactly one rank after the migration
     /// (`SPH_CHECK_OWNERSHIP=1`).
     pub ownership_checked: bool,
@@ -365,6 +368,12 @@ pub trait LocalBackend: Backend {
     /// records of every partner packed into the outbox. Until `unpack` the state is valid for
     /// `staging` and `unpack` only.
     fn route(&mut self, route: &halo::Route) -> Result<halo::Routed, BackendError>;
+    /// Starts the step of `dt` that follows `route`: with an `interior`, the particles no halo
+    /// record reaches are computed while the records travel (the CUDA backend queues them when
+    /// `staging` has sized its buffers); without one, everything waits for `end_step`.
+    fn begin_step(&mut self, dt: f64, interior: Option<halo::Interior>);
+    /// Ends the step `begin_step` started, after `unpack` (as `Backend::step`).
+    fn end_step(&mut self) -> Result<StepReport, StepError>;
     /// The records of the last `route`, partner after partner, in host memory (the CUDA
     /// backend copies them to pinned memory: phase `d2h`), and host memory for `incoming`
     /// records to receive.

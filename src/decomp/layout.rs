@@ -73,11 +73,8 @@ impl Layout {
     /// The subdomain of `rank` (infinite at the outer ends).
     pub fn subdomain(&self, rank: usize) -> Region {
         let c = self.cell_of(rank);
-        let mut r = Region::ALL;
-        for a in 0..3 {
-            (r.min[a], r.max[a]) = self.interval(a, c[a]);
-        }
-        r
+        let bounds: [(f64, f64); 3] = std::array::from_fn(|a| self.interval(a, c[a]));
+        Region { min: bounds.map(|b| b.0), max: bounds.map(|b| b.1) }
     }
 
     /// The route of rank `me` by these cuts: copies to every partner whose subdomain meets the

@@ -32,7 +32,7 @@ use bytemuck::{Pod, Zeroable};
 pub use layout::Layout;
 pub use transport::{HostStaging, Transport};
 
-use crate::backend::halo::MAX_PARTNERS;
+use crate::backend::halo::{Interior, MAX_PARTNERS};
 use crate::backend::{
     self, timed, Backend, BackendChoice, LocalBackend, BackendError, GuardViolation, Particles, PhaseTimes, Quantity, RankStep,
     Snapshot, StepError, StepReport, GHOST_BIT,
@@ -58,6 +58,8 @@ pub enum DecompError {
 #[derive(Debug, Clone, Copy, Default, Pod, Zeroable)]
 struct StepRow {
     times: PhaseTimes,
+    /// Halo time hidden behind the interior work (overlapped steps) \[s\].
+    hidden: f64,
     owned: f64,
     ghosts: f64,
     migrated: f64,
@@ -137,6 +139,8 @@ pub struct Distributed<'c> {
     /// The farthest an owned particle can be outside this rank's subdomain: the drift bound of
     /// the last step \[m\].
     drifted: f64,
+    /// Overlap the exchange with the interior (`Scene::halo_overlap`).
+    overlap: bool,
     check_ownership: bool,
 }
 
@@ -223,6 +227,7 @@ impl<'c> Distributed<'c> {
             window: vec![0.0; comm.size()],
             steps: 0,
             drifted: 0.0,
+            overlap: scene.halo_overlap,
             check_ownership: std::env::var_os("SPH_CHECK_OWNERSHIP").is_some_and(|v| v != "0"),
         };
         let report = d.local.report();
@@ -258,6 +263,7 @@ impl<'c> Distributed<'c> {
                 migrated: r.migrated as u64,
                 bytes_sent: r.bytes_sent as u64,
                 times: r.times,
+                hidden: r.hidden,
                 ownership_checked: r.checked > 0.0,
             })
             .collect();
@@ -269,9 +275,17 @@ impl<'c> Distributed<'c> {
     /// One halo exchange: every particle this rank holds is routed by `next` (ghosts of the
     /// last step dropped, leavers handed to their owners, ghost copies to every partner within
     /// `h`), the records travel, and what arrives is appended. A rank whose backend fails still
-    /// takes part with empty messages, so that no partner waits for it. Sets `times.mpi`; the
+    /// takes part with empty messages, so that no partner waits for it. The step of `dt` begins
+    /// before the records travel (its `interior` then runs beside them). Sets `times.mpi`; the
     /// backend's own phases are read after the step.
-    fn exchange(&mut self, next: &Layout, h: f64, times: &mut PhaseTimes) -> Result<Halo, BackendError> {
+    fn exchange(
+        &mut self,
+        next: &Layout,
+        h: f64,
+        dt: f64,
+        interior: Option<Interior>,
+        times: &mut PhaseTimes,
+    ) -> Result<Halo, BackendError> {
         let me = self.comm.rank();
         // An owned particle is at most `drifted` outside the old subdomain.
         let partners = self.layout.partners_across(next, me, h + self.drifted * 1.001);
@@ -289,6 +303,9 @@ impl<'c> Distributed<'c> {
             Ok(r) => (r.counts, r.kept, r.kept_owned, None),
             Err(e) => (vec![0; route.partners.len()], 0, 0, Some(e)),
         };
+        if failure.is_none() {
+            self.local.begin_step(dt, interior);
+        }
         let moved = self.transport.exchange(self.comm, &route.partners, &counts, self.local.as_mut());
         let unpacked = moved.and_then(|m| self.local.unpack(m.received).map(|()| m));
         if let Some(e) = failure {
@@ -412,7 +429,10 @@ impl Backend for Distributed<'_> {
                 failure = Some(e);
             }
         }
-        let halo = self.exchange(&next, h, &mut times);
+        // A step that moves the cuts can bring arrivals from deep inside the new subdomain: it
+        // does not overlap.
+        let interior = (self.overlap && next == self.layout).then(|| Interior::of(&mine, self.support, drift, self.drifted));
+        let halo = self.exchange(&next, h, dt, interior, &mut times);
         self.layout = next;
         self.drifted = drift;
         let (halo, failure) = match (halo, failure) {
@@ -421,7 +441,7 @@ impl Backend for Distributed<'_> {
         };
         let result = match failure {
             Some(e) => Err(StepError::Backend(e)),
-            None => self.local.step(dt),
+            None => self.local.end_step(),
         };
         let failed = matches!(result, Err(StepError::Backend(_)));
         let local = match &result {
@@ -431,6 +451,12 @@ impl Backend for Distributed<'_> {
         // The backend's own halo timings are read after the step (its device events are done).
         let measured = self.local.take_halo_times();
         (times.pack, times.d2h, times.h2d, times.unpack) = (measured.pack, measured.d2h, measured.h2d, measured.unpack);
+        // Overlapped: the step waited only for what the interior did not cover.
+        let mut hidden = 0.0;
+        if let Some(o) = measured.overlap {
+            hidden = (times.mpi + o.d2h - o.exposed).max(0.0);
+            times.mpi = o.exposed;
+        }
         let owned = halo.as_ref().map_or(self.owned, |h| h.owned);
         times = times + local.times;
         if self.check_ownership && !failed {
@@ -442,6 +468,7 @@ impl Backend for Distributed<'_> {
             row.migrated = h.departures as f64;
             row.bytes_sent = h.bytes_sent as f64;
         }
+        row.hidden = hidden;
         row.checked = if self.check_ownership { 1.0 } else { 0.0 };
         row.failed = if failed { 1.0 } else { 0.0 };
         if let Err(StepError::Guard(v)) = &result {

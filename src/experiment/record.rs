@@ -57,6 +57,10 @@ pub struct RunRecord {
     /// Records from before the combined exchange only: the migration after each step \[s\].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub migrate: Option<f64>,
+    /// Median over the measured steps of the halo time hidden behind the interior work
+    /// (overlapped steps; not in `step_seconds`) \[s\].
+    #[serde(default)]
+    pub hidden: f64,
     /// particles / step_seconds.
     pub particle_updates_per_second: f64,
     pub mean_neighbours: f64,
@@ -130,8 +134,9 @@ fn one() -> u64 {
 pub struct StepMedians {
     pub measured: u64,
     pub total: f64,
-    /// Median of the exchange column.
+    /// Medians of the exchange and hidden columns.
     pub exchange: f64,
+    pub hidden: f64,
     pub phases: PhaseTimes,
 }
 
@@ -146,6 +151,7 @@ struct TimingIn {
     times: PhaseTimes,
     /// The exchange column (older files: the ghost exchange; newer: the halo phases' sum).
     exchange: f64,
+    hidden: f64,
     total: f64,
 }
 
@@ -179,7 +185,13 @@ pub fn read_timings(path: &Path, warmup: u64) -> Result<StepMedians, String> {
         if let Some(e) = bad {
             return Err(e);
         }
-        let row = TimingIn { step: number(Some(step))? as u64, times, exchange: number(column("exchange"))?, total: number(Some(total))? };
+        let row = TimingIn {
+            step: number(Some(step))? as u64,
+            times,
+            exchange: number(column("exchange"))?,
+            hidden: number(column("hidden"))?,
+            total: number(Some(total))?,
+        };
         if row.step <= warmup {
             continue;
         }
@@ -196,6 +208,7 @@ pub fn read_timings(path: &Path, warmup: u64) -> Result<StepMedians, String> {
         measured: rows.len() as u64,
         total: median(rows.iter().map(|r| r.total).collect()),
         exchange: median(rows.iter().map(|r| r.exchange).collect()),
+        hidden: median(rows.iter().map(|r| r.hidden).collect()),
         phases: PhaseTimes::median(&phases),
     })
 }

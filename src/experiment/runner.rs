@@ -272,7 +272,7 @@ fn launch(
     row.sim_time = s.sim_time;
     row.wall_seconds = s.wall_seconds;
     row.step_seconds = t.total;
-    (row.times, row.exchange) = (t.phases, t.exchange);
+    (row.times, row.exchange, row.hidden) = (t.phases, t.exchange, t.hidden);
     let per_second = |x: f64| if t.total > 0.0 { x / t.total } else { 0.0 };
     row.particle_updates_per_second = per_second(s.particles as f64);
     row.mean_neighbours = s.mean_neighbours;

@@ -65,6 +65,8 @@ pub struct TimingRow {
     pub time: f64,
     pub dt: f64,
     pub times: PhaseTimes,
+    /// Halo time hidden behind the interior work (`RankStep::hidden`).
+    pub hidden: f64,
     pub owned: u64,
     pub ghosts: u64,
     pub migrated: u64,
@@ -94,6 +96,7 @@ impl TimingRow {
             time: at.time,
             dt: at.dt,
             times: r.times,
+            hidden: r.hidden,
             owned: r.owned,
             ghosts: r.ghosts,
             migrated: r.migrated,
@@ -110,8 +113,19 @@ impl TimingRow {
         let mut h: Vec<String> = ["step", "rank", "time", "dt"].map(String::from).to_vec();
         h.extend(PhaseTimes::NAMES.iter().map(|n| n.to_string()));
         h.extend(
-            ["exchange", "total", "owned", "ghosts", "migrated", "bytes_sent", "imbalance", "max_speed", "max_density_error"]
-                .map(String::from),
+            [
+                "exchange",
+                "total",
+                "hidden",
+                "owned",
+                "ghosts",
+                "migrated",
+                "bytes_sent",
+                "imbalance",
+                "max_speed",
+                "max_density_error",
+            ]
+            .map(String::from),
         );
         h
     }
@@ -122,6 +136,7 @@ impl TimingRow {
         v.extend(self.times.values().iter().map(f64::to_string));
         v.push(self.times.exchange().to_string());
         v.push(self.times.total().to_string());
+        v.push(self.hidden.to_string());
         v.extend([self.owned, self.ghosts, self.migrated, self.bytes_sent].map(|c| c.to_string()));
         v.extend([self.imbalance, self.max_speed, self.max_density_error].map(|x| x.to_string()));
         v

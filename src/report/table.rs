@@ -106,7 +106,9 @@ pub fn point_stats(df: &DataFrame) -> PolarsResult<Vec<PointStats>> {
 pub fn describe(column: &str) -> (String, &'static str, f64) {
     let (title, unit, scale) = match column {
         "step_seconds" => ("time per step", "ms", 1e3),
-        phase if PhaseTimes::NAMES.contains(&phase) || phase == "exchange" || phase == "migrate" => (column, "ms", 1e3),
+        phase if PhaseTimes::NAMES.contains(&phase) || ["exchange", "migrate", "hidden"].contains(&phase) => {
+            (column, "ms", 1e3)
+        }
         "wall_seconds" => ("wall time", "s", 1.0),
         "sim_time" => ("simulated time", "s", 1.0),
         "particle_updates_per_second" => ("particle-updates/s", "1/s", 1.0),

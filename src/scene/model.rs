@@ -23,6 +23,9 @@ pub struct Scene {
     pub effects: Effects,
     pub time: TimeStepping,
     pub decomposition: Decomposition,
+    /// Decomposed runs: compute the particles no halo record reaches while the records travel
+    /// (`decomposition overlap=`, default on).
+    pub halo_overlap: bool,
     pub output: Output,
     pub probes: Vec<Probe>,
     pub guard: Guard,

@@ -176,6 +176,10 @@ impl Builder {
             effects,
             time,
             decomposition,
+            halo_overlap: find(root, "decomposition")
+                .and_then(|n| doc::prop(n, "overlap"))
+                .and_then(|e| e.value().as_bool())
+                .unwrap_or(true),
             output,
             probes,
             guard: Guard { max_density_ratio: 2.0, max_speed: 0.0 },

@@ -469,6 +469,14 @@ const DECOMPOSITION: Node = with_children(
                 "`grid` without `ranks`: split the `dims` longest open axes of the fluid, with the rank count \
                  factorised for the least cut area.",
             ),
+            prop(
+                "overlap",
+                Value::Bool,
+                "",
+                "#true",
+                "Compute the particles no halo record reaches while the records travel (GPU; steps that move \
+                 the cuts do not overlap).",
+            ),
         ],
     ),
     &[leaf("ranks", Args::Ranks, "", "chosen by rank count", "Ranks per axis (`grid` only); two values mean z = 1.")],

@@ -13,7 +13,7 @@
 
 use rayon::prelude::*;
 
-use super::halo::{Destinations, HaloTimes, Keep, Record, Route, Routed, NO_SLOT};
+use super::halo::{Destinations, HaloTimes, Interior, Keep, Record, Route, Routed, NO_SLOT};
 use super::{
     is_ghost, probe_frame, timed, Backend, BackendError, GuardViolation, LocalBackend, Particles, PhaseTimes, ProbeFrame, Quantity,
     Snapshot, StepError, StepReport, GHOST_BIT,
@@ -141,6 +141,8 @@ pub struct CpuSolver<K, P, V, G> {
     outbox: Vec<Record>,
     inbox: Vec<Record>,
     halo_times: HaloTimes,
+    /// The dt of the step `begin_step` started (all of it runs in `end_step`: no overlap).
+    next_dt: f64,
 }
 
 /// Builds a `CpuSolver` for the scene's model.
@@ -212,6 +214,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             outbox: Vec::new(),
             inbox: Vec::new(),
             halo_times: HaloTimes::default(),
+            next_dt: 0.0,
         };
         solver.init_boundary(geometry::boundary_samples_in(scene, boundary));
         for p in &mut solver.fluid.pos {
@@ -622,6 +625,15 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Lo
         self.fluid.retain(&keep);
         self.halo_times.pack += start.elapsed().as_secs_f64();
         Ok(Routed { counts, kept: keep.len(), kept_owned })
+    }
+
+    /// The CPU has nothing to overlap with: the exchange is synchronous on the host.
+    fn begin_step(&mut self, dt: f64, _interior: Option<Interior>) {
+        self.next_dt = dt;
+    }
+
+    fn end_step(&mut self) -> Result<StepReport, StepError> {
+        self.step(self.next_dt)
     }
 
     fn staging(&mut self, incoming: usize) -> Result<(&[Record], &mut [Record]), BackendError> {

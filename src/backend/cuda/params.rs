@@ -129,8 +129,39 @@ device_struct! {
         pub period: [f32; 3],
         /// blocks / period of each periodic axis \[1/m\].
         pub period_inv_block: [f32; 3],
+        /// `SORT_*`: which particles a count/scatter takes.
+        pub sort_set: u32,
+        /// Index of the first received record in the unsorted state.
+        pub first_appended: u32,
+        /// Where a scatter writes its table's first particle.
+        pub sort_base: u32,
+        /// Particles sorted by the first table.
+        pub n_first: u32,
+        /// Second table size - 1.
+        pub second_cell_mask: u32,
+        /// `PASS_*`: which particles a density or force launch takes.
+        pub pass: u32,
+        /// The box of particles whose density no halo record reaches \[m\].
+        pub density_lo: [f32; 3],
+        pub density_hi: [f32; 3],
+        /// The box of particles whose force no halo record reaches \[m\].
+        pub force_lo: [f32; 3],
+        pub force_hi: [f32; 3],
     }
 }
+
+/// `StepParams::sort_set`: every particle not dropped (CUDA twin: `SPH_SORT_ALL`).
+pub const SORT_ALL: u32 = 0;
+/// The kept owned particles of an overlapped step (`SPH_SORT_KEPT`).
+pub const SORT_KEPT: u32 = 1;
+/// Its ghosts and arrivals (`SPH_SORT_ARRIVED`).
+pub const SORT_ARRIVED: u32 = 2;
+/// `StepParams::pass`: every particle (CUDA twin: `SPH_PASS_ALL`).
+pub const PASS_ALL: u32 = 0;
+/// The particles of the first table inside the pass's box (`SPH_PASS_INTERIOR`).
+pub const PASS_INTERIOR: u32 = 1;
+/// The others (`SPH_PASS_STRIP`).
+pub const PASS_STRIP: u32 = 2;
 
 device_struct! {
     /// What a step or a probe reduces on the device (CUDA twin: `Scalars` in kernels/common.cuh).
@@ -277,7 +308,7 @@ mod tests {
 
     #[test]
     fn layouts_have_no_implicit_padding_at_the_end() {
-        assert_eq!(StepParams::layout().size, 96);
+        assert_eq!(StepParams::layout().size, 168);
         assert_eq!(Scalars::layout().size, 56);
         assert_eq!(RouteParams::layout().size, 48);
     }

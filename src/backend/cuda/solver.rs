@@ -32,10 +32,10 @@ use super::grid::{CellGrid, PeriodicAxis};
 use super::kernels::{Kernel, KernelFile};
 use super::params::{
     from_ordered_key, ordered_key, quantity, RouteParams, Scalars, StepParams, FLAG_COPY_ACCEL, FLAG_FINAL_KICK,
-    FLAG_KICK_DRIFT, NO_VIOLATION,
+    FLAG_KICK_DRIFT, NO_VIOLATION, PASS_ALL, PASS_INTERIOR, PASS_STRIP, SORT_ALL, SORT_ARRIVED, SORT_KEPT,
 };
 use super::{nvrtc, CudaError};
-use crate::backend::halo::{HaloTimes, Record, Route, Routed, MAX_PARTNERS};
+use crate::backend::halo::{HaloTimes, Interior, Overlap, Record, Route, Routed, MAX_PARTNERS};
 use crate::backend::{
     is_ghost, probe_frame, Backend, BackendError, GuardViolation, LocalBackend, Particles, PhaseTimes, ProbeFrame,
     Snapshot, StepError, StepReport,
@@ -141,6 +141,8 @@ pub struct CudaSolver {
     rho: CudaSlice<f32>,
     neighbours: CudaSlice<u32>,
     cells: CudaSlice<u32>,
+    /// The second cell table of an overlapped step (ghosts and arrivals).
+    second: CudaSlice<u32>,
     scan: Scan,
     boundary: CudaSlice<[f32; 4]>,
     boundary_cells: CudaSlice<u32>,
@@ -165,6 +167,8 @@ pub struct CudaSolver {
     grid: CellGrid,
     /// Decomposed runs: the halo buffers, made at the first exchange.
     halo: Option<HaloBuffers>,
+    /// The step `begin_step` started: its dt, its interior, and whether the first part is queued.
+    pending: Option<(f64, Option<Interior>, bool)>,
     ctx: Arc<CudaContext>,
 }
 
@@ -189,7 +193,10 @@ struct HaloBuffers {
     /// Records in the outbox, and owned particles kept by the last route.
     sent: usize,
     kept_owned: usize,
-    /// 0-1 pack, 1-2 d2h, 3-4 h2d, 4-5 unpack.
+    /// The stream of the host copies, beside the kernels of an overlapped step.
+    copy: Arc<CudaStream>,
+    /// 0-1 pack, 1-2 d2h (2 on the copy stream), 3-4 h2d (the main stream waits for the copy
+    /// stream's 6), 4-5 unpack.
     events: Vec<CudaEvent>,
     /// The events of this exchange were recorded and not read yet.
     pending: bool,
@@ -303,6 +310,16 @@ impl CudaSolver {
             period_min: periodic.map(|p| p.map_or(0.0, |a| a.min)),
             period: periodic.map(|p| p.map_or(0.0, |a| a.period)),
             period_inv_block: periodic.map(|p| p.map_or(0.0, |a| a.inv_block)),
+            sort_set: SORT_ALL,
+            first_appended: n as u32,
+            sort_base: 0,
+            n_first: n as u32,
+            second_cell_mask: 0,
+            pass: PASS_ALL,
+            density_lo: [f32::NEG_INFINITY; 3],
+            density_hi: [f32::INFINITY; 3],
+            force_lo: [f32::NEG_INFINITY; 3],
+            force_hi: [f32::INFINITY; 3],
         };
 
         let mut alloc = Allocator { stream: stream.clone(), list: Vec::new() };
@@ -334,11 +351,12 @@ impl CudaSolver {
         let rho = alloc.zeros("densities (cell scratch while sorting)", capacity)?;
         let neighbours = alloc.zeros("neighbour counts (slot scratch while sorting)", capacity)?;
         let cells = alloc.zeros("fluid cell table", cell_mask as usize + 2)?;
+        let second = alloc.zeros("second cell table (ghosts and arrivals)", 2)?;
         let scan = Scan::new(&mut alloc, (cell_mask as usize + 2).max(boundary_cell_mask as usize + 2))?;
         let boundary = alloc.zeros("boundary particles (float4, Psi in w)", nb)?;
         let boundary_cells = alloc.zeros("boundary cell table", boundary_cell_mask as usize + 2)?;
         let scalars = alloc.zeros("step scalars", 1)?;
-        let events = (0..7)
+        let events = (0..13)
             .map(|_| ctx.new_event(Some(sys::CUevent_flags::CU_EVENT_DEFAULT)))
             .collect::<Result<Vec<_>, _>>()
             .map_err(driver("creating timing events"))?;
@@ -355,6 +373,7 @@ impl CudaSolver {
             rho,
             neighbours,
             cells,
+            second,
             scan,
             boundary,
             boundary_cells,
@@ -371,6 +390,7 @@ impl CudaSolver {
             hash,
             grid,
             halo: None,
+            pending: None,
             ctx,
         };
         if nb > 0 {
@@ -382,7 +402,7 @@ impl CudaSolver {
         solver.sort_and_density(FLAG_COPY_ACCEL)?;
         solver.force()?;
         let scalars = solver.finish(0)?;
-        let times = solver.phase_times()?;
+        let times = solver.phase_times(false)?;
         solver.report = solver.report_of(&scalars, times);
         Ok(solver)
     }
@@ -428,6 +448,7 @@ impl CudaSolver {
     fn run_scan(&self, table: Table, len: usize) -> Result<(), CudaError> {
         let data = match table {
             Table::Fluid => &self.cells,
+            Table::Second => &self.second,
             Table::Boundary => &self.boundary_cells,
         };
         let levels = self.scan.levels_for(len);
@@ -452,111 +473,156 @@ impl CudaSolver {
         Ok(())
     }
 
-    /// Hash, scan, scatter A -> B (with `flags`) and density on B; B becomes active. Events
-    /// 0..=4 mark the phases.
-    fn sort_and_density(&mut self, flags: u32) -> Result<(), CudaError> {
-        self.params.flags = flags;
+    /// Count, scan and scatter of the particles of state `from` that `set` (`SORT_*`) selects
+    /// into `table`, written to state `to` from index `base` (kick-drifted with
+    /// `FLAG_KICK_DRIFT`); events `ev[0..4]` before, after the count, the scan, the scatter.
+    fn sort_set(&mut self, set: u32, table: Table, base: usize, from: usize, to: usize, ev: [usize; 4]) -> Result<(), CudaError> {
         self.params.n = self.input as u32;
+        (self.params.sort_set, self.params.sort_base) = (set, base as u32);
         let cfg = config(grid_for(self.input));
-        let (a, b) = (self.active, 1 - self.active);
-        self.record(0)?;
-        self.stream.memset_zeros(&mut self.cells).map_err(driver("clearing the cell table"))?;
+        self.record(ev[0])?;
+        let (cells, len) = match table {
+            Table::Fluid => (&mut self.cells, self.params.cell_mask as usize + 2),
+            Table::Second => (&mut self.second, self.params.second_cell_mask as usize + 2),
+            Table::Boundary => unreachable!("the boundary is sorted by init_boundary"),
+        };
+        self.stream.memset_zeros(&mut cells.slice_mut(0..len)).map_err(driver("clearing a cell table"))?;
+        let cells = match table {
+            Table::Second => &self.second,
+            _ => &self.cells,
+        };
         // SAFETY: count_fluid(StepParams, const float4*, const float3*, const float3*, unsigned*,
-        // unsigned*, unsigned*): state A has n = input entries, the table cell_mask + 2 counters,
-        // and the density and neighbour buffers n entries of 4 bytes each for cells and slots.
+        // unsigned*, unsigned*): state `from` has n = input entries, the table its mask + 2
+        // counters, the density and neighbour buffers n entries of 4 bytes for cells and slots.
         launch!(
             self,
             Kernel::CountFluid,
             cfg,
             &self.params,
-            &self.state[a].pos,
-            &self.state[a].vel,
-            &self.state[a].acc,
-            &self.cells,
+            &self.state[from].pos,
+            &self.state[from].vel,
+            &self.state[from].acc,
+            cells,
             &self.rho,
             &self.neighbours
         );
-        self.record(1)?;
-        self.run_scan(Table::Fluid, self.params.cell_mask as usize + 2)?;
-        self.record(2)?;
+        self.record(ev[1])?;
+        self.run_scan(table, len)?;
+        self.record(ev[2])?;
         // SAFETY: scatter_fluid(StepParams, const float4*, const float3*, const float3*, const
-        // unsigned*, const unsigned*, const unsigned*, float4*, float3*, float3*): A has n = input
-        // entries, B room for them, distinct buffers; the starts sum to the kept ones (sorted).
+        // unsigned*, const unsigned*, const unsigned*, float4*, float3*, float3*): `from` has n
+        // entries, `to` room for base + the selected ones (capacity >= input), distinct buffers.
         launch!(
             self,
             Kernel::ScatterFluid,
             cfg,
             &self.params,
-            &self.state[a].pos,
-            &self.state[a].vel,
-            &self.state[a].acc,
-            &self.cells,
+            &self.state[from].pos,
+            &self.state[from].vel,
+            &self.state[from].acc,
+            cells,
             &self.rho,
             &self.neighbours,
-            &self.state[b].pos,
-            &self.state[b].vel,
-            &self.state[b].acc
+            &self.state[to].pos,
+            &self.state[to].vel,
+            &self.state[to].acc
         );
-        self.record(3)?;
-        self.params.n = self.sorted as u32;
-        // SAFETY: density(StepParams, const float4*, const unsigned*, const float4*, const
-        // unsigned*, float*, unsigned*): B's positions, the fluid and boundary tables, n outputs.
+        self.record(ev[3])
+    }
+
+    /// The density pass (`PASS_*`) over the first `n` particles of state `on`; event `ev` after.
+    fn density_pass(&mut self, pass: u32, n: usize, on: usize, ev: usize) -> Result<(), CudaError> {
+        (self.params.pass, self.params.n) = (pass, n as u32);
+        // SAFETY: density(StepParams, const float4*, const unsigned*, const unsigned*, const
+        // float4*, const unsigned*, float*, unsigned*): the state's positions, both fluid tables,
+        // the boundary and its table, n outputs.
         launch!(
             self,
             Kernel::Density,
-            config(grid_for(self.sorted)),
+            config(grid_for(n)),
             &self.params,
-            &self.state[b].pos,
+            &self.state[on].pos,
             &self.cells,
+            &self.second,
             &self.boundary,
             &self.boundary_cells,
             &self.rho,
             &self.neighbours
         );
-        self.record(4)?;
+        self.record(ev)
+    }
+
+    /// The force pass (`PASS_*`) over the first `n` particles of state `on`; event `ev` after.
+    fn force_pass(&mut self, pass: u32, n: usize, on: usize, ev: usize) -> Result<(), CudaError> {
+        (self.params.pass, self.params.n) = (pass, n as u32);
+        // SAFETY: force(StepParams, const float4*, const float3*, const float*, const unsigned*,
+        // const unsigned*, const float4*, const unsigned*, float3*): the state and densities,
+        // both fluid tables, the boundary and its table, n accelerations.
+        launch!(
+            self,
+            Kernel::Force,
+            config(grid_for(n)),
+            &self.params,
+            &self.state[on].pos,
+            &self.state[on].vel,
+            &self.rho,
+            &self.cells,
+            &self.second,
+            &self.boundary,
+            &self.boundary_cells,
+            &self.state[on].acc
+        );
+        self.record(ev)
+    }
+
+    /// Hash, scan, scatter A -> B (with `flags`) in one table and density on B; B becomes
+    /// active. Events 0..=4 mark the phases.
+    fn sort_and_density(&mut self, flags: u32) -> Result<(), CudaError> {
+        self.params.flags = flags;
+        let (a, b) = (self.active, 1 - self.active);
+        self.sort_set(SORT_ALL, Table::Fluid, 0, a, b, [0, 1, 2, 3])?;
+        self.params.n_first = self.sorted as u32;
+        self.density_pass(PASS_ALL, self.sorted, b, 4)?;
         self.active = b;
         Ok(())
     }
 
     /// The force pass on the active state (event 5 after it).
     fn force(&mut self) -> Result<(), CudaError> {
-        let cfg = config(grid_for(self.params.n as usize));
-        let b = self.active;
-        // SAFETY: force(StepParams, const float4*, const float3*, const float*, const unsigned*,
-        // const float4*, const unsigned*, float3*): B's state and densities, n accelerations.
-        launch!(
-            self,
-            Kernel::Force,
-            cfg,
-            &self.params,
-            &self.state[b].pos,
-            &self.state[b].vel,
-            &self.rho,
-            &self.cells,
-            &self.boundary,
-            &self.boundary_cells,
-            &self.state[b].acc
-        );
-        self.record(5)
+        self.force_pass(PASS_ALL, self.sorted, self.active, 5)
     }
 
-    /// The phase times of the last `sort_and_density` + `force` + `finish` (after the scalars arrived).
-    fn phase_times(&self) -> Result<PhaseTimes, CudaError> {
-        Ok(PhaseTimes {
+    /// The phase times of the last step (after the scalars arrived): events 0..=6, and for an
+    /// overlapped step its second part, 7..=12, then 6.
+    fn phase_times(&self, overlapped: bool) -> Result<PhaseTimes, CudaError> {
+        let one = PhaseTimes {
             hash: self.elapsed(0, 1)?,
             blocks: self.elapsed(1, 2)?,
             sort: self.elapsed(2, 3)?,
             density: self.elapsed(3, 4)?,
             force: self.elapsed(4, 5)?,
-            integrate: self.elapsed(5, 6)?,
             ..PhaseTimes::default()
-        })
+        };
+        if !overlapped {
+            return Ok(PhaseTimes { integrate: self.elapsed(5, 6)?, ..one });
+        }
+        Ok(one
+            + PhaseTimes {
+                hash: self.elapsed(7, 8)?,
+                blocks: self.elapsed(8, 9)?,
+                sort: self.elapsed(9, 10)?,
+                density: self.elapsed(10, 11)?,
+                force: self.elapsed(11, 12)?,
+                integrate: self.elapsed(12, 6)?,
+                ..PhaseTimes::default()
+            })
     }
 
     /// `finish_step` on the active state with `flags`, then the scalars back to the host
     /// (event 6 after the kernel).
     fn finish(&mut self, flags: u32) -> Result<Scalars, CudaError> {
         self.params.flags = flags;
+        self.params.n = self.sorted as u32;
         let s = &self.state[self.active];
         // SAFETY: reset_scalars(Scalars*): one Scalars struct.
         launch!(
@@ -621,18 +687,32 @@ impl CudaSolver {
 
     /// One leapfrog step; on a guard violation, the rollback to the last good state.
     pub fn try_step(&mut self, dt: f64) -> Result<Result<StepReport, GuardViolation>, CudaError> {
-        let dt = dt as f32;
-        self.params.dt = dt;
-        self.params.half_dt = 0.5 * dt;
+        self.set_dt(dt);
         let last_good = self.active;
         self.sort_and_density(FLAG_KICK_DRIFT)?;
         self.force()?;
         let s = self.finish(FLAG_FINAL_KICK)?;
+        self.conclude(&s, last_good, false)
+    }
+
+    fn set_dt(&mut self, dt: f64) {
+        let dt = dt as f32;
+        self.params.dt = dt;
+        self.params.half_dt = 0.5 * dt;
+    }
+
+    /// The end of a step whose reductions are `s`: the report, or the guard's rollback to the
+    /// last good state (the unsorted state `last_good` re-sorted in one table, no kick).
+    fn conclude(
+        &mut self,
+        s: &Scalars,
+        last_good: usize,
+        overlapped: bool,
+    ) -> Result<Result<StepReport, GuardViolation>, CudaError> {
         if s.violator != NO_VIOLATION {
             let violation = self.guard_detail(s.violator)?;
             self.active = last_good;
-            self.params.dt = 0.0;
-            self.params.half_dt = 0.0;
+            self.set_dt(0.0);
             // Positions, velocities and accelerations are copied; no force pass, which would
             // recompute the accelerations from the last good velocities instead of the half-step
             // ones they came from.
@@ -642,9 +722,62 @@ impl CudaSolver {
             return Ok(Err(violation));
         }
         self.input = self.sorted;
-        let times = self.phase_times()?;
-        self.report = self.report_of(&s, times);
+        let times = self.phase_times(overlapped)?;
+        self.report = self.report_of(s, times);
         Ok(Ok(self.report))
+    }
+
+    /// The first part of an overlapped step, queued once `staging` knows what arrives: the kept
+    /// owned particles kick-drifted and sorted into the first table of B, the densities and
+    /// forces of the interior (events 0..=5).
+    fn begin_overlapped(&mut self, dt: f64, interior: &Interior) -> Result<(), CudaError> {
+        self.set_dt(dt);
+        self.params.flags = FLAG_KICK_DRIFT;
+        self.params.first_appended = self.input as u32;
+        let (a, b) = (self.active, 1 - self.active);
+        self.sort_set(SORT_KEPT, Table::Fluid, 0, a, b, [0, 1, 2, 3])?;
+        let kept = self.halo.as_ref().map_or(0, |h| h.kept_owned);
+        self.params.n_first = kept as u32;
+        let f32s = |v: [f64; 3]| v.map(|c| c as f32);
+        (self.params.density_lo, self.params.density_hi) = (f32s(interior.density.min), f32s(interior.density.max));
+        (self.params.force_lo, self.params.force_hi) = (f32s(interior.force.min), f32s(interior.force.max));
+        self.density_pass(PASS_INTERIOR, kept, b, 4)?;
+        self.force_pass(PASS_INTERIOR, kept, b, 5)
+    }
+
+    /// The rest of an overlapped step after `unpack`: ghosts and arrivals into the second table
+    /// (after the first table's particles in B), the strip's densities and forces, the end of
+    /// the step (events 7..=12, then 6).
+    fn end_overlapped(&mut self) -> Result<Result<StepReport, GuardViolation>, CudaError> {
+        let (a, b) = (self.active, 1 - self.active);
+        let first = self.params.n_first as usize;
+        self.sort_set(SORT_ARRIVED, Table::Second, first, a, b, [7, 8, 9, 10])?;
+        self.density_pass(PASS_STRIP, self.sorted, b, 11)?;
+        self.force_pass(PASS_STRIP, self.sorted, b, 12)?;
+        self.active = b;
+        let s = self.finish(FLAG_FINAL_KICK)?;
+        self.conclude(&s, a, true)
+    }
+
+    /// Sizes the buffers of an overlapped step for `incoming` records before its first part
+    /// writes B: the particle buffers for the held ones and the arrivals, the second table for
+    /// the ghosts and arrivals.
+    fn size_for(&mut self, incoming: usize) -> Result<(), CudaError> {
+        let need = self.input + incoming;
+        if need > self.capacity {
+            self.grow(need + need / 4)?;
+        }
+        let second = self.sorted - self.halo.as_ref().map_or(0, |h| h.kept_owned) + incoming;
+        let mask = self.grid.table_mask(second + second / 4);
+        if mask > self.params.second_cell_mask {
+            let mut alloc = Allocator { stream: self.stream.clone(), list: std::mem::take(&mut self.memory) };
+            alloc.release("second cell table (ghosts and arrivals)");
+            let table = alloc.zeros("second cell table (ghosts and arrivals)", mask as usize + 2);
+            self.memory = alloc.list;
+            self.second = table?;
+            self.params.second_cell_mask = mask;
+        }
+        Ok(())
     }
 
     fn guard_detail(&mut self, violator: u32) -> Result<GuardViolation, CudaError> {
@@ -751,7 +884,8 @@ impl CudaSolver {
                 // SAFETY: reset_scalars(Scalars*): one Scalars struct.
                 launch!(self, Kernel::ResetScalars, one, &self.scalars);
                 // SAFETY: pressure_at(StepParams, float, float, float, const float4*, const float*,
-                // const unsigned*, Scalars*): n positions and densities, the fluid cell starts.
+                // const unsigned*, const unsigned*, Scalars*): n positions and densities, both fluid
+                // tables' cell starts.
                 launch!(
                     self,
                     Kernel::PressureAt,
@@ -763,6 +897,7 @@ impl CudaSolver {
                     &s.pos,
                     &self.rho,
                     &self.cells,
+                    &self.second,
                     &self.scalars
                 );
             }
@@ -817,7 +952,8 @@ impl CudaSolver {
                 histogram: alloc.zeros("halo: histogram", 1)?,
                 sent: 0,
                 kept_owned: 0,
-                events: (0..6)
+                copy: self.ctx.new_stream().map_err(driver("creating the copy stream"))?,
+                events: (0..7)
                     .map(|_| self.ctx.new_event(Some(sys::CUevent_flags::CU_EVENT_DEFAULT)))
                     .collect::<Result<Vec<_>, _>>()
                     .map_err(driver("creating timing events"))?,
@@ -944,7 +1080,7 @@ impl CudaSolver {
     pub fn try_route(&mut self, route: &Route) -> Result<Routed, CudaError> {
         let what = "routing the particles for the halo exchange";
         self.halo_buffers()?;
-        let CudaSolver { stream, memory, halo, state, active, functions, params, .. } = self;
+        let CudaSolver { stream, memory, halo, state, active, functions, params, ctx, .. } = self;
         let h = halo.as_mut().expect("made above");
         let n = params.n;
         let partners = route.partners.len();
@@ -997,6 +1133,19 @@ impl CudaSolver {
         // and accelerations, the partners' offsets and fill counters, an outbox of `total` records.
         unsafe { b.launch(cfg) }.map_err(|source| CudaError::Launch { kernel: Kernel::RoutePack.name(), source })?;
         h.events[1].record(stream).map_err(driver("recording a timing event"))?;
+        // The records go to pinned host memory on the copy stream, beside what the main stream
+        // queues next (an overlapped step's interior).
+        if h.host_out.len() < total {
+            // SAFETY: filled by the copy below before the host reads it (staging).
+            h.host_out = unsafe { ctx.alloc_pinned_with_flags::<Record>(total + total / 4, 0) }
+                .map_err(driver(format!("allocating {total} records of page-locked host memory")))?;
+        }
+        h.copy.wait(&h.events[1]).map_err(driver(what))?;
+        if total > 0 {
+            let host = &mut h.host_out.as_mut_slice().map_err(driver(what))?[..total];
+            h.copy.memcpy_dtoh(&h.outbox.slice(0..total), host).map_err(driver(what))?;
+        }
+        h.events[2].record(&h.copy).map_err(driver("recording a timing event"))?;
         h.sent = total;
         h.kept_owned = counts[partners + 1] as usize;
         h.pending = true;
@@ -1010,36 +1159,32 @@ impl CudaSolver {
         Ok(routed)
     }
 
-    /// The outbox copied to pinned host memory, and pinned memory for `incoming` records.
+    /// The outbox in pinned host memory once its copy is done, and pinned memory for `incoming`
+    /// records. An overlapped step's first part is queued here, once the buffers are sized for
+    /// what arrives.
     pub fn try_staging(&mut self, incoming: usize) -> Result<(&[Record], &mut [Record]), CudaError> {
         let what = "copying the halo records to the host";
         self.halo_buffers()?;
-        let sent = self.halo.as_ref().map_or(0, |h| h.sent);
-        let grow_out = self.halo.as_ref().is_some_and(|h| h.host_out.len() < sent);
-        let grow_in = self.halo.as_ref().is_some_and(|h| h.host_in.len() < incoming);
-        let out = if grow_out { Some(self.pinned(sent + sent / 4)?) } else { None };
-        let into = if grow_in { Some(self.pinned(incoming + incoming / 4)?) } else { None };
-        let CudaSolver { stream, halo, .. } = self;
-        let h = halo.as_mut().expect("made above");
-        if let Some(fresh) = out {
-            h.host_out = fresh;
+        if let Some((dt, Some(interior), false)) = self.pending {
+            self.size_for(incoming)?;
+            self.begin_overlapped(dt, &interior)?;
+            self.pending = Some((dt, Some(interior), true));
         }
+        let grow_in = self.halo.as_ref().is_some_and(|h| h.host_in.len() < incoming);
+        let into = if grow_in { Some(self.pinned(incoming + incoming / 4)?) } else { None };
+        let h = self.halo.as_mut().expect("made above");
         if let Some(fresh) = into {
             h.host_in = fresh;
         }
-        if sent > 0 {
-            let host = &mut h.host_out.as_mut_slice().map_err(driver(what))?[..sent];
-            stream.memcpy_dtoh(&h.outbox.slice(0..sent), host).map_err(driver(what))?;
-        }
-        h.events[2].record(stream).map_err(driver("recording a timing event"))?;
-        stream.synchronize().map_err(|source| CudaError::Execution { what, source })?;
-        let out = &h.host_out.as_slice().map_err(driver(what))?[..sent];
+        h.events[2].synchronize().map_err(|source| CudaError::Execution { what, source })?;
+        let out = &h.host_out.as_slice().map_err(driver(what))?[..h.sent];
         let into = &mut h.host_in.as_mut_slice().map_err(driver(what))?[..incoming];
         Ok((out, into))
     }
 
     /// Appends the first `len` received records after the held particles (CPU twin:
-    /// `CpuSolver::unpack`); the copy and the kernel run ahead of the next step on the stream.
+    /// `CpuSolver::unpack`): copied on the copy stream, appended by a kernel the main stream runs
+    /// once they are there, ahead of the rest of the step.
     pub fn try_unpack(&mut self, len: usize) -> Result<(), CudaError> {
         let what = "appending the received halo records";
         let need = self.input + len;
@@ -1054,8 +1199,10 @@ impl CudaSolver {
         let records = &h.host_in.as_slice().map_err(driver(what))?[..len];
         let arrivals = records.iter().filter(|r| !is_ghost(r.id)).count();
         if len > 0 {
-            stream.memcpy_htod(records, &mut h.inbox.slice_mut(0..len)).map_err(driver(what))?;
+            h.copy.memcpy_htod(records, &mut h.inbox.slice_mut(0..len)).map_err(driver(what))?;
         }
+        h.events[6].record(&h.copy).map_err(driver("recording a timing event"))?;
+        stream.wait(&h.events[6]).map_err(driver(what))?;
         h.events[4].record(stream).map_err(driver("recording a timing event"))?;
         let a = &state[*active];
         let (held, count) = (self.input as u32, len as u32);
@@ -1080,10 +1227,22 @@ impl CudaSolver {
         };
         h.pending = false;
         let e = &h.events;
-        let seconds = |a: usize, b: usize| -> Result<f64, CudaError> {
-            Ok(e[a].elapsed_ms(&e[b]).map_err(driver("reading a timing event"))? as f64 * 1e-3)
+        let seconds = |a: &CudaEvent, b: &CudaEvent| -> Result<f64, CudaError> {
+            Ok(a.elapsed_ms(b).map_err(driver("reading a timing event"))? as f64 * 1e-3)
         };
-        Ok(HaloTimes { pack: seconds(0, 1)?, d2h: seconds(1, 2)?, mpi: 0.0, h2d: seconds(3, 4)?, unpack: seconds(4, 5)? })
+        let d2h = seconds(&e[1], &e[2])?;
+        let overlap = match self.pending.take() {
+            // The interior ended at the step's event 5; the records were there at the halo's 3.
+            Some((_, Some(_), true)) => Some(Overlap { exposed: seconds(&self.events[5], &e[3])?.max(0.0), d2h }),
+            _ => None,
+        };
+        Ok(HaloTimes {
+            pack: seconds(&e[0], &e[1])?,
+            d2h: if overlap.is_some() { 0.0 } else { d2h },
+            h2d: seconds(&e[3], &e[4])?,
+            unpack: seconds(&e[4], &e[5])?,
+            overlap,
+        })
     }
 
     /// The finite extent along `axis` of the owned particles (CPU twin: `CpuSolver::extent`).
@@ -1145,6 +1304,8 @@ impl CudaSolver {
 #[derive(Debug, Clone, Copy)]
 enum Table {
     Fluid,
+    /// The ghosts and arrivals of an overlapped step.
+    Second,
     Boundary,
 }
 
@@ -1264,6 +1425,23 @@ impl Backend for CudaSolver {
 impl LocalBackend for CudaSolver {
     fn route(&mut self, route: &Route) -> Result<Routed, BackendError> {
         Ok(self.try_route(route)?)
+    }
+
+    fn begin_step(&mut self, dt: f64, interior: Option<Interior>) {
+        self.pending = Some((dt, interior, false));
+    }
+
+    fn end_step(&mut self) -> Result<StepReport, StepError> {
+        let result = match self.pending {
+            Some((_, Some(_), true)) => self.end_overlapped(),
+            Some((dt, _, _)) => self.try_step(dt),
+            None => return Err(StepError::Backend(BackendError::Decomposition("end_step without begin_step".into()))),
+        };
+        match result {
+            Ok(Ok(report)) => Ok(report),
+            Ok(Err(violation)) => Err(StepError::Guard(violation)),
+            Err(e) => Err(StepError::Backend(e.into())),
+        }
     }
 
     fn staging(&mut self, incoming: usize) -> Result<(&[Record], &mut [Record]), BackendError> {
