@@ -92,7 +92,10 @@ fn the_layout_check_catches_a_wrong_layout() {
         return;
     }
     let config = Specialisation::example(Variant::all()[0]).header(&[]);
-    let wrong = params::layout_check_source().replace("== 96", "== 100");
+    let size = params::StepParams::layout().size;
+    let wrong = params::layout_check_source()
+        .replace(&format!("sizeof(StepParams) == {size}"), &format!("sizeof(StepParams) == {}", size + 4));
+    assert_ne!(wrong, params::layout_check_source(), "the test's excerpt of the size check is out of date");
     let err = nvrtc::compile_source(
         "layout_check.cu",
         &wrong,
