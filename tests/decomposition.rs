@@ -149,5 +149,8 @@ fn ten_thousand_dynamic_steps_on_four_ranks_lose_no_particle() {
     let mut ids = outcome.snapshot.id.clone();
     ids.sort_unstable();
     assert_eq!(ids, (0..n as u32).collect::<Vec<_>>(), "every particle on exactly one rank at the end");
-    eprintln!("{steps} steps on 4 ranks: {} migrations, {} empty rank-steps", outcome.migrated, outcome.empty_rank_steps);
+    eprintln!(
+        "{steps} steps on 4 ranks: {} migrations, {} empty rank-steps",
+        outcome.migrated, outcome.empty_rank_steps
+    );
 }

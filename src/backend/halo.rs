@@ -250,7 +250,8 @@ mod tests {
 
     #[test]
     fn the_interior_shrinks_only_the_sides_that_face_other_ranks() {
-        let slab = Region { min: [0.0, f64::NEG_INFINITY, f64::NEG_INFINITY], max: [1.0, f64::INFINITY, f64::INFINITY] };
+        let slab =
+            Region { min: [0.0, f64::NEG_INFINITY, f64::NEG_INFINITY], max: [1.0, f64::INFINITY, f64::INFINITY] };
         let i = Interior::of(&slab, 0.1, 0.01, 0.02);
         assert!((i.density.min[0] - 0.13).abs() < 1e-6 && (i.density.max[0] - 0.87).abs() < 1e-6, "{i:?}");
         assert!((i.force.min[0] - 0.23).abs() < 1e-6 && (i.force.max[0] - 0.77).abs() < 1e-6, "{i:?}");

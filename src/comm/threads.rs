@@ -92,10 +92,7 @@ impl Communicator for ThreadRank {
         for (&p, count) in partners.iter().zip(mine) {
             self.send(p, count.to_le_bytes().to_vec());
         }
-        partners
-            .iter()
-            .map(|&p| u64::from_le_bytes(self.receive(p).try_into().expect("a count is 8 bytes")))
-            .collect()
+        partners.iter().map(|&p| u64::from_le_bytes(self.receive(p).try_into().expect("a count is 8 bytes"))).collect()
     }
 
     fn exchange_into(&self, partners: &[usize], outgoing: &[&[u8]], incoming: &mut [&mut [u8]]) {

@@ -252,7 +252,8 @@ mod tests {
         assert_eq!(l.owner([f32::NAN, 0.0, 0.0]), 2);
         let route = l.route(3, 0.1, l.partners(3, 0.1));
         let d = route.destinations([0.05, 0.95, 0.0]);
-        let mut copies: Vec<usize> = (0..route.partners.len()).filter(|&k| d.sends_to(k as u32)).map(|k| route.partners[k]).collect();
+        let mut copies: Vec<usize> =
+            (0..route.partners.len()).filter(|&k| d.sends_to(k as u32)).map(|k| route.partners[k]).collect();
         copies.sort_unstable();
         assert_eq!(copies, vec![2, 4, 5]);
     }

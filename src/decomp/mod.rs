@@ -34,8 +34,8 @@ pub use transport::{HostStaging, Transport};
 
 use crate::backend::halo::{Interior, MAX_PARTNERS};
 use crate::backend::{
-    self, timed, Backend, BackendChoice, LocalBackend, BackendError, GuardViolation, Particles, PhaseTimes, Quantity, RankStep,
-    Snapshot, StepError, StepReport, GHOST_BIT,
+    self, timed, Backend, BackendChoice, BackendError, GuardViolation, LocalBackend, Particles, PhaseTimes, Quantity,
+    RankStep, Snapshot, StepError, StepReport, GHOST_BIT,
 };
 use crate::comm::Communicator;
 use crate::scene::geometry::{self, Region};
@@ -431,7 +431,8 @@ impl Backend for Distributed<'_> {
         }
         // A step that moves the cuts can bring arrivals from deep inside the new subdomain: it
         // does not overlap.
-        let interior = (self.overlap && next == self.layout).then(|| Interior::of(&mine, self.support, drift, self.drifted));
+        let interior =
+            (self.overlap && next == self.layout).then(|| Interior::of(&mine, self.support, drift, self.drifted));
         let halo = self.exchange(&next, h, dt, interior, &mut times);
         self.layout = next;
         self.drifted = drift;

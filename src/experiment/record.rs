@@ -178,10 +178,12 @@ pub fn read_timings(path: &Path, warmup: u64) -> Result<StepMedians, String> {
             })
         };
         let mut bad = None;
-        let times = PhaseTimes::from_fn(|name| number(column(name)).unwrap_or_else(|e| {
-            bad = Some(e);
-            0.0
-        }));
+        let times = PhaseTimes::from_fn(|name| {
+            number(column(name)).unwrap_or_else(|e| {
+                bad = Some(e);
+                0.0
+            })
+        });
         if let Some(e) = bad {
             return Err(e);
         }

@@ -93,8 +93,9 @@ fn write_vtu(path: &Path, snapshot: &Snapshot, fields: &[Field]) -> Result<(), O
     for field in fields {
         let name = field_format(*field).0;
         let attribute = match field {
-            Field::Velocity => Attribute::vectors(name)
-                .with_data(snapshot.velocity.iter().flatten().copied().collect::<Vec<f32>>()),
+            Field::Velocity => {
+                Attribute::vectors(name).with_data(snapshot.velocity.iter().flatten().copied().collect::<Vec<f32>>())
+            }
             Field::Density => Attribute::scalars(name, 1).with_data(snapshot.density.clone()),
             Field::Pressure => Attribute::scalars(name, 1).with_data(snapshot.pressure.clone()),
             Field::Id => Attribute::scalars(name, 1).with_data(snapshot.id.clone()),

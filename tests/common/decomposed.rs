@@ -94,7 +94,8 @@ pub fn matches_single_rank(scene: &Scene, ranks: usize, steps: usize, choice: Ba
     let snapshot = outcome.snapshot.sorted_by_id();
     let got = diff(scene, &single, &snapshot);
     let chaos = diff(scene, &single, &twin);
-    let what = format!("{} on {ranks} {choice:?} ranks after {steps} steps: {got:?}; one-ulp twin {chaos:?}", scene.name);
+    let what =
+        format!("{} on {ranks} {choice:?} ranks after {steps} steps: {got:?}; one-ulp twin {chaos:?}", scene.name);
     assert!(got.position <= 16.0 * chaos.position + 1e-5, "positions differ: {what}");
     assert!(got.density <= 16.0 * chaos.density + 1e-6, "densities differ: {what}");
     assert!(got.acceleration <= 16.0 * chaos.acceleration + 1e-5, "accelerations differ: {what}");
@@ -102,4 +103,3 @@ pub fn matches_single_rank(scene: &Scene, ranks: usize, steps: usize, choice: Ba
     eprintln!("{what}; migrated {}", outcome.migrated);
     outcome
 }
-

@@ -15,8 +15,8 @@ use rayon::prelude::*;
 
 use super::halo::{Destinations, HaloTimes, Interior, Keep, Record, Route, Routed, NO_SLOT};
 use super::{
-    is_ghost, probe_frame, timed, Backend, BackendError, GuardViolation, LocalBackend, Particles, PhaseTimes, ProbeFrame, Quantity,
-    Snapshot, StepError, StepReport, GHOST_BIT,
+    is_ghost, probe_frame, timed, Backend, BackendError, GuardViolation, LocalBackend, Particles, PhaseTimes,
+    ProbeFrame, Quantity, Snapshot, StepError, StepReport, GHOST_BIT,
 };
 use crate::neighbour::{self, BlockHash, BlockList, NeighbourTable};
 use crate::physics::body_force::BodyForce;
@@ -615,7 +615,8 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Lo
             }
             counts.push(self.outbox.len() - before);
         }
-        let keep: Vec<u32> = (0..dest.len() as u32).into_par_iter().filter(|&i| dest[i as usize].keep != Keep::Drop).collect();
+        let keep: Vec<u32> =
+            (0..dest.len() as u32).into_par_iter().filter(|&i| dest[i as usize].keep != Keep::Drop).collect();
         let kept_owned = keep.par_iter().filter(|&&i| dest[i as usize].keep == Keep::Owned).count();
         for &i in &keep {
             if dest[i as usize].keep == Keep::Ghost {

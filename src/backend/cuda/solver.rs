@@ -476,7 +476,15 @@ impl CudaSolver {
     /// Count, scan and scatter of the particles of state `from` that `set` (`SORT_*`) selects
     /// into `table`, written to state `to` from index `base` (kick-drifted with
     /// `FLAG_KICK_DRIFT`); events `ev[0..4]` before, after the count, the scan, the scatter.
-    fn sort_set(&mut self, set: u32, table: Table, base: usize, from: usize, to: usize, ev: [usize; 4]) -> Result<(), CudaError> {
+    fn sort_set(
+        &mut self,
+        set: u32,
+        table: Table,
+        base: usize,
+        from: usize,
+        to: usize,
+        ev: [usize; 4],
+    ) -> Result<(), CudaError> {
         self.params.n = self.input as u32;
         (self.params.sort_set, self.params.sort_base) = (set, base as u32);
         let cfg = config(grid_for(self.input));
@@ -773,8 +781,20 @@ impl CudaSolver {
             let mut alloc = Allocator { stream: self.stream.clone(), list: std::mem::take(&mut self.memory) };
             alloc.release("second cell table (ghosts and arrivals)");
             let table = alloc.zeros("second cell table (ghosts and arrivals)", mask as usize + 2);
+            let longest = mask as usize + 2;
+            let scan = if self.scan.lens[0] * SCAN_TILE < longest {
+                for _ in 0..self.scan.sums.len() {
+                    alloc.release("scan tile sums");
+                }
+                Some(Scan::new(&mut alloc, longest))
+            } else {
+                None
+            };
             self.memory = alloc.list;
             self.second = table?;
+            if let Some(scan) = scan {
+                self.scan = scan?;
+            }
             self.params.second_cell_mask = mask;
         }
         Ok(())
