@@ -26,5 +26,7 @@ for job in "$@"; do
     >"$OUT/$exp-$profile.log" 2>&1
   echo "$exp --profile $profile: exit $?"
   tail -3 "$OUT/$exp-$profile.log"
+  # Cut short by the timeout: the report of the runs that finished.
+  [ -f "reports/$exp-$profile/results.parquet" ] && sph report "reports/$exp-$profile" >/dev/null 2>&1
   tar czf "$OUT/$exp-$profile.tgz" --exclude "*.vtu" "reports/$exp-$profile" "$OUT/$exp-$profile.log" 2>/dev/null
 done
