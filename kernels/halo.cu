@@ -81,15 +81,6 @@ SPH_DEVICE Destinations route_particle(float3 x, const RouteParams& r, const dou
     return d;
 }
 
-SPH_DEVICE Destinations destinations_of(float4 x4, const RouteParams& r, const double* __restrict__ cuts,
-                                        const unsigned int* __restrict__ slot) {
-    if (is_ghost(x4)) {
-        const Destinations dropped = {SPH_KEEP_DROP, SPH_NO_SLOT, 0ull};
-        return dropped;
-    }
-    return route_particle(xyz(x4), r, cuts, slot);
-}
-
 // Every partner's bit of a particle's records.
 SPH_DEVICE unsigned long long record_mask(const Destinations& d) {
     return d.ghosts | (d.owner != SPH_NO_SLOT ? 1ull << d.owner : 0ull);
@@ -101,6 +92,30 @@ SPH_DEVICE unsigned long long warp_or(unsigned long long v) {
     return ((unsigned long long)hi << 32) | lo;
 }
 
+// The destinations of particle i at x4: none for a ghost of the last step, nor past the end
+// (every lane of the warp calls it, so that the ballots below see the whole warp).
+SPH_DEVICE Destinations destinations_at(unsigned int i, float4 x4, const RouteParams& r, const double* __restrict__ cuts,
+                                        const unsigned int* __restrict__ slot) {
+    if (i >= r.n || is_ghost(x4)) {
+        const Destinations none = {SPH_KEEP_DROP, SPH_NO_SLOT, 0ull};
+        return none;
+    }
+    return route_particle(xyz(x4), r, cuts, slot);
+}
+
+// Calls f(k, ballot) for every partner k that some lane of the warp has a record for, with the
+// ballot of the lanes that have one.
+template <typename F>
+SPH_DEVICE void for_each_partner_ballot(const Destinations& d, F&& f) {
+    const unsigned long long mask = record_mask(d);
+    unsigned long long any = warp_or(mask);
+    while (any != 0ull) {
+        const unsigned int k = __ffsll((long long)any) - 1;
+        any &= any - 1ull;
+        f(k, __ballot_sync(0xffffffffu, (mask >> k) & 1ull));
+    }
+}
+
 // counts[k]: records for partner k; counts[partners]: particles kept; counts[partners + 1]: kept
 // as owned. Every lane of a warp takes part in the ballots, also past the end.
 // Rust twin: the destinations and counts of backend::cpu::CpuSolver::route.
@@ -109,20 +124,12 @@ extern "C" __global__ void route_count(
     const float4* __restrict__ pos, unsigned int* __restrict__ counts) {
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     const unsigned int lane = threadIdx.x & 31u;
-    Destinations d = {SPH_KEEP_DROP, SPH_NO_SLOT, 0ull};
-    if (i < r.n) {
-        d = destinations_of(pos[i], r, cuts, slot);
-    }
-    const unsigned long long mask = record_mask(d);
-    unsigned long long any = warp_or(mask);
-    while (any != 0ull) {
-        const unsigned int k = __ffsll((long long)any) - 1;
-        any &= any - 1ull;
-        const unsigned int ballot = __ballot_sync(0xffffffffu, (mask >> k) & 1ull);
+    const Destinations d = destinations_at(i, i < r.n ? pos[i] : make_float4(0.0f, 0.0f, 0.0f, 0.0f), r, cuts, slot);
+    for_each_partner_ballot(d, [&](unsigned int k, unsigned int ballot) {
         if (lane == 0u) {
             atomicAdd(&counts[k], (unsigned int)__popc(ballot));
         }
-    }
+    });
     const unsigned int kept = __ballot_sync(0xffffffffu, d.keep != SPH_KEEP_DROP);
     const unsigned int owned = __ballot_sync(0xffffffffu, d.keep == SPH_KEEP_OWNED);
     if (lane == 0u) {
@@ -140,25 +147,16 @@ extern "C" __global__ void route_pack(
     const unsigned int* __restrict__ offsets, unsigned int* __restrict__ fill, float* __restrict__ outbox) {
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     const unsigned int lane = threadIdx.x & 31u;
-    Destinations d = {SPH_KEEP_DROP, SPH_NO_SLOT, 0ull};
-    float4 x4 = make_float4(0.0f, 0.0f, 0.0f, 0.0f);
-    if (i < r.n) {
-        x4 = pos[i];
-        d = destinations_of(x4, r, cuts, slot);
-    }
-    const unsigned long long mask = record_mask(d);
-    unsigned long long any = warp_or(mask);
-    while (any != 0ull) {
-        const unsigned int k = __ffsll((long long)any) - 1;
-        any &= any - 1ull;
-        const unsigned int ballot = __ballot_sync(0xffffffffu, (mask >> k) & 1ull);
+    const float4 x4 = i < r.n ? pos[i] : make_float4(0.0f, 0.0f, 0.0f, 0.0f);
+    const Destinations d = destinations_at(i, x4, r, cuts, slot);
+    for_each_partner_ballot(d, [&](unsigned int k, unsigned int ballot) {
         const unsigned int leader = __ffs(ballot) - 1;
         unsigned int base = 0u;
         if (lane == leader) {
             base = atomicAdd(&fill[k], (unsigned int)__popc(ballot));
         }
         base = __shfl_sync(0xffffffffu, base, leader);
-        if ((mask >> k) & 1ull) {
+        if ((ballot >> lane) & 1u) {
             const unsigned int place = offsets[k] + base + __popc(ballot & ((1u << lane) - 1u));
             const float3 v = vel[i];
             const float3 a = acc[i];
@@ -175,7 +173,7 @@ extern "C" __global__ void route_pack(
             out[8] = a.z;
             out[9] = __uint_as_float(id);
         }
-    }
+    });
     if (i < r.n) {
         if (d.keep == SPH_KEEP_DROP) {
             pos[i].w = __uint_as_float(SPH_DROPPED);

@@ -91,15 +91,58 @@ pub fn layout_coordinate(c: f32) -> f64 {
     }
 }
 
-/// How a rank routes the particles it holds, for one step: the layout's cuts (the new ones after a
-/// rebalance), the halo width and the partner ranks the messages go to.
+/// Which rank owns which part of space: cut planes along each axis and the rank grid (a slab
+/// has cuts along one axis, a grid along two or three). The outermost subdomains extend to
+/// infinity, so every position has exactly one owner. `decomp::layout` places the cuts; this is
+/// the geometry a backend routes by.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layout {
+    /// Ranks along each axis; their product is the number of ranks.
+    pub ranks: [usize; 3],
+    /// Interior cut coordinates along each axis, ascending (`ranks[a] - 1` of them) \[m\].
+    pub cuts: [Vec<f64>; 3],
+}
+
+impl Layout {
+    pub fn size(&self) -> usize {
+        self.ranks.iter().product()
+    }
+
+    pub(crate) fn rank_of(&self, c: [usize; 3]) -> usize {
+        c[0] + self.ranks[0] * (c[1] + self.ranks[1] * c[2])
+    }
+
+    pub(crate) fn cell_of(&self, rank: usize) -> [usize; 3] {
+        [rank % self.ranks[0], (rank / self.ranks[0]) % self.ranks[1], rank / (self.ranks[0] * self.ranks[1])]
+    }
+
+    /// The rank that owns position `x` (a non-finite coordinate counts as -infinity).
+    pub fn owner(&self, x: [f32; 3]) -> usize {
+        self.rank_of(std::array::from_fn(|a| axis_index(&self.cuts[a], layout_coordinate(x[a]))))
+    }
+
+    /// The interval of subdomain index `i` along `axis` (infinite at the ends).
+    pub(crate) fn interval(&self, axis: usize, i: usize) -> (f64, f64) {
+        let cuts = &self.cuts[axis];
+        let lo = if i == 0 { f64::NEG_INFINITY } else { cuts[i - 1] };
+        let hi = if i == cuts.len() { f64::INFINITY } else { cuts[i] };
+        (lo, hi)
+    }
+
+    /// The subdomain of `rank` (infinite at the outer ends).
+    pub fn subdomain(&self, rank: usize) -> Region {
+        let c = self.cell_of(rank);
+        let bounds: [(f64, f64); 3] = std::array::from_fn(|a| self.interval(a, c[a]));
+        Region { min: bounds.map(|b| b.0), max: bounds.map(|b| b.1) }
+    }
+}
+
+/// How a rank routes the particles it holds, for one step: the layout's cuts (the new ones after
+/// a rebalance), the halo width and the partner ranks the messages go to.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Route {
     pub me: usize,
-    /// Ranks along each axis.
-    pub ranks: [usize; 3],
-    /// Interior cut coordinates along each axis, ascending \[m\].
-    pub cuts: [Vec<f64>; 3],
+    pub layout: Layout,
     /// Half-width of the cube around a particle whose ranks get a copy \[m\].
     pub halo: f64,
     /// The partner ranks, in message order.
@@ -110,42 +153,34 @@ pub struct Route {
 
 impl Route {
     /// A route over `partners` (at most `MAX_PARTNERS`: checked by the caller).
-    pub fn new(me: usize, ranks: [usize; 3], cuts: [Vec<f64>; 3], halo: f64, partners: Vec<usize>) -> Self {
+    pub fn new(me: usize, layout: Layout, halo: f64, partners: Vec<usize>) -> Self {
         debug_assert!(partners.len() <= MAX_PARTNERS);
-        let mut slot = vec![NO_SLOT; ranks.iter().product()];
+        let mut slot = vec![NO_SLOT; layout.size()];
         for (k, &p) in partners.iter().enumerate() {
             slot[p] = k as u32;
         }
-        Route { me, ranks, cuts, halo, partners, slot }
-    }
-
-    fn rank_of(&self, c: [usize; 3]) -> usize {
-        c[0] + self.ranks[0] * (c[1] + self.ranks[1] * c[2])
-    }
-
-    fn cell_of(&self, rank: usize) -> [usize; 3] {
-        [rank % self.ranks[0], (rank / self.ranks[0]) % self.ranks[1], rank / (self.ranks[0] * self.ranks[1])]
+        Route { me, layout, halo, partners, slot }
     }
 
     /// The rank that owns position `x`.
     pub fn owner(&self, x: [f32; 3]) -> usize {
-        self.rank_of(std::array::from_fn(|a| axis_index(&self.cuts[a], layout_coordinate(x[a]))))
+        self.layout.owner(x)
     }
 
     /// Where an owned particle at `x` goes. A new owner that is not a partner (the particle moved
     /// farther than the halo bound, which only a non-finite state allows; the step guard stops
     /// such a run) keeps it here as owned.
     pub fn destinations(&self, x: [f32; 3]) -> Destinations {
-        let c = x.map(layout_coordinate);
-        let owner = self.owner(x);
+        let (l, c) = (&self.layout, x.map(layout_coordinate));
+        let owner = l.owner(x);
         let range: [(usize, usize); 3] = std::array::from_fn(|a| {
-            (axis_index(&self.cuts[a], c[a] - self.halo), axis_index(&self.cuts[a], c[a] + self.halo))
+            (axis_index(&l.cuts[a], c[a] - self.halo), axis_index(&l.cuts[a], c[a] + self.halo))
         });
         let mut d = Destinations { keep: Keep::Drop, owner: NO_SLOT, ghosts: 0 };
         for k in range[2].0..=range[2].1 {
             for j in range[1].0..=range[1].1 {
                 for i in range[0].0..=range[0].1 {
-                    let r = self.rank_of([i, j, k]);
+                    let r = l.rank_of([i, j, k]);
                     if r == self.me {
                         d.keep = Keep::Ghost;
                     } else if r == owner {
@@ -165,18 +200,18 @@ impl Route {
     /// Whether this rank's subdomain meets the cube of half-width `h` around `x` (a particle it
     /// must hold as a ghost).
     pub fn near_me(&self, x: [f32; 3], h: f64) -> bool {
-        let mine = self.cell_of(self.me);
+        let (l, mine) = (&self.layout, self.layout.cell_of(self.me));
         (0..3).all(|a| {
             let c = layout_coordinate(x[a]);
-            (axis_index(&self.cuts[a], c - h)..=axis_index(&self.cuts[a], c + h)).contains(&mine[a])
+            (axis_index(&l.cuts[a], c - h)..=axis_index(&l.cuts[a], c + h)).contains(&mine[a])
         })
     }
 
     /// The cut coordinates as one array (x cuts, then y, then z) and the count per axis: what the
     /// CUDA route kernels read.
     pub fn flat_cuts(&self) -> (Vec<f64>, [u32; 3]) {
-        let flat = self.cuts.iter().flatten().copied().collect();
-        (flat, self.cuts.each_ref().map(|c| c.len() as u32))
+        let cuts = &self.layout.cuts;
+        (cuts.iter().flatten().copied().collect(), cuts.each_ref().map(|c| c.len() as u32))
     }
 }
 
@@ -245,7 +280,7 @@ mod tests {
 
     fn slab3() -> Route {
         // Slabs x < 0, 0 <= x < 1, x >= 1; rank 1 partners with both.
-        Route::new(1, [3, 1, 1], [vec![0.0, 1.0], vec![], vec![]], 0.1, vec![0, 2])
+        Route::new(1, Layout { ranks: [3, 1, 1], cuts: [vec![0.0, 1.0], vec![], vec![]] }, 0.1, vec![0, 2])
     }
 
     #[test]
@@ -289,7 +324,7 @@ mod tests {
 
     #[test]
     fn a_particle_beyond_every_partner_stays_owned() {
-        let r = Route::new(0, [3, 1, 1], [vec![0.0, 1.0], vec![], vec![]], 0.1, vec![1]);
+        let r = Route::new(0, Layout { ranks: [3, 1, 1], cuts: [vec![0.0, 1.0], vec![], vec![]] }, 0.1, vec![1]);
         assert_eq!(r.destinations([5.0, 0.0, 0.0]).keep, Keep::Owned);
         assert_eq!(r.owner([f32::NAN, 0.0, 0.0]), 0, "non-finite counts as -infinity");
     }
@@ -297,7 +332,7 @@ mod tests {
     #[test]
     fn grid_corners_copy_to_every_rank_around() {
         // 2 x 2 x 1 grid with cuts at 0: a point near the corner of rank 3 (x >= 0, y >= 0).
-        let r = Route::new(3, [2, 2, 1], [vec![0.0], vec![0.0], vec![]], 0.1, vec![0, 1, 2]);
+        let r = Route::new(3, Layout { ranks: [2, 2, 1], cuts: [vec![0.0], vec![0.0], vec![]] }, 0.1, vec![0, 1, 2]);
         let d = r.destinations([0.05, 0.05, 0.0]);
         assert_eq!(d, Destinations { keep: Keep::Owned, owner: NO_SLOT, ghosts: 0b111 });
         assert!(r.near_me([-0.05, -0.05, 0.0], 0.1) && !r.near_me([-0.5, 0.05, 0.0], 0.1));

@@ -1,21 +1,12 @@
-//! Which rank owns which part of space: cut planes along each axis (a slab has cuts along one
-//! axis, a grid along two or three). The outermost subdomains extend to infinity, so every
-//! position has exactly one owner and no predefined region is needed.
+//! Where the cuts go: the initial layout of a scene's decomposition (quantiles of the particles,
+//! the least-cut grid), the partner ranks of an exchange, and the dynamic rebalance. The cut
+//! geometry itself (owner, subdomain) is `backend::halo::Layout`, which the backends route by.
 
-use crate::backend::halo::{axis_index, layout_coordinate, Route};
-use crate::scene::geometry::Region;
+pub use crate::backend::halo::Layout;
+use crate::backend::halo::Route;
 use crate::scene::{Decomposition, Scene};
 
 const AXIS: [&str; 3] = ["x", "y", "z"];
-
-/// Cut planes and the rank grid.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Layout {
-    /// Ranks along each axis; their product is the number of ranks.
-    pub ranks: [usize; 3],
-    /// Interior cut coordinates along each axis, ascending (`ranks[a] - 1` of them) \[m\].
-    pub cuts: [Vec<f64>; 3],
-}
 
 impl Layout {
     /// The scene's decomposition over `size` ranks, with cuts at the quantiles of the particle
@@ -53,42 +44,10 @@ impl Layout {
         Ok(Self { ranks, cuts })
     }
 
-    pub fn size(&self) -> usize {
-        self.ranks.iter().product()
-    }
-
-    fn rank_of(&self, c: [usize; 3]) -> usize {
-        c[0] + self.ranks[0] * (c[1] + self.ranks[1] * c[2])
-    }
-
-    fn cell_of(&self, rank: usize) -> [usize; 3] {
-        [rank % self.ranks[0], (rank / self.ranks[0]) % self.ranks[1], rank / (self.ranks[0] * self.ranks[1])]
-    }
-
-    /// The rank that owns position `x` (a non-finite coordinate counts as -infinity).
-    pub fn owner(&self, x: [f32; 3]) -> usize {
-        self.rank_of(std::array::from_fn(|a| axis_index(&self.cuts[a], layout_coordinate(x[a]))))
-    }
-
-    /// The subdomain of `rank` (infinite at the outer ends).
-    pub fn subdomain(&self, rank: usize) -> Region {
-        let c = self.cell_of(rank);
-        let bounds: [(f64, f64); 3] = std::array::from_fn(|a| self.interval(a, c[a]));
-        Region { min: bounds.map(|b| b.0), max: bounds.map(|b| b.1) }
-    }
-
     /// The route of rank `me` by these cuts: copies to every partner whose subdomain meets the
     /// cube of half-width `halo` around a particle.
     pub fn route(&self, me: usize, halo: f64, partners: Vec<usize>) -> Route {
-        Route::new(me, self.ranks, self.cuts.clone(), halo, partners)
-    }
-
-    /// The interval of subdomain index `i` along `axis` (infinite at the ends).
-    fn interval(&self, axis: usize, i: usize) -> (f64, f64) {
-        let cuts = &self.cuts[axis];
-        let lo = if i == 0 { f64::NEG_INFINITY } else { cuts[i - 1] };
-        let hi = if i == cuts.len() { f64::INFINITY } else { cuts[i] };
-        (lo, hi)
+        Route::new(me, self.clone(), halo, partners)
     }
 
     /// The ranks (other than `rank`) whose subdomains come within `h` of `rank`'s on every

@@ -1118,7 +1118,7 @@ impl CudaSolver {
         let route_params = RouteParams {
             n,
             me: route.me as u32,
-            ranks: route.ranks.map(|c| c as u32),
+            ranks: route.layout.ranks.map(|c| c as u32),
             cut_count,
             partners: partners as u32,
             pad: 0,
