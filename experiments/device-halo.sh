@@ -5,9 +5,9 @@
 # and writes what comes back under $OUT:
 #   devices.txt, parity.log                the GPU test suite (ranks sharing the GPU included)
 #   <experiment>-<profile>.tgz             reports/<experiment>-<profile>/ from the runner
-# Usage: SPH_GIT_COMMIT=<commit> experiments/device-halo.sh EXPERIMENT:PROFILE...
-#   (e.g. strong-scaling:one-gpu weak-scaling:cpu); each experiment runs under its own timeout
-#   (TIMEOUT seconds, default 300), so one that overruns still leaves the others' reports.
+# Usage: SPH_GIT_COMMIT=<commit> experiments/device-halo.sh EXPERIMENT:PROFILE[:SECONDS]...
+#   (e.g. strong-scaling:one-gpu weak-scaling:cpu:240); each experiment runs under its own timeout
+#   (SECONDS, else TIMEOUT, default 300), so one that overruns still leaves the others' reports.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT="${OUT:-/tmp/out}"
@@ -21,8 +21,11 @@ if [ "${PARITY:-1}" = 1 ]; then
 fi
 for job in "$@"; do
   exp="${job%%:*}"
-  profile="${job#*:}"
-  timeout "$TIMEOUT" sph exp run "experiments/$exp.kdl" --profile "$profile" --force --mpiexec .device/mpirun \
+  rest="${job#*:}"
+  profile="${rest%%:*}"
+  limit="$TIMEOUT"
+  [ "$rest" != "$profile" ] && limit="${rest#*:}"
+  timeout "$limit" sph exp run "experiments/$exp.kdl" --profile "$profile" --force --mpiexec .device/mpirun \
     >"$OUT/$exp-$profile.log" 2>&1
   echo "$exp --profile $profile: exit $?"
   tail -3 "$OUT/$exp-$profile.log"
