@@ -131,3 +131,31 @@ fn absent_effects_contribute_nothing() {
     let with_mu = run(ISOLATED);
     assert_ne!(reference.velocity, with_mu.velocity, "viscosity had no effect at all");
 }
+
+#[test]
+fn a_cpu_run_is_bit_identical_for_any_thread_count() {
+    // Every sum of the CPU backend runs in a fixed order (per-particle loops, fixed-size chunks
+    // for the kinetic energy, integer counts), so neither the thread count nor work stealing on
+    // a loaded machine changes a bit.
+    let scene = common::shipped("experiments/scenes/dam-break.kdl", &[]);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a rayon pool");
+        pool.install(|| {
+            let mut b = cpu::build(&scene);
+            let mut probes = Vec::new();
+            for _ in 0..10 {
+                steps(&scene, b.as_mut(), 20);
+                probes.push(b.probe(&scene.probes));
+            }
+            (probes, b.snapshot().sorted_by_id())
+        })
+    };
+    let (p1, s1) = run(1);
+    for threads in [2, 3] {
+        let (p, s) = run(threads);
+        let bits = |p: &Vec<Vec<f64>>| p.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&p), bits(&p1), "probes on {threads} threads against 1");
+        assert_eq!(s.position, s1.position, "positions on {threads} threads against 1");
+        assert_eq!(s.velocity, s1.velocity, "velocities on {threads} threads against 1");
+    }
+}

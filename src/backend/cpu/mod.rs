@@ -44,6 +44,9 @@ fn axpy(y: &mut [f32; 3], a: f32, x: [f32; 3]) {
     y[2] += a * x[2];
 }
 
+/// Particles per chunk of the floating-point sums, which run in a fixed order.
+const SUM_CHUNK: usize = 4096;
+
 /// The fluid particle arrays (structure of arrays, sorted by block key after each step).
 #[derive(Debug, Clone, Default)]
 struct FluidState {
@@ -562,12 +565,21 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
                 Probe::KineticEnergy { .. } => {
                     let m = self.model.mass as f64;
                     let f = &self.fluid;
-                    f.vel
-                        .par_iter()
-                        .zip(f.id.par_iter())
-                        .filter(|(_, &id)| !is_ghost(id))
-                        .map(|(v, _)| 0.5 * m * dot(*v, *v) as f64)
-                        .sum()
+                    // Chunks of a fixed size summed in order, then their sums in order: the same
+                    // bits for any thread count (a plain parallel sum splits where threads steal).
+                    let chunks: Vec<f64> = f
+                        .vel
+                        .par_chunks(SUM_CHUNK)
+                        .zip(f.id.par_chunks(SUM_CHUNK))
+                        .map(|(v, id)| {
+                            v.iter()
+                                .zip(id)
+                                .filter(|(_, &id)| !is_ghost(id))
+                                .map(|(v, _)| 0.5 * m * dot(*v, *v) as f64)
+                                .sum()
+                        })
+                        .collect();
+                    chunks.iter().sum()
                 }
                 Probe::DensityError { .. } => self.report.max_density_error,
             })
