@@ -22,8 +22,8 @@
 //! and field, so C = 16 leaves an order of magnitude for other scenes and cards while still
 //! catching an error that grows faster than rounding does. The table of both is printed, so the growth can be read in the log.
 //!
-//! Without a GPU these tests print `SKIPPED: no CUDA device` and pass, unless `SPH_REQUIRE_GPU` is
-//! set (set it on GPU machines so that they cannot pass silently there).
+//! Without a GPU the tests that need one are reported as ignored, with the reason, unless
+//! `SPH_REQUIRE_GPU` is set (set it on GPU machines so that they cannot pass silently there).
 
 mod common;
 
@@ -39,20 +39,13 @@ const EPS: f64 = f32::EPSILON as f64;
 /// Factor over the measured divergence of a rounding-level perturbation (see above).
 const C_GROWTH: f64 = 16.0;
 
-fn gpu_or_skip(test: &str) -> bool {
-    let why = match cuda::probe() {
-        Ok(devices) if !devices.is_empty() => match cuda::require_libraries() {
-            Ok(()) => return true,
-            Err(e) => e.to_string(),
-        },
-        Ok(_) => "no devices".to_string(),
-        Err(e) => e.to_string(),
-    };
-    if std::env::var_os("SPH_REQUIRE_GPU").is_some() {
-        panic!("{test}: SPH_REQUIRE_GPU is set but the CUDA backend cannot run: {why}");
+/// Why the CUDA backend cannot run here, if it cannot.
+fn gpu_missing() -> Option<String> {
+    match cuda::probe() {
+        Ok(devices) if !devices.is_empty() => cuda::require_libraries().err().map(|e| e.to_string()),
+        Ok(_) => Some("no devices".to_string()),
+        Err(e) => Some(e.to_string()),
     }
-    println!("SKIPPED: no CUDA device ({test}: {why})");
-    false
 }
 
 fn gpu(scene: &Scene, particles: Particles) -> CudaSolver {
@@ -221,11 +214,7 @@ fn parity(case: &Case, steps: usize) -> (String, Vec<String>) {
     (table, failures)
 }
 
-#[test]
 fn gpu_matches_cpu_over_a_short_horizon() {
-    if !gpu_or_skip("gpu_matches_cpu_over_a_short_horizon") {
-        return;
-    }
     let cases = [
         Case::of(scene(SEED)),
         Case::of(scene(PERIODIC)),
@@ -266,7 +255,6 @@ fn guard_scene() -> Scene {
     scene(&SEED.replace("time steps=40", "guard max-speed=0.05\n    time steps=40"))
 }
 
-#[test]
 fn the_parity_scenes_parse() {
     for s in [
         scene(SEED),
@@ -286,11 +274,7 @@ fn the_parity_scenes_parse() {
     assert_eq!((forced.name.as_str(), forced.search.cells_per_radius), ("parity-seed-cells-3", Some(3)));
 }
 
-#[test]
 fn probes_match_the_cpu() {
-    if !gpu_or_skip("probes_match_the_cpu") {
-        return;
-    }
     let scene = probe_scene();
     let mut c = cpu::build(&scene);
     let mut g = gpu(&scene, Particles::of_scene(&scene));
@@ -317,11 +301,7 @@ fn probes_match_the_cpu() {
 // tolerance (16 times the CPU's own one-ulp divergence): the halo kernels (kernels/halo.cu) route
 // every step, ghosts and migrants through pinned staging.
 
-#[test]
 fn ranks_sharing_the_gpu_match_one_cpu_rank() {
-    if !gpu_or_skip("ranks_sharing_the_gpu_match_one_cpu_rank") {
-        return;
-    }
     for (ranks, decomposition) in [
         (2, r#""slab" axis="x""#),
         (4, r#""slab" axis="x""#),
@@ -344,31 +324,19 @@ fn gpu_backend(scene: &Scene, particles: Particles) -> Box<dyn LocalBackend> {
 
 const GPU: Build = &gpu_backend;
 
-#[test]
 fn violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu() {
-    if !gpu_or_skip("violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu") {
-        return;
-    }
     let (worst, p0, p1) = hard_cases::violent_impact(GPU);
     println!("violent impact: max density error {worst:.4}, momentum {p0:?} -> {p1:?}");
 }
 
-#[test]
 fn two_particles_at_the_same_position_stay_finite_on_the_gpu() {
-    if !gpu_or_skip("two_particles_at_the_same_position_stay_finite_on_the_gpu") {
-        return;
-    }
     let (scene, particles) = hard_cases::two_particles_at_one_position(GPU);
     let (table, failures) = parity(&Case { dt: 1e-4, scene, particles }, 50);
     println!("{table}");
     assert!(failures.is_empty(), "{failures:?}");
 }
 
-#[test]
 fn a_particle_flung_far_away_changes_nothing_else_on_the_gpu() {
-    if !gpu_or_skip("a_particle_flung_far_away_changes_nothing_else_on_the_gpu") {
-        return;
-    }
     // The far particle's cell collides with cells of the block; the distance test must keep it
     // out of every sum, and the block must match the CPU's.
     let (scene, _, flung, s) = hard_cases::a_particle_flung_far_away(GPU);
@@ -386,38 +354,22 @@ fn a_particle_flung_far_away_changes_nothing_else_on_the_gpu() {
     assert!(failures.is_empty(), "{failures:?}");
 }
 
-#[test]
 fn a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu() {
-    if !gpu_or_skip("a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu") {
-        return;
-    }
     let error = hard_cases::a_very_stiff_fluid_with_cfl_stepping(GPU);
     println!("very stiff fluid: 300 CFL steps, density error {error:.3e}");
 }
 
-#[test]
 fn zero_viscosity_dam_break_stays_finite_on_the_gpu() {
-    if !gpu_or_skip("zero_viscosity_dam_break_stays_finite_on_the_gpu") {
-        return;
-    }
     let worst = hard_cases::zero_viscosity_dam_break(GPU);
     println!("zero viscosity dam break: 0.05 s, max density error {worst:.4}");
 }
 
-#[test]
 fn walls_hold_a_falling_block_without_leaks_on_the_gpu() {
-    if !gpu_or_skip("walls_hold_a_falling_block_without_leaks_on_the_gpu") {
-        return;
-    }
     let depth = hard_cases::walls_hold_a_falling_block(GPU);
     println!("falling block: deepest penetration beyond a wall face {depth} m");
 }
 
-#[test]
 fn a_guard_violation_rolls_back_to_the_last_good_state() {
-    if !gpu_or_skip("a_guard_violation_rolls_back_to_the_last_good_state") {
-        return;
-    }
     let scene = guard_scene();
     let mut c = cpu::build(&scene);
     let mut g = gpu(&scene, Particles::of_scene(&scene));
@@ -444,11 +396,7 @@ fn a_guard_violation_rolls_back_to_the_last_good_state() {
     panic!("the guard never tripped");
 }
 
-#[test]
 fn every_kernel_loads_and_the_memory_is_counted() {
-    if !gpu_or_skip("every_kernel_loads_and_the_memory_is_counted") {
-        return;
-    }
     for d in cuda::probe().expect("probe") {
         println!("{d}");
     }
@@ -466,4 +414,67 @@ fn every_kernel_loads_and_the_memory_is_counted() {
         solver.bytes_per_particle(),
         solver.table_cells()
     );
+}
+
+/// Every test, and whether it needs a GPU. Without a usable GPU those are reported as ignored
+/// (libtest-mimic: the standard harness cannot decide that at run time), unless
+/// `SPH_REQUIRE_GPU` is set, which makes a missing GPU a failure.
+fn main() {
+    let tests: &[(&str, fn(), bool)] = &[
+        ("gpu_matches_cpu_over_a_short_horizon", gpu_matches_cpu_over_a_short_horizon, true),
+        ("probes_match_the_cpu", probes_match_the_cpu, true),
+        ("ranks_sharing_the_gpu_match_one_cpu_rank", ranks_sharing_the_gpu_match_one_cpu_rank, true),
+        (
+            "violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu",
+            violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu,
+            true,
+        ),
+        (
+            "two_particles_at_the_same_position_stay_finite_on_the_gpu",
+            two_particles_at_the_same_position_stay_finite_on_the_gpu,
+            true,
+        ),
+        (
+            "a_particle_flung_far_away_changes_nothing_else_on_the_gpu",
+            a_particle_flung_far_away_changes_nothing_else_on_the_gpu,
+            true,
+        ),
+        (
+            "a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu",
+            a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu,
+            true,
+        ),
+        ("zero_viscosity_dam_break_stays_finite_on_the_gpu", zero_viscosity_dam_break_stays_finite_on_the_gpu, true),
+        (
+            "walls_hold_a_falling_block_without_leaks_on_the_gpu",
+            walls_hold_a_falling_block_without_leaks_on_the_gpu,
+            true,
+        ),
+        (
+            "a_guard_violation_rolls_back_to_the_last_good_state",
+            a_guard_violation_rolls_back_to_the_last_good_state,
+            true,
+        ),
+        ("every_kernel_loads_and_the_memory_is_counted", every_kernel_loads_and_the_memory_is_counted, true),
+        ("the_parity_scenes_parse", the_parity_scenes_parse, false),
+    ];
+    let args = libtest_mimic::Arguments::from_args();
+    let missing = gpu_missing();
+    if let Some(why) = &missing {
+        if std::env::var_os("SPH_REQUIRE_GPU").is_some() {
+            panic!("SPH_REQUIRE_GPU is set but the CUDA backend cannot run: {why}");
+        }
+        eprintln!("cuda_parity: the tests that need a GPU are ignored: {why}");
+    }
+    let trials = tests
+        .iter()
+        .map(|&(name, test, needs_gpu)| {
+            libtest_mimic::Trial::test(name, move || {
+                test();
+                Ok(())
+            })
+            .with_ignored_flag(needs_gpu && missing.is_some())
+        })
+        .collect();
+    libtest_mimic::run(&args, trials).exit();
 }

@@ -1,8 +1,8 @@
 //! Every kernel variant compiles with NVRTC to CUBIN for sm_90, and the structs shared with the
 //! kernels have the Rust layout. Needs only libnvrtc (no GPU): CI gets it from the pip wheel
-//! `nvidia-cuda-nvrtc==13.0.88` (see docs/cuda.md). Without NVRTC the tests print
-//! `SKIPPED: NVRTC not found` and pass, unless `SPH_REQUIRE_NVRTC` is set (CI sets it), so CI
-//! cannot skip them silently.
+//! `nvidia-cuda-nvrtc==13.0.88` (see docs/cuda.md). Without NVRTC the tests are reported as
+//! ignored, with the reason, unless `SPH_REQUIRE_NVRTC` is set (CI sets it), so CI cannot skip
+//! them silently.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -16,23 +16,7 @@ use sph::backend::cuda::{nvrtc, params};
 /// The architecture CI compiles for (the H100 machines).
 const ARCH: i32 = 90;
 
-/// Whether NVRTC can be used; panics when it cannot but `SPH_REQUIRE_NVRTC` demands it.
-fn nvrtc_or_skip(test: &str) -> bool {
-    if nvrtc::available() {
-        return true;
-    }
-    if std::env::var_os("SPH_REQUIRE_NVRTC").is_some() {
-        panic!("{test}: SPH_REQUIRE_NVRTC is set but libnvrtc cannot be loaded (LD_LIBRARY_PATH?)");
-    }
-    println!("SKIPPED: NVRTC not found ({test}); set SPH_REQUIRE_NVRTC=1 to make this a failure");
-    false
-}
-
-#[test]
 fn every_kernel_variant_compiles_to_cubin_for_sm_90() {
-    if !nvrtc_or_skip("every_kernel_variant_compiles_to_cubin_for_sm_90") {
-        return;
-    }
     let version = nvrtc::version().expect("NVRTC version");
     let archs = nvrtc::supported_archs().expect("NVRTC architectures");
     assert!(archs.contains(&ARCH), "NVRTC {version:?} cannot compile for sm_{ARCH}: {archs:?}");
@@ -70,11 +54,7 @@ fn every_kernel_variant_compiles_to_cubin_for_sm_90() {
     println!("{} compiles for {} variants with NVRTC {}.{}", done.into_inner(), variants.len(), version.0, version.1);
 }
 
-#[test]
 fn the_cuda_structs_have_the_rust_layout() {
-    if !nvrtc_or_skip("the_cuda_structs_have_the_rust_layout") {
-        return;
-    }
     let config = Specialisation::example(Variant::all()[0]).header(&[]);
     let src = params::layout_check_source();
     nvrtc::compile_source(
@@ -86,11 +66,7 @@ fn the_cuda_structs_have_the_rust_layout() {
     .unwrap_or_else(|e| panic!("the CUDA mirror of the parameter structs differs from Rust:\n{e}"));
 }
 
-#[test]
 fn the_layout_check_catches_a_wrong_layout() {
-    if !nvrtc_or_skip("the_layout_check_catches_a_wrong_layout") {
-        return;
-    }
     let config = Specialisation::example(Variant::all()[0]).header(&[]);
     let size = params::StepParams::layout().size;
     let wrong = params::layout_check_source()
@@ -107,11 +83,7 @@ fn the_layout_check_catches_a_wrong_layout() {
     assert!(text.contains("layout_check.cu") && text.contains("sizeof(StepParams)"), "{text}");
 }
 
-#[test]
 fn the_layout_check_catches_swapped_fields() {
-    if !nvrtc_or_skip("the_layout_check_catches_swapped_fields") {
-        return;
-    }
     let config = Specialisation::example(Variant::all()[0]).header(&[]);
     let original =
         "    float dt;                         // time step [s]\n    float half_dt;                    // dt / 2 [s]\n";
@@ -130,11 +102,7 @@ fn the_layout_check_catches_swapped_fields() {
     assert!(err.to_string().contains("StepParams::dt is not at bytes 40..=43"), "{err}");
 }
 
-#[test]
 fn a_compile_error_reports_the_file_and_the_nvrtc_log() {
-    if !nvrtc_or_skip("a_compile_error_reports_the_file_and_the_nvrtc_log") {
-        return;
-    }
     let err = nvrtc::compile_source(
         "broken.cu",
         "extern \"C\" __global__ void k() { undeclared(); }",
@@ -144,4 +112,36 @@ fn a_compile_error_reports_the_file_and_the_nvrtc_log() {
     .expect_err("must not compile");
     let text = err.to_string();
     assert!(text.contains("kernels/broken.cu") && text.contains("undeclared"), "{text}");
+}
+
+/// Every test needs NVRTC: without it they are reported as ignored (libtest-mimic: the standard
+/// harness cannot decide that at run time), unless `SPH_REQUIRE_NVRTC` is set (CI sets it), which
+/// makes a missing NVRTC a failure.
+fn main() {
+    let tests: &[(&str, fn())] = &[
+        ("every_kernel_variant_compiles_to_cubin_for_sm_90", every_kernel_variant_compiles_to_cubin_for_sm_90),
+        ("the_cuda_structs_have_the_rust_layout", the_cuda_structs_have_the_rust_layout),
+        ("the_layout_check_catches_a_wrong_layout", the_layout_check_catches_a_wrong_layout),
+        ("the_layout_check_catches_swapped_fields", the_layout_check_catches_swapped_fields),
+        ("a_compile_error_reports_the_file_and_the_nvrtc_log", a_compile_error_reports_the_file_and_the_nvrtc_log),
+    ];
+    let args = libtest_mimic::Arguments::from_args();
+    let missing = !nvrtc::available();
+    if missing {
+        if std::env::var_os("SPH_REQUIRE_NVRTC").is_some() {
+            panic!("SPH_REQUIRE_NVRTC is set but libnvrtc cannot be loaded (LD_LIBRARY_PATH?)");
+        }
+        eprintln!("kernels_compile: ignored: NVRTC not found; set SPH_REQUIRE_NVRTC=1 to make this a failure");
+    }
+    let trials = tests
+        .iter()
+        .map(|&(name, test)| {
+            libtest_mimic::Trial::test(name, move || {
+                test();
+                Ok(())
+            })
+            .with_ignored_flag(missing)
+        })
+        .collect();
+    libtest_mimic::run(&args, trials).exit();
 }
