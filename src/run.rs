@@ -42,16 +42,30 @@ pub enum RunError {
     Output(#[from] OutputError),
     #[error("{message}; the last good state is in {frame}")]
     Guard { message: String, frame: String, summary: Box<Summary> },
+    #[error(
+        "the scene's initial state fails the step guard: {0}; check the equation of state (sound-speed, gamma, \
+         stiffness) and the guard bounds, nothing was run"
+    )]
+    InitialState(String),
 }
 
 impl RunError {
     /// Usage errors exit with 2, runtime failures with 1.
     pub fn exit_code(&self) -> i32 {
         match self {
-            RunError::NoStop | RunError::Decomposition(_) | RunError::Backend(backend::BackendError::NoGpu(_)) => 2,
+            RunError::NoStop
+            | RunError::Decomposition(_)
+            | RunError::InitialState(_)
+            | RunError::Backend(backend::BackendError::NoGpu(_)) => 2,
             RunError::Backend(_) | RunError::Output(_) | RunError::Guard { .. } => 1,
         }
     }
+}
+
+/// "particle N: quantity = value exceeds the bound B" (or "is not finite").
+fn describe(v: &GuardViolation) -> String {
+    let what = if v.limit.is_nan() { "is not finite".to_string() } else { format!("exceeds the bound {}", v.limit) };
+    format!("particle {}: {} = {} {what}", v.particle, v.quantity.name(), v.value)
 }
 
 /// When to stop.
@@ -243,6 +257,9 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     let stop = Stop::new(scene, opts)?;
     let root = comm.rank() == 0;
     let Created { mut backend, note, placement } = create(scene, opts.backend, comm)?;
+    if let Some(v) = backend.check_state()? {
+        return Err(RunError::InitialState(describe(&v)));
+    }
     if let Some(note) = note.filter(|_| root) {
         eprintln!("sph: {note}");
     }
@@ -361,14 +378,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     };
     let guard = match failure {
         Some(v) => {
-            let message = format!(
-                "step guard: step {} at t = {t:.6e} s: particle {}: {} = {} {}",
-                step + 1,
-                v.particle,
-                v.quantity.name(),
-                v.value,
-                if v.limit.is_nan() { "is not finite".to_string() } else { format!("exceeds the bound {}", v.limit) }
-            );
+            let message = format!("step guard: step {} at t = {t:.6e} s: {}", step + 1, describe(&v));
             let frame = frames.write(scene, backend.as_mut(), t)?;
             summary.status = message.clone();
             summary.frames = frames.written.len() as u64;

@@ -200,3 +200,26 @@ fn cuda_backend_without_a_gpu_is_a_clear_error() {
     assert!(out.status.success());
     assert!(text(&out.stderr).contains("backend auto: using the CPU"), "{}", text(&out.stderr));
 }
+
+#[test]
+fn a_scene_whose_initial_state_is_not_finite_never_starts() {
+    // Tait with c0 = 1e30: B = rho0 c0^2 / gamma overflows float32, so the pressure at rest (and
+    // the initial accelerations) are not finite.
+    let dir = tmp("initial");
+    let out = sph(&[
+        "run",
+        "experiments/scenes/dam-break.kdl",
+        "--backend",
+        "cpu",
+        "--steps",
+        "3",
+        "--set",
+        "effects.pressure.sound-speed=1e30",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("initial state fails the step guard") && stderr.contains("is not finite"), "{stderr}");
+    assert!(!dir.exists(), "nothing is written for a state that never starts");
+}

@@ -345,6 +345,9 @@ pub trait Backend {
     /// Advances one leapfrog step of `dt` \[s\]. On a guard violation the state is rolled back
     /// to the last good one and the violation returned; a device failure is returned as such.
     fn step(&mut self, dt: f64) -> Result<StepReport, StepError>;
+    /// The step guard on the current state (the initial one before the first step: a scene
+    /// whose state at rest is already not finite or beyond the bounds never starts).
+    fn check_state(&mut self) -> Result<Option<GuardViolation>, BackendError>;
     /// Samples the probes, in order.
     fn probe(&mut self, probes: &[Probe]) -> Vec<f64>;
     /// Host copy of the fluid state.

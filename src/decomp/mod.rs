@@ -89,6 +89,15 @@ impl StepRow {
         self
     }
 
+    fn with_violation(mut self, v: &GuardViolation) -> Self {
+        self.violation = 1.0;
+        self.particle = v.particle as f64;
+        self.quantity = Quantity::ALL.iter().position(|q| *q == v.quantity).unwrap_or(0) as f64;
+        self.value = v.value;
+        self.limit = v.limit;
+        self
+    }
+
     fn violation(&self) -> GuardViolation {
         GuardViolation {
             particle: self.particle as u32,
@@ -473,11 +482,7 @@ impl Backend for Distributed<'_> {
         row.checked = if self.check_ownership { 1.0 } else { 0.0 };
         row.failed = if failed { 1.0 } else { 0.0 };
         if let Err(StepError::Guard(v)) = &result {
-            row.violation = 1.0;
-            row.particle = v.particle as f64;
-            row.quantity = Quantity::ALL.iter().position(|q| *q == v.quantity).unwrap_or(0) as f64;
-            row.value = v.value;
-            row.limit = v.limit;
+            row = row.with_violation(v);
         }
         let rows = self.gather(row);
         if failed {
@@ -493,6 +498,21 @@ impl Backend for Distributed<'_> {
         self.absorb(&rows);
         self.steps += 1;
         Ok(self.report)
+    }
+
+    /// Every rank's guard on its particles; the first violation (by rank) on every rank.
+    fn check_state(&mut self) -> Result<Option<GuardViolation>, BackendError> {
+        let mine = self.local.check_state();
+        let mut row = StepRow { failed: if mine.is_err() { 1.0 } else { 0.0 }, ..StepRow::default() };
+        if let Ok(Some(v)) = &mine {
+            row = row.with_violation(v);
+        }
+        let rows = self.gather(row);
+        mine?;
+        if let Some(rank) = rows.iter().position(|r| r.failed > 0.0) {
+            return Err(BackendError::RankFailed(rank));
+        }
+        Ok(rows.iter().find(|r| r.violation > 0.0).map(StepRow::violation))
     }
 
     fn probe(&mut self, probes: &[Probe]) -> Vec<f64> {

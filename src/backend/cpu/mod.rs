@@ -555,6 +555,10 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
         Ok(self.report)
     }
 
+    fn check_state(&mut self) -> Result<Option<GuardViolation>, BackendError> {
+        Ok(self.guard())
+    }
+
     fn probe(&mut self, probes: &[Probe]) -> Vec<f64> {
         probes
             .iter()

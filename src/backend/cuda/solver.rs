@@ -1427,6 +1427,15 @@ impl Backend for CudaSolver {
         }
     }
 
+    /// `finish_step` without a kick: the guard's reductions of the current state.
+    fn check_state(&mut self) -> Result<Option<GuardViolation>, BackendError> {
+        let s = self.finish(0)?;
+        if s.violator == NO_VIOLATION {
+            return Ok(None);
+        }
+        Ok(Some(self.guard_detail(s.violator)?))
+    }
+
     /// Panics with the `CudaError` when the device fails (`try_probe` returns it).
     fn probe(&mut self, probes: &[Probe]) -> Vec<f64> {
         self.try_probe(probes).unwrap_or_else(|e| panic!("sph: CUDA backend failed while sampling probes: {e}"))
