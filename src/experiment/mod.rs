@@ -35,13 +35,7 @@ pub enum ExperimentError {
 /// setting's path against that scene (with "did you mean" from the scene language), `without`
 /// paths, and the columns that tables and plots name.
 pub fn load(path: &Path) -> Result<Experiment, miette::Report> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        miette::Report::new(SceneError::bare(
-            ErrorKind::Io,
-            format!("cannot read experiment file `{}`: {e}", path.display()),
-            Some("check the path of the experiment file".into()),
-        ))
-    })?;
+    let text = crate::scene::read_limited(path, "experiment")?;
     let exp = spec::parse(path, &text)?;
     if let SceneSource::Inline { text: scene } = &exp.scene {
         crate::scene::parse_str("inline", &path.display().to_string(), scene, &[])?;

@@ -237,7 +237,7 @@ impl Experiment {
 /// Parses an experiment; `file` is its path (for diagnostics and relative paths).
 pub fn parse(file: &Path, text: &str) -> Result<Experiment, miette::Report> {
     let sources = Sources::new(&file.display().to_string(), text, &[]);
-    let document = KdlDocument::parse_v2(text).map_err(|e| sources.syntax(e))?;
+    let document = sources.document()?;
     let mut p = Parser { problems: Vec::new() };
     let experiment = p.experiment(&document, file, text);
     match experiment {

@@ -4,7 +4,11 @@
 //! so no column list is kept by hand.
 
 use std::fs::File;
+use std::io::{Cursor, Write};
+use std::panic::AssertUnwindSafe;
 use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Once;
 
 use polars::prelude::*;
 use serde::de::DeserializeOwned;
@@ -92,10 +96,51 @@ pub fn from_frame<T: DeserializeOwned>(df: &DataFrame) -> Result<Vec<T>, String>
         .collect()
 }
 
-/// Reads a Parquet file into a data frame.
+/// The keys of the footer entries holding the CRC-32 of a results file's magic and row groups
+/// (everything before the footer) and its row count, written by [`write`] and checked by
+/// [`read_frame`].
+const CHECKSUM_KEY: &str = "sph.crc32";
+const ROWS_KEY: &str = "sph.rows";
+
+/// Reads a Parquet file into a data frame. A file whose checksum does not match, that is not
+/// framed as Parquet, or whose decoding fails (polars panics on some corrupt pages) is an
+/// error naming it, never a panic. Files from before the checksum are decoded unchecked.
 pub fn read_frame(path: &Path) -> Result<DataFrame, ExperimentError> {
-    let file = File::open(path).map_err(|e| err(path, e))?;
-    ParquetReader::new(file).finish().map_err(|e| err(path, e))
+    let bytes = std::fs::read(path).map_err(|e| err(path, e))?;
+    let corrupt = |why: String| {
+        ExperimentError::Results(format!(
+            "{} is corrupt ({why}): delete it, or rerun the experiment with --force",
+            path.display()
+        ))
+    };
+    let pages = pages(&bytes).ok_or_else(|| corrupt("not framed as a Parquet file".into()))?;
+    let decoded = guarded(|| -> PolarsResult<_> {
+        let mut reader = ParquetReader::new(Cursor::new(&bytes[..]));
+        let entries = reader.get_metadata()?.key_value_metadata().clone().unwrap_or_default();
+        let entry = |key: &str| entries.iter().find(|k| k.key == key).and_then(|k| k.value.clone());
+        // A file from before the checksum has neither entry; one entry without the other is a
+        // damaged footer.
+        let (checksum, rows) = match (entry(CHECKSUM_KEY), entry(ROWS_KEY)) {
+            (Some(c), Some(r)) => (Some(c), Some(r)),
+            (None, None) if !entries.iter().any(|k| k.key.starts_with("sph.")) => (None, None),
+            _ => return Ok(Err("its footer lost the checksum entry".into())),
+        };
+        let computed = format!("{:08x}", crc32fast::hash(pages));
+        if let Some(recorded) = checksum.filter(|s| *s != computed) {
+            return Ok(Err(format!("checksum {computed}, recorded {recorded}")));
+        }
+        let df = ParquetReader::new(Cursor::new(&bytes[..])).finish()?;
+        match rows {
+            Some(rows) if rows != df.height().to_string() => Ok(Err(format!("{} rows, recorded {rows}", df.height()))),
+            _ => Ok(Ok(df)),
+        }
+    });
+    match decoded {
+        Some(Ok(Ok(df))) => Ok(df),
+        Some(Ok(Err(why))) => Err(corrupt(why)),
+        Some(Err(e)) => Err(corrupt(e.to_string())),
+        None => Err(corrupt("the Parquet decoder failed on its contents".into())),
+    }
 }
 
 /// Reads the records of a Parquet file.
@@ -103,11 +148,111 @@ pub fn read<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, ExperimentError>
     from_frame(&read_frame(path)?).map_err(|e| err(path, e))
 }
 
-/// Writes the records (replacing the file atomically: a crash leaves the old or the new one).
+/// Writes the records with the checksum of their pages in the footer, replacing the file
+/// atomically (written to a temporary file, synced, renamed: a crash leaves the old or the new
+/// one).
 pub fn write<T: Serialize>(path: &Path, records: &[T]) -> Result<(), ExperimentError> {
     let mut df = to_frame(records).map_err(|e| err(path, e))?;
+    let encode = |df: &mut DataFrame, checksum: Option<u32>| -> PolarsResult<Vec<u8>> {
+        let mut bytes = Vec::new();
+        let entry = checksum.map(|c| {
+            KeyValueMetadata::from_static(vec![
+                (CHECKSUM_KEY.into(), format!("{c:08x}")),
+                (ROWS_KEY.into(), df.height().to_string()),
+            ])
+        });
+        ParquetWriter::new(&mut bytes).with_key_value_metadata(entry).finish(df)?;
+        Ok(bytes)
+    };
+    let checksum = |bytes: &[u8]| pages(bytes).map(crc32fast::hash);
+    let plain = encode(&mut df, None).map_err(|e| err(path, e))?;
+    let sum = checksum(&plain);
+    let bytes = encode(&mut df, sum).map_err(|e| err(path, e))?;
+    if sum.is_none() || checksum(&bytes) != sum {
+        return Err(err(path, "the Parquet encoder wrote different pages twice; nothing was replaced"));
+    }
     let tmp = path.with_extension("parquet.tmp");
-    let file = File::create(&tmp).map_err(|e| err(&tmp, e))?;
-    ParquetWriter::new(file).finish(&mut df).map_err(|e| err(&tmp, e))?;
+    let mut file = File::create(&tmp).map_err(|e| err(&tmp, e))?;
+    file.write_all(&bytes).and_then(|()| file.sync_all()).map_err(|e| err(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| err(path, e))
+}
+
+/// The bytes of a Parquet file before its footer (the magic and the row groups), or None when
+/// it does not start and end with the magic or its footer length does not fit.
+fn pages(bytes: &[u8]) -> Option<&[u8]> {
+    let n = bytes.len();
+    if n < 12 || &bytes[..4] != b"PAR1" || &bytes[n - 4..] != b"PAR1" {
+        return None;
+    }
+    let footer = u32::from_le_bytes(bytes[n - 8..n - 4].try_into().ok()?) as usize;
+    bytes.get(..n.checked_sub(8 + footer).filter(|&end| end >= 4)?)
+}
+
+/// Decodings in flight whose panics are caught and turned into errors (their panic messages
+/// are not printed: polars may decode on its own threads, so this is a count, not a flag).
+static GUARDED: AtomicUsize = AtomicUsize::new(0);
+
+/// Runs `decode`, returning None when it panics, without printing the panic.
+fn guarded<R>(decode: impl FnOnce() -> R) -> Option<R> {
+    static HOOK: Once = Once::new();
+    HOOK.call_once(|| {
+        let default = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if GUARDED.load(Ordering::SeqCst) == 0 {
+                default(info)
+            }
+        }));
+    });
+    GUARDED.fetch_add(1, Ordering::SeqCst);
+    let result = std::panic::catch_unwind(AssertUnwindSafe(decode)).ok();
+    GUARDED.fetch_sub(1, Ordering::SeqCst);
+    result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Serialize, serde::Deserialize, Debug, PartialEq)]
+    struct Row {
+        name: String,
+        value: f64,
+        count: i64,
+    }
+
+    fn rows() -> Vec<Row> {
+        (0..200).map(|i| Row { name: format!("point-{i}"), value: i as f64 * 0.25, count: i }).collect()
+    }
+
+    #[test]
+    fn records_round_trip_with_their_checksum() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("results.parquet");
+        write(&path, &rows()).expect("write");
+        assert_eq!(read::<Row>(&path).expect("read"), rows());
+        assert!(!path.with_extension("parquet.tmp").exists());
+    }
+
+    /// Every single-byte flip and every pair of flips (at a fixed stride) in the pages is an
+    /// error, never a panic nor rows that differ from the written ones.
+    #[test]
+    fn flipped_bytes_are_an_error_not_a_panic() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("results.parquet");
+        write(&path, &rows()).expect("write");
+        let good = std::fs::read(&path).expect("read back");
+        let n = good.len();
+        let flips = (0..n).map(|i| vec![i]).chain((0..n).step_by(7).map(|i| vec![i, (i * 31 + 5) % n]));
+        for positions in flips {
+            let mut bad = good.clone();
+            positions.iter().for_each(|&i| bad[i] ^= 0x5a);
+            std::fs::write(&path, &bad).expect("write flipped");
+            match read::<Row>(&path) {
+                Ok(r) => assert_eq!(r, rows(), "flips at {positions:?} gave other rows"),
+                Err(e) => assert!(e.to_string().contains("results.parquet"), "{e}"),
+            }
+        }
+        std::fs::write(&path, &good[..n / 2]).expect("truncate");
+        assert!(read::<Row>(&path).unwrap_err().to_string().contains("not framed as a Parquet file"));
+    }
 }

@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use miette::{Diagnostic, LabeledSpan, NamedSource, Severity, SourceCode, SourceSpan};
 
-use super::Override;
+use super::{limits, Override};
 
 /// What went wrong, as a stable code (`SceneError::code`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -182,6 +182,9 @@ pub(crate) struct Sources {
     texts: Vec<Text>,
 }
 
+/// The most diagnostics one report shows.
+pub const MAX_DIAGNOSTICS: usize = 20;
+
 /// The source name of override texts in diagnostics.
 pub const OVERRIDE_SOURCE: &str = "--set";
 
@@ -208,13 +211,23 @@ impl Sources {
         self.texts.iter().rev().find(|t| t.base <= span.offset()).unwrap_or(&self.texts[0])
     }
 
-    /// Problems to one report: the first is the main diagnostic, the others are related.
+    /// Problems to one report: the first is the main diagnostic, the others are related, up to
+    /// [`MAX_DIAGNOSTICS`] in all and then a count of the rest (a file of a thousand stray
+    /// tokens reports what a reader can act on, in time linear in the file).
     pub fn report(&self, problems: Vec<Problem>) -> miette::Report {
-        let mut errors = problems.into_iter().map(|p| self.diagnostic(p));
+        let more = problems.len().saturating_sub(MAX_DIAGNOSTICS);
+        let mut errors = problems.into_iter().take(MAX_DIAGNOSTICS).map(|p| self.diagnostic(p));
         let mut first = errors
             .next()
             .unwrap_or_else(|| SceneError::bare(ErrorKind::Io, "invalid scene (no detail available)".into(), None));
         first.related.extend(errors);
+        if more > 0 {
+            let kind = first.kind;
+            first.related.push(SceneError {
+                severity: Severity::Advice,
+                ..SceneError::bare(kind, format!("{more} more problems not shown"), Some("fix these first".into()))
+            });
+        }
         miette::Report::new(first)
     }
 
@@ -274,8 +287,26 @@ impl Sources {
         }
     }
 
+    /// The file's KDL document, parsed once it is within the input limits (`limits`); a file
+    /// past them, or one with syntax errors, is a report.
+    pub fn document(&self) -> Result<kdl::KdlDocument, miette::Report> {
+        let text = &self.texts[0].text;
+        let problems = limits::check(text);
+        if !problems.is_empty() {
+            return Err(self.report(problems));
+        }
+        match limits::with_parser_stack(|| kdl::KdlDocument::parse_v2(text)) {
+            Ok(parsed) => parsed.map_err(|e| self.syntax(e)),
+            Err(e) => Err(miette::Report::new(SceneError::bare(
+                ErrorKind::Io,
+                format!("cannot start the KDL parser's thread ({} MiB of stack): {e}", limits::PARSER_STACK >> 20),
+                Some("the process is short of memory or threads".into()),
+            ))),
+        }
+    }
+
     /// A KDL syntax error of the scene file, one diagnostic per parser message.
-    pub fn syntax(&self, err: kdl::KdlError) -> miette::Report {
+    fn syntax(&self, err: kdl::KdlError) -> miette::Report {
         let problems = err
             .diagnostics
             .into_iter()

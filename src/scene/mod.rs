@@ -16,6 +16,7 @@ mod check;
 pub(crate) mod doc;
 pub(crate) mod error;
 pub mod geometry;
+pub mod limits;
 pub mod model;
 mod overrides;
 mod parse;
@@ -24,8 +25,6 @@ mod summary;
 pub mod validate;
 
 use std::path::Path;
-
-use kdl::KdlDocument;
 
 pub use error::{ErrorKind, SceneError};
 pub use model::*;
@@ -39,15 +38,29 @@ use error::{Problem, Sources};
 /// Reads, parses, applies overrides and validates the scene file at `path`. The scene is
 /// named by its `scene` node, else by the file stem.
 pub fn load(path: &Path, overrides: &[Override]) -> Result<Scene, miette::Report> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        miette::Report::new(SceneError::bare(
-            ErrorKind::Io,
-            format!("cannot read scene file `{}`: {e}", path.display()),
-            Some("check the path of the scene file".into()),
-        ))
-    })?;
+    let text = read_limited(path, "scene")?;
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     parse_str(&stem, &path.display().to_string(), &text, overrides)
+}
+
+/// The text of a scene or experiment file (`what`), refused before reading when it is larger
+/// than [`limits::MAX_BYTES`].
+pub(crate) fn read_limited(path: &Path, what: &str) -> Result<String, miette::Report> {
+    let too_large = std::fs::metadata(path).map(|m| m.len() > limits::MAX_BYTES as u64).unwrap_or(false);
+    if too_large {
+        return Err(miette::Report::new(SceneError::bare(
+            ErrorKind::Syntax,
+            format!("{what} file `{}` is larger than {} bytes", path.display(), limits::MAX_BYTES),
+            Some(format!("a {what} file describes geometry and parameters, not particle data")),
+        )));
+    }
+    std::fs::read_to_string(path).map_err(|e| {
+        miette::Report::new(SceneError::bare(
+            ErrorKind::Io,
+            format!("cannot read {what} file `{}`: {e}", path.display()),
+            Some(format!("check the path of the {what} file")),
+        ))
+    })
 }
 
 /// Parses scene `text`: `name_hint` names the scene when it has no `scene` node, and
@@ -59,7 +72,7 @@ pub fn parse_str(
     overrides: &[Override],
 ) -> Result<Scene, miette::Report> {
     let sources = Sources::new(source_name, text, overrides);
-    let mut document = KdlDocument::parse_v2(text).map_err(|e| sources.syntax(e))?;
+    let mut document = sources.document()?;
     stop_on(&sources, overrides::apply(&mut document, overrides, &sources))?;
     stop_on(&sources, check::check(&document))?;
     let (scene, spans) = parse::build(&document, name_hint).map_err(|p| sources.report(p))?;

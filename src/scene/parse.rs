@@ -194,12 +194,22 @@ impl Builder {
     }
 
     fn name(&mut self, node: Option<&KdlNode>, hint: &str) -> String {
+        let bad =
+            |name: &str| name == "." || name == ".." || name.chars().any(|c| c == '/' || c == '\\' || c.is_control());
         let Some(entry) = node.and_then(first_arg) else {
+            if bad(hint) {
+                self.push(
+                    Problem::new(
+                        ErrorKind::OutOfRange,
+                        format!("the file name's stem \"{hint}\" cannot name an output folder"),
+                    )
+                    .help("add a `scene \"NAME\"` node, or rename the file"),
+                );
+            }
             return if hint.is_empty() { "scene".into() } else { hint.to_string() };
         };
         let name = entry.value().as_string().unwrap_or_default().to_string();
-        let bad = name == "." || name == ".." || name.chars().any(|c| c == '/' || c == '\\' || c.is_control());
-        if bad {
+        if bad(&name) {
             self.push(
                 Problem::new(ErrorKind::OutOfRange, format!("scene name \"{name}\" cannot name an output folder"))
                     .label(value_span(entry), "not a folder name")

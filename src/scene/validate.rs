@@ -24,6 +24,9 @@ pub const HOST_BYTES_PER_PARTICLE: u64 = 128;
 
 /// Relative tolerance of geometric comparisons (in spacings) and of the period checks.
 const TOLERANCE: f64 = 1e-6;
+/// The finest float32 position step allowed, in spacings: coarser steps quantise the drift of
+/// a step (a fraction of a spacing) and the kernel's distances.
+const RESOLUTION: f64 = 0.01;
 
 const AXIS: [&str; 3] = ["x", "y", "z"];
 
@@ -89,6 +92,12 @@ fn extent(shape: &Shape, s: f64) -> Option<Problem> {
                 .help("`min` is the lower corner and `max` the upper corner; swap or fix the values"),
             );
         }
+        if let Some((c, span)) = [(lo, spans.min.comps[a]), (hi, spans.max.comps[a])]
+            .into_iter()
+            .find(|&(c, _)| !c.is_finite() || c.abs() * f64::from(f32::EPSILON) > s * RESOLUTION)
+        {
+            return Some(precision(name, axis, c, span));
+        }
         (hi - lo < s * (1.0 - TOLERANCE)).then(|| {
             Problem::new(
                 ErrorKind::Geometry,
@@ -98,6 +107,26 @@ fn extent(shape: &Shape, s: f64) -> Option<Problem> {
             .help(format!("make it at least {} m wide along {axis}, or use a smaller `fluid spacing`", num(s)))
         })
     })
+}
+
+/// A coordinate that float32 positions (both backends store them so) cannot resolve to
+/// [`RESOLUTION`] spacings, or that is not a number at all.
+fn precision(name: &str, axis: &str, c: f64, span: SourceSpan) -> Problem {
+    if !c.is_finite() {
+        return Problem::new(ErrorKind::OutOfRange, format!("`{name}`: a {axis} coordinate is not finite"))
+            .label(span, "not a finite number")
+            .help("coordinates are in metres and must be finite");
+    }
+    let ulp = c.abs() * f64::from(f32::EPSILON);
+    Problem::new(
+        ErrorKind::OutOfRange,
+        format!("`{name}`: at {axis} = {} m float32 positions are {} m apart, more than {RESOLUTION} of a spacing", num(c), num(ulp)),
+    )
+    .label(span, "too far from the origin for the spacing")
+    .help(format!(
+        "move the scene nearer the origin (subtract the same amount from every {axis} coordinate), or use a spacing of at least {} m",
+        num(ulp / RESOLUTION)
+    ))
 }
 
 fn containment(scene: &Scene, spans: &SceneSpans, out: &mut Vec<Problem>) {
@@ -137,15 +166,33 @@ fn intersection(a: &Shape, b: &Shape, tol: f64) -> Option<[(f64, f64); 3]> {
 
 fn overlaps(scene: &Scene, spans: &SceneSpans, out: &mut Vec<Problem>) {
     let tol = TOLERANCE * scene.fluid.spacing;
-    let blocks = blocks(scene, spans);
-    let solids = solids(scene, spans);
-    for (i, block) in blocks.iter().enumerate() {
-        for other in blocks[..i].iter().chain(&solids) {
-            if let Some(range) = intersection(block, other, tol) {
-                out.push(overlap(block, other, range));
+    let mut all = blocks(scene, spans);
+    let n_blocks = all.len();
+    all.extend(solids(scene, spans));
+    // Sweep and prune along x (Baraff 1992): only shapes whose x ranges meet are compared, so
+    // thousands of blocks side by side cost n log n, not n^2.
+    let mut order: Vec<usize> = (0..all.len()).collect();
+    order.sort_by(|&a, &b| all[a].min[0].total_cmp(&all[b].min[0]));
+    let mut pairs = Vec::new();
+    for (k, &a) in order.iter().enumerate() {
+        for &b in &order[k + 1..] {
+            if all[b].min[0] >= all[a].max[0] - tol {
+                break;
+            }
+            // Each block against the blocks before it and against every solid.
+            let (block, other) = match (a < n_blocks, b < n_blocks) {
+                (true, true) => (a.max(b), a.min(b)),
+                (true, false) => (a, b),
+                (false, true) => (b, a),
+                (false, false) => continue,
+            };
+            if let Some(range) = intersection(&all[block], &all[other], tol) {
+                pairs.push((block, other, range));
             }
         }
     }
+    pairs.sort_by_key(|&(block, other, _)| (block, other));
+    out.extend(pairs.into_iter().map(|(block, other, range)| overlap(&all[block], &all[other], range)));
 }
 
 fn overlap(block: &Shape, other: &Shape, range: [(f64, f64); 3]) -> Problem {
