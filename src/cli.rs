@@ -1,5 +1,5 @@
-//! Command-line interface (clap derive): `sph check`, `sph run`, `sph devices`, `sph exp run`,
-//! `sph report`.
+//! Command-line interface (clap derive): `sph check`, `sph run`, `sph render`, `sph devices`,
+//! `sph exp run`, `sph report`.
 
 use std::path::PathBuf;
 
@@ -44,6 +44,25 @@ pub enum Command {
         /// No progress output.
         #[arg(long, short)]
         quiet: bool,
+    },
+    /// Render the saved frames of a run (`frames.pvd`): `render_NNNNN.png`, an animated PNG and,
+    /// with ffmpeg on PATH, an MP4.
+    Render {
+        /// The run's output folder (with frames.pvd and summary.json).
+        run_dir: PathBuf,
+        /// The scene (default: the scene file named in RUN_DIR/summary.json).
+        #[arg(long, value_name = "SCENE.kdl")]
+        scene: Option<PathBuf>,
+        /// Override a scene property, e.g. `--set render.mode=diffuse` or `--set render.size=640,360`
+        /// (repeatable).
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        overrides: Vec<Override>,
+        /// Output folder (default RUN_DIR/render).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Frames per second of the animation.
+        #[arg(long, default_value_t = 25.0)]
+        fps: f64,
     },
     /// List CUDA GPUs (name, memory, compute capability) and the NVRTC version.
     Devices,

@@ -16,6 +16,8 @@ pub mod io;
 pub mod neighbour;
 /// Kernels, equations of state, viscosity, body forces, time-step control.
 pub mod physics;
+/// Images of the fluid: density volume, ray marching, shading, compositing across ranks.
+pub mod render;
 /// Reports: polars tables, plotters figures, markdown.
 pub mod report;
 /// The run driver.

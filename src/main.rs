@@ -7,6 +7,7 @@ use clap::Parser;
 use sph::cli::{Cli, Command, ExpCommand};
 use sph::comm::Communicator;
 use sph::experiment;
+use sph::render;
 use sph::run::{run, RunError, RunOptions};
 use sph::scene;
 
@@ -23,6 +24,34 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
+        Command::Render { run_dir, scene: scene_path, overrides, out, fps } => {
+            let path = match scene_path.map_or_else(|| render::replay::scene_file(&run_dir), Ok) {
+                Ok(path) => path,
+                Err(e) => {
+                    eprintln!("sph: error: {e}");
+                    return ExitCode::from(e.exit_code() as u8);
+                }
+            };
+            let scene = match scene::load(&path, &overrides) {
+                Ok(scene) => scene,
+                Err(report) => {
+                    eprintln!("{report:?}");
+                    return ExitCode::from(2);
+                }
+            };
+            let out = out.unwrap_or_else(|| run_dir.join("render"));
+            match render::replay::replay(&scene, &run_dir, &out, fps) {
+                Ok(done) => {
+                    let video = done.video.map_or("no MP4 (ffmpeg is not on PATH)".to_string(), |v| v.display().to_string());
+                    println!("sph render: {} frames in {}; {}; {video}", done.frames, out.display(), done.animation.display());
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("sph: error: {e}");
+                    ExitCode::from(e.exit_code() as u8)
+                }
+            }
+        }
         Command::Devices => {
             match sph::backend::cuda::probe() {
                 Ok(devices) => devices.iter().for_each(|d| println!("{d}")),

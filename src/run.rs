@@ -11,6 +11,7 @@ use crate::decomp::{DecompError, Distributed};
 use crate::io::summary::{self, StepPoint, Summary, TimingRow};
 use crate::io::{self, vtu, CsvLog, OutputError};
 use crate::physics::timestep::StepRule;
+use crate::render::{Recorder, RenderError};
 use crate::scene::{Probe, Scene};
 
 /// How to run a scene (from the command line).
@@ -40,6 +41,8 @@ pub enum RunError {
     Decomposition(String),
     #[error(transparent)]
     Output(#[from] OutputError),
+    #[error("render: {0}")]
+    Render(#[from] RenderError),
     #[error("{message}; the last good state is in {frame}")]
     Guard { message: String, frame: String, summary: Box<Summary> },
     #[error(
@@ -57,7 +60,7 @@ impl RunError {
             | RunError::Decomposition(_)
             | RunError::InitialState(_)
             | RunError::Backend(backend::BackendError::NoGpu(_)) => 2,
-            RunError::Backend(_) | RunError::Output(_) | RunError::Guard { .. } => 1,
+            RunError::Backend(_) | RunError::Output(_) | RunError::Render(_) | RunError::Guard { .. } => 1,
         }
     }
 }
@@ -291,6 +294,10 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     if scene.output.interval.is_some() {
         frames.write(scene, backend.as_mut(), t)?;
     }
+    let mut renders = Recorder::new(scene, out);
+    if let Some(r) = renders.as_mut() {
+        r.at(scene, t, backend.as_mut(), comm)?;
+    }
     let mut next_probe = scene.output.probe_interval.unwrap_or(0.0);
     let mut next_frame = scene.output.interval.unwrap_or(f64::INFINITY);
     let mut progress = Progress::new(opts.progress && root);
@@ -338,6 +345,9 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         if let Some(i) = scene.output.interval.filter(|_| t >= next_frame) {
             frames.write(scene, backend.as_mut(), t)?;
             next_frame = next_multiple(t, i);
+        }
+        if let Some(r) = renders.as_mut() {
+            r.at(scene, t, backend.as_mut(), comm)?;
         }
         progress.update(stop.fraction(step, t), step, t);
     }

@@ -356,6 +356,10 @@ pub trait Backend {
     fn bytes_per_particle(&self) -> Option<f64> {
         None
     }
+    /// The cuts between the ranks' subdomains (`None` on one rank).
+    fn layout(&self) -> Option<&halo::Layout> {
+        None
+    }
     /// Each rank's figures of the last step.
     fn ranks(&self) -> Vec<RankStep> {
         let owned = self.fluid_particles() as u64;

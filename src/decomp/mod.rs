@@ -541,6 +541,10 @@ impl Backend for Distributed<'_> {
         self.ranks.clone()
     }
 
+    fn layout(&self) -> Option<&Layout> {
+        Some(&self.layout)
+    }
+
     /// Rank 0's device memory per particle it holds (owned and ghosts).
     fn bytes_per_particle(&self) -> Option<f64> {
         self.local.bytes_per_particle()

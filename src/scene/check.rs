@@ -94,6 +94,7 @@ fn example(spec: &Node) -> String {
     match spec.args {
         Args::Vector => s.push_str(" X Y Z"),
         Args::Ranks => s.push_str(" NX NY NZ"),
+        Args::Pair(_) => s.push_str(" A B"),
         Args::One(_) => s.push_str(" VALUE"),
         _ => {}
     }
@@ -224,6 +225,13 @@ fn check_args(node: &KdlNode, spec: &Node, path: &str, out: &mut Vec<Problem>) {
                 let rank = Value::Int { min: 1, max: u32::MAX as u64 };
                 for (e, axis) in args.iter().zip(AXIS_NAMES) {
                     out.extend(check_value(e, &rank, &format!("ranks along {axis} of `{path}`")));
+                }
+            }
+        }
+        Args::Pair(v) => {
+            if arity(2, 2, &format!("two arguments (each {})", v.describe()), out) {
+                for (i, e) in args.iter().enumerate() {
+                    out.extend(check_value(e, &v, &format!("argument {} of `{path}`", i + 1)));
                 }
             }
         }

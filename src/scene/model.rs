@@ -30,6 +30,8 @@ pub struct Scene {
     pub probes: Vec<Probe>,
     pub guard: Guard,
     pub search: NeighbourSearch,
+    /// Images of the fluid (`render` node); `None`: nothing is rendered during a run.
+    pub render: Option<Render>,
 }
 
 /// The fluid material and the resolution.
@@ -217,6 +219,9 @@ pub struct Output {
     pub fields: Vec<Field>,
     /// Simulated time between probe samples \[s\], > 0; `None` samples every step.
     pub probe_interval: Option<f64>,
+    /// Simulated time between rendered images \[s\], > 0; only with a `render` node, whose
+    /// default is `interval`. `None` renders nothing during the run.
+    pub render_interval: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -264,6 +269,65 @@ pub struct NeighbourSearch {
     /// The GPU's cells are `kernel-radius / cells_per_radius` wide; `None`: the backend's choice
     /// `backend::cuda::config::default_cell_span`.
     pub cells_per_radius: Option<u32>,
+}
+
+/// The `render` node: images of the fluid's iso-surface (`crate::render`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Render {
+    pub mode: RenderMode,
+    pub camera: Camera,
+    /// Image width and height \[pixels\], each in [1, 16384]. Default 1280 x 720.
+    pub size: [u32; 2],
+    /// Density of the iso-surface \[kg/m^3\], > 0. Default half the rest density.
+    pub threshold: f64,
+    /// Generations of reflected and refracted rays after the primary ray, in [0, 8]. Default 3.
+    pub depth: u32,
+    /// Spacing of the density volume's grid \[m\], > 0. Default half the lattice spacing.
+    pub voxel: f64,
+    /// Refractive index of the fluid, > 1. Default 1.33 (water).
+    pub refractive_index: f64,
+    /// Fluid colour, RGB each in [0, 1]: the diffuse colour, and what white light becomes after
+    /// crossing 8 kernel radii of fluid. Default (0.3, 0.6, 0.9).
+    pub colour: Vec3,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RenderMode {
+    /// Fresnel-weighted reflection and refraction to `Render::depth` generations.
+    Raytrace,
+    /// One bounce: the surface shaded by its normal.
+    Diffuse,
+}
+
+/// A pinhole camera; `None` parts are placed by the renderer from the scene's bounds
+/// (`render::camera`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Camera {
+    /// Eye position \[m\], finite.
+    pub eye: Option<Vec3>,
+    /// The point looked at \[m\], != eye.
+    pub target: Option<Vec3>,
+    /// Up direction, not along the view direction.
+    pub up: Option<Vec3>,
+    /// Vertical field of view \[degrees\], in (0, 180). Default 45.
+    pub fov: f64,
+}
+
+impl Render {
+    /// The settings of a `render` node without properties or children.
+    pub fn defaults(fluid: &Fluid) -> Render {
+        Render {
+            mode: RenderMode::Raytrace,
+            camera: Camera { eye: None, target: None, up: None, fov: 45.0 },
+            size: [1280, 720],
+            threshold: 0.5 * fluid.rest_density,
+            depth: 3,
+            voxel: 0.5 * fluid.spacing,
+            refractive_index: 1.33,
+            colour: [0.3, 0.6, 0.9],
+        }
+    }
 }
 
 impl Face {

@@ -165,7 +165,8 @@ impl Builder {
         let reference = reference_speed(&blocks, effects.gravity);
         let time = time(find(root, "time"));
         let decomposition = self.decomposition(find(root, "decomposition"));
-        let output = output(find(root, "output"));
+        let render = find(root, "render").map(|n| self.render(n, &fluid));
+        let output = self.output(find(root, "output"), render.is_some());
         let probes = self.probes(find(root, "probes"), &fluid, effects.gravity);
         let mut scene = Scene {
             name,
@@ -182,6 +183,7 @@ impl Builder {
                 .unwrap_or(true),
             output,
             probes,
+            render,
             guard: Guard { max_density_ratio: 2.0, max_speed: 0.0 },
             search: NeighbourSearch {
                 cells_per_radius: find(root, "neighbour-search")
@@ -401,6 +403,100 @@ impl Builder {
         out
     }
 
+    fn output(&mut self, node: Option<&KdlNode>, has_render: bool) -> Output {
+        let fields = match node.and_then(|n| find(n.children(), "fields")) {
+            Some(f) => arg_texts(f).into_iter().filter_map(|(name, _)| field(name)).collect(),
+            None => vec![Field::Velocity, Field::Density, Field::Pressure],
+        };
+        let interval = node.and_then(|n| real(n, "interval"));
+        let given = node.and_then(|n| doc::prop(n, "render-interval"));
+        if let (Some(entry), false) = (given, has_render) {
+            self.push(
+                Problem::new(ErrorKind::Missing, "`output render-interval` needs a `render` node")
+                    .label(value_span(entry), "nothing to render")
+                    .help("add `render` (e.g. `render mode=\"diffuse\" { size 640 360 }`), or remove `render-interval`"),
+            );
+        }
+        let render_interval = given.and_then(|e| doc::number(e.value())).or(interval).filter(|_| has_render);
+        Output { interval, fields, probe_interval: node.and_then(|n| real(n, "probe-interval")), render_interval }
+    }
+
+    fn render(&mut self, node: &KdlNode, fluid: &Fluid) -> Render {
+        let mut r = Render::defaults(fluid);
+        if text(node, "mode") == Some("diffuse") {
+            r.mode = RenderMode::Diffuse;
+            self.reject(node, "render", &["depth", "refractive-index"], "mode=\"diffuse\"");
+        }
+        r.threshold = real(node, "threshold").unwrap_or(r.threshold);
+        r.depth = int(node, "depth").map_or(r.depth, |d| d as u32);
+        r.voxel = real(node, "voxel").unwrap_or(r.voxel);
+        r.refractive_index = real(node, "refractive-index").unwrap_or(r.refractive_index);
+        let children = node.children();
+        if let Some(size) = find(children, "size") {
+            for (slot, e) in r.size.iter_mut().zip(doc::args(size)) {
+                *slot = e.value().as_integer().and_then(|i| u32::try_from(i).ok()).unwrap_or(1);
+            }
+        }
+        if let Some(colour) = find(children, "colour") {
+            let (c, spans) = vector(Some(colour));
+            for (v, span) in c.iter().zip(spans.comps) {
+                if !(0.0..=1.0).contains(v) {
+                    self.push(
+                        Problem::new(ErrorKind::OutOfRange, format!("a colour component must be in [0, 1], found {v}"))
+                            .label(span, "not in [0, 1]")
+                            .help("give red, green and blue each between 0 and 1"),
+                    );
+                }
+            }
+            r.colour = c;
+        }
+        if let Some(camera) = find(children, "camera") {
+            self.camera(camera, &mut r.camera);
+        }
+        r
+    }
+
+    fn camera(&mut self, node: &KdlNode, camera: &mut Camera) {
+        let fov = doc::prop(node, "fov");
+        camera.fov = fov.and_then(|e| doc::number(e.value())).unwrap_or(camera.fov);
+        if let Some(e) = fov.filter(|_| camera.fov >= 180.0) {
+            self.push(
+                Problem::new(ErrorKind::OutOfRange, format!("`fov` of `render.camera` must be below 180, found {}", camera.fov))
+                    .label(value_span(e), "180 degrees or more")
+                    .help("the vertical field of view in degrees, e.g. 45"),
+            );
+        }
+        let children = node.children();
+        let part = |name| find(children, name).map(|n| (vector(Some(n)).0, name_span(n)));
+        let (eye, target, up) = (part("eye"), part("target"), part("up"));
+        camera.eye = eye.map(|e| e.0);
+        camera.target = target.map(|t| t.0);
+        camera.up = up.map(|u| u.0);
+        if let (Some((e, _)), Some((t, span))) = (eye, target) {
+            if e == t {
+                self.push(
+                    Problem::new(ErrorKind::Conflict, "the camera's `target` is its `eye`")
+                        .label(span, "the same point as `eye`")
+                        .help("look at a point other than the eye"),
+                );
+            }
+        }
+        if let Some((u, span)) = up {
+            let view = match (eye, target) {
+                (Some((e, _)), Some((t, _))) => Some([t[0] - e[0], t[1] - e[1], t[2] - e[2]]),
+                _ => None,
+            };
+            let cross = view.map(|v| [v[1] * u[2] - v[2] * u[1], v[2] * u[0] - v[0] * u[2], v[0] * u[1] - v[1] * u[0]]);
+            if norm(u) == 0.0 || cross.is_some_and(|c| norm(c) <= 1e-9 * norm(u) * view.map_or(1.0, norm)) {
+                self.push(
+                    Problem::new(ErrorKind::OutOfRange, "the camera's `up` is zero or along the view direction")
+                        .label(span, "no up direction")
+                        .help("give an up direction across the line from `eye` to `target`, e.g. `up 0 0 1`"),
+                );
+            }
+        }
+    }
+
     fn probes(&mut self, node: Option<&KdlNode>, fluid: &Fluid, gravity: Option<Vec3>) -> Vec<Probe> {
         let mut probes = Vec::new();
         let mut names: Vec<(String, SourceSpan)> = Vec::new();
@@ -498,18 +594,6 @@ fn time(node: Option<&KdlNode>) -> TimeStepping {
         }
     };
     TimeStepping { step, end_time: node.and_then(|n| real(n, "end")), steps: node.and_then(|n| int(n, "steps")) }
-}
-
-fn output(node: Option<&KdlNode>) -> Output {
-    let fields = match node.and_then(|n| find(n.children(), "fields")) {
-        Some(f) => arg_texts(f).into_iter().filter_map(|(name, _)| field(name)).collect(),
-        None => vec![Field::Velocity, Field::Density, Field::Pressure],
-    };
-    Output {
-        interval: node.and_then(|n| real(n, "interval")),
-        fields,
-        probe_interval: node.and_then(|n| real(n, "probe-interval")),
-    }
 }
 
 pub(crate) fn field(name: &str) -> Option<Field> {

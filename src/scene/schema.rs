@@ -33,6 +33,11 @@ pub const DECOMPOSITIONS: Choices = Choices { noun: "decomposition", options: &[
 pub const FIELDS: Choices =
     Choices { noun: "output field", options: &["velocity", "density", "pressure", "id", "neighbours"] };
 
+/// Render modes (`render mode=`).
+pub const RENDER_MODES: Choices = Choices { noun: "render mode", options: &["raytrace", "diffuse"] };
+/// The largest image side (`render.size`) \[pixels\].
+pub const MAX_IMAGE_SIDE: u64 = 16384;
+
 /// The allowed interval of a real number (always finite).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Range {
@@ -115,6 +120,8 @@ pub enum Args {
     Vector,
     /// Two or three integers >= 1 (ranks along x, y[, z]).
     Ranks,
+    /// Exactly two values.
+    Pair(Value),
     /// Exactly one value.
     One(Value),
     /// Zero or one value.
@@ -130,6 +137,7 @@ impl Args {
             Args::None => "none".into(),
             Args::Vector => "three numbers `X Y Z`".into(),
             Args::Ranks => "two or three integers >= 1 (`NX NY [NZ]`)".into(),
+            Args::Pair(v) => format!("two values, each {}", v.describe()),
             Args::One(v) => format!("one value: {}", v.describe()),
             Args::Optional(v) => format!("optional, one value: {}", v.describe()),
             Args::List(v) => format!("zero or more distinct values, each {}", v.describe()),
@@ -488,6 +496,13 @@ const OUTPUT: Node = with_children(
         &[
             prop("interval", POSITIVE, "s", "none (no frames)", "Simulated time between frames."),
             prop("probe-interval", POSITIVE, "s", "every step", "Simulated time between probe samples."),
+            prop(
+                "render-interval",
+                POSITIVE,
+                "s",
+                "`interval` when there is a `render` node",
+                "Simulated time between images `render_NNNNN.png` (needs a `render` node).",
+            ),
         ],
     ),
     &[leaf(
@@ -593,6 +608,87 @@ const NEIGHBOUR_SEARCH: Node = with_props(
     )],
 );
 
+const RENDER: Node = with_children(
+    with_props(
+        leaf(
+            "render",
+            Args::None,
+            "",
+            "",
+            "Images of the fluid: the iso-surface of the SPH density (seed eq. 9) on a grid, found by ray \
+             marching. `sph run` writes `render_NNNNN.png` every `output render-interval`; `sph render RUN_DIR` \
+             renders the saved frames of a run. A scene without it renders nothing.",
+        ),
+        &[
+            prop(
+                "mode",
+                Value::Choice(&RENDER_MODES),
+                "",
+                "raytrace",
+                "`raytrace`: reflection and refraction weighted by Fresnel (Schlick 1994), traced `depth` \
+                 generations; `diffuse`: one bounce, the surface shaded by its normal.",
+            ),
+            prop("threshold", POSITIVE, "kg/m^3", "rest-density / 2", "Density of the iso-surface."),
+            prop(
+                "depth",
+                Value::Int { min: 0, max: 8 },
+                "",
+                "3",
+                "Generations of reflected and refracted rays after the primary ray (`raytrace`).",
+            ),
+            prop("voxel", POSITIVE, "m", "spacing / 2", "Spacing of the density grid."),
+            prop(
+                "refractive-index",
+                Value::Real(Range::AboveOne),
+                "",
+                "1.33",
+                "Refractive index of the fluid (`raytrace`).",
+            ),
+        ],
+    ),
+    &[
+        with_children(
+            with_props(
+                leaf(
+                    "camera",
+                    Args::None,
+                    "",
+                    "",
+                    "A pinhole camera. What is not given is placed from the tank (else the fluid blocks): \
+                     looking at its centre from the front, above, with all of it in view.",
+                ),
+                &[prop("fov", POSITIVE, "degrees", "45", "Vertical field of view, below 180.")],
+            ),
+            &[
+                leaf("eye", Args::Vector, "m", "in front of the tank, above", "Eye position."),
+                leaf("target", Args::Vector, "m", "the centre of the tank (else of the blocks)", "The point looked at."),
+                leaf(
+                    "up",
+                    Args::Vector,
+                    "",
+                    "opposite gravity (z without it); the next axis when looking along it",
+                    "Up direction of the image.",
+                ),
+            ],
+        ),
+        leaf(
+            "size",
+            Args::Pair(Value::Int { min: 1, max: MAX_IMAGE_SIDE }),
+            "pixels",
+            "1280 720",
+            "Image width and height.",
+        ),
+        leaf(
+            "colour",
+            Args::Vector,
+            "",
+            "0.3 0.6 0.9",
+            "Fluid colour, RGB each in [0, 1]: the diffuse colour, and what white light becomes after crossing 8 \
+             kernel radii of fluid (`raytrace`).",
+        ),
+    ],
+);
+
 /// The document itself: its children are the top-level nodes.
 pub const ROOT: Node = with_children(
     leaf("", Args::None, "", "", "A scene file."),
@@ -609,6 +705,7 @@ pub const ROOT: Node = with_children(
         PROBES,
         GUARD,
         NEIGHBOUR_SEARCH,
+        RENDER,
     ],
 );
 

@@ -1,0 +1,405 @@
+//! Images of the fluid (the seed report's section 3.3, distributed further than the seed went):
+//! the SPH density on a grid (`volume`), its iso-surface at the scene's threshold found by ray
+//! marching from a pinhole camera (`camera`, `trace`), in an environment drawn from the scene's
+//! boundary geometry (`environment`), written as PNG (`image`).
+//!
+//! Across ranks each rank builds the volume of its own subdomain, with the particles of the
+//! other ranks within reach of it (a halo of positions exchanged here), so that the surfaces
+//! meet at the cuts, and rank 0 composites:
+//! - `diffuse`: sort-last depth compositing — every rank marches its part of each primary ray
+//!   and sends its first hit (depth and colour); rank 0 keeps the nearest per pixel;
+//! - `raytrace`: rays that leave a rank's subdomain are handed, with their whole state, to the
+//!   owner in batches (one message round per batch) until every ray has ended; each rank
+//!   accumulates the light of the rays that ended on it, and rank 0 sums the pixels.
+//!
+//! Every sample a rank takes is the one a single rank takes, so the composite is the single-rank
+//! image; only the order in which a pixel's light adds up differs (in f64), below what 8 bits show.
+//! `replay` renders the saved frames of a finished run (`sph render`).
+
+pub mod camera;
+pub mod environment;
+pub mod image;
+pub mod replay;
+pub mod trace;
+pub mod vec3;
+pub mod volume;
+
+use std::path::{Path, PathBuf};
+
+use bytemuck::{Pod, Zeroable};
+use rayon::prelude::*;
+
+use crate::backend::halo::Layout;
+use crate::backend::Backend;
+use crate::comm::Communicator;
+use crate::physics::kernels::{CubicSpline, Muller2003, SmoothingKernel, WendlandC2};
+use crate::scene::geometry::Region;
+use crate::scene::{KernelKind, Render, RenderMode, Scene};
+pub use camera::Camera;
+use environment::Environment;
+pub use image::{psnr, Animation, Image};
+use trace::{March, Partition, Ray, Traced, Tracer};
+use vec3::V3;
+use volume::Volume;
+
+/// Absorption: white light becomes the fluid colour over this many kernel radii.
+const ABSORPTION_RADII: f32 = 8.0;
+/// Rays per parallel task.
+const RAYS_PER_TASK: usize = 256;
+
+/// Rendering failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    #[error(
+        "the density volume would have {nodes} nodes (voxel {voxel} m), more than {} on one rank; give a \
+         larger `render voxel=`, or more ranks",
+        volume::MAX_NODES
+    )]
+    VolumeTooLarge { nodes: u64, voxel: f64 },
+    #[error("another rank's density volume is too large (its own error says why); every rank stops")]
+    OtherRank,
+    #[error("cannot write {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("PNG {path}: {message}")]
+    Png { path: PathBuf, message: String },
+}
+
+/// What one image cost.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Stats {
+    /// Ray segments followed on this rank (a ray handed on counts once per rank).
+    pub segments: u64,
+    /// Rays this rank handed to other ranks.
+    pub forwarded: u64,
+    /// Message rounds of the ray hand-over (raytrace), 1 for the depth composite (diffuse).
+    pub rounds: u32,
+    /// Particles in this rank's volume (its own and the halo).
+    pub particles: u64,
+}
+
+/// An image (on rank 0) and what it cost this rank.
+#[derive(Debug)]
+pub struct Rendered {
+    pub image: Option<Image>,
+    pub stats: Stats,
+}
+
+/// The smallest box holding both (empty boxes have min > max).
+fn intersect(a: &Region, b: &Region) -> Region {
+    Region { min: std::array::from_fn(|i| a.min[i].max(b.min[i])), max: std::array::from_fn(|i| a.max[i].min(b.max[i])) }
+}
+
+fn holds(region: &Region, p: &V3) -> bool {
+    (0..3).all(|a| region.holds(a, p[a]))
+}
+
+/// Renders the fluid particles at `positions` (this rank's; all of them on one rank) with the
+/// scene's geometry and `settings`, on the ranks of `comm` split by `layout` (`None` on one
+/// rank). A collective: every rank calls it; rank 0 gets the image.
+pub fn render(
+    scene: &Scene,
+    settings: &Render,
+    positions: &[V3],
+    comm: &dyn Communicator,
+    layout: Option<&Layout>,
+) -> Result<Rendered, RenderError> {
+    let support = scene.fluid.kernel_radius;
+    let voxel = settings.voxel as f32;
+    let dt = 0.5 * voxel;
+    // The fluid's box over every rank.
+    let mut mine = [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+    for p in positions.iter().filter(|p| p.iter().all(|c| c.is_finite())) {
+        for a in 0..3 {
+            mine[a] = mine[a].min(p[a] as f64);
+            mine[3 + a] = mine[3 + a].max(p[a] as f64);
+        }
+    }
+    let all = comm.all_gather(&mine);
+    let fluid = Region {
+        min: std::array::from_fn(|a| all.iter().skip(a).step_by(6).copied().fold(f64::INFINITY, f64::min)),
+        max: std::array::from_fn(|a| all.iter().skip(3 + a).step_by(6).copied().fold(f64::NEG_INFINITY, f64::max)),
+    };
+    let has_fluid = (0..3).all(|a| fluid.min[a] <= fluid.max[a]);
+    let march = fluid.grown(support + voxel as f64);
+    // The volume reaches past the subdomain by what a sample taken here can reach: a march step
+    // back (the crossing interval), a voxel for the gradient, a voxel for the trilinear cell.
+    let margin = dt as f64 + 4.0 * voxel as f64;
+    let subdomain = |rank: usize| layout.map_or(Region::ALL, |l| l.subdomain(rank));
+    let volume_region = |rank: usize| {
+        let mut r = intersect(&subdomain(rank).grown(margin), &march);
+        for a in 0..3 {
+            if !has_fluid || r.min[a] > r.max[a] {
+                (r.min[a], r.max[a]) = (0.0, 0.0);
+            }
+        }
+        r
+    };
+    let me = comm.rank();
+    let mine = volume_region(me);
+    let (_, dims) = volume::lattice(&mine, voxel);
+    let nodes: u64 = dims.iter().map(|&d| d as u64).product();
+    let mut too_large = [if nodes > volume::MAX_NODES { 1.0 } else { 0.0 }];
+    comm.sum(&mut too_large);
+    if too_large[0] > 0.0 {
+        return Err(if nodes > volume::MAX_NODES {
+            RenderError::VolumeTooLarge { nodes, voxel: voxel as f64 }
+        } else {
+            RenderError::OtherRank
+        });
+    }
+    // Every node of a volume sums the particles within the support of it; the lattice reaches a
+    // voxel past the region.
+    let reach = support + voxel as f64;
+    let held = halo(positions, comm, |rank| volume_region(rank).grown(reach));
+    let kernel = scene.kernel;
+    let mass = scene.fluid.mass as f32;
+    let h = support as f32;
+    let volume = match kernel {
+        KernelKind::Muller2003 => Volume::build(&held, mass, Muller2003::new(h), voxel, &mine),
+        KernelKind::CubicSpline => Volume::build(&held, mass, CubicSpline::new(h), voxel, &mine),
+        KernelKind::WendlandC2 => Volume::build(&held, mass, WendlandC2::new(h), voxel, &mine),
+    }?;
+    let env = Environment::of_scene(scene);
+    let camera = Camera::of_scene(scene, settings);
+    let to32 = |v: [f64; 3]| v.map(|c| c as f32);
+    let tracer = Tracer {
+        volume: &volume,
+        env: &env,
+        partition: Partition { layout, me },
+        march_box: has_fluid.then(|| (to32(march.min), to32(march.max))),
+        threshold: settings.threshold as f32,
+        dt,
+        refractive_index: settings.refractive_index as f32,
+        colour: to32(settings.colour),
+        absorption_length: ABSORPTION_RADII * h,
+    };
+    let (pixels, mut stats) = match settings.mode {
+        RenderMode::Raytrace => raytrace(&tracer, &camera, settings.depth, comm),
+        RenderMode::Diffuse => diffuse(&tracer, &camera, comm),
+    };
+    stats.particles = held.len() as u64;
+    let image = pixels.map(|p| Image::from_linear(camera.width(), camera.height(), &p));
+    Ok(Rendered { image, stats })
+}
+
+/// This rank's particles in `reach(me)` and every other rank's in it: each rank sends each other
+/// rank its particles in that rank's reach (one message round with every rank).
+fn halo(positions: &[V3], comm: &dyn Communicator, reach: impl Fn(usize) -> Region) -> Vec<V3> {
+    let me = comm.rank();
+    let mine = reach(me);
+    let mut held: Vec<V3> = positions.iter().filter(|p| holds(&mine, p)).copied().collect();
+    if comm.size() == 1 {
+        return held;
+    }
+    let partners: Vec<usize> = (0..comm.size()).filter(|&r| r != me).collect();
+    let outgoing: Vec<Vec<V3>> = partners
+        .iter()
+        .map(|&r| {
+            let theirs = reach(r);
+            positions.iter().filter(|p| holds(&theirs, p)).copied().collect()
+        })
+        .collect();
+    held.extend(exchange(comm, &partners, &outgoing).into_iter().flatten());
+    held
+}
+
+/// Sends `outgoing[k]` to `partners[k]` and returns what each sent (a symmetric relation).
+fn exchange<T: Pod>(comm: &dyn Communicator, partners: &[usize], outgoing: &[Vec<T>]) -> Vec<Vec<T>> {
+    let sizes: Vec<u64> = outgoing.iter().map(|o| (o.len() * size_of::<T>()) as u64).collect();
+    let incoming_sizes = comm.exchange_counts(partners, &sizes);
+    let mut incoming: Vec<Vec<u8>> = incoming_sizes.iter().map(|&n| vec![0u8; n as usize]).collect();
+    let out: Vec<&[u8]> = outgoing.iter().map(|o| bytemuck::cast_slice(o)).collect();
+    let mut into: Vec<&mut [u8]> = incoming.iter_mut().map(|v| v.as_mut_slice()).collect();
+    comm.exchange_into(partners, &out, &mut into);
+    incoming.iter().map(|bytes| bytemuck::pod_collect_to_vec(bytes)).collect()
+}
+
+/// One pixel's light from one rank.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct PixelSum {
+    pixel: u64,
+    rgb: [f64; 3],
+}
+
+/// Ray tracing with hand-over: each rank starts the primary rays whose first interval it owns,
+/// follows rays until they end or leave, and hands the leavers to their owners, round after
+/// round until no ray is left anywhere; then rank 0 sums every rank's light per pixel.
+fn raytrace(tracer: &Tracer, camera: &Camera, depth: u32, comm: &dyn Communicator) -> (Option<Vec<[f64; 3]>>, Stats) {
+    let me = comm.rank();
+    let n = camera.width() * camera.height();
+    let mut queue: Vec<Ray> = (0..n)
+        .into_par_iter()
+        .filter_map(|pixel| {
+            let ray = tracer.spawn(camera.eye, camera.direction(pixel), [1.0; 3], pixel, depth, false);
+            (tracer.first_owner(&ray) == me).then_some(ray)
+        })
+        .collect();
+    let mut light = vec![[0.0f64; 3]; n as usize];
+    let mut stats = Stats::default();
+    let partners: Vec<usize> = (0..comm.size()).filter(|&r| r != me).collect();
+    loop {
+        stats.rounds += 1;
+        let traced: Vec<Traced> = queue
+            .par_chunks(RAYS_PER_TASK)
+            .map(|rays| {
+                let mut out = Traced::default();
+                rays.iter().for_each(|&r| tracer.follow(r, &mut out));
+                out
+            })
+            .collect();
+        let mut outgoing: Vec<Vec<Ray>> = vec![Vec::new(); partners.len()];
+        for t in traced {
+            stats.segments += t.segments;
+            for (pixel, rgb) in t.light {
+                let sum = &mut light[pixel as usize];
+                (0..3).for_each(|c| sum[c] += rgb[c] as f64);
+            }
+            for (rank, ray) in t.forward {
+                let slot = if rank < me { rank } else { rank - 1 };
+                outgoing[slot].push(ray);
+            }
+        }
+        let sent: usize = outgoing.iter().map(Vec::len).sum();
+        stats.forwarded += sent as u64;
+        let mut pending = [sent as f64];
+        comm.sum(&mut pending);
+        if pending[0] == 0.0 {
+            break;
+        }
+        queue = exchange(comm, &partners, &outgoing).into_iter().flatten().collect();
+    }
+    let sums: Vec<PixelSum> = light
+        .iter()
+        .enumerate()
+        .filter(|(_, rgb)| rgb.iter().any(|&c| c != 0.0))
+        .map(|(pixel, &rgb)| PixelSum { pixel: pixel as u64, rgb })
+        .collect();
+    let gathered = comm.gather_bytes(bytemuck::cast_slice(&sums));
+    let image = gathered.map(|ranks| {
+        let mut image = vec![[0.0f64; 3]; n as usize];
+        for bytes in ranks {
+            for s in bytemuck::pod_collect_to_vec::<u8, PixelSum>(&bytes) {
+                let sum = &mut image[s.pixel as usize];
+                (0..3).for_each(|c| sum[c] += s.rgb[c]);
+            }
+        }
+        image
+    });
+    (image, stats)
+}
+
+/// One rank's first hit on a primary ray.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct Hit {
+    pixel: u32,
+    depth: f32,
+    rgb: V3,
+}
+
+/// Diffuse rendering with sort-last depth compositing: every rank marches its part of each
+/// primary ray and sends its first hit (depth and colour); rank 0 keeps the nearest hit per
+/// pixel and shows the environment where there is none.
+fn diffuse(tracer: &Tracer, camera: &Camera, comm: &dyn Communicator) -> (Option<Vec<[f64; 3]>>, Stats) {
+    let n = camera.width() * camera.height();
+    let hits: Vec<Hit> = (0..n)
+        .into_par_iter()
+        .filter_map(|pixel| {
+            let mut ray = tracer.spawn(camera.eye, camera.direction(pixel), [1.0; 3], pixel, 0, false);
+            if !tracer.enter(&mut ray) {
+                return None;
+            }
+            match tracer.march(&mut ray) {
+                March::Hit(t) => {
+                    let normal = tracer.normal(vec3::along(ray.origin, ray.dir, t), ray.dir);
+                    Some(Hit { pixel, depth: t, rgb: tracer.diffuse(normal, ray.dir) })
+                }
+                March::Leave(_) | March::End => None,
+            }
+        })
+        .collect();
+    let stats = Stats { segments: n as u64, forwarded: 0, rounds: 1, particles: 0 };
+    let gathered = comm.gather_bytes(bytemuck::cast_slice(&hits));
+    let image = gathered.map(|ranks| {
+        let mut nearest: Vec<Option<Hit>> = vec![None; n as usize];
+        for bytes in ranks {
+            for hit in bytemuck::pod_collect_to_vec::<u8, Hit>(&bytes) {
+                let slot = &mut nearest[hit.pixel as usize];
+                if slot.is_none_or(|h| hit.depth < h.depth) {
+                    *slot = Some(hit);
+                }
+            }
+        }
+        nearest
+            .par_iter()
+            .enumerate()
+            .map(|(pixel, hit)| {
+                let rgb = hit.map_or_else(|| tracer.env.shade(camera.eye, camera.direction(pixel as u32)), |h| h.rgb);
+                rgb.map(|c| c as f64)
+            })
+            .collect()
+    });
+    (image, stats)
+}
+
+/// The path of rendered image `index`: `dir/render_NNNNN.png`.
+pub fn image_path(dir: &Path, index: usize) -> PathBuf {
+    dir.join(format!("render_{index:05}.png"))
+}
+
+/// The images of a run: `render_NNNNN.png` every `output render-interval` of simulated time,
+/// written by rank 0. Exists only when the scene has a `render` node.
+pub struct Recorder {
+    settings: Render,
+    interval: f64,
+    next: f64,
+    dir: PathBuf,
+    written: usize,
+}
+
+impl Recorder {
+    /// The recorder of the scene's `render` node (`None` without one, or without an interval).
+    pub fn new(scene: &Scene, dir: &Path) -> Option<Recorder> {
+        let settings = scene.render.clone()?;
+        let interval = scene.output.render_interval?;
+        Some(Recorder { settings, interval, next: 0.0, dir: dir.to_path_buf(), written: 0 })
+    }
+
+    /// Renders the backend's state when simulated time `t` has reached the next image time.
+    /// A collective over the ranks of `comm`.
+    pub fn at(
+        &mut self,
+        scene: &Scene,
+        t: f64,
+        backend: &mut dyn Backend,
+        comm: &dyn Communicator,
+    ) -> Result<(), RenderError> {
+        if t < self.next {
+            return Ok(());
+        }
+        self.next = ((t / self.interval).floor() + 1.0) * self.interval;
+        let snapshot = backend.snapshot();
+        let rendered = render(scene, &self.settings, &snapshot.position, comm, backend.layout())?;
+        let written = match &rendered.image {
+            Some(image) => image.write_png(&image_path(&self.dir, self.written)),
+            None => Ok(()),
+        };
+        let mut failed = [if written.is_err() { 1.0 } else { 0.0 }];
+        comm.sum(&mut failed);
+        written?;
+        if failed[0] > 0.0 {
+            return Err(RenderError::Io {
+                path: image_path(&self.dir, self.written),
+                source: std::io::Error::other("rank 0 could not write the image"),
+            });
+        }
+        self.written += 1;
+        Ok(())
+    }
+
+    /// Images written so far.
+    pub fn written(&self) -> usize {
+        self.written
+    }
+}
