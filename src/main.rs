@@ -42,8 +42,14 @@ fn main() -> ExitCode {
             let out = out.unwrap_or_else(|| run_dir.join("render"));
             match render::replay::replay(&scene, &run_dir, &out, fps) {
                 Ok(done) => {
-                    let video = done.video.map_or("no MP4 (ffmpeg is not on PATH)".to_string(), |v| v.display().to_string());
-                    println!("sph render: {} frames in {}; {}; {video}", done.frames, out.display(), done.animation.display());
+                    let video =
+                        done.video.map_or("no MP4 (ffmpeg is not on PATH)".to_string(), |v| v.display().to_string());
+                    println!(
+                        "sph render: {} frames in {}; {}; {video}",
+                        done.frames,
+                        out.display(),
+                        done.animation.display()
+                    );
                     ExitCode::SUCCESS
                 }
                 Err(e) => {

@@ -21,7 +21,7 @@ use std::path::Path;
 
 use common::scene;
 use sph::backend::BackendChoice;
-use sph::comm::{threads, Single};
+use sph::comm::{threads, Communicator, Single};
 use sph::decomp::Layout;
 use sph::render::{self, psnr, Image};
 use sph::run::{run, RunOptions};
@@ -106,8 +106,9 @@ fn golden(render: &str, name: &str) {
 
 #[test]
 fn golden_images_of_a_sphere_of_fluid_in_a_tank() {
-    golden(r#"{ size 160 120 }"#, "sphere-raytrace.png");
-    golden(r#"mode="diffuse" { size 160 120 }"#, "sphere-diffuse.png");
+    let view = "size 160 120\ncamera fov=40 {\n eye 0.3 -0.3 0.34\n target 0.2 0.2 0.14\n}";
+    golden(&format!("{{ {view} }}"), "sphere-raytrace.png");
+    golden(&format!("mode=\"diffuse\" {{ {view} }}"), "sphere-diffuse.png");
 }
 
 /// The sphere rendered on `ranks` in-process ranks split by the scene's `decomposition`, against
@@ -144,8 +145,12 @@ fn scene_with_decomposition(render: &str, decomposition: &str) -> Scene {
     scene
 }
 
-const LAYOUTS: [(&str, usize); 4] =
-    [(r#""slab" axis="x""#, 2), (r#""slab" axis="z""#, 4), (r#""grid" { ranks 2 2 1 }"#, 4), (r#""grid" { ranks 2 1 2 }"#, 4)];
+const LAYOUTS: [(&str, usize); 4] = [
+    (r#""slab" axis="x""#, 2),
+    (r#""slab" axis="z""#, 4),
+    (r#""grid" { ranks 2 2 1 }"#, 4),
+    (r#""grid" { ranks 2 1 2 }"#, 4),
+];
 
 #[test]
 fn the_raytraced_composite_of_two_and_four_ranks_is_the_one_rank_image() {

@@ -100,7 +100,8 @@ impl Environment {
                 if tank.closed[face] {
                     let mut normal = [0.0; 3];
                     normal[axis] = if side == 1 { -1.0 } else { 1.0 };
-                    let colour = if face == tank.floor { tank.checker(vec3::along(origin, dir, far), axis) } else { WALL };
+                    let colour =
+                        if face == tank.floor { tank.checker(vec3::along(origin, dir, far), axis) } else { WALL };
                     keep(Surface { t: far, normal, colour });
                 }
             }

@@ -30,7 +30,8 @@ impl Image {
 
     /// Writes the image as a PNG file.
     pub fn write_png(&self, path: &Path) -> Result<(), RenderError> {
-        let file = std::fs::File::create(path).map_err(|source| RenderError::Io { path: path.to_path_buf(), source })?;
+        let file =
+            std::fs::File::create(path).map_err(|source| RenderError::Io { path: path.to_path_buf(), source })?;
         let mut encoder = png::Encoder::new(BufWriter::new(file), self.width, self.height);
         encoder.set_color(png::ColorType::Rgb);
         encoder.set_depth(png::BitDepth::Eight);
@@ -44,7 +45,8 @@ impl Image {
     pub fn read_png(path: &Path) -> Result<Image, RenderError> {
         let file = std::fs::File::open(path).map_err(|source| RenderError::Io { path: path.to_path_buf(), source })?;
         let png_error = |message: String| RenderError::Png { path: path.to_path_buf(), message };
-        let mut reader = png::Decoder::new(std::io::BufReader::new(file)).read_info().map_err(|e| png_error(e.to_string()))?;
+        let mut reader =
+            png::Decoder::new(std::io::BufReader::new(file)).read_info().map_err(|e| png_error(e.to_string()))?;
         let mut rgb = vec![0; reader.output_buffer_size()];
         let info = reader.next_frame(&mut rgb).map_err(|e| png_error(e.to_string()))?;
         if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
@@ -72,7 +74,8 @@ pub struct Animation {
 impl Animation {
     /// Starts `path` for `frames` frames of `width` x `height`, shown `1 / fps` s each, looping.
     pub fn create(path: &Path, width: u32, height: u32, frames: u32, fps: f64) -> Result<Animation, RenderError> {
-        let file = std::fs::File::create(path).map_err(|source| RenderError::Io { path: path.to_path_buf(), source })?;
+        let file =
+            std::fs::File::create(path).map_err(|source| RenderError::Io { path: path.to_path_buf(), source })?;
         let png_error = |e: png::EncodingError| RenderError::Png { path: path.to_path_buf(), message: e.to_string() };
         let mut encoder = png::Encoder::new(BufWriter::new(file), width, height);
         encoder.set_color(png::ColorType::Rgb);

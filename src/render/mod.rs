@@ -32,7 +32,7 @@ use rayon::prelude::*;
 use crate::backend::halo::Layout;
 use crate::backend::Backend;
 use crate::comm::Communicator;
-use crate::physics::kernels::{CubicSpline, Muller2003, SmoothingKernel, WendlandC2};
+use crate::physics::kernels::{CubicSpline, Muller2003, WendlandC2};
 use crate::scene::geometry::Region;
 use crate::scene::{KernelKind, Render, RenderMode, Scene};
 pub use camera::Camera;
@@ -86,7 +86,10 @@ pub struct Rendered {
 
 /// The smallest box holding both (empty boxes have min > max).
 fn intersect(a: &Region, b: &Region) -> Region {
-    Region { min: std::array::from_fn(|i| a.min[i].max(b.min[i])), max: std::array::from_fn(|i| a.max[i].min(b.max[i])) }
+    Region {
+        min: std::array::from_fn(|i| a.min[i].max(b.min[i])),
+        max: std::array::from_fn(|i| a.max[i].min(b.max[i])),
+    }
 }
 
 fn holds(region: &Region, p: &V3) -> bool {
@@ -107,7 +110,8 @@ pub fn render(
     let voxel = settings.voxel as f32;
     let dt = 0.5 * voxel;
     // The fluid's box over every rank.
-    let mut mine = [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+    let mut mine =
+        [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
     for p in positions.iter().filter(|p| p.iter().all(|c| c.is_finite())) {
         for a in 0..3 {
             mine[a] = mine[a].min(p[a] as f64);
@@ -208,7 +212,7 @@ fn exchange<T: Pod>(comm: &dyn Communicator, partners: &[usize], outgoing: &[Vec
     let sizes: Vec<u64> = outgoing.iter().map(|o| (o.len() * size_of::<T>()) as u64).collect();
     let incoming_sizes = comm.exchange_counts(partners, &sizes);
     let mut incoming: Vec<Vec<u8>> = incoming_sizes.iter().map(|&n| vec![0u8; n as usize]).collect();
-    let out: Vec<&[u8]> = outgoing.iter().map(|o| bytemuck::cast_slice(o)).collect();
+    let out: Vec<&[u8]> = outgoing.iter().map(|o| bytemuck::cast_slice(o.as_slice())).collect();
     let mut into: Vec<&mut [u8]> = incoming.iter_mut().map(|v| v.as_mut_slice()).collect();
     comm.exchange_into(partners, &out, &mut into);
     incoming.iter().map(|bytes| bytemuck::pod_collect_to_vec(bytes)).collect()
@@ -275,7 +279,7 @@ fn raytrace(tracer: &Tracer, camera: &Camera, depth: u32, comm: &dyn Communicato
         .filter(|(_, rgb)| rgb.iter().any(|&c| c != 0.0))
         .map(|(pixel, &rgb)| PixelSum { pixel: pixel as u64, rgb })
         .collect();
-    let gathered = comm.gather_bytes(bytemuck::cast_slice(&sums));
+    let gathered = comm.gather_bytes(bytemuck::cast_slice(sums.as_slice()));
     let image = gathered.map(|ranks| {
         let mut image = vec![[0.0f64; 3]; n as usize];
         for bytes in ranks {
@@ -320,7 +324,7 @@ fn diffuse(tracer: &Tracer, camera: &Camera, comm: &dyn Communicator) -> (Option
         })
         .collect();
     let stats = Stats { segments: n as u64, forwarded: 0, rounds: 1, particles: 0 };
-    let gathered = comm.gather_bytes(bytemuck::cast_slice(&hits));
+    let gathered = comm.gather_bytes(bytemuck::cast_slice(hits.as_slice()));
     let image = gathered.map(|ranks| {
         let mut nearest: Vec<Option<Hit>> = vec![None; n as usize];
         for bytes in ranks {

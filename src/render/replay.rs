@@ -38,7 +38,10 @@ impl ReplayError {
     /// Usage errors (no run there, no scene, a bad flag) exit with 2, runtime failures with 1.
     pub fn exit_code(&self) -> i32 {
         match self {
-            ReplayError::Read { .. } | ReplayError::NoScene { .. } | ReplayError::NoFrames { .. } | ReplayError::Fps(_) => 2,
+            ReplayError::Read { .. }
+            | ReplayError::NoScene { .. }
+            | ReplayError::NoFrames { .. }
+            | ReplayError::Fps(_) => 2,
             _ => 1,
         }
     }
@@ -82,7 +85,9 @@ pub fn frames(run_dir: &Path) -> Result<Vec<(f64, PathBuf)>, ReplayError> {
                     let attribute = attribute.map_err(|e| bad(e.to_string()))?;
                     let value = attribute.unescape_value().map_err(|e| bad(e.to_string()))?.into_owned();
                     match attribute.key.as_ref() {
-                        b"timestep" => time = Some(value.parse::<f64>().map_err(|e| bad(format!("timestep {value}: {e}")))?),
+                        b"timestep" => {
+                            time = Some(value.parse::<f64>().map_err(|e| bad(format!("timestep {value}: {e}")))?)
+                        }
                         b"file" => file = Some(value),
                         _ => {}
                     }

@@ -414,7 +414,9 @@ impl Builder {
             self.push(
                 Problem::new(ErrorKind::Missing, "`output render-interval` needs a `render` node")
                     .label(value_span(entry), "nothing to render")
-                    .help("add `render` (e.g. `render mode=\"diffuse\" { size 640 360 }`), or remove `render-interval`"),
+                    .help(
+                        "add `render` (e.g. `render mode=\"diffuse\" { size 640 360 }`), or remove `render-interval`",
+                    ),
             );
         }
         let render_interval = given.and_then(|e| doc::number(e.value())).or(interval).filter(|_| has_render);
@@ -461,13 +463,16 @@ impl Builder {
         camera.fov = fov.and_then(|e| doc::number(e.value())).unwrap_or(camera.fov);
         if let Some(e) = fov.filter(|_| camera.fov >= 180.0) {
             self.push(
-                Problem::new(ErrorKind::OutOfRange, format!("`fov` of `render.camera` must be below 180, found {}", camera.fov))
-                    .label(value_span(e), "180 degrees or more")
-                    .help("the vertical field of view in degrees, e.g. 45"),
+                Problem::new(
+                    ErrorKind::OutOfRange,
+                    format!("`fov` of `render.camera` must be below 180, found {}", camera.fov),
+                )
+                .label(value_span(e), "180 degrees or more")
+                .help("the vertical field of view in degrees, e.g. 45"),
             );
         }
         let children = node.children();
-        let part = |name| find(children, name).map(|n| (vector(Some(n)).0, name_span(n)));
+        let part = |name: &str| find(children, name).map(|n| (vector(Some(n)).0, name_span(n)));
         let (eye, target, up) = (part("eye"), part("target"), part("up"));
         camera.eye = eye.map(|e| e.0);
         camera.target = target.map(|t| t.0);

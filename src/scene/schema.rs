@@ -661,7 +661,13 @@ const RENDER: Node = with_children(
             ),
             &[
                 leaf("eye", Args::Vector, "m", "in front of the tank, above", "Eye position."),
-                leaf("target", Args::Vector, "m", "the centre of the tank (else of the blocks)", "The point looked at."),
+                leaf(
+                    "target",
+                    Args::Vector,
+                    "m",
+                    "the centre of the tank (else of the blocks)",
+                    "The point looked at.",
+                ),
                 leaf(
                     "up",
                     Args::Vector,
