@@ -125,6 +125,9 @@ fn composite_matches_one_rank(render: &str, decomposition: &str, ranks: usize) -
         render::render(&scene, &settings, &mine, comm, Some(&layout)).expect("render")
     });
     let forwarded = results.iter().map(|r| r.stats.forwarded).sum();
+    for (rank, r) in results.iter().enumerate() {
+        assert!(r.stats.segments > 0 && r.stats.particles > 0, "rank {rank} rendered nothing: {:?}", r.stats);
+    }
     let composite = results.into_iter().next().and_then(|r| r.image).expect("rank 0 has the image");
     assert_eq!((composite.width, composite.height), (single.width, single.height));
     let diffs: Vec<u8> = composite.rgb.iter().zip(&single.rgb).map(|(a, b)| a.abs_diff(*b)).collect();

@@ -67,7 +67,8 @@ pub enum RenderError {
 /// What one image cost.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Stats {
-    /// Ray segments followed on this rank (a ray handed on counts once per rank).
+    /// Ray segments followed on this rank (raytrace: a ray handed on counts once per rank;
+    /// diffuse: the primary rays that cross this rank's subdomain).
     pub segments: u64,
     /// Rays this rank handed to other ranks.
     pub forwarded: u64,
@@ -307,23 +308,24 @@ struct Hit {
 /// pixel and shows the environment where there is none.
 fn diffuse(tracer: &Tracer, camera: &Camera, comm: &dyn Communicator) -> (Option<Vec<[f64; 3]>>, Stats) {
     let n = camera.width() * camera.height();
-    let hits: Vec<Hit> = (0..n)
+    let marched: Vec<Option<Hit>> = (0..n)
         .into_par_iter()
         .filter_map(|pixel| {
             let mut ray = tracer.spawn(camera.eye, camera.direction(pixel), [1.0; 3], pixel, 0, false);
             if !tracer.enter(&mut ray) {
                 return None;
             }
-            match tracer.march(&mut ray) {
+            Some(match tracer.march(&mut ray) {
                 March::Hit(t) => {
                     let normal = tracer.normal(vec3::along(ray.origin, ray.dir, t), ray.dir);
                     Some(Hit { pixel, depth: t, rgb: tracer.diffuse(normal, ray.dir) })
                 }
                 March::Leave(_) | March::End => None,
-            }
+            })
         })
         .collect();
-    let stats = Stats { segments: n as u64, forwarded: 0, rounds: 1, particles: 0 };
+    let stats = Stats { segments: marched.len() as u64, forwarded: 0, rounds: 1, particles: 0 };
+    let hits: Vec<Hit> = marched.into_iter().flatten().collect();
     let gathered = comm.gather_bytes(bytemuck::cast_slice(hits.as_slice()));
     let image = gathered.map(|ranks| {
         let mut nearest: Vec<Option<Hit>> = vec![None; n as usize];
