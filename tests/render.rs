@@ -268,3 +268,13 @@ fn replay_says_what_is_missing() {
     let e = render::replay::scene_file(dir.path()).expect_err("no summary.json");
     assert!(e.to_string().contains("summary.json"), "{e}");
 }
+
+#[test]
+fn sph_render_on_a_folder_without_a_run_exits_2_and_says_why() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out =
+        std::process::Command::new(env!("CARGO_BIN_EXE_sph")).arg("render").arg(dir.path()).output().expect("sph");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("summary.json") && stderr.contains("sph run"), "{stderr}");
+}
