@@ -1,5 +1,5 @@
 //! Command-line interface (clap derive): `sph check`, `sph run`, `sph devices`, `sph exp run`,
-//! `sph report`.
+//! `sph report`, `sph completions`.
 
 use std::path::PathBuf;
 
@@ -9,8 +9,15 @@ use crate::backend::BackendChoice;
 use crate::scene::Override;
 
 #[derive(Debug, Parser)]
-#[command(name = "sph", version, about = "Smoothed Particle Hydrodynamics on CPUs and GPUs, from KDL scene files")]
+#[command(
+    name = "sph",
+    version = crate::provenance::LONG_VERSION,
+    about = "Smoothed Particle Hydrodynamics on CPUs and GPUs, from KDL scene files"
+)]
 pub struct Cli {
+    /// Print nothing but errors.
+    #[arg(long, short, global = true)]
+    pub quiet: bool,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -23,6 +30,9 @@ pub enum Command {
         /// Override a scene property, e.g. `--set fluid.spacing=0.01` (repeatable).
         #[arg(long = "set", value_name = "PATH=VALUE")]
         overrides: Vec<Override>,
+        /// Print the summary, the warnings and the validated scene as JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Simulate a scene.
     Run {
@@ -41,12 +51,23 @@ pub enum Command {
         /// Override a scene property, e.g. `--set fluid.spacing=0.01` (repeatable).
         #[arg(long = "set", value_name = "PATH=VALUE")]
         overrides: Vec<Override>,
-        /// No progress output.
-        #[arg(long, short)]
-        quiet: bool,
+        /// Replace the outputs of an earlier run in the output folder (only files sph writes are
+        /// removed; a folder holding anything else is refused).
+        #[arg(long)]
+        force: bool,
     },
-    /// List CUDA GPUs (name, memory, compute capability) and the NVRTC version.
-    Devices,
+    /// List CUDA GPUs (name, memory, compute capability) and the NVRTC version; exits 1 when
+    /// there is no usable GPU.
+    Devices {
+        /// Print the list as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print a shell completion script, e.g. `sph completions bash > ~/.local/share/bash-completion/completions/sph`.
+    Completions {
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
     /// Run experiments (`experiments/*.kdl`): every point of every sweep, one row per run in
     /// OUT/<experiment>/results.parquet, then the report.
     Exp {

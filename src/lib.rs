@@ -16,6 +16,8 @@ pub mod io;
 pub mod neighbour;
 /// Kernels, equations of state, viscosity, body forces, time-step control.
 pub mod physics;
+/// Version, build commit and features, scene hashes.
+pub mod provenance;
 /// Reports: polars tables, plotters figures, markdown.
 pub mod report;
 /// The run driver.

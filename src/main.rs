@@ -3,7 +3,7 @@
 
 use std::process::ExitCode;
 
-use clap::Parser;
+use clap::{CommandFactory, Parser};
 use sph::cli::{Cli, Command, ExpCommand};
 use sph::comm::Communicator;
 use sph::experiment;
@@ -12,10 +12,16 @@ use sph::scene;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    let quiet = cli.quiet;
     match cli.command {
-        Command::Check { scene: path, overrides } => match scene::load(&path, &overrides) {
+        Command::Check { scene: path, overrides, json } => match scene::load(&path, &overrides) {
             Ok(scene) => {
-                println!("{}", scene::summary(&scene));
+                if json && !quiet {
+                    println!("{}", serde_json::to_string_pretty(&scene::check_report(&scene)).expect("plain data"));
+                } else if !quiet {
+                    println!("{}", scene::summary(&scene));
+                    scene::warnings(&scene).iter().for_each(|w| eprintln!("sph: warning: {w}"));
+                }
                 ExitCode::SUCCESS
             }
             Err(report) => {
@@ -23,14 +29,9 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
-        Command::Devices => {
-            match sph::backend::cuda::probe() {
-                Ok(devices) => devices.iter().for_each(|d| println!("{d}")),
-                Err(e) => println!("no CUDA GPU: {e}"),
-            }
-            if let Ok((major, minor)) = sph::backend::cuda::nvrtc::version() {
-                println!("NVRTC {major}.{minor}");
-            }
+        Command::Devices { json } => devices(json, quiet),
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut Cli::command(), "sph", &mut std::io::stdout());
             ExitCode::SUCCESS
         }
         Command::Exp { command: ExpCommand::Run { experiments, force, quick, profile, mpiexec, out } } => {
@@ -42,12 +43,14 @@ fn main() -> ExitCode {
                 }
             };
             let profile = if quick { Some(experiment::spec::QUICK.to_string()) } else { profile };
-            let opts = experiment::RunnerOptions { force, profile, mpiexec, out, exe };
+            let opts = experiment::RunnerOptions { force, profile, mpiexec, out, exe, quiet };
             exp_run(&experiments, &opts)
         }
         Command::Report { dir } => match sph::report::write(&dir) {
             Ok(path) => {
-                println!("sph report: {}", path.display());
+                if !quiet {
+                    println!("sph report: {}", path.display());
+                }
                 ExitCode::SUCCESS
             }
             Err(e) => {
@@ -55,7 +58,7 @@ fn main() -> ExitCode {
                 ExitCode::from(1)
             }
         },
-        Command::Run { scene: path, backend, steps, until, out, overrides, quiet } => {
+        Command::Run { scene: path, backend, steps, until, out, overrides, force } => {
             let comm = match communicator() {
                 Ok(comm) => comm,
                 Err(e) => {
@@ -75,11 +78,21 @@ fn main() -> ExitCode {
                 }
             };
             let out = out.unwrap_or_else(|| std::path::Path::new("runs").join(&scene.name));
-            let opts =
-                RunOptions { backend, steps, until, out, scene_file: path.display().to_string(), progress: !quiet };
+            let opts = RunOptions {
+                backend,
+                steps,
+                until,
+                out,
+                scene_file: path.display().to_string(),
+                // Read again for its hash and copy: `load` succeeded, so it is there.
+                scene_text: std::fs::read_to_string(&path).ok(),
+                command_line: std::env::args().collect(),
+                force,
+                progress: !quiet,
+            };
             match run(&scene, &opts, comm.as_ref()) {
                 Ok(summary) => {
-                    if root {
+                    if root && !quiet {
                         println!(
                             "sph: {} on {} ({}, {} ranks): {} particles, {} steps to t = {:.6e} s in {:.2} s: {:.3e} particle-updates/s; results in {}",
                             summary.scene,
@@ -106,6 +119,44 @@ fn main() -> ExitCode {
                     ExitCode::from(e.exit_code() as u8)
                 }
             }
+        }
+    }
+}
+
+/// `sph devices`: the GPUs and NVRTC, as lines or JSON; exit 1 when there is no usable GPU (none
+/// listed, or NVRTC missing to compile the kernels), saying why.
+fn devices(json: bool, quiet: bool) -> ExitCode {
+    let devices = sph::backend::cuda::probe();
+    let nvrtc = sph::backend::cuda::nvrtc::version();
+    let unusable = match (&devices, &nvrtc) {
+        (Err(e), _) => Some(format!("no CUDA GPU: {e}")),
+        (Ok(d), _) if d.is_empty() => Some("no CUDA GPU: the driver lists none".to_string()),
+        (Ok(_), Err(e)) => Some(format!("no usable GPU: NVRTC, which compiles the kernels, is missing: {e}")),
+        (Ok(_), Ok(_)) => None,
+    };
+    let nvrtc = nvrtc.ok().map(|(major, minor)| format!("{major}.{minor}"));
+    let devices = devices.unwrap_or_default();
+    if json && !quiet {
+        let report = serde_json::json!({
+            "usable": unusable.is_none(),
+            "devices": devices,
+            "nvrtc": nvrtc,
+            "reason": unusable,
+        });
+        println!("{}", serde_json::to_string_pretty(&report).expect("plain data"));
+    } else if !quiet {
+        devices.iter().for_each(|d| println!("{d}"));
+        if let Some(v) = &nvrtc {
+            println!("NVRTC {v}");
+        }
+    }
+    match unusable {
+        None => ExitCode::SUCCESS,
+        Some(why) => {
+            if !json {
+                eprintln!("sph: {why}");
+            }
+            ExitCode::from(1)
         }
     }
 }
@@ -164,7 +215,7 @@ fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> Ex
             eprintln!("sph: error: no experiment given has a profile `{name}` (profiles: {})", names(&without));
             return ExitCode::from(2);
         }
-        for e in &without {
+        for e in without.iter().filter(|_| !opts.quiet) {
             println!("sph exp: {}: no profile `{name}` (has: {}), skipped", e.name, names(std::slice::from_ref(e)));
         }
         experiments = with;
@@ -178,16 +229,19 @@ fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> Ex
                 return ExitCode::from(1);
             }
         };
-        println!(
-            "sph exp: {}: {} runs, {} skipped (done), {} failed; results in {}",
-            exp.name,
-            outcome.ran,
-            outcome.skipped,
-            outcome.failed,
-            outcome.dir.join("results.parquet").display()
-        );
+        if !opts.quiet {
+            println!(
+                "sph exp: {}: {} runs, {} skipped (done), {} failed; results in {}",
+                exp.name,
+                outcome.ran,
+                outcome.skipped,
+                outcome.failed,
+                outcome.dir.join("results.parquet").display()
+            );
+        }
         match sph::report::write(&outcome.dir) {
-            Ok(path) => println!("sph exp: report {}", path.display()),
+            Ok(path) if !opts.quiet => println!("sph exp: report {}", path.display()),
+            Ok(_) => {}
             Err(e) => {
                 eprintln!("sph: error: report of {}: {e}", exp.name);
                 code = ExitCode::from(1);

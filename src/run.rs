@@ -8,10 +8,12 @@ use std::time::Instant;
 use crate::backend::{self, Backend, BackendChoice, GuardViolation, PhaseTimes, StepError};
 use crate::comm::Communicator;
 use crate::decomp::{DecompError, Distributed};
+use crate::io::folder::{self, FolderError, FolderLock};
 use crate::io::summary::{self, StepPoint, Summary, TimingRow};
-use crate::io::{self, vtu, CsvLog, OutputError};
+use crate::io::{vtu, CsvLog, OutputError};
 use crate::physics::timestep::StepRule;
-use crate::scene::{Probe, Scene};
+use crate::provenance;
+use crate::scene::{geometry, Probe, Scene};
 
 /// How to run a scene (from the command line).
 #[derive(Debug, Clone)]
@@ -24,7 +26,14 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// The scene file (for the summary).
     pub scene_file: String,
-    /// Show a progress bar (on a terminal) or plain progress lines.
+    /// The scene file's text: hashed into the summary and copied to `out/scene.kdl` (none for a
+    /// scene built in memory).
+    pub scene_text: Option<String>,
+    /// The command line, for the summary.
+    pub command_line: Vec<String>,
+    /// Replace an earlier run's outputs in `out` (`io::folder::claim`) instead of refusing.
+    pub force: bool,
+    /// Progress (a bar on a terminal, else plain lines) and notes on stderr; off: errors only.
     pub progress: bool,
 }
 
@@ -40,6 +49,8 @@ pub enum RunError {
     Decomposition(String),
     #[error(transparent)]
     Output(#[from] OutputError),
+    #[error(transparent)]
+    Folder(#[from] FolderError),
     #[error("{message}; the last good state is in {frame}")]
     Guard { message: String, frame: String, summary: Box<Summary> },
     #[error(
@@ -57,6 +68,7 @@ impl RunError {
             | RunError::Decomposition(_)
             | RunError::InitialState(_)
             | RunError::Backend(backend::BackendError::NoGpu(_)) => 2,
+            RunError::Folder(e) => e.exit_code(),
             RunError::Backend(_) | RunError::Output(_) | RunError::Guard { .. } => 1,
         }
     }
@@ -159,15 +171,21 @@ fn probe_names(probes: &[Probe]) -> Vec<String> {
 }
 
 /// Frames written so far, with the `frames.pvd` collection kept current. One rank writes a VTU
-/// per frame; several ranks write a piece each and rank 0 the `.pvtu` index of the pieces.
+/// per frame; several ranks write a piece each and rank 0 the `.pvtu` index of the pieces. The
+/// boundary particles are written once, with the first frame, the same way.
 struct Frames<'c> {
     dir: PathBuf,
     written: Vec<(f64, PathBuf)>,
+    /// The boundary file or index, once written (none when the scene has no boundary).
+    boundary: Option<PathBuf>,
     comm: &'c dyn Communicator,
 }
 
 impl Frames<'_> {
     fn write(&mut self, scene: &Scene, backend: &mut dyn Backend, t: f64) -> Result<PathBuf, OutputError> {
+        if self.written.is_empty() {
+            self.boundary = self.write_boundary(scene)?;
+        }
         let snapshot = backend.snapshot();
         let (rank, ranks) = (self.comm.rank(), self.comm.size());
         let (index, fields) = (self.written.len(), &scene.output.fields);
@@ -184,9 +202,30 @@ impl Frames<'_> {
             self.agree(index_file)?
         };
         self.written.push((t, path.clone()));
-        let collection = if rank == 0 { vtu::write_collection(&self.dir, &self.written) } else { Ok(()) };
+        let collection =
+            if rank == 0 { vtu::write_collection(&self.dir, &self.written, self.boundary.as_deref()) } else { Ok(()) };
         self.agree(collection)?;
         Ok(path)
+    }
+
+    /// Each rank writes its share of the boundary lattice (the whole of it on one rank) and, on
+    /// several ranks, rank 0 the index of the shares.
+    fn write_boundary(&self, scene: &Scene) -> Result<Option<PathBuf>, OutputError> {
+        if geometry::count_boundary(scene) == 0 {
+            return Ok(None);
+        }
+        let (rank, ranks) = (self.comm.rank(), self.comm.size());
+        let share = geometry::boundary_share(scene, rank, ranks);
+        if ranks == 1 {
+            return vtu::write_boundary(&self.dir, &share).map(Some);
+        }
+        self.agree(vtu::write_boundary_piece(&self.dir, rank, &share))?;
+        let index = if rank == 0 {
+            vtu::write_parallel_boundary(&self.dir, ranks)
+        } else {
+            Ok(self.dir.join(vtu::BOUNDARY_INDEX))
+        };
+        self.agree(index).map(Some)
     }
 
     /// Every rank learns whether every rank's write succeeded, so that none goes on alone into
@@ -251,6 +290,33 @@ fn create<'c>(scene: &Scene, choice: BackendChoice, comm: &'c dyn Communicator) 
     }
 }
 
+/// Rank 0 locks the output folder and clears or refuses an earlier run's outputs
+/// (`io::folder::claim`), then copies the scene text into it; every rank learns whether it
+/// could, so that none goes on alone.
+fn claim_folder(opts: &RunOptions, comm: &dyn Communicator, host: &str) -> Result<Option<FolderLock>, RunError> {
+    let claimed = if comm.rank() == 0 {
+        let keep = [PathBuf::from(&opts.scene_file)];
+        folder::claim(&opts.out, opts.force, &keep, host).map_err(RunError::from).and_then(|lock| {
+            if let Some(text) = &opts.scene_text {
+                let copy = opts.out.join("scene.kdl");
+                std::fs::write(&copy, text).map_err(|source| OutputError::Io { path: copy, source })?;
+            }
+            Ok(Some(lock))
+        })
+    } else {
+        Ok(None)
+    };
+    if comm.size() == 1 {
+        return claimed;
+    }
+    let mut failed = [if claimed.is_err() { 1.0 } else { 0.0 }];
+    comm.sum(&mut failed);
+    match claimed {
+        Ok(_) if failed[0] > 0.0 => Err(FolderError::OtherRank { dir: opts.out.clone() }.into()),
+        other => other,
+    }
+}
+
 /// Runs the scene on the ranks of `comm`; rank 0 writes everything into `opts.out`.
 pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<Summary, RunError> {
     let wall = Instant::now();
@@ -260,12 +326,13 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     if let Some(v) = backend.check_state()? {
         return Err(RunError::InitialState(describe(&v)));
     }
-    if let Some(note) = note.filter(|_| root) {
+    if let Some(note) = note.filter(|_| root && opts.progress) {
         eprintln!("sph: {note}");
     }
     let out: &Path = &opts.out;
+    let host = comm.placement().host;
+    let _lock = claim_folder(opts, comm, &host)?;
     let (mut timings, mut probes) = if root {
-        io::create_dir(out)?;
         (
             Some(CsvLog::create(out.join("timings.csv"), &TimingRow::header())?),
             Some(CsvLog::create(out.join("probes.csv"), &probe_names(&scene.probes))?),
@@ -273,7 +340,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     } else {
         (None, None)
     };
-    let mut frames = Frames { dir: out.to_path_buf(), written: Vec::new(), comm };
+    let mut frames = Frames { dir: out.to_path_buf(), written: Vec::new(), boundary: None, comm };
     let mut totals = RankTotals::default();
     let rule = StepRule::new(scene);
     let initial_particles = backend.fluid_particles() as i64;
@@ -375,6 +442,12 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         imbalance: backend::median(totals.imbalance.clone()),
         ownership_checks: totals.ownership_checks,
         bytes_per_particle: backend.bytes_per_particle(),
+        version: provenance::VERSION.to_string(),
+        commit: provenance::commit(),
+        features: provenance::features(),
+        command_line: opts.command_line.clone(),
+        scene_sha256: opts.scene_text.as_deref().map(|t| provenance::sha256_hex(t.as_bytes())),
+        host,
     };
     let guard = match failure {
         Some(v) => {

@@ -1,4 +1,5 @@
-//! CLI tests on the real `sph` binary: check, run outputs, exit codes, overrides, the guard.
+//! CLI tests on the real `sph` binary: check, run outputs, exit codes, overrides, the guard,
+//! the output folder's lock and refusals, provenance, completions, quiet and JSON output.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -108,7 +109,243 @@ fn run_writes_summary_timings_probes_and_frames() {
     assert!(frames.len() >= 2, "frames: {}", frames.len());
     let vtu = read(&frames[0].path());
     assert!(vtu.contains("UnstructuredGrid") && vtu.contains("format=\"binary\""), "not a binary VTU");
+    assert!(vtu.contains("compressor=\"vtkZLibDataCompressor\""), "not compressed");
     assert!(read(&dir.join("frames.pvd")).contains("frame_00000.vtu"));
+    assert!(!dir.join("boundary.vtu").exists(), "the collision has no walls");
+
+    // Provenance: what built the binary, the command, the scene (hashed and copied).
+    let scene_text = read(Path::new("experiments/scenes/collision.kdl"));
+    assert_eq!(read(&dir.join("scene.kdl")), scene_text, "the scene's copy");
+    assert_eq!(summary["scene_sha256"], sph::provenance::sha256_hex(scene_text.as_bytes()));
+    assert_eq!(summary["version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(summary["commit"], sph::provenance::commit());
+    assert!(summary["host"].as_str().is_some_and(|h| !h.is_empty()), "{}", summary["host"]);
+    assert_eq!(summary["features"], serde_json::json!(sph::provenance::features()));
+    let command: Vec<&str> = summary["command_line"].as_array().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
+    assert_eq!(&command[1..4], ["run", "experiments/scenes/collision.kdl", "--backend"], "{command:?}");
+    assert!(command.contains(&"output.interval=1e-4"), "{command:?}");
+}
+
+/// The `file="..."` entries of a `.pvd` collection.
+fn collection_files(pvd: &str) -> Vec<String> {
+    pvd.split("file=\"").skip(1).map(|rest| rest.split('"').next().unwrap().to_string()).collect()
+}
+
+#[test]
+fn frames_show_the_walls_and_the_collection_lists_exactly_the_files_present() {
+    use vtkio::model::{Attribute, DataSet, Vtk};
+    let dir = tmp("walls");
+    let out = sph(&[
+        "run",
+        "experiments/scenes/dam-break.kdl",
+        "--backend",
+        "cpu",
+        "--until",
+        "0.011",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let pvd = read(&dir.join("frames.pvd"));
+    let listed = collection_files(&pvd);
+    assert_eq!(listed, ["frame_00000.vtu", "boundary.vtu", "frame_00001.vtu", "boundary.vtu"], "{pvd}");
+    let mut present: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".vtu"))
+        .collect();
+    present.sort();
+    let mut unique = listed.clone();
+    unique.sort();
+    unique.dedup();
+    assert_eq!(present, unique, "files present vs listed");
+    let scene = sph::scene::load(Path::new("experiments/scenes/dam-break.kdl"), &[]).unwrap();
+    let points = |file: &str| {
+        let vtk = Vtk::import(dir.join(file)).unwrap_or_else(|e| panic!("vtkio reads {file}: {e}"));
+        let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else { panic!("{file}: an unstructured grid") };
+        let piece = pieces.into_iter().next().unwrap().into_loaded_piece_data(None).unwrap();
+        let names: Vec<String> = piece
+            .data
+            .point
+            .iter()
+            .map(|a| match a {
+                Attribute::DataArray(d) => d.name.clone(),
+                Attribute::Field { name, .. } => name.clone(),
+            })
+            .collect();
+        (piece.num_points() as u64, names)
+    };
+    assert_eq!(points("boundary.vtu").0, sph::scene::geometry::count_boundary(&scene));
+    let (fluid, fields) = points("frame_00001.vtu");
+    assert_eq!(fluid, sph::scene::geometry::count_fluid(&scene));
+    assert_eq!(fields, ["velocity", "density", "pressure", "id"]);
+}
+
+/// `sph run collision --steps N --out dir` with extra arguments.
+fn run_collision(dir: &Path, steps: &str, extra: &[&str]) -> Output {
+    let mut args = vec!["run", "experiments/scenes/collision.kdl", "--backend", "cpu", "--steps", steps, "--quiet"];
+    args.extend(["--out", dir.to_str().unwrap()]);
+    args.extend(extra);
+    sph(&args)
+}
+
+#[test]
+fn a_second_run_into_the_same_folder_is_refused_unless_force() {
+    let dir = tmp("again");
+    let first = run_collision(&dir, "2", &[]);
+    assert!(first.status.success(), "{}", text(&first.stderr));
+    let before = read(&dir.join("summary.json"));
+    let again = run_collision(&dir, "3", &[]);
+    assert_eq!(again.status.code(), Some(2), "{}", text(&again.stderr));
+    let stderr = text(&again.stderr);
+    assert!(
+        stderr.contains("earlier run") && stderr.contains("--force") && stderr.contains("summary.json"),
+        "{stderr}"
+    );
+    assert_eq!(read(&dir.join("summary.json")), before, "the refused run wrote nothing");
+    std::fs::create_dir_all(dir.join("frame_00007")).unwrap();
+    std::fs::write(dir.join("frame_00007/piece_0000.vtu"), "stale").unwrap();
+    std::fs::write(dir.join("frame_00007.pvtu"), "stale").unwrap();
+    let forced = run_collision(&dir, "3", &["--force"]);
+    assert!(forced.status.success(), "{}", text(&forced.stderr));
+    let summary: serde_json::Value = serde_json::from_str(&read(&dir.join("summary.json"))).unwrap();
+    assert_eq!(summary["steps"], 3);
+    assert!(!dir.join("frame_00007").exists() && !dir.join("frame_00007.pvtu").exists(), "stale frames stay");
+
+    std::fs::write(dir.join("notes.txt"), "mine").unwrap();
+    let foreign = run_collision(&dir, "1", &["--force"]);
+    assert_eq!(foreign.status.code(), Some(2));
+    assert!(text(&foreign.stderr).contains("notes.txt"), "{}", text(&foreign.stderr));
+    assert_eq!(read(&dir.join("notes.txt")), "mine", "--force never removes what sph did not write");
+}
+
+#[test]
+fn a_concurrent_run_is_refused_naming_the_holder_and_a_dead_holders_lock_is_taken_over() {
+    let dir = tmp("concurrent");
+    let mut holder = Command::new(env!("CARGO_BIN_EXE_sph"))
+        .args(["run", "experiments/scenes/collision.kdl", "--backend", "cpu", "--steps", "1000000", "--quiet"])
+        .args(["--out", dir.to_str().unwrap()])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start sph");
+    let owner = format!("pid {} on ", holder.id());
+    let lock = dir.join(".sph.lock");
+    let start = std::time::Instant::now();
+    while !std::fs::read_to_string(&lock).is_ok_and(|t| t.contains(&owner)) {
+        assert!(start.elapsed().as_secs() < 120, "the first run never took the lock");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let second = run_collision(&dir, "1", &["--force"]);
+    holder.kill().expect("stop the first run");
+    holder.wait().expect("reap it");
+    assert_eq!(second.status.code(), Some(2), "{}", text(&second.stderr));
+    let stderr = text(&second.stderr);
+    assert!(stderr.contains("in use by another sph run") && stderr.contains(&owner), "{stderr}");
+
+    // The holder died (kill -9) with its lock file in place: the next run takes it over.
+    assert!(read(&lock).contains(&owner), "the dead holder's lock file is still there");
+    let after = run_collision(&dir, "1", &["--force"]);
+    assert!(after.status.success(), "{}", text(&after.stderr));
+    assert!(!read(&lock).contains(&owner), "the lock file names the new holder: {}", read(&lock));
+}
+
+#[test]
+fn version_says_version_commit_and_features() {
+    let out = sph(&["--version"]);
+    assert!(out.status.success());
+    let stdout = text(&out.stdout);
+    let features = sph::provenance::features();
+    let features = if features.is_empty() { "none".to_string() } else { features.join(",") };
+    let expected =
+        format!("sph {} (commit {}, features: {features})", env!("CARGO_PKG_VERSION"), sph::provenance::commit());
+    assert_eq!(stdout.trim(), expected);
+}
+
+#[test]
+fn completions_cover_the_subcommands() {
+    for shell in ["bash", "zsh", "fish"] {
+        let out = sph(&["completions", shell]);
+        assert!(out.status.success(), "{shell}: {}", text(&out.stderr));
+        let script = text(&out.stdout);
+        for word in ["check", "devices", "completions", "--force"] {
+            assert!(script.contains(word), "{shell} completions lack {word}");
+        }
+    }
+    assert_eq!(sph(&["completions", "tcsh"]).status.code(), Some(2), "an unknown shell is a usage error");
+}
+
+#[test]
+fn check_json_has_the_summary_figures_and_the_scene() {
+    let out = sph(&["check", "experiments/scenes/dam-break.kdl", "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let report: serde_json::Value = serde_json::from_str(&text(&out.stdout)).expect("JSON");
+    assert_eq!(report["fluid_particles"], 3200);
+    assert_eq!(report["neighbours"], sph::scene::expected_neighbours(0.0028575, 0.0074295));
+    assert_eq!(report["scene"]["name"], "dam-break");
+    assert_eq!(report["warnings"], serde_json::json!([]));
+    assert!(report["cfl_bound_dt"].as_f64().is_some_and(|dt| dt > 0.0), "{}", report["cfl_bound_dt"]);
+}
+
+#[test]
+fn check_warns_when_a_fixed_step_exceeds_the_cfl_bound() {
+    let dir = tmp("fixed");
+    std::fs::create_dir_all(&dir).unwrap();
+    let scene = |dt: &str| {
+        let path = dir.join(format!("fixed-{dt}.kdl"));
+        let text = read(Path::new("experiments/scenes/dam-break.kdl"))
+            .replace("time end=0.25 {\n    cfl 0.25\n}", &format!("time end=0.25 {{\n    fixed dt={dt}\n}}"));
+        assert!(text.contains("fixed dt="), "the scene's time node changed");
+        std::fs::write(&path, text).unwrap();
+        path
+    };
+    let bound = {
+        let out = sph(&["check", "experiments/scenes/dam-break.kdl", "--json"]);
+        let report: serde_json::Value = serde_json::from_str(&text(&out.stdout)).unwrap();
+        report["cfl_bound_dt"].as_f64().unwrap()
+    };
+    let above = scene(&format!("{}", bound * 2.0));
+    let out = sph(&["check", above.to_str().unwrap()]);
+    assert!(out.status.success(), "a warning is no error: {}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("warning: the fixed time step"), "{}", text(&out.stderr));
+    let out = sph(&["check", above.to_str().unwrap(), "--json"]);
+    let report: serde_json::Value = serde_json::from_str(&text(&out.stdout)).unwrap();
+    assert!(report["warnings"][0].as_str().unwrap().contains("exceeds the CFL bound"), "{report}");
+    let below = scene(&format!("{}", bound / 2.0));
+    let out = sph(&["check", below.to_str().unwrap()]);
+    assert!(out.status.success());
+    assert!(!text(&out.stderr).contains("warning"), "{}", text(&out.stderr));
+}
+
+#[test]
+fn quiet_prints_nothing_but_errors() {
+    let out = sph(&["-q", "check", "experiments/scenes/dam-break.kdl"]);
+    assert!(out.status.success());
+    assert_eq!((text(&out.stdout), text(&out.stderr)), (String::new(), String::new()));
+    let dir = tmp("quiet");
+    let out = sph(&["run", "experiments/scenes/collision.kdl", "--steps", "1", "-q", "--out", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!((text(&out.stdout), text(&out.stderr)), (String::new(), String::new()));
+    let out = sph(&["run", "experiments/scenes/collision.kdl", "--steps", "1", "-q", "--out", dir.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("earlier run"), "errors still show");
+}
+
+#[test]
+fn devices_exits_non_zero_without_a_usable_gpu() {
+    let out = sph(&["devices", "--json"]);
+    let report: serde_json::Value = serde_json::from_str(&text(&out.stdout)).expect("JSON");
+    let usable = report["usable"].as_bool().expect("usable");
+    assert_eq!(out.status.success(), usable, "{report}");
+    let plain = sph(&["devices"]);
+    if usable {
+        assert!(plain.status.success() && text(&plain.stdout).contains("GPU 0"), "{}", text(&plain.stdout));
+    } else {
+        assert_eq!(plain.status.code(), Some(1));
+        assert!(report["reason"].as_str().is_some_and(|r| !r.is_empty()), "{report}");
+        assert!(text(&plain.stderr).contains(report["reason"].as_str().unwrap()), "{}", text(&plain.stderr));
+    }
 }
 
 #[test]

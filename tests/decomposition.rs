@@ -108,6 +108,9 @@ fn a_decomposed_run_writes_a_piece_per_rank_and_a_parallel_index_that_vtk_reads(
         until: None,
         out: dir.path().to_path_buf(),
         scene_file: "dam-break.kdl".into(),
+        scene_text: None,
+        command_line: Vec::new(),
+        force: false,
         progress: false,
     };
     let particles = threads::run(4, |comm| sph::run::run(&scene, &opts, comm).expect("run").particles);
@@ -133,6 +136,15 @@ fn a_decomposed_run_writes_a_piece_per_rank_and_a_parallel_index_that_vtk_reads(
     }
     ids.sort_unstable();
     assert_eq!(ids, (0..particles[0] as u32).collect::<Vec<_>>(), "every particle once, in some piece");
+
+    // The boundary: a share per rank, indexed once, shown beside every frame.
+    assert!(collection.contains("part=\"1\" file=\"boundary.pvtu\""), "{collection}");
+    let mut vtk = Vtk::import(dir.path().join("boundary.pvtu")).expect("vtkio reads boundary.pvtu");
+    vtk.load_all_pieces().expect("and its pieces");
+    let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else { panic!("an unstructured grid") };
+    assert_eq!(pieces.len(), 4, "one boundary piece per rank");
+    let points: usize = pieces.into_iter().map(|p| p.into_loaded_piece_data(None).expect("piece").num_points()).sum();
+    assert_eq!(points as u64, sph::scene::geometry::count_boundary(&scene), "every boundary particle once");
 }
 
 #[test]

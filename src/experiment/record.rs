@@ -26,7 +26,7 @@ pub struct RunRecord {
     pub repeat: u64,
     /// The command that ran.
     pub command: String,
-    /// `git rev-parse --short HEAD` of the working directory (`-dirty` with local changes).
+    /// The commit the binary was built from (`-dirty` with local changes; `provenance::commit`).
     pub commit: String,
     /// UTC, ISO 8601.
     pub date: String,
@@ -231,30 +231,6 @@ pub fn read_probe(path: &Path, probe: &str) -> Result<Vec<(f64, f64)>, String> {
             Ok((value(0)?, value(column)?))
         })
         .collect()
-}
-
-/// `git rev-parse --short HEAD` of the working directory, `-dirty` with tracked changes,
-/// "unknown" outside a repository; `SPH_GIT_COMMIT` when set, for runs from a copy of the tree
-/// whose `.git` is not the one it was built from (a cluster's scratch copy, a device machine).
-pub fn git_commit() -> String {
-    if let Some(c) = std::env::var_os("SPH_GIT_COMMIT").filter(|c| !c.is_empty()) {
-        return c.to_string_lossy().into_owned();
-    }
-    let git = |args: &[&str]| {
-        std::process::Command::new("git")
-            .args(args)
-            .output()
-            .ok()
-            .filter(|o| o.status.success())
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-    };
-    match git(&["rev-parse", "--short", "HEAD"]) {
-        Some(c) if git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty()) => {
-            format!("{c}-dirty")
-        }
-        Some(c) => c,
-        None => "unknown".into(),
-    }
 }
 
 /// The host name (`/proc/sys/kernel/hostname`).

@@ -31,6 +31,8 @@ pub struct RunnerOptions {
     pub out: PathBuf,
     /// The `sph` binary that runs each point.
     pub exe: PathBuf,
+    /// No progress bar nor a line per run (errors only).
+    pub quiet: bool,
 }
 
 /// What an experiment run did.
@@ -95,8 +97,8 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
     };
     let todo: Vec<&(&Point, u64)> = jobs.iter().filter(|(p, r)| opts.force || !done(&records, p, *r)).collect();
     let mut outcome = Outcome { dir: dir.clone(), skipped: jobs.len() - todo.len(), ..Outcome::default() };
-    let bar = progress(todo.len() as u64);
-    let commit = record::git_commit();
+    let bar = if opts.quiet { indicatif::ProgressBar::hidden() } else { progress(todo.len() as u64) };
+    let commit = crate::provenance::commit();
     for (k, (point, repeat)) in todo.iter().enumerate() {
         bar.set_message(format!("{} #{repeat}", point.label));
         let row = run_one(exp, opts, &dir, point, *repeat, &commit);
@@ -106,10 +108,11 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
             }
             Some(e) => format!("FAILED: {}", e.lines().next().unwrap_or_default()),
         };
-        if bar.is_hidden() {
-            eprintln!("sph exp: [{}/{}] {} {} #{repeat}: {line}", k + 1, todo.len(), exp.name, point.label);
-        } else {
+        // Quiet: the failures only.
+        if !bar.is_hidden() {
             bar.println(format!("{} #{repeat}: {line}", point.label));
+        } else if !opts.quiet || row.error.is_some() {
+            eprintln!("sph exp: [{}/{}] {} {} #{repeat}: {line}", k + 1, todo.len(), exp.name, point.label);
         }
         outcome.ran += 1;
         outcome.failed += usize::from(row.status != "ok");

@@ -1,5 +1,7 @@
-//! Run outputs: ParaView frames (VTU), per-step timings and probes (CSV), the run summary (JSON).
+//! Run outputs: ParaView frames (VTU), per-step timings and probes (CSV), the run summary (JSON),
+//! the output folder's lock.
 
+pub mod folder;
 pub mod summary;
 pub mod vtu;
 

@@ -53,6 +53,19 @@ pub struct Summary {
     pub ownership_checks: u64,
     /// Device bytes per fluid particle, every buffer counted (GPU backends; rank 0's).
     pub bytes_per_particle: Option<f64>,
+    /// The sph version.
+    pub version: String,
+    /// The commit the binary was built from (`provenance::commit`).
+    pub commit: String,
+    /// The binary's cargo features (e.g. `mpi`).
+    pub features: Vec<String>,
+    /// The command line of the run (rank 0's), `--set` overrides included.
+    pub command_line: Vec<String>,
+    /// SHA-256 of the scene file's text, which is copied next to the outputs as `scene.kdl`
+    /// (none for a scene built in memory).
+    pub scene_sha256: Option<String>,
+    /// Rank 0's host.
+    pub host: String,
 }
 
 /// One row of `timings.csv`: one step of one rank. Written through `header` and `values`

@@ -35,6 +35,19 @@ impl StepRule {
         Self { control, support: scene.fluid.kernel_radius, sound_speed: scene.sound_speed(), kinematic_viscosity }
     }
 
+    /// The step \[s\] the CFL rule at factor `cfl` allows for the scene at rest (no flow speed
+    /// yet, gravity the only acceleration): what a fixed dt is checked against. Infinite when no
+    /// criterion applies.
+    pub fn bound_at_rest(scene: &Scene, cfl: f64) -> f64 {
+        let rule = Self { control: Control::Cfl { cfl, max_dt: f64::INFINITY }, ..Self::new(scene) };
+        let gravity = scene.effects.gravity.map_or(0.0, |g| g.iter().map(|c| c * c).sum::<f64>().sqrt());
+        if rule.sound_speed <= 0.0 && rule.kinematic_viscosity <= 0.0 && gravity <= 0.0 {
+            // Nothing limits the step (`dt`'s stand-in, cfl H, is no bound).
+            return f64::INFINITY;
+        }
+        rule.dt(0.0, gravity)
+    }
+
     /// The step \[s\] for the current largest speed \[m/s\] and acceleration \[m/s^2\].
     pub fn dt(&self, max_speed: f64, max_accel: f64) -> f64 {
         match self.control {

@@ -190,6 +190,23 @@ pub fn boundary_samples_in(scene: &Scene, region: &Region) -> (Vec<[f32; 3]>, Ve
     (pos, vol)
 }
 
+/// Share `rank` of `ranks` of the boundary particle positions: a contiguous range of the
+/// boundary lattice order, the shares together every particle once (each rank writes its share
+/// of the boundary frame without holding the rest).
+pub fn boundary_share(scene: &Scene, rank: usize, ranks: usize) -> Vec<[f32; 3]> {
+    let total = count_boundary(scene);
+    let bound = |r: usize| (total as u128 * r as u128 / ranks.max(1) as u128) as u64;
+    let range = bound(rank)..bound(rank + 1);
+    let (mut pos, mut k) = (Vec::with_capacity((range.end - range.start) as usize), 0u64);
+    visit_boundary_in(scene, &Region::ALL, |p, _| {
+        if range.contains(&k) {
+            pos.push(p.map(|c| c as f32));
+        }
+        k += 1;
+    });
+    pos
+}
+
 /// Number of fluid particles the scene creates.
 pub fn count_fluid(scene: &Scene) -> u64 {
     let s = scene.fluid.spacing;
@@ -206,4 +223,21 @@ pub fn count_boundary_in(scene: &Scene, region: &Region) -> u64 {
     let mut n = 0u64;
     visit_boundary_in(scene, region, |_, _| n += 1);
     n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn boundary_shares_hold_every_boundary_particle_once_in_order() {
+        let scene = crate::scene::load(std::path::Path::new("experiments/scenes/dam-break.kdl"), &[]).expect("scene");
+        let all = boundary_particles(&scene);
+        assert!(!all.is_empty());
+        for ranks in [1, 2, 3, 7] {
+            let shares: Vec<Vec<[f32; 3]>> = (0..ranks).map(|r| boundary_share(&scene, r, ranks)).collect();
+            assert!(shares.iter().all(|s| !s.is_empty()), "{ranks} ranks: an empty share");
+            assert_eq!(shares.concat(), all, "{ranks} ranks");
+        }
+    }
 }

@@ -30,7 +30,7 @@ use kdl::KdlDocument;
 pub use error::{ErrorKind, SceneError};
 pub use model::*;
 pub use overrides::{InvalidOverride, Override};
-pub use summary::{expected_neighbours, summary};
+pub use summary::{check_report, expected_neighbours, summary, warnings, CheckReport};
 pub(crate) use validate::bytes;
 pub use validate::{mem_available, BYTES_PER_PARTICLE, HOST_BYTES_PER_PARTICLE, MAX_PARTICLES};
 

@@ -36,8 +36,6 @@ pub(crate) struct SceneSpans {
     pub periodic: [Option<SourceSpan>; 3],
 }
 
-/// Default CFL factor.
-const DEFAULT_CFL: f64 = 0.25;
 /// Default kernel radius in spacings (seed eq. 11).
 const DEFAULT_RADIUS_FACTOR: f64 = 1.74;
 /// Spacing = LATTICE_FACTOR (m / rho0)^(1/3) (seed eq. 10).

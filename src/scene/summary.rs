@@ -3,10 +3,13 @@
 
 use std::fmt::Write as _;
 
+use serde::Serialize;
+
 use super::doc::num;
 use super::geometry;
 use super::model::*;
 use super::validate::BYTES_PER_PARTICLE;
+use crate::physics::timestep::StepRule;
 
 const AXIS: [&str; 3] = ["x", "y", "z"];
 
@@ -49,6 +52,62 @@ fn column_half_height(rest: f64) -> u64 {
     k
 }
 
+/// What `sph check --json` prints: the figures `summary` shows, the warnings and the validated
+/// scene itself.
+#[derive(Debug, Serialize)]
+pub struct CheckReport<'a> {
+    pub fluid_particles: u64,
+    pub boundary_particles: u64,
+    /// Memory the CPU backend needs for them \[bytes\].
+    pub cpu_memory_bytes: u64,
+    /// Neighbours per particle on the initial lattice.
+    pub neighbours: u64,
+    /// \[m/s\]
+    pub sound_speed: f64,
+    /// The step the CFL rule allows at rest at the default factor \[s\]
+    /// (`StepRule::bound_at_rest`); none when nothing bounds it.
+    pub cfl_bound_dt: Option<f64>,
+    pub warnings: Vec<String>,
+    pub scene: &'a Scene,
+}
+
+/// The `CheckReport` of a validated scene.
+pub fn check_report(scene: &Scene) -> CheckReport<'_> {
+    let (fluid, boundary) = (geometry::count_fluid(scene), geometry::count_boundary(scene));
+    let bound = cfl_bound(scene);
+    CheckReport {
+        fluid_particles: fluid,
+        boundary_particles: boundary,
+        cpu_memory_bytes: (fluid + boundary) * BYTES_PER_PARTICLE,
+        neighbours: expected_neighbours(scene.fluid.spacing, scene.fluid.kernel_radius),
+        sound_speed: scene.sound_speed(),
+        cfl_bound_dt: bound.is_finite().then_some(bound),
+        warnings: warnings(scene),
+        scene,
+    }
+}
+
+/// `StepRule::bound_at_rest` at the default CFL factor.
+fn cfl_bound(scene: &Scene) -> f64 {
+    StepRule::bound_at_rest(scene, DEFAULT_CFL)
+}
+
+/// What is valid but likely wrong: a fixed step above the CFL bound at rest.
+pub fn warnings(scene: &Scene) -> Vec<String> {
+    let mut out = Vec::new();
+    let bound = cfl_bound(scene);
+    if let StepControl::Fixed { dt } = scene.time.step {
+        if dt > bound {
+            out.push(format!(
+                "the fixed time step dt = {dt} s exceeds the CFL bound {bound:.4e} s (factor {DEFAULT_CFL}: sound \
+                 speed, viscosity and gravity at rest); the run is likely to go unstable: lower `time {{ fixed dt=... }}` \
+                 or use `time {{ cfl }}`"
+            ));
+        }
+    }
+    out
+}
+
 /// A multi-line summary: particles, resolution, kernel, neighbours, effects, sound speed, time
 /// stepping, decomposition, output, probes and guard.
 pub fn summary(scene: &Scene) -> String {
@@ -83,7 +142,7 @@ pub fn summary(scene: &Scene) -> String {
     let effects = scene.effect_names();
     line("effects", if effects.is_empty() { "none".into() } else { effects.join(", ") });
     line("sound speed", format!("{} m/s", num(scene.sound_speed())));
-    line("time step", time_stepping(&scene.time));
+    line("time step", time_stepping(&scene.time, cfl_bound(scene)));
     line("decomposition", decomposition(&scene.decomposition));
     line("output", output(&scene.output));
     line("probes", probes(&scene.probes));
@@ -98,8 +157,11 @@ fn mib(particles: u64) -> String {
     format!("{:.1} MiB", (particles * BYTES_PER_PARTICLE) as f64 / (1024.0 * 1024.0))
 }
 
-fn time_stepping(t: &TimeStepping) -> String {
+fn time_stepping(t: &TimeStepping, bound: f64) -> String {
     let step = match t.step {
+        StepControl::Fixed { dt } if bound.is_finite() => {
+            format!("fixed dt = {dt} s (CFL bound at rest {bound:.4e} s)")
+        }
         StepControl::Fixed { dt } => format!("fixed dt = {dt} s"),
         StepControl::Cfl { cfl, max_dt } if max_dt.is_finite() => format!("cfl {cfl}, max dt {max_dt} s"),
         StepControl::Cfl { cfl, .. } => format!("cfl {cfl}"),
