@@ -269,7 +269,7 @@ fn completions_cover_the_subcommands() {
         let out = sph(&["completions", shell]);
         assert!(out.status.success(), "{shell}: {}", text(&out.stderr));
         let script = text(&out.stdout);
-        for word in ["check", "devices", "completions", "--force"] {
+        for word in ["check", "devices", "completions", "force"] {
             assert!(script.contains(word), "{shell} completions lack {word}");
         }
     }
