@@ -213,7 +213,7 @@ pub fn write_collection(dir: &Path, frames: &[(f64, PathBuf)], boundary: Option<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::backend::{Backend, BackendChoice};
+    use crate::backend::BackendChoice;
     use crate::physics::timestep::StepRule;
 
     /// The dam break's fluid after `steps` CPU steps (a frame with the flow under way).
