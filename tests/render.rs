@@ -205,6 +205,9 @@ fn run_into(scene: &Scene, dir: &Path, ranks: usize) {
         until: None,
         out: dir.to_path_buf(),
         scene_file: "test.kdl".into(),
+        scene_text: None,
+        command_line: Vec::new(),
+        force: false,
         progress: false,
     };
     threads::run(ranks, |comm| run(scene, &opts, comm).expect("run"));
