@@ -69,7 +69,7 @@ pub fn scene_file(run_dir: &Path) -> Result<PathBuf, ReplayError> {
     }
 }
 
-/// The (time, file) of every frame in `run_dir/frames.pvd`, in order.
+/// The (time, file) of every fluid frame (part 0) in `run_dir/frames.pvd`, in order.
 pub fn frames(run_dir: &Path) -> Result<Vec<(f64, PathBuf)>, ReplayError> {
     let path = run_dir.join("frames.pvd");
     let text = std::fs::read_to_string(&path).map_err(|source| ReplayError::Read { path: path.clone(), source })?;
@@ -80,7 +80,8 @@ pub fn frames(run_dir: &Path) -> Result<Vec<(f64, PathBuf)>, ReplayError> {
         match reader.read_event().map_err(|e| bad(e.to_string()))? {
             Event::Eof => break,
             Event::Empty(e) | Event::Start(e) if e.name().as_ref() == b"DataSet" => {
-                let (mut time, mut file) = (None, None);
+                // The fluid is part 0 of each time (the walls, `boundary.vtu`, are part 1).
+                let (mut time, mut file, mut part) = (None, None, 0u32);
                 for attribute in e.attributes() {
                     let attribute = attribute.map_err(|e| bad(e.to_string()))?;
                     let value = attribute.unescape_value().map_err(|e| bad(e.to_string()))?.into_owned();
@@ -89,10 +90,12 @@ pub fn frames(run_dir: &Path) -> Result<Vec<(f64, PathBuf)>, ReplayError> {
                             time = Some(value.parse::<f64>().map_err(|e| bad(format!("timestep {value}: {e}")))?)
                         }
                         b"file" => file = Some(value),
+                        b"part" => part = value.parse().map_err(|e| bad(format!("part {value}: {e}")))?,
                         _ => {}
                     }
                 }
                 match (time, file) {
+                    (Some(_), Some(_)) if part != 0 => {}
                     (Some(t), Some(f)) => out.push((t, run_dir.join(f))),
                     _ => return Err(bad("a DataSet without `timestep` or `file`".into())),
                 }
