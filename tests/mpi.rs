@@ -107,7 +107,10 @@ fn grids_on_two_to_four_ranks() {
 
 #[test]
 fn dynamic_slabs_on_two_to_four_ranks() {
-    let summaries = check("experiments/scenes/dam-break.kdl", r#""dynamic" axis="x" interval=5"#, &[2, 3, 4]);
+    // A tolerance of 0.1 % makes the cuts move at every interval whatever the machine's load (at
+    // the default 10 % a quiet machine measures ~4 % imbalance and keeps them, and nothing migrates).
+    let summaries =
+        check("experiments/scenes/dam-break.kdl", r#""dynamic" axis="x" interval=5 tolerance=0.001"#, &[2, 3, 4]);
     assert!(summaries.iter().all(|s| s["migrated"].as_u64().unwrap() > 0), "dynamic cuts migrate particles");
 }
 
