@@ -33,10 +33,7 @@ fn main() -> ExitCode {
         Command::Render { run_dir, scene: scene_path, overrides, out, fps } => {
             let path = match scene_path.map_or_else(|| render::replay::scene_file(&run_dir), Ok) {
                 Ok(path) => path,
-                Err(e) => {
-                    eprintln!("sph: error: {e}");
-                    return ExitCode::from(e.exit_code() as u8);
-                }
+                Err(e) => return fail(&e, e.exit_code()),
             };
             let scene = match scene::load(&path, &overrides) {
                 Ok(scene) => scene,
@@ -50,18 +47,17 @@ fn main() -> ExitCode {
                 Ok(done) => {
                     let video =
                         done.video.map_or("no MP4 (ffmpeg is not on PATH)".to_string(), |v| v.display().to_string());
-                    println!(
-                        "sph render: {} frames in {}; {}; {video}",
-                        done.frames,
-                        out.display(),
-                        done.animation.display()
-                    );
+                    if !quiet {
+                        println!(
+                            "sph render: {} frames in {}; {}; {video}",
+                            done.frames,
+                            out.display(),
+                            done.animation.display()
+                        );
+                    }
                     ExitCode::SUCCESS
                 }
-                Err(e) => {
-                    eprintln!("sph: error: {e}");
-                    ExitCode::from(e.exit_code() as u8)
-                }
+                Err(e) => fail(&e, e.exit_code()),
             }
         }
         Command::Devices { json } => devices(json, quiet),
@@ -72,10 +68,7 @@ fn main() -> ExitCode {
         Command::Exp { command: ExpCommand::Run { experiments, force, quick, profile, mpiexec, out } } => {
             let exe = match std::env::current_exe() {
                 Ok(exe) => exe,
-                Err(e) => {
-                    eprintln!("sph: error: cannot find this binary to run the points: {e}");
-                    return ExitCode::from(1);
-                }
+                Err(e) => return fail(format!("cannot find this binary to run the points: {e}"), 1),
             };
             let profile = if quick { Some(experiment::spec::QUICK.to_string()) } else { profile };
             let opts = experiment::RunnerOptions { force, profile, mpiexec, out, exe, quiet };
@@ -88,23 +81,17 @@ fn main() -> ExitCode {
                 }
                 ExitCode::SUCCESS
             }
-            Err(e) => {
-                eprintln!("sph: error: {e}");
-                ExitCode::from(1)
-            }
+            Err(e) => fail(e, 1),
         },
         Command::Run { scene: path, backend, steps, until, out, overrides, force } => {
             let comm = match communicator() {
                 Ok(comm) => comm,
-                Err(e) => {
-                    eprintln!("sph: error: {e}");
-                    return ExitCode::from(1);
-                }
+                Err(e) => return fail(e, 1),
             };
             let root = comm.rank() == 0;
             share_cores(comm.as_ref());
-            let scene = match scene::load(&path, &overrides) {
-                Ok(scene) => scene,
+            let (scene, scene_text) = match scene::load_with_text(&path, &overrides) {
+                Ok(loaded) => loaded,
                 Err(report) => {
                     if root {
                         eprintln!("{report:?}");
@@ -119,8 +106,7 @@ fn main() -> ExitCode {
                 until,
                 out,
                 scene_file: path.display().to_string(),
-                // Read again for its hash and copy: `load` succeeded, so it is there.
-                scene_text: std::fs::read_to_string(&path).ok(),
+                scene_text: Some(scene_text),
                 command_line: std::env::args().collect(),
                 force,
                 progress: !quiet,
@@ -156,6 +142,12 @@ fn main() -> ExitCode {
             }
         }
     }
+}
+
+/// Prints `error` as sph's error line and returns exit status `code`.
+fn fail(error: impl std::fmt::Display, code: i32) -> ExitCode {
+    eprintln!("sph: error: {error}");
+    ExitCode::from(code as u8)
 }
 
 /// `sph devices`: the GPUs and NVRTC, as lines or JSON; exit 1 when there is no usable GPU (none

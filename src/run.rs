@@ -234,13 +234,9 @@ impl Frames<'_> {
     /// Every rank learns whether every rank's write succeeded, so that none goes on alone into
     /// the next step's collectives; a rank whose write failed returns its own error.
     fn agree<T>(&self, result: Result<T, OutputError>) -> Result<T, OutputError> {
-        if self.comm.size() == 1 {
-            return result;
-        }
-        let mut failed = [if result.is_err() { 1.0 } else { 0.0 }];
-        self.comm.sum(&mut failed);
+        let every_rank = self.comm.all_ok(result.is_ok());
         match result {
-            Ok(_) if failed[0] > 0.0 => Err(OutputError::OtherRank { dir: self.dir.clone() }),
+            Ok(_) if !every_rank => Err(OutputError::OtherRank { dir: self.dir.clone() }),
             other => other,
         }
     }
@@ -309,13 +305,9 @@ fn claim_folder(opts: &RunOptions, comm: &dyn Communicator, host: &str) -> Resul
     } else {
         Ok(None)
     };
-    if comm.size() == 1 {
-        return claimed;
-    }
-    let mut failed = [if claimed.is_err() { 1.0 } else { 0.0 }];
-    comm.sum(&mut failed);
+    let every_rank = comm.all_ok(claimed.is_ok());
     match claimed {
-        Ok(_) if failed[0] > 0.0 => Err(FolderError::OtherRank { dir: opts.out.clone() }.into()),
+        Ok(_) if !every_rank => Err(FolderError::OtherRank { dir: opts.out.clone() }.into()),
         other => other,
     }
 }

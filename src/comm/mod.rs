@@ -25,6 +25,16 @@ pub trait Communicator {
     fn all_gather(&self, mine: &[f64]) -> Vec<f64>;
     /// Element-wise sum over ranks, in place.
     fn sum(&self, values: &mut [f64]);
+    /// Whether `ok` holds on every rank (one collective; none on one rank): how ranks agree on
+    /// the outcome of a write, so that none goes on alone into the next collective.
+    fn all_ok(&self, ok: bool) -> bool {
+        if self.size() == 1 {
+            return ok;
+        }
+        let mut failed = [if ok { 0.0 } else { 1.0 }];
+        self.sum(&mut failed);
+        failed[0] == 0.0
+    }
     /// Every rank's bytes on rank 0 (in rank order); `None` on the other ranks.
     fn gather_bytes(&self, mine: &[u8]) -> Option<Vec<Vec<u8>>>;
     /// Every rank's bytes on every rank (in rank order).

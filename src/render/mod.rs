@@ -391,10 +391,9 @@ impl Recorder {
             Some(image) => image.write_png(&image_path(&self.dir, self.written)),
             None => Ok(()),
         };
-        let mut failed = [if written.is_err() { 1.0 } else { 0.0 }];
-        comm.sum(&mut failed);
+        let every_rank = comm.all_ok(written.is_ok());
         written?;
-        if failed[0] > 0.0 {
+        if !every_rank {
             return Err(RenderError::Io {
                 path: image_path(&self.dir, self.written),
                 source: std::io::Error::other("rank 0 could not write the image"),

@@ -38,9 +38,14 @@ use error::{Problem, Sources};
 /// Reads, parses, applies overrides and validates the scene file at `path`. The scene is
 /// named by its `scene` node, else by the file stem.
 pub fn load(path: &Path, overrides: &[Override]) -> Result<Scene, miette::Report> {
+    load_with_text(path, overrides).map(|(scene, _)| scene)
+}
+
+/// [`load`], also returning the text that was read (what the run hashes and copies).
+pub fn load_with_text(path: &Path, overrides: &[Override]) -> Result<(Scene, String), miette::Report> {
     let text = read_limited(path, "scene")?;
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    parse_str(&stem, &path.display().to_string(), &text, overrides)
+    parse_str(&stem, &path.display().to_string(), &text, overrides).map(|scene| (scene, text))
 }
 
 /// The text of a scene or experiment file (`what`), refused before reading when it is larger
