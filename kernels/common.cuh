@@ -1,10 +1,11 @@
-// Shared device code of the CUDA backend: the parameter structs, the smoothing kernels, the
-// equation of state, viscosity, body force, block hashing and the neighbour-range walk.
+// Shared device code of the CUDA backend: the parameter structs, block hashing and the
+// neighbour-range walk, and (through the generated sph_effects.cuh) the scene's physics.
 //
-// Every scene gets its own build: `sph_config.cuh` is generated per scene by
-// src/backend/cuda/config.rs (`Specialisation::header`) and holds the enabled effects and every
-// physical constant as a `#define`, so an absent effect is not in the machine code. The constants
-// are the f32 values the CPU backend computes, printed so that they parse back to the same bits.
+// Every scene gets its own build: `sph_config.cuh` and `sph_effects.cuh` are generated per scene
+// by src/backend/cuda/config.rs (`Specialisation::headers`): the enabled effects, every physical
+// constant as a `#define` and the effects' device functions, so an absent effect is not in the
+// machine code. The constants are the f32 values the CPU backend computes, printed so that they
+// parse back to the same bits.
 //
 // The kernels are compiled with --fmad=false: every product and sum is rounded on its own, as in
 // the Rust reference, so a pair term is bit-identical on both backends and only the summation
@@ -132,118 +133,12 @@ SPH_DEVICE unsigned int ordered_key(float f) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Smoothing kernels W(r2) and the gradient factor F (grad W = F x_ij).
+// Physics: the device functions of the scene's effects (kernel_w, kernel_grad_factor,
+// eos_pressure, pressure_pair, viscosity_accel, body_accel), those of the slots this file reads.
+// Each effect's Rust type emits its fragment from kernels/effects/ with its constants
+// (physics::device::DeviceTwin); src/backend/cuda/config.rs writes them into sph_effects.cuh.
 
-#if defined(SPH_HAS_KERNEL)
-#if defined(SPH_KERNEL_MULLER2003)
-
-// Rust twin: physics::kernels::Muller2003::w
-SPH_DEVICE float kernel_w(float r2) {
-    const float d = fmaxf(SPH_KERNEL_H2 - r2, 0.0f);
-    return SPH_KERNEL_POLY6 * d * d * d;
-}
-
-// Rust twin: physics::kernels::Muller2003::grad_factor
-SPH_DEVICE float kernel_grad_factor(float r2) {
-    const float r = sqrtf(r2);
-    const float d = fmaxf(SPH_KERNEL_H - r, 0.0f);
-    return SPH_KERNEL_SPIKY * d * d / fmaxf(r, SPH_KERNEL_R_MIN);
-}
-
-#elif defined(SPH_KERNEL_CUBIC_SPLINE)
-
-// Rust twin: physics::kernels::CubicSpline::w
-SPH_DEVICE float kernel_w(float r2) {
-    const float q = sqrtf(r2) * SPH_KERNEL_INV_H;
-    if (q <= 0.5f) {
-        return SPH_KERNEL_SIGMA * (6.0f * q * q * (q - 1.0f) + 1.0f);
-    } else if (q < 1.0f) {
-        const float d = 1.0f - q;
-        return SPH_KERNEL_SIGMA * 2.0f * d * d * d;
-    }
-    return 0.0f;
-}
-
-// Rust twin: physics::kernels::CubicSpline::grad_factor
-SPH_DEVICE float kernel_grad_factor(float r2) {
-    const float r = sqrtf(r2);
-    const float q = r * SPH_KERNEL_INV_H;
-    const float s = SPH_KERNEL_SIGMA * SPH_KERNEL_INV_H;
-    if (q <= 0.5f) {
-        return s * SPH_KERNEL_INV_H * (18.0f * q - 12.0f);
-    } else if (q < 1.0f) {
-        const float d = 1.0f - q;
-        return -6.0f * s * d * d / r;
-    }
-    return 0.0f;
-}
-
-#elif defined(SPH_KERNEL_WENDLAND_C2)
-
-// Rust twin: physics::kernels::WendlandC2::w
-SPH_DEVICE float kernel_w(float r2) {
-    const float q = sqrtf(r2) * SPH_KERNEL_INV_HS;
-    const float d = fmaxf(1.0f - 0.5f * q, 0.0f);
-    const float d2 = d * d;
-    return SPH_KERNEL_SIGMA * d2 * d2 * (2.0f * q + 1.0f);
-}
-
-// Rust twin: physics::kernels::WendlandC2::grad_factor
-SPH_DEVICE float kernel_grad_factor(float r2) {
-    const float q = sqrtf(r2) * SPH_KERNEL_INV_HS;
-    const float d = fmaxf(1.0f - 0.5f * q, 0.0f);
-    return SPH_KERNEL_GRAD * d * d * d;
-}
-
-#else
-#error "sph_config.cuh must define one SPH_KERNEL_* family"
-#endif
-#endif  // SPH_HAS_KERNEL
-
-// ---------------------------------------------------------------------------------------------
-// Equation of state. Rust twins: physics::eos::{NoPressure, Linear, Tait}::pressure
-
-#if defined(SPH_HAS_PRESSURE)
-#if !defined(SPH_HAS_MATERIAL)
-#error "Group::Pressure needs Group::Material (SPH_REST_DENSITY)"
-#endif
-#if SPH_PRESSURE
-SPH_DEVICE float eos_pressure(float rho) {
-#if defined(SPH_EOS_LINEAR)
-    float p = SPH_EOS_STIFFNESS * (rho - SPH_REST_DENSITY);
-#elif defined(SPH_EOS_TAIT)
-    float p = SPH_EOS_TAIT_B * (powf(rho * SPH_EOS_TAIT_INV_REST_DENSITY, SPH_EOS_TAIT_GAMMA) - 1.0f);
-#else
-#error "SPH_PRESSURE needs SPH_EOS_LINEAR or SPH_EOS_TAIT"
-#endif
-#if SPH_EOS_CLAMP_NEGATIVE
-    p = fmaxf(p, 0.0f);
-#endif
-    return p;
-}
-#else
-SPH_DEVICE float eos_pressure(float) { return 0.0f; }
-#endif
-#endif  // SPH_HAS_PRESSURE
-
-// The pair coefficient C of a_i += -m_j C grad W_ij; boundary particles mirror i (p_b = p_i,
-// rho_b = rho_i, Akinci et al. 2012).
-// Rust twins: physics::pressure::{SeedSymmetric, Monaghan1992}::pair
-#if defined(SPH_HAS_PRESSURE_FORCE) && SPH_PRESSURE
-SPH_DEVICE float pressure_pair(float p_i, float rho_i, float p_j, float rho_j) {
-#if defined(SPH_PRESSURE_FORM_SEED_SYMMETRIC)
-    return (p_i + p_j) / (2.0f * rho_i * rho_j);
-#elif defined(SPH_PRESSURE_FORM_MONAGHAN1992)
-    return p_i / (rho_i * rho_i) + p_j / (rho_j * rho_j);
-#else
-#error "SPH_PRESSURE needs SPH_PRESSURE_FORM_SEED_SYMMETRIC or SPH_PRESSURE_FORM_MONAGHAN1992"
-#endif
-}
-#endif
-
-// ---------------------------------------------------------------------------------------------
-// Viscosity. Rust twin: physics::viscosity::Pair
-
+// What a viscosity model may read of one interacting pair. Rust twin: physics::viscosity::Pair
 struct Pair {
     float3 xij;
     float r2;
@@ -254,51 +149,11 @@ struct Pair {
     float grad_factor;
 };
 
-#if defined(SPH_HAS_VISCOSITY) && SPH_VISCOSITY
-#if defined(SPH_VISCOSITY_MULLER2003)
-
-// Rust twin: physics::kernels::ViscosityLaplacian::lap
-SPH_DEVICE float viscosity_laplacian(float r2) {
-    return SPH_VISCOSITY_LAP_C * fmaxf(SPH_VISCOSITY_LAP_H - sqrtf(r2), 0.0f);
-}
-
-// Rust twin: physics::viscosity::Muller2003::accel
-SPH_DEVICE float3 viscosity_accel(const Pair& p) {
-    const float c = -SPH_VISCOSITY_MU * p.mass_j * viscosity_laplacian(p.r2) / (p.rho_i * p.rho_j);
-    return make_float3(c * p.vij.x, c * p.vij.y, c * p.vij.z);
-}
-
-#elif defined(SPH_VISCOSITY_ARTIFICIAL)
-
-// Rust twin: physics::viscosity::Artificial::accel
-SPH_DEVICE float3 viscosity_accel(const Pair& p) {
-    const float vx = p.vij.x * p.xij.x + p.vij.y * p.xij.y + p.vij.z * p.xij.z;
-    if (vx >= 0.0f) {
-        return make_float3(0.0f, 0.0f, 0.0f);
-    }
-    const float mu_ij = vx / (p.r2 + SPH_VISCOSITY_EPS_H2);
-    const float pi_ij = -SPH_VISCOSITY_ALPHA_C_H * mu_ij / (0.5f * (p.rho_i + p.rho_j));
-    const float c = -p.mass_j * pi_ij * p.grad_factor;
-    return make_float3(c * p.xij.x, c * p.xij.y, c * p.xij.z);
-}
-
-#else
-#error "SPH_VISCOSITY needs SPH_VISCOSITY_MULLER2003 or SPH_VISCOSITY_ARTIFICIAL"
-#endif
+#if defined(SPH_HAS_PRESSURE) && !defined(SPH_HAS_MATERIAL)
+#error "Slot::Pressure needs Slot::Material (SPH_REST_DENSITY)"
 #endif
 
-// ---------------------------------------------------------------------------------------------
-// Body force. Rust twin: physics::body_force::{NoGravity, Gravity}::accel
-
-#if defined(SPH_HAS_GRAVITY)
-SPH_DEVICE float3 body_accel() {
-#if SPH_GRAVITY
-    return make_float3(SPH_GRAVITY_X, SPH_GRAVITY_Y, SPH_GRAVITY_Z);
-#else
-    return make_float3(0.0f, 0.0f, 0.0f);
-#endif
-}
-#endif  // SPH_HAS_GRAVITY
+#include "sph_effects.cuh"
 
 // ---------------------------------------------------------------------------------------------
 // Block hashing (seed report section 3.1) into a spatial hash table (Teschner et al. 2003).

@@ -26,3 +26,9 @@ pub mod report;
 pub mod run;
 /// KDL scenes: parse, validate, typed model, initial lattices.
 pub mod scene;
+
+/// An error that knows its exit status: 2 when the input (command line, scene, experiment,
+/// output folder) was refused and nothing ran, 1 when the work itself failed.
+pub trait ExitStatus: std::fmt::Display {
+    fn exit_code(&self) -> i32;
+}

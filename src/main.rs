@@ -1,5 +1,5 @@
-//! `sph`: parse the command line, call the library, map errors to exit codes
-//! (2: usage and scene errors, 1: runtime failures).
+//! `sph`: parse the command line, call the library, and turn every failure into its exit status
+//! in one place (`Failure::exit_code`: 2 when the input was refused, 1 when the work failed).
 
 use std::process::ExitCode;
 
@@ -10,95 +10,120 @@ use sph::experiment;
 use sph::render;
 use sph::run::{run, RunError, RunOptions};
 use sph::scene;
+use sph::ExitStatus;
+
+/// Why a command failed.
+enum Failure {
+    /// A scene or experiment file was refused; its diagnostics say where.
+    Input(miette::Report),
+    /// A usage error (the command line, a missing profile), in one line.
+    Usage(String),
+    /// The work failed, with the exit status its error gives.
+    Failed { message: String, code: i32 },
+    /// Said already (by the rank that saw it, or per run of a sweep); only the status is left.
+    Said(i32),
+}
+
+impl Failure {
+    /// The one place a failure becomes an exit status.
+    fn exit_code(&self) -> i32 {
+        match self {
+            Failure::Input(_) | Failure::Usage(_) => 2,
+            Failure::Failed { code, .. } | Failure::Said(code) => *code,
+        }
+    }
+
+    /// Prints the failure (unless it was said) and gives the exit status.
+    fn finish(self) -> ExitCode {
+        let code = self.exit_code();
+        match self {
+            Failure::Input(report) => eprintln!("{report:?}"),
+            Failure::Usage(message) | Failure::Failed { message, .. } => eprintln!("sph: error: {message}"),
+            Failure::Said(_) => {}
+        }
+        ExitCode::from(code as u8)
+    }
+}
+
+/// A library error as a failure, with its own exit status.
+fn failed(error: impl ExitStatus) -> Failure {
+    Failure::Failed { message: error.to_string(), code: error.exit_code() }
+}
+
+/// A failure of the work itself (exit status 1).
+fn runtime(message: impl std::fmt::Display) -> Failure {
+    Failure::Failed { message: message.to_string(), code: 1 }
+}
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let quiet = cli.quiet;
-    match cli.command {
-        Command::Check { scene: path, overrides, json } => match scene::load(&path, &overrides) {
-            Ok(scene) => {
-                if json && !quiet {
-                    println!("{}", serde_json::to_string_pretty(&scene::check_report(&scene)).expect("plain data"));
-                } else if !quiet {
-                    println!("{}", scene::summary(&scene));
-                    scene::warnings(&scene).iter().for_each(|w| eprintln!("sph: warning: {w}"));
-                }
-                ExitCode::SUCCESS
+    match command(cli.command, quiet) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(failure) => failure.finish(),
+    }
+}
+
+fn command(command: Command, quiet: bool) -> Result<(), Failure> {
+    match command {
+        Command::Check { scene: path, overrides, json } => {
+            let scene = scene::load(&path, &overrides).map_err(Failure::Input)?;
+            if json && !quiet {
+                println!("{}", serde_json::to_string_pretty(&scene::check_report(&scene)).expect("plain data"));
+            } else if !quiet {
+                println!("{}", scene::summary(&scene));
+                scene::warnings(&scene).iter().for_each(|w| eprintln!("sph: warning: {w}"));
             }
-            Err(report) => {
-                eprintln!("{report:?}");
-                ExitCode::from(2)
-            }
-        },
+            Ok(())
+        }
         Command::Render { run_dir, scene: scene_path, overrides, out, fps } => {
-            let path = match scene_path.map_or_else(|| render::replay::scene_file(&run_dir), Ok) {
-                Ok(path) => path,
-                Err(e) => return fail(&e, e.exit_code()),
-            };
-            let scene = match scene::load(&path, &overrides) {
-                Ok(scene) => scene,
-                Err(report) => {
-                    eprintln!("{report:?}");
-                    return ExitCode::from(2);
-                }
-            };
+            let path = scene_path.map_or_else(|| render::replay::scene_file(&run_dir), Ok).map_err(failed)?;
+            let scene = scene::load(&path, &overrides).map_err(Failure::Input)?;
             let out = out.unwrap_or_else(|| run_dir.join("render"));
-            match render::replay::replay(&scene, &run_dir, &out, fps) {
-                Ok(done) => {
-                    let video =
-                        done.video.map_or("no MP4 (ffmpeg is not on PATH)".to_string(), |v| v.display().to_string());
-                    if !quiet {
-                        println!(
-                            "sph render: {} frames in {}; {}; {video}",
-                            done.frames,
-                            out.display(),
-                            done.animation.display()
-                        );
-                    }
-                    ExitCode::SUCCESS
-                }
-                Err(e) => fail(&e, e.exit_code()),
+            let done = render::replay::replay(&scene, &run_dir, &out, fps).map_err(failed)?;
+            if !quiet {
+                let video =
+                    done.video.map_or("no MP4 (ffmpeg is not on PATH)".to_string(), |v| v.display().to_string());
+                println!(
+                    "sph render: {} frames in {}; {}; {video}",
+                    done.frames,
+                    out.display(),
+                    done.animation.display()
+                );
             }
+            Ok(())
         }
         Command::Devices { json } => devices(json, quiet),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "sph", &mut std::io::stdout());
-            ExitCode::SUCCESS
+            Ok(())
         }
         Command::Exp { command: ExpCommand::Run { experiments, force, quick, profile, mpiexec, out } } => {
-            let exe = match std::env::current_exe() {
-                Ok(exe) => exe,
-                Err(e) => return fail(format!("cannot find this binary to run the points: {e}"), 1),
-            };
+            let exe = std::env::current_exe()
+                .map_err(|e| runtime(format!("cannot find this binary to run the points: {e}")))?;
             let profile = if quick { Some(experiment::spec::QUICK.to_string()) } else { profile };
             let opts = experiment::RunnerOptions { force, profile, mpiexec, out, exe, quiet };
             exp_run(&experiments, &opts)
         }
-        Command::Report { dir } => match sph::report::write(&dir) {
-            Ok(path) => {
-                if !quiet {
-                    println!("sph report: {}", path.display());
-                }
-                ExitCode::SUCCESS
+        Command::Report { dir } => {
+            let path = sph::report::write(&dir).map_err(runtime)?;
+            if !quiet {
+                println!("sph report: {}", path.display());
             }
-            Err(e) => fail(e, 1),
-        },
+            Ok(())
+        }
         Command::Run { scene: path, backend, steps, until, out, overrides, force } => {
-            let comm = match communicator() {
-                Ok(comm) => comm,
-                Err(e) => return fail(e, 1),
-            };
+            let comm = communicator()?;
             let root = comm.rank() == 0;
             share_cores(comm.as_ref());
-            let (scene, scene_text) = match scene::load_with_text(&path, &overrides) {
-                Ok(loaded) => loaded,
-                Err(report) => {
-                    if root {
-                        eprintln!("{report:?}");
-                    }
-                    return ExitCode::from(2);
+            // Every rank parses the scene; only rank 0 prints its diagnostics.
+            let (scene, scene_text) = scene::load_with_text(&path, &overrides).map_err(|report| {
+                if root {
+                    Failure::Input(report)
+                } else {
+                    Failure::Said(2)
                 }
-            };
+            })?;
             let out = out.unwrap_or_else(|| std::path::Path::new("runs").join(&scene.name));
             let opts = RunOptions {
                 backend,
@@ -111,48 +136,37 @@ fn main() -> ExitCode {
                 force,
                 progress: !quiet,
             };
-            match run(&scene, &opts, comm.as_ref()) {
-                Ok(summary) => {
-                    if root && !quiet {
-                        println!(
-                            "sph: {} on {} ({}, {} ranks): {} particles, {} steps to t = {:.6e} s in {:.2} s: {:.3e} particle-updates/s; results in {}",
-                            summary.scene,
-                            summary.backend,
-                            summary.device,
-                            summary.ranks,
-                            summary.particles,
-                            summary.steps,
-                            summary.sim_time,
-                            summary.wall_seconds,
-                            summary.particle_updates_per_second,
-                            opts.out.display()
-                        );
-                    }
-                    ExitCode::SUCCESS
+            let summary = run(&scene, &opts, comm.as_ref()).map_err(|e| match e {
+                // A backend error is a rank's own (its GPU, its memory): every rank says it.
+                e if root => failed(e),
+                e @ RunError::Backend(_) => {
+                    Failure::Failed { message: format!("rank {}: {e}", comm.rank()), code: e.exit_code() }
                 }
-                Err(e) => {
-                    if root || matches!(e, RunError::Backend(_)) {
-                        eprintln!(
-                            "sph: error{}: {e}",
-                            if root { String::new() } else { format!(" (rank {})", comm.rank()) }
-                        );
-                    }
-                    ExitCode::from(e.exit_code() as u8)
-                }
+                e => Failure::Said(e.exit_code()),
+            })?;
+            if root && !quiet {
+                println!(
+                    "sph: {} on {} ({}, {} ranks): {} particles, {} steps to t = {:.6e} s in {:.2} s: {:.3e} particle-updates/s; results in {}",
+                    summary.scene,
+                    summary.backend,
+                    summary.device,
+                    summary.ranks,
+                    summary.particles,
+                    summary.steps,
+                    summary.sim_time,
+                    summary.wall_seconds,
+                    summary.particle_updates_per_second,
+                    opts.out.display()
+                );
             }
+            Ok(())
         }
     }
 }
 
-/// Prints `error` as sph's error line and returns exit status `code`.
-fn fail(error: impl std::fmt::Display, code: i32) -> ExitCode {
-    eprintln!("sph: error: {error}");
-    ExitCode::from(code as u8)
-}
-
 /// `sph devices`: the GPUs and NVRTC, as lines or JSON; exit 1 when there is no usable GPU (none
 /// listed, or NVRTC missing to compile the kernels), saying why.
-fn devices(json: bool, quiet: bool) -> ExitCode {
+fn devices(json: bool, quiet: bool) -> Result<(), Failure> {
     let devices = sph::backend::cuda::probe();
     let nvrtc = sph::backend::cuda::nvrtc::version();
     let unusable = match (&devices, &nvrtc) {
@@ -178,24 +192,21 @@ fn devices(json: bool, quiet: bool) -> ExitCode {
         }
     }
     match unusable {
-        None => ExitCode::SUCCESS,
-        Some(why) => {
-            if !json {
-                eprintln!("sph: {why}");
-            }
-            ExitCode::from(1)
-        }
+        None => Ok(()),
+        // With --json the reason is in the report.
+        Some(_) if json => Err(Failure::Said(1)),
+        Some(why) => Err(runtime(why)),
     }
 }
 
 /// MPI's world when built with the `mpi` feature (one rank when started without mpiexec),
 /// else the single-rank communicator.
-fn communicator() -> Result<Box<dyn Communicator>, String> {
+fn communicator() -> Result<Box<dyn Communicator>, Failure> {
     #[cfg(feature = "mpi")]
     {
         sph::comm::mpi::World::init()
             .map(|w| Box::new(w) as Box<dyn Communicator>)
-            .ok_or_else(|| "MPI could not be initialised".to_string())
+            .ok_or_else(|| runtime("MPI could not be initialised"))
     }
     #[cfg(not(feature = "mpi"))]
     {
@@ -216,17 +227,9 @@ fn share_cores(comm: &dyn Communicator) {
 /// Loads every experiment first (a bad file, or a profile that none has, stops before anything
 /// runs), then runs each (those without the profile are skipped, said so) and writes its report.
 /// Exit 2 for a bad experiment or profile, 1 when a run failed or a report could not be written.
-fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> ExitCode {
-    let mut experiments = Vec::new();
-    for f in files {
-        match experiment::load(f) {
-            Ok(e) => experiments.push(e),
-            Err(report) => {
-                eprintln!("{report:?}");
-                return ExitCode::from(2);
-            }
-        }
-    }
+fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> Result<(), Failure> {
+    let mut experiments =
+        files.iter().map(|f| experiment::load(f)).collect::<Result<Vec<_>, _>>().map_err(Failure::Input)?;
     if let Some(name) = &opts.profile {
         let (with, without): (Vec<_>, Vec<_>) = experiments.into_iter().partition(|e| e.profile(name).is_some());
         let names = |e: &[experiment::Experiment]| {
@@ -239,23 +242,19 @@ fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> Ex
             }
         };
         if with.is_empty() {
-            eprintln!("sph: error: no experiment given has a profile `{name}` (profiles: {})", names(&without));
-            return ExitCode::from(2);
+            return Err(Failure::Usage(format!(
+                "no experiment given has a profile `{name}` (profiles: {})",
+                names(&without)
+            )));
         }
         for e in without.iter().filter(|_| !opts.quiet) {
             println!("sph exp: {}: no profile `{name}` (has: {}), skipped", e.name, names(std::slice::from_ref(e)));
         }
         experiments = with;
     }
-    let mut code = ExitCode::SUCCESS;
+    let mut result = Ok(());
     for exp in &experiments {
-        let outcome = match experiment::run(exp, opts) {
-            Ok(o) => o,
-            Err(e) => {
-                eprintln!("sph: error: {e}");
-                return ExitCode::from(1);
-            }
-        };
+        let outcome = experiment::run(exp, opts).map_err(runtime)?;
         if !opts.quiet {
             println!(
                 "sph exp: {}: {} runs, {} skipped (done), {} failed; results in {}",
@@ -271,12 +270,12 @@ fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> Ex
             Ok(_) => {}
             Err(e) => {
                 eprintln!("sph: error: report of {}: {e}", exp.name);
-                code = ExitCode::from(1);
+                result = Err(Failure::Said(1));
             }
         }
         if outcome.failed > 0 {
-            code = ExitCode::from(1);
+            result = Err(Failure::Said(1));
         }
     }
-    code
+    result
 }

@@ -15,6 +15,7 @@ use crate::physics::timestep::StepRule;
 use crate::provenance;
 use crate::render::{Recorder, RenderError};
 use crate::scene::{geometry, Probe, Scene};
+use crate::ExitStatus;
 
 /// How to run a scene (from the command line).
 #[derive(Debug, Clone)]
@@ -63,9 +64,9 @@ pub enum RunError {
     InitialState(String),
 }
 
-impl RunError {
+impl ExitStatus for RunError {
     /// Usage errors exit with 2, runtime failures with 1.
-    pub fn exit_code(&self) -> i32 {
+    fn exit_code(&self) -> i32 {
         match self {
             RunError::NoStop
             | RunError::Decomposition(_)

@@ -30,7 +30,8 @@ mod common;
 use common::decomposed::{collision, dam_break, matches_single_rank};
 use common::hard_cases::{self, Build};
 use common::{all_finite, diff, one_ulp, scene, scene_with, shipped, steps};
-use sph::backend::cuda::{self, CudaSolver};
+use sph::backend::cuda::config::{EosChoice, Specialisation, Variant, ViscosityChoice, KERNELS};
+use sph::backend::cuda::{self, twins, CudaSolver};
 use sph::backend::{cpu, Backend, BackendChoice, LocalBackend, Particles, StepError};
 use sph::physics::timestep::StepRule;
 use sph::scene::Scene;
@@ -416,6 +417,84 @@ fn every_kernel_loads_and_the_memory_is_counted() {
     );
 }
 
+/// The variants of the twin test: every kernel family, pressure model (none; linear or Tait,
+/// clamped or not, either force formulation), viscosity model and body force appears.
+fn twin_variants() -> Vec<Variant> {
+    EosChoice::all()
+        .into_iter()
+        .enumerate()
+        .map(|(k, eos)| Variant {
+            kernel: KERNELS[k % KERNELS.len()],
+            eos,
+            viscosity: ViscosityChoice::ALL[k % ViscosityChoice::ALL.len()],
+            gravity: k % 2 == 0,
+            periodic: false,
+            boundary: true,
+            cell_span: 1,
+        })
+        .collect()
+}
+
+/// Each device physics function (kernels/effects/) against its Rust twin over a table of 257
+/// inputs (`twins::inputs`: r from 0 past the support, densities 0.5-1.5 rho0, both signs of
+/// pressure, approaching and receding pairs). Both sides are IEEE f32 with every product and sum
+/// rounded on its own (--fmad=false; sqrtf and division are correctly rounded by default in
+/// NVRTC, as in Rust), so every function must agree bit for bit, with one exception: Tait's
+/// powf, which CUDA computes within 4 ulp (CUDA C Programming Guide, "Mathematical Functions",
+/// single precision: powf 4 ulp) and Rust within 1, so its pressure B ((rho/rho0)^gamma - 1) may
+/// differ by B 5 ulp((rho/rho0)^gamma) plus the rounding of the product: |dp| <= 8 eps (B
+/// (rho/rho0)^gamma + |p|).
+fn every_device_function_matches_its_rust_twin() {
+    for v in twin_variants() {
+        let scene = v.scene();
+        let spec = Specialisation::from_scene(&scene, v.boundary);
+        let inputs = twins::inputs(spec.support, spec.rest_density);
+        let gpu = twins::gpu_twins(&spec, &inputs, 0).unwrap_or_else(|e| panic!("{v:?}: {e}"));
+        let cpu = twins::cpu_twins(&scene, &inputs);
+        let tait = match &scene.effects.pressure {
+            Some(sph::scene::Pressure { eos: sph::scene::EquationOfState::Tait { gamma, sound_speed }, .. }) => {
+                Some((scene.fluid.rest_density * sound_speed * sound_speed / gamma, *gamma))
+            }
+            _ => None,
+        };
+        let mut worst_pressure = 0.0f64;
+        for (k, ((g, c), a)) in gpu.iter().zip(&cpu).zip(&inputs).enumerate() {
+            let same = |name: &str, x: f32, y: f32| {
+                assert_eq!(x.to_bits(), y.to_bits(), "{v:?}: {name} at input {k} {a:?}: GPU {x:e}, CPU {y:e}");
+            };
+            same("kernel_w", g.w, c.w);
+            same("kernel_grad_factor", g.grad_factor, c.grad_factor);
+            same("pressure_pair", g.pressure_pair, c.pressure_pair);
+            (0..3).for_each(|i| same("viscosity_accel", g.viscosity[i], c.viscosity[i]));
+            (0..3).for_each(|i| same("body_accel", g.body[i], c.body[i]));
+            match tait {
+                None => same("eos_pressure", g.pressure, c.pressure),
+                Some((b, gamma)) => {
+                    let ratio = (a.rho_i as f64 / scene.fluid.rest_density).powf(gamma);
+                    let bound = 8.0 * EPS * (b * ratio + (c.pressure as f64).abs());
+                    let d = (g.pressure as f64 - c.pressure as f64).abs();
+                    assert!(
+                        d <= bound,
+                        "{v:?}: eos_pressure at rho {}: GPU {}, CPU {} (bound {bound:e})",
+                        a.rho_i,
+                        g.pressure,
+                        c.pressure
+                    );
+                    worst_pressure = worst_pressure.max(d / bound);
+                }
+            }
+        }
+        println!(
+            "{v:?}: {} inputs, every function bit-identical{}",
+            inputs.len(),
+            match tait {
+                Some(_) => format!(" but the Tait pressure (worst {:.2} of its bound)", worst_pressure),
+                None => String::new(),
+            }
+        );
+    }
+}
+
 /// Every test, and whether it needs a GPU. Without a usable GPU those are reported as ignored
 /// (libtest-mimic: the standard harness cannot decide that at run time), unless
 /// `SPH_REQUIRE_GPU` is set, which makes a missing GPU a failure.
@@ -456,6 +535,7 @@ fn main() {
             true,
         ),
         ("every_kernel_loads_and_the_memory_is_counted", every_kernel_loads_and_the_memory_is_counted, true),
+        ("every_device_function_matches_its_rust_twin", every_device_function_matches_its_rust_twin, true),
         ("the_parity_scenes_parse", the_parity_scenes_parse, false),
     ];
     let args = libtest_mimic::Arguments::from_args();

@@ -10,8 +10,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use miette::{Diagnostic, GraphicalReportHandler, GraphicalTheme, Report};
+use sph::experiment::results as frame;
 use sph::experiment::{self, spec, sweep, RunRecord};
-use sph::report::{frame, table};
+use sph::report::table;
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -23,11 +23,11 @@ fn every_kernel_variant_compiles_to_cubin_for_sm_90() {
 
     // Each file depends only on its groups of defines: compile each distinct header once.
     let variants = Variant::all();
-    let mut jobs: BTreeMap<(KernelFile, String), Variant> = BTreeMap::new();
+    let mut jobs: BTreeMap<(KernelFile, [(&str, String); 2]), Variant> = BTreeMap::new();
     for &v in &variants {
         let spec = Specialisation::example(v);
         for file in KernelFile::ALL {
-            jobs.entry((file, spec.header(file.groups()))).or_insert(v);
+            jobs.entry((file, spec.headers(file.groups()))).or_insert(v);
         }
     }
     let done = AtomicUsize::new(0);
@@ -55,19 +55,19 @@ fn every_kernel_variant_compiles_to_cubin_for_sm_90() {
 }
 
 fn the_cuda_structs_have_the_rust_layout() {
-    let config = Specialisation::example(Variant::all()[0]).header(&[]);
+    let generated = Specialisation::example(Variant::all()[0]).headers(&[]);
     let src = params::layout_check_source();
     nvrtc::compile_source(
         "layout_check.cu",
         &src,
-        &[("common.cuh", COMMON_HEADER), (nvrtc::CONFIG_HEADER, &config)],
+        &nvrtc::program_headers(COMMON_HEADER, &generated),
         &nvrtc::options(ARCH),
     )
     .unwrap_or_else(|e| panic!("the CUDA mirror of the parameter structs differs from Rust:\n{e}"));
 }
 
 fn the_layout_check_catches_a_wrong_layout() {
-    let config = Specialisation::example(Variant::all()[0]).header(&[]);
+    let generated = Specialisation::example(Variant::all()[0]).headers(&[]);
     let size = params::StepParams::layout().size;
     let wrong = params::layout_check_source()
         .replace(&format!("sizeof(StepParams) == {size}"), &format!("sizeof(StepParams) == {}", size + 4));
@@ -75,7 +75,7 @@ fn the_layout_check_catches_a_wrong_layout() {
     let err = nvrtc::compile_source(
         "layout_check.cu",
         &wrong,
-        &[("common.cuh", COMMON_HEADER), (nvrtc::CONFIG_HEADER, &config)],
+        &nvrtc::program_headers(COMMON_HEADER, &generated),
         &nvrtc::options(ARCH),
     )
     .expect_err("a wrong size must fail to compile");
@@ -84,7 +84,7 @@ fn the_layout_check_catches_a_wrong_layout() {
 }
 
 fn the_layout_check_catches_swapped_fields() {
-    let config = Specialisation::example(Variant::all()[0]).header(&[]);
+    let generated = Specialisation::example(Variant::all()[0]).headers(&[]);
     let original =
         "    float dt;                         // time step [s]\n    float half_dt;                    // dt / 2 [s]\n";
     assert!(COMMON_HEADER.contains(original), "the test's excerpt of StepParams is out of date");
@@ -95,7 +95,7 @@ fn the_layout_check_catches_swapped_fields() {
     let err = nvrtc::compile_source(
         "layout_check.cu",
         &params::layout_check_source(),
-        &[("common.cuh", &swapped), (nvrtc::CONFIG_HEADER, &config)],
+        &nvrtc::program_headers(&swapped, &generated),
         &nvrtc::options(ARCH),
     )
     .expect_err("swapped fields must fail the check");

@@ -173,7 +173,7 @@ fn the_experiment_runner_launches_ranks_with_mpiexec() {
         String::from_utf8_lossy(&output.stderr)
     );
     let rows: Vec<sph::experiment::RunRecord> =
-        sph::report::frame::read(&dir.path().join("r/ranks/results.parquet")).expect("results.parquet");
+        sph::experiment::results::read(&dir.path().join("r/ranks/results.parquet")).expect("results.parquet");
     let ranks: Vec<u64> = rows.iter().map(|r| r.ranks).collect();
     assert_eq!(ranks, vec![1, 2, 3], "the records hold the rank counts the runs saw");
     assert!(rows.iter().all(|r| r.status == "ok" && r.particles == rows[0].particles));

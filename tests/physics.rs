@@ -34,7 +34,12 @@ fn pair_scene(pressure: &str, viscosity: &str, kernel: &str) -> String {
 #[test]
 fn pairwise_forces_are_equal_and_opposite() {
     let pressures = ["pressure eos=\"linear\"", "pressure eos=\"tait\" sound-speed=10", ""];
-    let viscosities = ["viscosity model=\"muller2003\"", "viscosity model=\"artificial\" alpha=0.1", ""];
+    let viscosities = [
+        "viscosity model=\"muller2003\"",
+        "viscosity model=\"morris1997\" mu=0.5",
+        "viscosity model=\"artificial\" alpha=0.1",
+        "",
+    ];
     for kernel in ["muller2003", "cubic-spline", "wendland-c2"] {
         for p in pressures {
             for v in viscosities {
@@ -158,4 +163,57 @@ fn a_cpu_run_is_bit_identical_for_any_thread_count() {
         assert_eq!(s.position, s1.position, "positions on {threads} threads against 1");
         assert_eq!(s.velocity, s1.velocity, "velocities on {threads} threads against 1");
     }
+}
+
+/// The Morris et al. 1997 viscosity is an estimate of nu lap v: summed over the neighbours of a
+/// particle inside a uniform lattice (rho = rho0, m = rho0 s^3), it gives 0 for a linear shear
+/// v = (z, 0, 0) (by symmetry, to rounding) and nu lap v = (2 nu, 0, 0) for v = (z^2, 0, 0). The
+/// lattice sum differs from the integral it stands for by a quadrature error that falls as the
+/// kernel covers more spacings; with Wendland C2 on a support of 4 spacings it is under 1 %
+/// (measured 0.1-0.3 %), so 2 % catches a wrong factor, sign or length scale.
+#[test]
+fn morris_viscosity_is_the_laplacian_of_the_velocity() {
+    use sph::physics::kernels::{SmoothingKernel, WendlandC2};
+    use sph::physics::viscosity::{Morris1997, Pair, ViscosityModel};
+    let (s, rho0, mu) = (0.01f32, 1000.0f32, 0.1f32);
+    let support = 4.0 * s;
+    let kernel = WendlandC2::new(support);
+    let viscosity = Morris1997::new(mu, support);
+    let mass = rho0 * s * s * s;
+    let accel = |field: &dyn Fn([f32; 3]) -> f32| {
+        let xi = [0.0f32; 3];
+        let mut a = [0.0f64; 3];
+        for i in -5..=5 {
+            for j in -5..=5 {
+                for k in -5..=5 {
+                    let xj = [i as f32 * s, j as f32 * s, k as f32 * s];
+                    let xij = [xi[0] - xj[0], xi[1] - xj[1], xi[2] - xj[2]];
+                    let r2 = xij[0] * xij[0] + xij[1] * xij[1] + xij[2] * xij[2];
+                    if (i, j, k) == (0, 0, 0) || r2 >= support * support {
+                        continue;
+                    }
+                    let pair = Pair {
+                        xij,
+                        r2,
+                        vij: [field(xi) - field(xj), 0.0, 0.0],
+                        rho_i: rho0,
+                        rho_j: rho0,
+                        mass_j: mass,
+                        grad_factor: kernel.grad_factor(r2),
+                    };
+                    let d = viscosity.accel(&pair);
+                    (0..3).for_each(|c| a[c] += d[c] as f64);
+                }
+            }
+        }
+        a
+    };
+    let nu = (mu / rho0) as f64;
+    let shear = accel(&|x| x[2]);
+    assert!(shear.iter().all(|c| c.abs() < 1e-6 * nu), "linear shear: {shear:?}");
+    let parabola = accel(&|x| x[2] * x[2]);
+    let expected = 2.0 * nu;
+    let error = (parabola[0] - expected).abs() / expected;
+    println!("Morris 1997 on a lattice, H = 4 s: a_x = {:e}, nu lap v = {expected:e}, error {error:.2e}", parabola[0]);
+    assert!(error < 0.02 && parabola[1].abs() < 1e-6 * nu && parabola[2].abs() < 1e-6 * nu, "{parabola:?}");
 }

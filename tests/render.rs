@@ -17,6 +17,7 @@
 
 mod common;
 
+use sph::ExitStatus;
 use std::path::Path;
 
 use common::scene;

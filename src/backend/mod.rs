@@ -11,7 +11,7 @@ use bytemuck::{Pod, Zeroable};
 use serde::{Deserialize, Serialize};
 
 use crate::scene::geometry::Region;
-use crate::scene::Probe;
+use crate::scene::{Probe, Scene};
 
 /// Declares `PhaseTimes` from one list of phases: the struct, its names in order and every
 /// per-phase operation, so that a phase is added in one place.
@@ -247,6 +247,26 @@ impl Snapshot {
             pressure: pick(&self.pressure),
             id: order.iter().map(|&i| self.id[i]).collect(),
             neighbours: order.iter().map(|&i| self.neighbours[i]).collect(),
+        }
+    }
+}
+
+/// The step guard's bounds in the f32 the particle state is checked in (CUDA twins:
+/// `SPH_MAX_DENSITY`, `SPH_MAX_SPEED2`): a step that exceeds one is rejected.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GuardBounds {
+    /// Largest density \[kg/m^3\].
+    pub max_density: f32,
+    /// Largest squared speed \[m^2/s^2\].
+    pub max_speed2: f32,
+}
+
+impl GuardBounds {
+    pub fn of(scene: &Scene) -> Self {
+        let guard = &scene.guard;
+        Self {
+            max_density: (guard.max_density_ratio * scene.fluid.rest_density) as f32,
+            max_speed2: (guard.max_speed * guard.max_speed) as f32,
         }
     }
 }

@@ -6,6 +6,7 @@
 pub mod generate;
 pub mod metrics;
 pub mod record;
+pub mod results;
 pub mod runner;
 pub mod spec;
 pub mod sweep;

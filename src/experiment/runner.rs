@@ -13,10 +13,10 @@ use kdl::KdlDocument;
 use super::generate;
 use super::metrics;
 use super::record::{self, RunRecord};
+use super::results as frame;
 use super::spec::{Experiment, Metric, SceneSource, FULL};
 use super::sweep::{self, Point};
 use super::ExperimentError;
-use crate::report::frame;
 
 /// How to run an experiment.
 #[derive(Debug, Clone)]

@@ -40,9 +40,9 @@ pub enum FolderError {
     OtherRank { dir: PathBuf },
 }
 
-impl FolderError {
+impl crate::ExitStatus for FolderError {
     /// 2 when the folder is refused (nothing of this run is written), 1 when it cannot be written.
-    pub fn exit_code(&self) -> i32 {
+    fn exit_code(&self) -> i32 {
         match self {
             FolderError::Io { .. } => 1,
             FolderError::Busy { .. }

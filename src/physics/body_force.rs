@@ -1,8 +1,10 @@
 //! Body forces (gravity): a per-particle acceleration independent of neighbours.
 //!
-//! CUDA twin: `SPH_GRAVITY` / `SPH_GRAVITY_X/Y/Z` in kernels/common.cuh.
+//! CUDA twins: `body_accel` in kernels/effects/gravity.cuh and no_gravity.cuh.
 
-pub trait BodyForce: Copy + Send + Sync + 'static {
+use super::device::{DeviceTwin, Emitted};
+
+pub trait BodyForce: DeviceTwin + Copy + Send + Sync + 'static {
     const ENABLED: bool;
     /// Acceleration \[m/s^2\].
     fn accel(&self) -> [f32; 3];
@@ -19,6 +21,13 @@ impl BodyForce for NoGravity {
     }
 }
 
+impl DeviceTwin for NoGravity {
+    fn emit(&self, out: &mut Emitted) {
+        out.flag("SPH_GRAVITY", false, "physics::body_force::NoGravity");
+        out.code(effect_source!("no_gravity.cuh"));
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 pub struct Gravity(pub [f32; 3]);
 
@@ -27,5 +36,15 @@ impl BodyForce for Gravity {
     #[inline(always)]
     fn accel(&self) -> [f32; 3] {
         self.0
+    }
+}
+
+impl DeviceTwin for Gravity {
+    fn emit(&self, out: &mut Emitted) {
+        out.flag("SPH_GRAVITY", true, "physics::body_force::Gravity");
+        for (axis, g) in ["X", "Y", "Z"].iter().zip(self.0) {
+            out.float(&format!("SPH_GRAVITY_{axis}"), g, "[m/s^2]");
+        }
+        out.code(effect_source!("gravity.cuh"));
     }
 }

@@ -1,21 +1,25 @@
 //! Equations of state p(rho): the pressure model of a scene, or none.
 //!
-//! CUDA twin: `eos_pressure` in kernels/common.cuh (`SPH_EOS_LINEAR` / `SPH_EOS_TAIT`).
+//! CUDA twins: `eos_pressure` in kernels/effects/eos_*.cuh, emitted by each equation of state.
 
+use super::device::{DeviceTwin, Emitted};
 use super::pressure::PressureForce;
 
 /// The pressure slot of a model: an equation of state with a force formulation, or none.
-/// `ENABLED = false` removes the pressure force at compile time.
-pub trait EquationOfState: Copy + Send + Sync + 'static {
+/// `ENABLED = false` removes the pressure force at compile time. Its `emit` is the
+/// `Slot::Pressure` code, `emit_force` the `Slot::PressureForce` code.
+pub trait EquationOfState: DeviceTwin + Copy + Send + Sync + 'static {
     const ENABLED: bool;
     /// Pressure \[Pa\] at density `rho` \[kg/m^3\].
     fn pressure(&self, rho: f32) -> f32;
     /// The pair coefficient C of a_i += -m_j C grad W_ij (see `physics::pressure`).
     fn pair(&self, p_i: f32, rho_i: f32, p_j: f32, rho_j: f32) -> f32;
+    /// The device code of the force formulation.
+    fn emit_force(&self, out: &mut Emitted);
 }
 
 /// An equation of state p(rho) alone.
-pub trait StateEquation: Copy + Send + Sync + 'static {
+pub trait StateEquation: DeviceTwin + Copy + Send + Sync + 'static {
     fn pressure(&self, rho: f32) -> f32;
 }
 
@@ -32,6 +36,14 @@ impl EquationOfState for NoPressure {
     #[inline(always)]
     fn pair(&self, _p_i: f32, _rho_i: f32, _p_j: f32, _rho_j: f32) -> f32 {
         0.0
+    }
+    fn emit_force(&self, _out: &mut Emitted) {}
+}
+
+impl DeviceTwin for NoPressure {
+    fn emit(&self, out: &mut Emitted) {
+        out.flag("SPH_PRESSURE", false, "physics::eos::NoPressure");
+        out.code(effect_source!("no_pressure.cuh"));
     }
 }
 
@@ -51,6 +63,16 @@ impl<E: StateEquation, F: PressureForce> EquationOfState for Pressure<E, F> {
     #[inline(always)]
     fn pair(&self, p_i: f32, rho_i: f32, p_j: f32, rho_j: f32) -> f32 {
         self.form.pair(p_i, rho_i, p_j, rho_j)
+    }
+    fn emit_force(&self, out: &mut Emitted) {
+        self.form.emit(out);
+    }
+}
+
+impl<E: StateEquation, F> DeviceTwin for Pressure<E, F> {
+    fn emit(&self, out: &mut Emitted) {
+        out.flag("SPH_PRESSURE", true, "pressure forces (rho0: SPH_REST_DENSITY of Slot::Material)");
+        self.eos.emit(out);
     }
 }
 
@@ -74,14 +96,23 @@ impl StateEquation for Linear {
     }
 }
 
+impl DeviceTwin for Linear {
+    fn emit(&self, out: &mut Emitted) {
+        out.flag("SPH_EOS_LINEAR", true, "physics::eos::Linear");
+        out.float("SPH_EOS_STIFFNESS", self.stiffness, "Linear::stiffness [m^2/s^2]");
+        out.flag("SPH_EOS_CLAMP_NEGATIVE", self.clamp_negative, "Linear::clamp_negative");
+        out.code(effect_source!("eos_linear.cuh"));
+    }
+}
+
 /// Tait (Monaghan 1994; Becker & Teschner 2007): p = B ((rho / rho0)^gamma - 1),
 /// B = rho0 c0^2 / gamma, optionally clamped at 0.
 #[derive(Debug, Clone, Copy)]
 pub struct Tait {
-    pub b: f32,
-    pub gamma: f32,
-    pub inv_rest_density: f32,
-    pub clamp_negative: bool,
+    b: f32,
+    gamma: f32,
+    inv_rest_density: f32,
+    clamp_negative: bool,
 }
 
 impl Tait {
@@ -104,5 +135,16 @@ impl StateEquation for Tait {
         } else {
             p
         }
+    }
+}
+
+impl DeviceTwin for Tait {
+    fn emit(&self, out: &mut Emitted) {
+        out.flag("SPH_EOS_TAIT", true, "physics::eos::Tait");
+        out.float("SPH_EOS_TAIT_B", self.b, "Tait::b [Pa]");
+        out.float("SPH_EOS_TAIT_GAMMA", self.gamma, "Tait::gamma");
+        out.float("SPH_EOS_TAIT_INV_REST_DENSITY", self.inv_rest_density, "Tait::inv_rest_density");
+        out.flag("SPH_EOS_CLAMP_NEGATIVE", self.clamp_negative, "Tait::clamp_negative");
+        out.code(effect_source!("eos_tait.cuh"));
     }
 }

@@ -2,12 +2,15 @@
 //!
 //! Each kernel gives `w(r2)` and `grad_factor(r2)`, the scalar F with grad_i W(x_ij) = F x_ij,
 //! so the caller never divides by r. Constants are precomputed from H once. The CUDA twins are
-//! `kernel_w` / `kernel_grad_factor` in kernels/common.cuh, selected by `#define SPH_KERNEL_*`.
+//! `kernel_w` / `kernel_grad_factor` in kernels/effects/kernel_*.cuh, which each kernel emits
+//! with its constants (`DeviceTwin`).
 
 use std::f32::consts::PI;
 
+use super::device::{DeviceTwin, Emitted};
+
 /// A smoothing kernel with compact support.
-pub trait SmoothingKernel: Copy + Send + Sync + 'static {
+pub trait SmoothingKernel: DeviceTwin + Copy + Send + Sync + 'static {
     /// W at squared distance `r2` \[1/m^3\]; 0 for r2 >= H^2.
     fn w(&self, r2: f32) -> f32;
     /// F such that grad_i W(x_i - x_j) = F (x_i - x_j) \[1/m^5\]; finite at r = 0 (where the
@@ -17,7 +20,7 @@ pub trait SmoothingKernel: Copy + Send + Sync + 'static {
     fn support(&self) -> f32;
 }
 
-/// Müller et al. 2003: poly6 for W, spiky for grad W. (CUDA twin: SPH_KERNEL_MULLER2003.)
+/// Müller et al. 2003: poly6 for W, spiky for grad W. (CUDA twin: kernel_muller2003.cuh.)
 #[derive(Debug, Clone, Copy)]
 pub struct Muller2003 {
     h: f32,
@@ -44,7 +47,7 @@ impl SmoothingKernel for Muller2003 {
     fn grad_factor(&self, r2: f32) -> f32 {
         let r = r2.sqrt();
         let d = (self.h - r).max(0.0);
-        self.spiky * d * d / r.max(1e-12 * self.h)
+        self.spiky * d * d / r.max(self.r_min())
     }
 
     fn support(&self) -> f32 {
@@ -52,8 +55,28 @@ impl SmoothingKernel for Muller2003 {
     }
 }
 
+impl Muller2003 {
+    /// The smallest r the gradient divides by (its direction is undefined at r = 0).
+    #[inline(always)]
+    fn r_min(&self) -> f32 {
+        1e-12 * self.h
+    }
+}
+
+impl DeviceTwin for Muller2003 {
+    fn emit(&self, out: &mut Emitted) {
+        out.flag("SPH_KERNEL_MULLER2003", true, "physics::kernels::Muller2003");
+        out.float("SPH_KERNEL_H", self.h, "Muller2003::h");
+        out.float("SPH_KERNEL_H2", self.h2, "Muller2003::h2");
+        out.float("SPH_KERNEL_POLY6", self.poly6, "Muller2003::poly6");
+        out.float("SPH_KERNEL_SPIKY", self.spiky, "Muller2003::spiky");
+        out.float("SPH_KERNEL_R_MIN", self.r_min(), "Muller2003::r_min");
+        out.code(effect_source!("kernel_muller2003.cuh"));
+    }
+}
+
 /// Cubic spline (Monaghan 1992) on the support radius, q = r / H.
-/// (CUDA twin: SPH_KERNEL_CUBIC_SPLINE.)
+/// (CUDA twin: kernel_cubic_spline.cuh.)
 #[derive(Debug, Clone, Copy)]
 pub struct CubicSpline {
     h: f32,
@@ -103,8 +126,17 @@ impl SmoothingKernel for CubicSpline {
     }
 }
 
+impl DeviceTwin for CubicSpline {
+    fn emit(&self, out: &mut Emitted) {
+        out.flag("SPH_KERNEL_CUBIC_SPLINE", true, "physics::kernels::CubicSpline");
+        out.float("SPH_KERNEL_INV_H", self.inv_h, "CubicSpline::inv_h");
+        out.float("SPH_KERNEL_SIGMA", self.sigma, "CubicSpline::sigma");
+        out.code(effect_source!("kernel_cubic_spline.cuh"));
+    }
+}
+
 /// Wendland C2 (Wendland 1995), smoothing length h = H / 2, q = r / h.
-/// (CUDA twin: SPH_KERNEL_WENDLAND_C2.)
+/// (CUDA twin: kernel_wendland_c2.cuh.)
 #[derive(Debug, Clone, Copy)]
 pub struct WendlandC2 {
     support: f32,
@@ -147,8 +179,19 @@ impl SmoothingKernel for WendlandC2 {
     }
 }
 
+impl DeviceTwin for WendlandC2 {
+    fn emit(&self, out: &mut Emitted) {
+        out.flag("SPH_KERNEL_WENDLAND_C2", true, "physics::kernels::WendlandC2");
+        out.float("SPH_KERNEL_INV_HS", self.inv_hs, "WendlandC2::inv_hs");
+        out.float("SPH_KERNEL_SIGMA", self.sigma, "WendlandC2::sigma");
+        out.float("SPH_KERNEL_GRAD", self.grad, "WendlandC2::grad");
+        out.code(effect_source!("kernel_wendland_c2.cuh"));
+    }
+}
+
 /// Müller et al. 2003 viscosity kernel Laplacian, lap W = 45 / (pi H^6) (H - r), used by the
-/// seed's viscosity (eq. 8) whatever the density kernel. (CUDA twin: `viscosity_laplacian`.)
+/// seed's viscosity (eq. 8) whatever the density kernel. (CUDA twin: `viscosity_laplacian` in
+/// viscosity_muller2003.cuh, whose constants `viscosity::Muller2003` emits.)
 #[derive(Debug, Clone, Copy)]
 pub struct ViscosityLaplacian {
     h: f32,
@@ -163,5 +206,11 @@ impl ViscosityLaplacian {
     #[inline(always)]
     pub fn lap(&self, r2: f32) -> f32 {
         self.c * (self.h - r2.sqrt()).max(0.0)
+    }
+
+    /// Its constants as defines.
+    pub fn emit(&self, out: &mut Emitted) {
+        out.float("SPH_VISCOSITY_LAP_H", self.h, "ViscosityLaplacian::h [m]");
+        out.float("SPH_VISCOSITY_LAP_C", self.c, "ViscosityLaplacian::c");
     }
 }

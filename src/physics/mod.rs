@@ -3,9 +3,20 @@
 //! A scene's effect list becomes one `Model<K, P, V, G>` whose type parameters are the enabled
 //! kernel, equation of state, viscosity and body force; absent effects are zero-sized types with
 //! `ENABLED = false`, so their code is not in the monomorphised solver. `dispatch` performs the
-//! one runtime match, at start-up.
+//! one runtime match, at start-up, for both backends: the CPU solver is generic over the model,
+//! and the CUDA specialisation is the model's `emit` (each effect writes its own defines and
+//! CUDA fragment, `device::DeviceTwin`).
+
+/// A CUDA fragment of kernels/effects/ for `device::Emitted::code`, embedded at build time:
+/// `effect_source!("name.cuh")` is `("effects/name.cuh", its text)`.
+macro_rules! effect_source {
+    ($file:literal) => {
+        (concat!("effects/", $file), include_str!(concat!("../../kernels/effects/", $file)))
+    };
+}
 
 pub mod body_force;
+pub mod device;
 pub mod eos;
 pub mod kernels;
 pub mod pressure;
@@ -14,6 +25,7 @@ pub mod viscosity;
 
 use crate::scene::{EquationOfState as EosKind, KernelKind, PressureForm, Scene, Viscosity};
 use body_force::{BodyForce, Gravity, NoGravity};
+use device::{Emitted, Slot};
 use eos::{EquationOfState, Linear, NoPressure, Pressure, StateEquation, Tait};
 use kernels::{CubicSpline, Muller2003, SmoothingKernel, ViscosityLaplacian, WendlandC2};
 use pressure::{Monaghan1992, SeedSymmetric};
@@ -32,6 +44,30 @@ pub struct Model<K, P, V, G> {
     pub rest_density: f32,
     /// Friction against boundary particles, 0 (free slip) to 1 (no slip).
     pub wall_friction: f32,
+}
+
+impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Model<K, P, V, G> {
+    /// The device code of `slot`: what the CUDA kernels that read it are compiled with.
+    pub fn emit(&self, slot: Slot) -> Emitted {
+        let mut out = Emitted::default();
+        match slot {
+            Slot::Kernel => self.kernel.emit(&mut out),
+            Slot::Material => {
+                out.float("SPH_MASS", self.mass, "fluid particle mass [kg] (Model::mass)");
+                out.float("SPH_REST_DENSITY", self.rest_density, "rho0 [kg/m^3] (Model::rest_density)");
+            }
+            Slot::Pressure => self.eos.emit(&mut out),
+            Slot::PressureForce => self.eos.emit_force(&mut out),
+            Slot::Viscosity => {
+                self.viscosity.emit(&mut out);
+                if V::ENABLED {
+                    out.float("SPH_WALL_FRICTION", self.wall_friction, "Model::wall_friction");
+                }
+            }
+            Slot::BodyForce => self.gravity.emit(&mut out),
+        }
+        out
+    }
 }
 
 /// Something generic over the model type (a solver); `dispatch` calls it with the scene's model.
@@ -100,6 +136,10 @@ fn with_viscosity<K: SmoothingKernel, P: EquationOfState, Vis: ModelVisitor>(
         None => with_gravity(scene, Parts { kernel, eos, viscosity: NoViscosity }, visitor),
         Some(Viscosity::Muller2003 { mu }) => {
             let viscosity = viscosity::Muller2003 { mu: mu as f32, laplacian: ViscosityLaplacian::new(support) };
+            with_gravity(scene, Parts { kernel, eos, viscosity }, visitor)
+        }
+        Some(Viscosity::Morris1997 { mu }) => {
+            let viscosity = viscosity::Morris1997::new(mu as f32, support);
             with_gravity(scene, Parts { kernel, eos, viscosity }, visitor)
         }
         Some(Viscosity::Artificial { alpha }) => {

@@ -2,10 +2,12 @@
 //!
 //! Boundary particles use the same formula with the pressure and density of i mirrored
 //! (p_b = p_i, rho_b = rho_i) and the pseudo-mass Psi_b (Akinci et al. 2012).
-//! CUDA twin: `pressure_pair` in kernels/common.cuh (`SPH_PRESSURE_FORM_*`).
+//! CUDA twins: `pressure_pair` in kernels/effects/pressure_*.cuh, emitted by each formulation.
+
+use super::device::{DeviceTwin, Emitted};
 
 /// A pressure-force formulation.
-pub trait PressureForce: Copy + Send + Sync + 'static {
+pub trait PressureForce: DeviceTwin + Copy + Send + Sync + 'static {
     /// C(p_i, rho_i, p_j, rho_j) \[m^5 / (kg s^2)\].
     fn pair(&self, p_i: f32, rho_i: f32, p_j: f32, rho_j: f32) -> f32;
 }
@@ -23,6 +25,13 @@ impl PressureForce for SeedSymmetric {
     }
 }
 
+impl DeviceTwin for SeedSymmetric {
+    fn emit(&self, out: &mut Emitted) {
+        out.flag("SPH_PRESSURE_FORM_SEED_SYMMETRIC", true, "physics::pressure::SeedSymmetric");
+        out.code(effect_source!("pressure_seed_symmetric.cuh"));
+    }
+}
+
 /// Monaghan 1992, momentum-conserving: C = p_i / rho_i^2 + p_j / rho_j^2, whose bulk limit is
 /// grad p / rho.
 #[derive(Debug, Clone, Copy)]
@@ -32,5 +41,12 @@ impl PressureForce for Monaghan1992 {
     #[inline(always)]
     fn pair(&self, p_i: f32, rho_i: f32, p_j: f32, rho_j: f32) -> f32 {
         p_i / (rho_i * rho_i) + p_j / (rho_j * rho_j)
+    }
+}
+
+impl DeviceTwin for Monaghan1992 {
+    fn emit(&self, out: &mut Emitted) {
+        out.flag("SPH_PRESSURE_FORM_MONAGHAN1992", true, "physics::pressure::Monaghan1992");
+        out.code(effect_source!("pressure_monaghan1992.cuh"));
     }
 }

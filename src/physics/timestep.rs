@@ -29,7 +29,7 @@ impl StepRule {
             StepControl::Cfl { cfl, max_dt } => Control::Cfl { cfl, max_dt },
         };
         let kinematic_viscosity = match scene.effects.viscosity {
-            Some(Viscosity::Muller2003 { mu }) => mu / scene.fluid.rest_density,
+            Some(Viscosity::Muller2003 { mu } | Viscosity::Morris1997 { mu }) => mu / scene.fluid.rest_density,
             _ => 0.0,
         };
         Self { control, support: scene.fluid.kernel_radius, sound_speed: scene.sound_speed(), kinematic_viscosity }

@@ -34,9 +34,9 @@ pub enum ReplayError {
     Ffmpeg { path: PathBuf, status: String, stderr: String },
 }
 
-impl ReplayError {
+impl crate::ExitStatus for ReplayError {
     /// Usage errors (no run there, no scene, a bad flag) exit with 2, runtime failures with 1.
-    pub fn exit_code(&self) -> i32 {
+    fn exit_code(&self) -> i32 {
         match self {
             ReplayError::Read { .. }
             | ReplayError::NoScene { .. }

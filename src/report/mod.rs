@@ -4,7 +4,6 @@
 //! that reproduces it. The only module that touches polars and plotters.
 
 pub mod figure;
-pub mod frame;
 pub mod seed;
 pub mod table;
 
@@ -12,7 +11,7 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use crate::experiment::spec::{self, Experiment, ParetoSpec, PlotSpec};
-use crate::experiment::RunRecord;
+use crate::experiment::{results as frame, RunRecord};
 use figure::{Figure, Series};
 use table::{cell, describe, header, PointStats};
 

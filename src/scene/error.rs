@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use miette::{Diagnostic, LabeledSpan, NamedSource, Severity, SourceCode, SourceSpan};
 
-use super::{limits, Override};
+use super::Override;
 
 /// What went wrong, as a stable code (`SceneError::code`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -287,26 +287,13 @@ impl Sources {
         }
     }
 
-    /// The file's KDL document, parsed once it is within the input limits (`limits`); a file
-    /// past them, or one with syntax errors, is a report.
-    pub fn document(&self) -> Result<kdl::KdlDocument, miette::Report> {
-        let text = &self.texts[0].text;
-        let problems = limits::check(text);
-        if !problems.is_empty() {
-            return Err(self.report(problems));
-        }
-        match limits::with_parser_stack(|| kdl::KdlDocument::parse_v2(text)) {
-            Ok(parsed) => parsed.map_err(|e| self.syntax(e)),
-            Err(e) => Err(miette::Report::new(SceneError::bare(
-                ErrorKind::Io,
-                format!("cannot start the KDL parser's thread ({} MiB of stack): {e}", limits::PARSER_STACK >> 20),
-                Some("the process is short of memory or threads".into()),
-            ))),
-        }
+    /// The text of the file itself (not of the overrides).
+    pub(super) fn text(&self) -> &str {
+        &self.texts[0].text
     }
 
     /// A KDL syntax error of the scene file, one diagnostic per parser message.
-    fn syntax(&self, err: kdl::KdlError) -> miette::Report {
+    pub(super) fn syntax(&self, err: kdl::KdlError) -> miette::Report {
         let problems = err
             .diagnostics
             .into_iter()

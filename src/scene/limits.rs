@@ -6,7 +6,7 @@
 
 use miette::SourceSpan;
 
-use super::error::{ErrorKind, Problem};
+use super::error::{ErrorKind, Problem, SceneError, Sources};
 
 /// The largest scene or experiment file read (bytes).
 pub const MAX_BYTES: usize = 1 << 20;
@@ -188,6 +188,26 @@ fn string_end(b: &[u8], start: usize, hashes: usize) -> usize {
         }
     }
     b.len()
+}
+
+impl Sources {
+    /// The file's KDL document, parsed once it is within the input limits (`limits`); a file
+    /// past them, or one with syntax errors, is a report.
+    pub fn document(&self) -> Result<kdl::KdlDocument, miette::Report> {
+        let text = self.text();
+        let problems = check(text);
+        if !problems.is_empty() {
+            return Err(self.report(problems));
+        }
+        match with_parser_stack(|| kdl::KdlDocument::parse_v2(text)) {
+            Ok(parsed) => parsed.map_err(|e| self.syntax(e)),
+            Err(e) => Err(miette::Report::new(SceneError::bare(
+                ErrorKind::Io,
+                format!("cannot start the KDL parser's thread ({} MiB of stack): {e}", PARSER_STACK >> 20),
+                Some("the process is short of memory or threads".into()),
+            ))),
+        }
+    }
 }
 
 #[cfg(test)]

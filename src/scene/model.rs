@@ -135,6 +135,9 @@ pub enum Viscosity {
     /// The seed's eq. 8 (Müller et al. 2003) with the physical sign: the force pulls v_i towards
     /// v_j. `mu` \[Pa s\], >= 0, default = `Fluid`'s mu (0.35).
     Muller2003 { mu: f64 },
+    /// The laminar viscosity of Morris et al. 1997 (x_ij . grad W / (r^2 + 0.01 h^2) form), the
+    /// physical viscous term for low-Reynolds flows. `mu` \[Pa s\], >= 0, default = `Fluid`'s mu.
+    Morris1997 { mu: f64 },
     /// Artificial viscosity of Monaghan 1992, `alpha` > 0 (typically 0.01–0.1), acting only on
     /// approaching pairs.
     Artificial { alpha: f64 },
@@ -373,6 +376,7 @@ impl Scene {
         }
         match &self.effects.viscosity {
             Some(Viscosity::Muller2003 { .. }) => names.push("viscosity:muller2003".into()),
+            Some(Viscosity::Morris1997 { .. }) => names.push("viscosity:morris1997".into()),
             Some(Viscosity::Artificial { .. }) => names.push("viscosity:artificial".into()),
             None => {}
         }

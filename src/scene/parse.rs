@@ -308,8 +308,14 @@ impl Builder {
             self.reject(node, path, &["mu"], "model=\"artificial\"");
             Viscosity::Artificial { alpha: real(node, "alpha").unwrap_or(0.05) }
         } else {
-            self.reject(node, path, &["alpha"], "model=\"muller2003\"");
-            Viscosity::Muller2003 { mu: real(node, "mu").unwrap_or(fluid.viscosity) }
+            let mu = real(node, "mu").unwrap_or(fluid.viscosity);
+            if text(node, "model") == Some("morris1997") {
+                self.reject(node, path, &["alpha"], "model=\"morris1997\"");
+                Viscosity::Morris1997 { mu }
+            } else {
+                self.reject(node, path, &["alpha"], "model=\"muller2003\"");
+                Viscosity::Muller2003 { mu }
+            }
         }
     }
 

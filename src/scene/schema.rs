@@ -26,7 +26,8 @@ pub const EOS: Choices = Choices { noun: "equation of state", options: &["linear
 /// Pressure-force formulations (`effects.pressure form=`).
 pub const PRESSURE_FORMS: Choices = Choices { noun: "pressure-force formulation", options: &["monaghan1992", "seed"] };
 /// Viscosity models (`effects.viscosity model=`).
-pub const VISCOSITY_MODELS: Choices = Choices { noun: "viscosity model", options: &["muller2003", "artificial"] };
+pub const VISCOSITY_MODELS: Choices =
+    Choices { noun: "viscosity model", options: &["muller2003", "morris1997", "artificial"] };
 /// Domain decompositions (`decomposition` argument).
 pub const DECOMPOSITIONS: Choices = Choices { noun: "decomposition", options: &["slab", "grid", "dynamic"] };
 /// Output point fields (`output.fields`).
@@ -394,9 +395,16 @@ const VISCOSITY: Node = with_props(
             Value::Choice(&VISCOSITY_MODELS),
             "",
             "muller2003",
-            "`muller2003` (Müller et al. 2003) or `artificial` (Monaghan 1992, approaching pairs only).",
+            "`muller2003` (Müller et al. 2003, the seed's), `morris1997` (Morris et al. 1997, laminar) or \
+             `artificial` (Monaghan 1992, approaching pairs only).",
         ),
-        prop("mu", NON_NEGATIVE, "Pa s", "`fluid viscosity`", "Dynamic viscosity (`model=\"muller2003\"` only)."),
+        prop(
+            "mu",
+            NON_NEGATIVE,
+            "Pa s",
+            "`fluid viscosity`",
+            "Dynamic viscosity (`model=\"muller2003\"` or `\"morris1997\"`).",
+        ),
         prop("alpha", POSITIVE, "", "0.05", "Artificial viscosity coefficient (`model=\"artificial\"` only)."),
     ],
 );

@@ -15,8 +15,8 @@ use rayon::prelude::*;
 
 use super::halo::{Destinations, HaloTimes, Interior, Keep, Record, Route, Routed, NO_SLOT};
 use super::{
-    is_ghost, probe_frame, timed, Backend, BackendError, GuardViolation, LocalBackend, Particles, PhaseTimes,
-    ProbeFrame, Quantity, Snapshot, StepError, StepReport, GHOST_BIT,
+    is_ghost, probe_frame, timed, Backend, BackendError, GuardBounds, GuardViolation, LocalBackend, Particles,
+    PhaseTimes, ProbeFrame, Quantity, Snapshot, StepError, StepReport, GHOST_BIT,
 };
 use crate::neighbour::{self, BlockHash, BlockList, NeighbourTable};
 use crate::physics::body_force::BodyForce;
@@ -130,8 +130,7 @@ pub struct CpuSolver<K, P, V, G> {
     hash: BlockHash,
     shifts: [[f32; 3]; 27],
     support2: f32,
-    max_density: f32,
-    max_speed2: f32,
+    guard: GuardBounds,
     frame: ProbeFrame,
     fluid: FluidState,
     last_good: FluidState,
@@ -205,8 +204,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             shifts: hash.shifts(),
             hash,
             support2: support * support,
-            max_density: (scene.guard.max_density_ratio * scene.fluid.rest_density) as f32,
-            max_speed2: (scene.guard.max_speed * scene.guard.max_speed) as f32,
+            guard: GuardBounds::of(scene),
             frame: probe_frame(scene),
             fluid,
             last_good: FluidState::default(),
@@ -410,7 +408,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
     /// The first particle that breaks a guard bound, if any.
     fn guard(&self) -> Option<GuardViolation> {
         let f = &self.fluid;
-        let (max_density, max_speed2) = (self.max_density, self.max_speed2);
+        let GuardBounds { max_density, max_speed2 } = self.guard;
         (0..f.pos.len()).into_par_iter().filter(|&i| !is_ghost(f.id[i])).find_map_any(|i| {
             let bad = |quantity, value: f32, limit: f32| {
                 Some(GuardViolation { particle: f.id[i], quantity, value: value as f64, limit: limit as f64 })

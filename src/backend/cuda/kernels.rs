@@ -2,6 +2,11 @@
 //! enums: a kernel is launched by `Kernel`, never by a string typed at the call site.
 
 use super::config::Group;
+use crate::physics::device::Slot;
+
+const KERNEL: Group = Group::Physics(Slot::Kernel);
+const MATERIAL: Group = Group::Physics(Slot::Material);
+const PRESSURE: Group = Group::Physics(Slot::Pressure);
 
 /// kernels/common.cuh, included by every kernel file.
 pub const COMMON_HEADER: &str = include_str!("../../../kernels/common.cuh");
@@ -59,19 +64,19 @@ impl KernelFile {
         match self {
             KernelFile::Hash => &[Group::Hash],
             KernelFile::Scan => &[],
-            KernelFile::Density => &[Group::Hash, Group::Kernel, Group::Material, Group::Boundary],
+            KernelFile::Density => &[Group::Hash, KERNEL, MATERIAL, Group::Boundary],
             KernelFile::Force => &[
                 Group::Hash,
-                Group::Kernel,
-                Group::Material,
+                KERNEL,
+                MATERIAL,
                 Group::Boundary,
-                Group::Pressure,
-                Group::PressureForce,
-                Group::Viscosity,
-                Group::Gravity,
+                PRESSURE,
+                Group::Physics(Slot::PressureForce),
+                Group::Physics(Slot::Viscosity),
+                Group::Physics(Slot::BodyForce),
             ],
             KernelFile::Integrate => &[Group::Guard],
-            KernelFile::Probes => &[Group::Hash, Group::Kernel, Group::Material, Group::Pressure],
+            KernelFile::Probes => &[Group::Hash, KERNEL, MATERIAL, PRESSURE],
             KernelFile::Halo => &[],
         }
     }

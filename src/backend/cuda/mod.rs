@@ -15,6 +15,7 @@ pub mod kernels;
 pub mod nvrtc;
 pub mod params;
 mod solver;
+pub mod twins;
 
 use cudarc::driver::{result, sys, DriverError};
 

@@ -22,9 +22,6 @@ use super::config::Specialisation;
 use super::kernels::{KernelFile, COMMON_HEADER};
 use super::CudaError;
 
-/// Name of the generated header (`#include "sph_config.cuh"` in kernels/common.cuh).
-pub const CONFIG_HEADER: &str = "sph_config.cuh";
-
 /// Whether libnvrtc can be loaded (cudarc panics on first use when it cannot).
 pub fn available() -> bool {
     // SAFETY: only tries to dlopen the library; no NVRTC function is called.
@@ -166,13 +163,14 @@ fn log(prog: &Program) -> String {
 
 /// Compiles one kernel file for a specialisation (no cache).
 pub fn compile_file(file: KernelFile, spec: &Specialisation, arch: i32) -> Result<Vec<u8>, CudaError> {
-    let config = spec.header(file.groups());
-    compile_source(
-        file.file_name(),
-        file.source(),
-        &[("common.cuh", COMMON_HEADER), (CONFIG_HEADER, &config)],
-        &options(arch),
-    )
+    let generated = spec.headers(file.groups());
+    compile_source(file.file_name(), file.source(), &program_headers(COMMON_HEADER, &generated), &options(arch))
+}
+
+/// The headers a kernel file is compiled with: `common` as kernels/common.cuh and the two
+/// generated ones (`Specialisation::headers`).
+pub fn program_headers<'a>(common: &'a str, generated: &'a [(&'static str, String); 2]) -> [(&'a str, &'a str); 3] {
+    [("common.cuh", common), (generated[0].0, &generated[0].1), (generated[1].0, &generated[1].1)]
 }
 
 /// 128-bit FNV-1a.
@@ -209,15 +207,16 @@ fn memory_cache() -> &'static Mutex<HashMap<u128, Arc<Vec<u8>>>> {
 
 /// The cache key of one kernel file for a specialisation, architecture and NVRTC version.
 pub fn cache_key(file: KernelFile, spec: &Specialisation, arch: i32, nvrtc: (i32, i32)) -> u128 {
-    let config = spec.header(file.groups());
+    let [(_, config), (_, effects)] = spec.headers(file.groups());
     let opts = options(arch).join(" ");
     let version = format!("nvrtc {}.{} sm_{arch}", nvrtc.0, nvrtc.1);
     fnv1a128(&[
-        b"sph cuda module v1",
+        b"sph cuda module v2",
         file.file_name().as_bytes(),
         file.source().as_bytes(),
         COMMON_HEADER.as_bytes(),
         config.as_bytes(),
+        effects.as_bytes(),
         opts.as_bytes(),
         version.as_bytes(),
     ])

@@ -1,4 +1,4 @@
-//! Records to and from Parquet through polars. A record type's serde form (an object of
+//! The experiment results file (results.parquet): records to and from Parquet through polars. A record type's serde form (an object of
 //! numbers, strings, booleans and nulls) is the schema: each field becomes a column whose type
 //! follows the Rust type (f64 -> Float64, integers -> Int64, String -> String, Option -> nulls),
 //! so no column list is kept by hand.
@@ -15,7 +15,7 @@ use serde::de::DeserializeOwned;
 use serde::Serialize;
 use serde_json::{Map, Value};
 
-use crate::experiment::ExperimentError;
+use super::ExperimentError;
 
 fn err(path: &Path, e: impl std::fmt::Display) -> ExperimentError {
     ExperimentError::Results(format!("{}: {e}", path.display()))

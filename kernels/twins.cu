@@ -1,0 +1,68 @@
+// The scene's device physics functions evaluated one by one over a table of inputs, for the
+// test that compares each with its Rust twin (backend::cuda::twins, tests/cuda_parity.rs).
+// Compiled with every physics slot; not part of a run.
+
+#include "common.cuh"
+
+// Rust twins: backend::cuda::twins::{TwinInput, TwinOutput}.
+struct TwinInput {
+    float r2;
+    float rho_i;
+    float rho_j;
+    float p_i;
+    float p_j;
+    float xij[3];
+    float vij[3];
+    float mass_j;
+    float grad_factor;
+};
+
+struct TwinOutput {
+    float w;
+    float grad_factor;
+    float pressure;
+    float pressure_pair;
+    float viscosity[3];
+    float body[3];
+};
+
+static_assert(sizeof(TwinInput) == 52, "TwinInput differs from backend::cuda::twins::TwinInput");
+static_assert(sizeof(TwinOutput) == 40, "TwinOutput differs from backend::cuda::twins::TwinOutput");
+
+extern "C" __global__ void eval_twins(const TwinInput* in, TwinOutput* out, unsigned int n) {
+    const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= n) {
+        return;
+    }
+    const TwinInput a = in[i];
+    TwinOutput o;
+    o.w = kernel_w(a.r2);
+    o.grad_factor = kernel_grad_factor(a.r2);
+    o.pressure = eos_pressure(a.rho_i);
+#if SPH_PRESSURE
+    o.pressure_pair = pressure_pair(a.p_i, a.rho_i, a.p_j, a.rho_j);
+#else
+    o.pressure_pair = 0.0f;
+#endif
+#if SPH_VISCOSITY
+    Pair p;
+    p.xij = make_float3(a.xij[0], a.xij[1], a.xij[2]);
+    p.r2 = a.r2;
+    p.vij = make_float3(a.vij[0], a.vij[1], a.vij[2]);
+    p.rho_i = a.rho_i;
+    p.rho_j = a.rho_j;
+    p.mass_j = a.mass_j;
+    p.grad_factor = a.grad_factor;
+    const float3 v = viscosity_accel(p);
+#else
+    const float3 v = make_float3(0.0f, 0.0f, 0.0f);
+#endif
+    o.viscosity[0] = v.x;
+    o.viscosity[1] = v.y;
+    o.viscosity[2] = v.z;
+    const float3 g = body_accel();
+    o.body[0] = g.x;
+    o.body[1] = g.y;
+    o.body[2] = g.z;
+    out[i] = o;
+}
