@@ -9,7 +9,9 @@ use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use miette::{Diagnostic, GraphicalReportHandler, GraphicalTheme, Report};
+mod common;
+
+use common::diagnostics::{check_all_expected, render};
 use sph::experiment::results as frame;
 use sph::experiment::{self, spec, sweep, RunRecord};
 use sph::report::table;
@@ -18,54 +20,9 @@ fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn render(report: &Report) -> String {
-    let mut out = String::new();
-    GraphicalReportHandler::new_themed(GraphicalTheme::unicode_nocolor())
-        .with_width(200)
-        .render_report(&mut out, report.as_ref())
-        .expect("rendering a diagnostic");
-    out
-}
-
-fn primary_location(diagnostic: &dyn Diagnostic) -> Option<(usize, usize)> {
-    let labels: Vec<_> = diagnostic.labels()?.collect();
-    let label = labels.iter().find(|l| l.primary()).or(labels.first())?;
-    let contents = diagnostic.source_code()?.read_span(label.inner(), 0, 0).ok()?;
-    Some((contents.line() + 1, contents.column() + 1))
-}
-
-fn check_bad(path: &Path) -> Result<(), String> {
-    let text = std::fs::read_to_string(path).unwrap();
-    let rest = text.lines().next().and_then(|l| l.strip_prefix("// expect: ")).ok_or("no `// expect:` line")?;
-    let (position, wanted) = rest.split_once(' ').ok_or("expected `LINE:COL TEXT`")?;
-    let (line, col) = position.split_once(':').ok_or("expected `LINE:COL`")?;
-    let at = (line.parse::<usize>().unwrap(), col.parse::<usize>().unwrap());
-    let report = match experiment::load(path) {
-        Ok(_) => return Err("loaded without error".into()),
-        Err(r) => r,
-    };
-    let rendered = render(&report);
-    if primary_location(report.as_ref()) != Some(at) {
-        return Err(format!("primary label at {:?}, expected {at:?}\n{rendered}", primary_location(report.as_ref())));
-    }
-    if !rendered.contains(wanted) {
-        return Err(format!("diagnostic lacks `{wanted}`\n{rendered}"));
-    }
-    if report.help().is_none() {
-        return Err(format!("no help\n{rendered}"));
-    }
-    Ok(())
-}
-
 #[test]
 fn bad_experiments_fail_with_the_expected_diagnostic() {
-    let dir = root().join("tests/experiments/bad");
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
-    files.sort();
-    assert!(files.len() >= 15, "only {} bad experiments", files.len());
-    let failures: Vec<String> =
-        files.iter().filter_map(|p| check_bad(p).err().map(|e| format!("{}: {e}", p.display()))).collect();
-    assert!(failures.is_empty(), "{}", failures.join("\n\n"));
+    check_all_expected(&root().join("tests/experiments/bad"), 15, experiment::load);
 }
 
 #[test]

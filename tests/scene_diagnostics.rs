@@ -7,84 +7,19 @@
 
 use std::path::{Path, PathBuf};
 
-use miette::{Diagnostic, GraphicalReportHandler, GraphicalTheme, Report};
+mod common;
+
+use common::diagnostics::{check_all_expected, kdl_files, render};
+use miette::Report;
 use sph::scene::{self, EquationOfState, Override, Scene, StepControl};
 
 fn scenes(kind: &str) -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scenes").join(kind);
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("cannot read {}: {e}", dir.display()))
-        .map(|e| e.expect("directory entry").path())
-        .filter(|p| p.extension().is_some_and(|x| x == "kdl"))
-        .collect();
-    files.sort();
-    files
-}
-
-fn render(report: &Report) -> String {
-    let mut out = String::new();
-    GraphicalReportHandler::new_themed(GraphicalTheme::unicode_nocolor())
-        .with_width(200)
-        .render_report(&mut out, report.as_ref())
-        .expect("rendering a diagnostic");
-    out
-}
-
-/// Source name, line and column (1-based) where the primary label starts.
-fn primary_location(diagnostic: &dyn Diagnostic) -> Option<(String, usize, usize)> {
-    let labels: Vec<_> = diagnostic.labels()?.collect();
-    let label = labels.iter().find(|l| l.primary()).or(labels.first())?;
-    let contents = diagnostic.source_code()?.read_span(label.inner(), 0, 0).ok()?;
-    Some((contents.name().unwrap_or_default().to_string(), contents.line() + 1, contents.column() + 1))
-}
-
-/// `(line, column, text)` from the first line `// expect: LINE:COL TEXT`.
-fn expectation(path: &Path) -> (usize, usize, String) {
-    let text = std::fs::read_to_string(path).expect("readable scene");
-    let first = text.lines().next().unwrap_or_default();
-    let rest = first.strip_prefix("// expect: ").unwrap_or_else(|| panic!("{}: no `// expect:` line", path.display()));
-    let (position, message) = rest.split_once(' ').expect("`LINE:COL TEXT`");
-    let (line, col) = position.split_once(':').expect("`LINE:COL`");
-    (line.parse().expect("line number"), col.parse().expect("column number"), message.to_string())
-}
-
-fn check_bad_scene(path: &Path) -> Result<(), String> {
-    let (line, col, text) = expectation(path);
-    let report = match scene::load(path, &[]) {
-        Ok(_) => return Err("loaded without error".into()),
-        Err(r) => r,
-    };
-    let rendered = render(&report);
-    let location = primary_location(report.as_ref());
-    let wanted = (path.display().to_string(), line, col);
-    if location.as_ref() != Some(&wanted) {
-        return Err(format!("primary label at {location:?}, expected {wanted:?}\n{rendered}"));
-    }
-    if !rendered.contains(&format!("{}:{line}:{col}", path.display())) {
-        return Err(format!("rendered diagnostic does not show {line}:{col}\n{rendered}"));
-    }
-    if !rendered.contains(&text) {
-        return Err(format!("rendered diagnostic lacks `{text}`\n{rendered}"));
-    }
-    if report.help().is_none() {
-        return Err(format!("no help text\n{rendered}"));
-    }
-    Ok(())
+    kdl_files(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scenes").join(kind))
 }
 
 #[test]
 fn bad_scenes_fail_with_the_expected_diagnostic() {
-    let files = scenes("bad");
-    assert!(files.len() >= 20, "only {} bad scenes", files.len());
-    let failures: Vec<String> =
-        files.iter().filter_map(|p| check_bad_scene(p).err().map(|e| format!("{}: {e}", p.display()))).collect();
-    assert!(
-        failures.is_empty(),
-        "{} of {} bad scenes failed:\n\n{}",
-        failures.len(),
-        files.len(),
-        failures.join("\n\n")
-    );
+    check_all_expected(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scenes/bad"), 20, |p| scene::load(p, &[]));
 }
 
 #[test]

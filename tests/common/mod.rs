@@ -111,4 +111,5 @@ pub fn diff(scene: &Scene, reference: &Snapshot, other: &Snapshot) -> Diff {
     d
 }
 pub mod decomposed;
+pub mod diagnostics;
 pub mod hard_cases;
