@@ -1,5 +1,5 @@
-//! Command-line interface (clap derive): `sph check`, `sph run`, `sph render`, `sph devices`,
-//! `sph exp run`, `sph report`, `sph completions`.
+//! Command-line interface (clap derive): `sph check`, `sph run`, `sph render`, `sph view`,
+//! `sph devices`, `sph exp run`, `sph report`, `sph completions`.
 
 use std::path::PathBuf;
 
@@ -87,6 +87,10 @@ pub enum Command {
         #[arg(long, default_value_t = 25.0)]
         fps: f64,
     },
+    /// Show a scene live in the web browser (`sph view SCENE.kdl`: simulated, with pause, step and
+    /// parameter changes), or replay a finished run's frames (`sph view RUN_DIR`); serves
+    /// http://127.0.0.1:PORT/.
+    View(crate::view::ViewArgs),
     /// Run experiments (`experiments/*.kdl`): every point of every sweep, one row per run in
     /// OUT/<experiment>/results.parquet, then the report.
     Exp {

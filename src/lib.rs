@@ -26,3 +26,5 @@ pub mod report;
 pub mod run;
 /// KDL scenes: parse, validate, typed model, initial lattices.
 pub mod scene;
+/// `sph view`: the fluid live (or a run replayed) in the web browser, over a local server.
+pub mod view;

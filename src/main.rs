@@ -60,6 +60,13 @@ fn main() -> ExitCode {
                 Err(e) => fail(&e, e.exit_code()),
             }
         }
+        Command::View(args) => match communicator() {
+            Ok(comm) => {
+                share_cores(comm.as_ref());
+                ExitCode::from(sph::view::main(&args, comm.as_ref(), quiet) as u8)
+            }
+            Err(e) => fail(e, 1),
+        },
         Command::Devices { json } => devices(json, quiet),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "sph", &mut std::io::stdout());

@@ -78,22 +78,28 @@ impl RunError {
 }
 
 /// "particle N: quantity = value exceeds the bound B" (or "is not finite").
-fn describe(v: &GuardViolation) -> String {
+pub(crate) fn describe(v: &GuardViolation) -> String {
     let what = if v.limit.is_nan() { "is not finite".to_string() } else { format!("exceeds the bound {}", v.limit) };
     format!("particle {}: {} = {} {what}", v.particle, v.quantity.name(), v.value)
 }
 
+/// Why the step of `step` (1-based) at time `t` \[s\] did not happen: the step guard's words.
+pub(crate) fn guard_message(step: u64, t: f64, v: &GuardViolation) -> String {
+    format!("step guard: step {step} at t = {t:.6e} s: {}", describe(v))
+}
+
 /// When to stop.
 #[derive(Debug, Clone, Copy)]
-struct Stop {
+pub(crate) struct Stop {
     steps: Option<u64>,
     end_time: Option<f64>,
 }
 
 impl Stop {
-    fn new(scene: &Scene, opts: &RunOptions) -> Result<Self, RunError> {
-        let stop = if opts.steps.is_some() || opts.until.is_some() {
-            Stop { steps: opts.steps, end_time: opts.until }
+    /// The command line's `--steps` / `--until` when it gives either, else the scene's.
+    pub(crate) fn new(scene: &Scene, steps: Option<u64>, until: Option<f64>) -> Result<Self, RunError> {
+        let stop = if steps.is_some() || until.is_some() {
+            Stop { steps, end_time: until }
         } else {
             Stop { steps: scene.time.steps, end_time: scene.time.end_time }
         };
@@ -103,8 +109,14 @@ impl Stop {
         Ok(stop)
     }
 
-    fn done(&self, step: u64, t: f64) -> bool {
+    pub(crate) fn done(&self, step: u64, t: f64) -> bool {
         self.steps.is_some_and(|n| step >= n) || self.end_time.is_some_and(|end| t >= end * (1.0 - 1e-12))
+    }
+
+    /// The next step \[s\]: the rule's for the last step's `report`, cut to land on the end time.
+    pub(crate) fn dt(&self, rule: &StepRule, report: &backend::StepReport, t: f64) -> f64 {
+        let dt = rule.dt(report.max_speed, report.max_accel);
+        self.end_time.map_or(dt, |end| dt.min(end - t))
     }
 
     /// Progress in [0, 1].
@@ -269,14 +281,14 @@ impl RankTotals {
 }
 
 /// A run's backend, what `auto` chose (if it did), and where each rank runs.
-struct Created<'c> {
-    backend: Box<dyn Backend + 'c>,
-    note: Option<String>,
-    placement: String,
+pub(crate) struct Created<'c> {
+    pub(crate) backend: Box<dyn Backend + 'c>,
+    pub(crate) note: Option<String>,
+    pub(crate) placement: String,
 }
 
 /// The backend of a run: the rank-local one, or a decomposition over the ranks of `comm`.
-fn create<'c>(scene: &Scene, choice: BackendChoice, comm: &'c dyn Communicator) -> Result<Created<'c>, RunError> {
+pub(crate) fn create<'c>(scene: &Scene, choice: BackendChoice, comm: &'c dyn Communicator) -> Result<Created<'c>, RunError> {
     if comm.size() == 1 {
         let (backend, note) = backend::create(scene, choice)?;
         let placement = format!("rank 0 on {}: {} {}", comm.placement().host, backend.name(), backend.device());
@@ -315,7 +327,7 @@ fn claim_folder(opts: &RunOptions, comm: &dyn Communicator, host: &str) -> Resul
 /// Runs the scene on the ranks of `comm`; rank 0 writes everything into `opts.out`.
 pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<Summary, RunError> {
     let wall = Instant::now();
-    let stop = Stop::new(scene, opts)?;
+    let stop = Stop::new(scene, opts.steps, opts.until)?;
     let root = comm.rank() == 0;
     let Created { mut backend, note, placement } = create(scene, opts.backend, comm)?;
     if let Some(v) = backend.check_state()? {
@@ -364,10 +376,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     let mut broken: Option<backend::BackendError> = None;
 
     while !stop.done(step, t) {
-        let mut dt = rule.dt(report.max_speed, report.max_accel);
-        if let Some(end) = stop.end_time {
-            dt = dt.min(end - t);
-        }
+        let dt = stop.dt(&rule, &report, t);
         match backend.step(dt) {
             Ok(r) => report = r,
             Err(StepError::Guard(v)) => {
@@ -453,7 +462,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     };
     let guard = match failure {
         Some(v) => {
-            let message = format!("step guard: step {} at t = {t:.6e} s: {}", step + 1, describe(&v));
+            let message = guard_message(step + 1, t, &v);
             let frame = frames.write(scene, backend.as_mut(), t)?;
             summary.status = message.clone();
             summary.frames = frames.written.len() as u64;

@@ -25,7 +25,7 @@ pub fn up_axis(scene: &Scene) -> (usize, f32) {
 }
 
 /// The box the default camera frames: the tank, else the fluid blocks.
-fn framed_box(scene: &Scene) -> ([f64; 3], [f64; 3]) {
+pub(crate) fn framed_box(scene: &Scene) -> ([f64; 3], [f64; 3]) {
     match &scene.boundary.tank {
         Some(t) => (t.min, t.max),
         None => scene.blocks.iter().fold(([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]), |(lo, hi), b| {
