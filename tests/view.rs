@@ -21,7 +21,7 @@ use serde_json::{json, Value};
 /// Where the canvas starts in the page's screenshot: right of its 330 px panel (assets/view.html).
 const CANVAS_LEFT: usize = 340;
 
-/// The browser test's budget, start to screenshot.
+/// The browser test's budget, start to end.
 const BROWSER_BUDGET: Duration = Duration::from_secs(40);
 
 fn scene(name: &str) -> PathBuf {
@@ -107,11 +107,33 @@ fn http(addr: &str, method: &str, path: &str, headers: &[(&str, &str)], body: &s
     request.push_str("\r\n");
     request.push_str(body);
     stream.write_all(request.as_bytes()).expect("send the request");
-    let mut response = String::new();
-    stream.read_to_string(&mut response).expect("read the response");
-    let code = response.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
-    let body = response.split_once("\r\n\r\n").map_or("", |(_, b)| b).to_string();
-    (code, body)
+    // The head, then the body by its Content-Length (DevTools keeps the connection open).
+    let mut reader = BufReader::new(stream);
+    let mut head = Vec::new();
+    loop {
+        let mut line = String::new();
+        reader.read_line(&mut line).expect("read the response");
+        if line.trim().is_empty() {
+            break;
+        }
+        head.push(line.trim().to_string());
+    }
+    let code = head.first().and_then(|l| l.split_whitespace().nth(1)).and_then(|c| c.parse().ok()).unwrap_or(0);
+    let length = head.iter().find_map(|l| {
+        let (name, value) = l.split_once(':')?;
+        name.eq_ignore_ascii_case("content-length").then(|| value.trim().parse::<usize>().ok())?
+    });
+    let mut body = Vec::new();
+    match length {
+        Some(n) => {
+            body.resize(n, 0);
+            reader.read_exact(&mut body).expect("read the body");
+        }
+        None => {
+            reader.read_to_end(&mut body).expect("read the body");
+        }
+    }
+    (code, String::from_utf8_lossy(&body).into_owned())
 }
 
 /// A frame from the server's WebSocket (acknowledged as the page does): (particles, has speeds,
@@ -181,7 +203,7 @@ fn the_server_steps_pauses_and_changes_parameters() {
     assert_eq!(status["applied"], json!(["effects.viscosity.alpha=0.2"]));
     assert_eq!(status["step"], 1, "a change keeps the state");
 
-    let (ok, message) = server.command(json!({"command": "set", "path": "fluid.spacing", "value": "0.005"}));
+    let (ok, message) = server.command(json!({"command": "set", "path": "fluid.spacing", "value": "0.002286"}));
     assert!(!ok && message.contains("`fluid.spacing`") && message.contains("fixed"), "{message}");
     let (ok, message) = server.command(json!({"command": "set", "path": "effects.viscosity.alpha", "value": "-1"}));
     assert!(!ok && message.contains("not applied") && message.contains("alpha"), "{message}");
