@@ -288,7 +288,11 @@ pub(crate) struct Created<'c> {
 }
 
 /// The backend of a run: the rank-local one, or a decomposition over the ranks of `comm`.
-pub(crate) fn create<'c>(scene: &Scene, choice: BackendChoice, comm: &'c dyn Communicator) -> Result<Created<'c>, RunError> {
+pub(crate) fn create<'c>(
+    scene: &Scene,
+    choice: BackendChoice,
+    comm: &'c dyn Communicator,
+) -> Result<Created<'c>, RunError> {
     if comm.size() == 1 {
         let (backend, note) = backend::create(scene, choice)?;
         let placement = format!("rank 0 on {}: {} {}", comm.placement().host, backend.name(), backend.device());

@@ -68,7 +68,8 @@ impl Server {
 
     /// Sends a command; (accepted, message).
     fn command(&self, command: Value) -> (bool, String) {
-        let (code, body) = http(&self.addr, "POST", "/api/command", &[("Content-Type", "application/json")], &command.to_string());
+        let (code, body) =
+            http(&self.addr, "POST", "/api/command", &[("Content-Type", "application/json")], &command.to_string());
         let reply: Value = serde_json::from_str(&body).unwrap_or_else(|e| panic!("{e}: {body}"));
         assert_eq!(reply["ok"], code == 200, "{code} {body}");
         (code == 200, reply["message"].as_str().unwrap_or_default().to_string())
@@ -100,7 +101,8 @@ fn http(addr: &str, method: &str, path: &str, headers: &[(&str, &str)], body: &s
     let mut stream = TcpStream::connect(addr).unwrap_or_else(|e| panic!("connect {addr}: {e}"));
     stream.set_read_timeout(Some(Duration::from_secs(30))).expect("timeout");
     let host = headers.iter().find(|(k, _)| *k == "Host").map_or(addr, |(_, v)| v);
-    let mut request = format!("{method} {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\nContent-Length: {}\r\n", body.len());
+    let mut request =
+        format!("{method} {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\nContent-Length: {}\r\n", body.len());
     for (k, v) in headers.iter().filter(|(k, _)| *k != "Host") {
         request.push_str(&format!("{k}: {v}\r\n"));
     }
@@ -138,7 +140,9 @@ fn http(addr: &str, method: &str, path: &str, headers: &[(&str, &str)], body: &s
 
 /// A frame from the server's WebSocket (acknowledged as the page does): (particles, has speeds,
 /// time, positions).
-fn frame(socket: &mut tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<TcpStream>>) -> (usize, bool, f64, Vec<[f32; 3]>) {
+fn frame(
+    socket: &mut tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<TcpStream>>,
+) -> (usize, bool, f64, Vec<[f32; 3]>) {
     loop {
         if let tungstenite::Message::Binary(bytes) = socket.read().expect("a frame") {
             socket.send(tungstenite::Message::text(r#"{"drawn": true}"#)).expect("acknowledge");
@@ -198,7 +202,8 @@ fn the_server_steps_pauses_and_changes_parameters() {
     let (ok, message) = server.command(json!({"command": "set", "path": "effects.viscosity.alpha", "value": "0.2"}));
     assert!(ok && message.contains("applied effects.viscosity.alpha=0.2"), "{message}");
     let status = server.status();
-    let alpha = status["parameters"].as_array().unwrap().iter().find(|p| p["path"] == "effects.viscosity.alpha").cloned();
+    let alpha =
+        status["parameters"].as_array().unwrap().iter().find(|p| p["path"] == "effects.viscosity.alpha").cloned();
     assert_eq!(alpha.map(|p| p["value"].clone()), Some(json!("0.2")), "{status}");
     assert_eq!(status["applied"], json!(["effects.viscosity.alpha=0.2"]));
     assert_eq!(status["step"], 1, "a change keeps the state");
@@ -222,7 +227,8 @@ fn the_server_steps_pauses_and_changes_parameters() {
 
     let (code, body) = http(&server.addr, "GET", "/api/status", &[("Host", "example.com:80")], "");
     assert!(code == 403 && body.contains("loopback"), "a foreign Host (DNS rebinding): {code} {body}");
-    let (code, _) = http(&server.addr, "POST", "/api/command", &[("Content-Type", "text/plain")], r#"{"command":"resume"}"#);
+    let (code, _) =
+        http(&server.addr, "POST", "/api/command", &[("Content-Type", "text/plain")], r#"{"command":"resume"}"#);
     assert_eq!(code, 415, "a command that is not JSON (a cross-site form)");
     let origin = [("Origin", "http://example.com"), ("Content-Type", "application/json")];
     let (code, _) = http(&server.addr, "POST", "/api/command", &origin, r#"{"command":"resume"}"#);
@@ -262,7 +268,10 @@ fn a_run_replays_with_the_time_slider() {
 
 /// The first Chromium there is.
 fn chromium() -> Option<PathBuf> {
-    let candidates = std::env::var_os("SPH_CHROMIUM").map(PathBuf::from).into_iter().chain(["chromium".into(), "chromium-browser".into()]);
+    let candidates = std::env::var_os("SPH_CHROMIUM")
+        .map(PathBuf::from)
+        .into_iter()
+        .chain(["chromium".into(), "chromium-browser".into()]);
     candidates.into_iter().find(|c| Command::new(c).arg("--version").output().is_ok_and(|o| o.status.success()))
 }
 
@@ -371,7 +380,8 @@ fn the_page_draws_the_fluid_in_headless_chromium(chromium: &Path) {
         assert!(s["page_error"].is_null(), "the page reports: {}", s["page_error"]);
         drawn(s) >= 5
     });
-    let later = server.wait_for(Duration::from_secs(10), "the frame counter advancing", |s| drawn(s) >= drawn(&loaded) + 5);
+    let later =
+        server.wait_for(Duration::from_secs(10), "the frame counter advancing", |s| drawn(s) >= drawn(&loaded) + 5);
     assert!(later["step"].as_u64() > loaded["step"].as_u64(), "{later}");
 
     let (ok, message) = server.command(json!({"command": "pause"}));

@@ -70,7 +70,9 @@ pub fn parameters(scene: &Scene) -> Vec<Parameter> {
         list.push(parameter("effects.pressure.clamp-negative", "clamp negative pressure", clamp.to_string(), ""));
     }
     match scene.effects.viscosity {
-        Some(Viscosity::Muller2003 { mu }) => list.push(parameter("effects.viscosity.mu", "viscosity mu", mu.to_string(), "Pa s")),
+        Some(Viscosity::Muller2003 { mu }) => {
+            list.push(parameter("effects.viscosity.mu", "viscosity mu", mu.to_string(), "Pa s"))
+        }
         Some(Viscosity::Artificial { alpha }) => {
             list.push(parameter("effects.viscosity.alpha", "artificial viscosity alpha", alpha.to_string(), ""))
         }
@@ -205,7 +207,9 @@ impl<'c> Live<'c> {
                 Ok(format!("step {}", self.step + 1))
             }
             Command::Set { path, value } => self.set(Override { path, value }),
-            Command::Seek { .. } => Err("seek is for replays (`sph view RUN_DIR`); a live view only goes forward".into()),
+            Command::Seek { .. } => {
+                Err("seek is for replays (`sph view RUN_DIR`); a live view only goes forward".into())
+            }
         }
     }
 
@@ -237,7 +241,12 @@ impl<'c> Live<'c> {
         let mut built: Box<dyn Backend> = built;
         match built.check_state() {
             Ok(None) => {}
-            Ok(Some(v)) => return Err(format!("`{change}` was not applied: the state would fail the step guard: {}", run::describe(&v))),
+            Ok(Some(v)) => {
+                return Err(format!(
+                    "`{change}` was not applied: the state would fail the step guard: {}",
+                    run::describe(&v)
+                ))
+            }
             Err(e) => return Err(format!("`{change}`: {e}")),
         }
         self.report = built.report();
@@ -286,7 +295,8 @@ impl<'c> Live<'c> {
             .map(|(x, v)| [x[0], x[1], x[2], (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()])
             .collect();
         let ranks = self.comm.gather_bytes(bytemuck::cast_slice(&mine))?;
-        let all: Vec<[f32; 4]> = ranks.iter().flat_map(|bytes| bytemuck::pod_collect_to_vec::<u8, [f32; 4]>(bytes)).collect();
+        let all: Vec<[f32; 4]> =
+            ranks.iter().flat_map(|bytes| bytemuck::pod_collect_to_vec::<u8, [f32; 4]>(bytes)).collect();
         Some((all.iter().map(|p| [p[0], p[1], p[2]]).collect(), all.iter().map(|p| p[3]).collect()))
     }
 
@@ -364,7 +374,9 @@ impl<'c> Live<'c> {
                 pace.window.pop_front();
             }
             let rate = match (pace.window.front(), self.state()) {
-                (Some((t0, s0)), "running") if now > *t0 => (self.step - s0) as f64 / now.duration_since(*t0).as_secs_f64(),
+                (Some((t0, s0)), "running") if now > *t0 => {
+                    (self.step - s0) as f64 / now.duration_since(*t0).as_secs_f64()
+                }
                 _ => 0.0,
             };
             if turn.publish || !turn.step {
@@ -490,7 +502,8 @@ mod tests {
         assert_eq!(list[0].value, "0 0 -9.81");
         assert_eq!(list[4].value, "0.05");
         // Every listed value is accepted back as an override, and changes nothing fixed.
-        let overrides: Vec<Override> = list.iter().map(|p| Override { path: p.path.clone(), value: p.value.clone() }).collect();
+        let overrides: Vec<Override> =
+            list.iter().map(|p| Override { path: p.path.clone(), value: p.value.clone() }).collect();
         let again = scene::load(&path, &overrides).expect("the listed values as overrides");
         let json = |s: &Scene| serde_json::to_value(s).unwrap();
         assert_eq!(fixed_change(&json(&scene), &json(&again), ""), None);

@@ -140,9 +140,14 @@ pub enum Command {
     /// One step (live) or the next frame (replay), then paused.
     Step,
     /// Live: a scene property, as `--set PATH=VALUE`.
-    Set { path: String, value: String },
+    Set {
+        path: String,
+        value: String,
+    },
     /// Replay: show frame `frame` (0-based).
-    Seek { frame: usize },
+    Seek {
+        frame: usize,
+    },
 }
 
 /// What became of a command: a sentence for the page, either way.
@@ -307,10 +312,8 @@ impl Hub {
     /// The first frame after number `seen` (and its number), waiting at most `timeout` for it.
     pub fn next_frame(&self, seen: u64, timeout: Duration) -> Option<(u64, tungstenite::Bytes)> {
         let shared = self.lock();
-        let (shared, _) = self
-            .published
-            .wait_timeout_while(shared, timeout, |s| s.number <= seen)
-            .unwrap_or_else(|e| e.into_inner());
+        let (shared, _) =
+            self.published.wait_timeout_while(shared, timeout, |s| s.number <= seen).unwrap_or_else(|e| e.into_inner());
         shared.frame.clone().filter(|_| shared.number > seen).map(|f| (shared.number, f))
     }
 
