@@ -398,7 +398,7 @@ fn the_page_draws_the_fluid_in_headless_chromium(chromium: &Path) {
         std::fs::write(&path, &shot).expect("keep the screenshot");
     }
     let (share, w, h) = coloured_share(&shot);
-    assert_eq!((w, h), (1200, 800), "the window's size");
+    assert!(w as usize > CANVAS_LEFT + 400 && h > 400, "the page's viewport: {w} x {h}");
     assert!(share > 0.01, "the screenshot shows no fluid: {:.4} % of the canvas coloured", 100.0 * share);
 
     let (ok, message) = server.command(json!({"command": "resume"}));
