@@ -26,6 +26,8 @@ pub mod report;
 pub mod run;
 /// KDL scenes: parse, validate, typed model, initial lattices.
 pub mod scene;
+/// `sph view`: the fluid live (or a run replayed) in the web browser, over a local server.
+pub mod view;
 
 /// An error that knows its exit status: 2 when the input (command line, scene, experiment,
 /// output folder) was refused and nothing ran, 1 when the work itself failed.

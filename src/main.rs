@@ -93,6 +93,17 @@ fn command(command: Command, quiet: bool) -> Result<(), Failure> {
             }
             Ok(())
         }
+        Command::View(args) => {
+            let comm = communicator()?;
+            share_cores(comm.as_ref());
+            match sph::view::serve(&args, comm.as_ref(), quiet) {
+                Ok(0) => Ok(()),
+                Ok(code) => Err(Failure::Said(code)),
+                // Rank 0 says why; the others only stop.
+                Err(e) if comm.rank() == 0 => Err(failed(e)),
+                Err(e) => Err(Failure::Said(e.exit_code())),
+            }
+        }
         Command::Devices { json } => devices(json, quiet),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "sph", &mut std::io::stdout());
