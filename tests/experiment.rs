@@ -6,7 +6,7 @@
 //! Every `tests/experiments/bad/*.kdl` starts with `// expect: LINE:COL TEXT`, as the bad scenes.
 
 use std::os::unix::fs::PermissionsExt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 mod common;

@@ -9,9 +9,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use rayon::prelude::*;
-use sph::backend::cuda::config::{Specialisation, Variant};
+use sph::backend::cuda::config::{Headers, Specialisation, Variant};
 use sph::backend::cuda::kernels::{KernelFile, COMMON_HEADER};
-use sph::backend::cuda::{nvrtc, params};
+use sph::backend::cuda::{nvrtc, params, twins};
 
 /// The architecture CI compiles for (the H100 machines).
 const ARCH: i32 = 90;
@@ -23,7 +23,7 @@ fn every_kernel_variant_compiles_to_cubin_for_sm_90() {
 
     // Each file depends only on its groups of defines: compile each distinct header once.
     let variants = Variant::all();
-    let mut jobs: BTreeMap<(KernelFile, [(&str, String); 2]), Variant> = BTreeMap::new();
+    let mut jobs: BTreeMap<(KernelFile, Headers), Variant> = BTreeMap::new();
     for &v in &variants {
         let spec = Specialisation::example(v);
         for file in KernelFile::ALL {
@@ -52,6 +52,37 @@ fn every_kernel_variant_compiles_to_cubin_for_sm_90() {
     let failures = failures.into_inner().unwrap();
     assert!(failures.is_empty(), "{} of {} compiles failed:\n{}", failures.len(), jobs.len(), failures.join("\n\n"));
     println!("{} compiles for {} variants with NVRTC {}.{}", done.into_inner(), variants.len(), version.0, version.1);
+}
+
+/// kernels/twins.cu (the device functions evaluated one by one, run only on a GPU by
+/// tests/cuda_parity.rs) compiles for every physics combination of the twin test's slots: each
+/// distinct pair of generated headers once.
+fn the_twin_kernel_compiles_for_every_physics_combination() {
+    let mut headers = std::collections::BTreeSet::new();
+    for v in Variant::all() {
+        headers.insert(Specialisation::example(v).headers(&twins::groups()));
+    }
+    let failures: Vec<String> = headers
+        .par_iter()
+        .filter_map(|generated| {
+            nvrtc::compile_source(
+                "twins.cu",
+                twins::SOURCE,
+                &nvrtc::program_headers(COMMON_HEADER, generated),
+                &nvrtc::options(ARCH),
+            )
+            .err()
+            .map(|e| e.to_string())
+        })
+        .collect();
+    assert!(
+        failures.is_empty(),
+        "{} of {} twin compiles failed:\n{}",
+        failures.len(),
+        headers.len(),
+        failures.join("\n\n")
+    );
+    println!("twins.cu: {} physics combinations compiled", headers.len());
 }
 
 fn the_cuda_structs_have_the_rust_layout() {
@@ -120,6 +151,10 @@ fn a_compile_error_reports_the_file_and_the_nvrtc_log() {
 fn main() {
     let tests: &[(&str, fn())] = &[
         ("every_kernel_variant_compiles_to_cubin_for_sm_90", every_kernel_variant_compiles_to_cubin_for_sm_90),
+        (
+            "the_twin_kernel_compiles_for_every_physics_combination",
+            the_twin_kernel_compiles_for_every_physics_combination,
+        ),
         ("the_cuda_structs_have_the_rust_layout", the_cuda_structs_have_the_rust_layout),
         ("the_layout_check_catches_a_wrong_layout", the_layout_check_catches_a_wrong_layout),
         ("the_layout_check_catches_swapped_fields", the_layout_check_catches_swapped_fields),

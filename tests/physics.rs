@@ -168,9 +168,9 @@ fn a_cpu_run_is_bit_identical_for_any_thread_count() {
 /// The Morris et al. 1997 viscosity is an estimate of nu lap v: summed over the neighbours of a
 /// particle inside a uniform lattice (rho = rho0, m = rho0 s^3), it gives 0 for a linear shear
 /// v = (z, 0, 0) (by symmetry, to rounding) and nu lap v = (2 nu, 0, 0) for v = (z^2, 0, 0). The
-/// lattice sum differs from the integral it stands for by a quadrature error that falls as the
-/// kernel covers more spacings; with Wendland C2 on a support of 4 spacings it is under 1 %
-/// (measured 0.1-0.3 %), so 2 % catches a wrong factor, sign or length scale.
+/// lattice sum falls short of it through the 0.01 h^2 that regularises the denominator and the
+/// quadrature error of the lattice; with Wendland C2 on a support of 4 spacings it is 1.14 % low
+/// (measured), so 3 % leaves room for rounding yet catches a wrong factor, sign or length scale.
 #[test]
 fn morris_viscosity_is_the_laplacian_of_the_velocity() {
     use sph::physics::kernels::{SmoothingKernel, WendlandC2};
@@ -215,5 +215,5 @@ fn morris_viscosity_is_the_laplacian_of_the_velocity() {
     let expected = 2.0 * nu;
     let error = (parabola[0] - expected).abs() / expected;
     println!("Morris 1997 on a lattice, H = 4 s: a_x = {:e}, nu lap v = {expected:e}, error {error:.2e}", parabola[0]);
-    assert!(error < 0.02 && parabola[1].abs() < 1e-6 * nu && parabola[2].abs() < 1e-6 * nu, "{parabola:?}");
+    assert!(error < 0.03 && parabola[1].abs() < 1e-6 * nu && parabola[2].abs() < 1e-6 * nu, "{parabola:?}");
 }

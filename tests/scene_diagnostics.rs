@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 mod common;
 
-use common::diagnostics::{check_all_expected, kdl_files, render};
+use common::diagnostics::{check_all_expected, kdl_files, primary_location, render};
 use miette::Report;
 use sph::scene::{self, EquationOfState, Override, Scene, StepControl};
 

@@ -70,7 +70,7 @@ pub fn parameters(scene: &Scene) -> Vec<Parameter> {
         list.push(parameter("effects.pressure.clamp-negative", "clamp negative pressure", clamp.to_string(), ""));
     }
     match scene.effects.viscosity {
-        Some(Viscosity::Muller2003 { mu }) => {
+        Some(Viscosity::Muller2003 { mu } | Viscosity::Morris1997 { mu }) => {
             list.push(parameter("effects.viscosity.mu", "viscosity mu", mu.to_string(), "Pa s"))
         }
         Some(Viscosity::Artificial { alpha }) => {

@@ -26,9 +26,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendChoice;
 use crate::comm::Communicator;
-use crate::ExitStatus;
 use crate::render::camera::{self, Camera};
 use crate::scene::{Override, Render, Scene};
+use crate::ExitStatus;
 
 /// `sph view`'s command line.
 #[derive(Debug, Clone, clap::Args)]

@@ -103,7 +103,7 @@ fn forbidden(request: &tiny_http::Request, allow_remote: bool) -> Option<&'stati
         return Some("this server answers only requests for a loopback host (localhost, 127.0.0.1, [::1])");
     }
     let from_elsewhere = header(request, "Origin")
-        .is_some_and(|origin| origin.split_once("://").map_or(true, |(_, authority)| authority != host));
+        .is_some_and(|origin| origin.split_once("://").is_none_or(|(_, authority)| authority != host));
     from_elsewhere.then_some("requests from another site's page are refused")
 }
 

@@ -78,5 +78,11 @@ pub fn check_all_expected<T>(dir: &Path, min: usize, load: impl Fn(&Path) -> Res
     assert!(files.len() >= min, "only {} bad files in {}", files.len(), dir.display());
     let failures: Vec<String> =
         files.iter().filter_map(|p| check_expected(p, &load).err().map(|e| format!("{}: {e}", p.display()))).collect();
-    assert!(failures.is_empty(), "{} of {} bad files failed:\n\n{}", failures.len(), files.len(), failures.join("\n\n"));
+    assert!(
+        failures.is_empty(),
+        "{} of {} bad files failed:\n\n{}",
+        failures.len(),
+        files.len(),
+        failures.join("\n\n")
+    );
 }

@@ -18,7 +18,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use cudarc::nvrtc::sys;
 
-use super::config::Specialisation;
+use super::config::{Headers, Specialisation};
 use super::kernels::{KernelFile, COMMON_HEADER};
 use super::CudaError;
 
@@ -169,7 +169,7 @@ pub fn compile_file(file: KernelFile, spec: &Specialisation, arch: i32) -> Resul
 
 /// The headers a kernel file is compiled with: `common` as kernels/common.cuh and the two
 /// generated ones (`Specialisation::headers`).
-pub fn program_headers<'a>(common: &'a str, generated: &'a [(&'static str, String); 2]) -> [(&'a str, &'a str); 3] {
+pub fn program_headers<'a>(common: &'a str, generated: &'a Headers) -> [(&'a str, &'a str); 3] {
     [("common.cuh", common), (generated[0].0, &generated[0].1), (generated[1].0, &generated[1].1)]
 }
 
