@@ -5,11 +5,12 @@
 //! compare function by function rather than whole steps (tests/cuda_parity.rs).
 
 use bytemuck::{Pod, Zeroable};
-use cudarc::driver::{CudaContext, DeviceRepr, LaunchConfig, PushKernelArg, ValidAsZeroBits};
+use cudarc::driver::{CudaContext, DeviceRepr, PushKernelArg, ValidAsZeroBits};
 use cudarc::nvrtc::Ptx;
 
-use super::config::{Group, Specialisation, BLOCK};
+use super::config::{Group, Specialisation};
 use super::kernels::COMMON_HEADER;
+use super::solver::{config, driver, grid_for};
 use super::{nvrtc, CudaError};
 use crate::physics::body_force::BodyForce;
 use crate::physics::device::Slot;
@@ -99,10 +100,6 @@ pub fn inputs(support: f32, rho0: f32) -> Vec<TwinInput> {
 pub fn gpu_twins(spec: &Specialisation, inputs: &[TwinInput], ordinal: usize) -> Result<Vec<TwinOutput>, CudaError> {
     super::require_libraries()?;
     let ctx = CudaContext::new(ordinal).map_err(|e| super::context_error(ordinal, e))?;
-    let driver = |what: &str| {
-        let what = what.to_string();
-        move |source| CudaError::Driver { what, source }
-    };
     let (major, minor) = ctx.compute_capability().map_err(driver("reading the compute capability"))?;
     let arch = nvrtc::arch_for(major, minor)?;
     let generated = spec.headers(&groups());
@@ -118,7 +115,7 @@ pub fn gpu_twins(spec: &Specialisation, inputs: &[TwinInput], ordinal: usize) ->
     let input = stream.clone_htod(inputs).map_err(driver("uploading the twin inputs"))?;
     let mut output = stream.alloc_zeros::<TwinOutput>(inputs.len()).map_err(driver("allocating the twin outputs"))?;
     let n = inputs.len() as u32;
-    let cfg = LaunchConfig { grid_dim: (n.div_ceil(BLOCK), 1, 1), block_dim: (BLOCK, 1, 1), shared_mem_bytes: 0 };
+    let cfg = config(grid_for(inputs.len()));
     let mut launch = stream.launch_builder(&function);
     launch.arg(&input).arg(&mut output).arg(&n);
     // SAFETY: eval_twins(const TwinInput*, TwinOutput*, unsigned int n) reads and writes n
