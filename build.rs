@@ -18,12 +18,6 @@ fn main() {
     let root = std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR");
     let root = Path::new(&root);
     println!("cargo:rerun-if-env-changed=SPH_GIT_COMMIT");
-    // The release binary keeps line tables for sph's own code (Cargo.toml) so a backtrace names
-    // file and line; compressed (zlib, which std's symboliser reads) they are 134 MB instead of
-    // 385 MB. Linux linkers (GNU ld, lld) take the flag.
-    if std::env::var("CARGO_CFG_TARGET_OS").as_deref() == Ok("linux") {
-        println!("cargo:rustc-link-arg-bins=-Wl,--compress-debug-sections=zlib");
-    }
     for path in CODE {
         println!("cargo:rerun-if-changed={path}");
     }

@@ -1,39 +1,118 @@
-//! Every kernel variant compiles with NVRTC to CUBIN for sm_90, and the structs shared with the
+//! The kernel variants compile with NVRTC to CUBIN for sm_90 (a covering of them, see `covering`), and the structs shared with the
 //! kernels have the Rust layout. Needs only libnvrtc (no GPU): CI gets it from the pip wheel
 //! `nvidia-cuda-nvrtc==13.0.88` (see docs/cuda.md). Without NVRTC the tests are reported as
 //! ignored, with the reason, unless `SPH_REQUIRE_NVRTC` is set (CI sets it), so CI cannot skip
 //! them silently.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use rayon::prelude::*;
-use sph::backend::cuda::config::{Headers, Specialisation, Variant};
+use sph::backend::cuda::config::{Group, Headers, Specialisation, Variant, CELL_SPANS};
 use sph::backend::cuda::kernels::{KernelFile, COMMON_HEADER};
 use sph::backend::cuda::{nvrtc, params, twins};
 
 /// The architecture CI compiles for (the H100 machines).
 const ARCH: i32 = 90;
 
-fn every_kernel_variant_compiles_to_cubin_for_sm_90() {
+/// The variants whose kernels are compiled: the product of every choice but the neighbour search's
+/// structure (periodic wrap x cell span, six), which takes turns instead: each physics combination
+/// (216) with and without boundary particles gets one structure, the next combination the next
+/// one. That is 432 variants instead of 2592 (CI's 2 cores took 585 s for the full product), with
+/// every structure met by every kernel family, pressure model, viscosity and boundary setting.
+/// It covers every file's own combinations where the file reads no physics (checked below), and
+/// for force.cu it relies on the structure reaching only the cell loop of common.cuh, never the
+/// physics it calls: `the_neighbour_search_structure_stays_out_of_the_physics` checks that.
+fn covering() -> Vec<Variant> {
+    let mut physics = HashMap::new();
+    Variant::all()
+        .into_iter()
+        .filter(|v| {
+            let next = physics.len();
+            let p = *physics.entry((v.kernel, v.eos, v.viscosity, v.gravity)).or_insert(next);
+            let spans = CELL_SPANS.count();
+            let structure = usize::from(v.periodic) * spans + (v.cell_span - CELL_SPANS.start()) as usize;
+            structure == (p + usize::from(v.boundary)) % (2 * spans)
+        })
+        .collect()
+}
+
+/// The distinct generated headers of `file` over `variants`, each with a variant that gives it.
+fn jobs_of(file: KernelFile, variants: &[Variant]) -> BTreeMap<Headers, Variant> {
+    let mut jobs = BTreeMap::new();
+    for &v in variants {
+        jobs.entry(Specialisation::example(v).headers(file.groups())).or_insert(v);
+    }
+    jobs
+}
+
+/// The `#define` names whose values change with the neighbour search's structure (physics fixed).
+fn structure_defines() -> Vec<String> {
+    let base = Variant::all()[0];
+    let mut values: BTreeMap<String, std::collections::BTreeSet<String>> = BTreeMap::new();
+    for v in Variant::all()
+        .into_iter()
+        .filter(|v| Variant { periodic: base.periodic, cell_span: base.cell_span, ..*v } == base)
+    {
+        let [(_, defines), _] = Specialisation::example(v).headers(&[Group::Hash]);
+        for line in defines.lines().filter_map(|l| l.strip_prefix("#define ")) {
+            let mut words = line.split_whitespace();
+            if let Some(name) = words.next() {
+                values.entry(name.to_string()).or_default().insert(words.next().unwrap_or("").to_string());
+            }
+        }
+    }
+    values.into_iter().filter(|(_, v)| v.len() > 1).map(|(name, _)| name).collect()
+}
+
+fn the_neighbour_search_structure_stays_out_of_the_physics() {
+    let names = structure_defines();
+    assert!(names.iter().any(|n| n == "SPH_PERIODIC") && names.iter().any(|n| n == "SPH_CELL_SPAN"), "{names:?}");
+    let physics: Vec<Group> = KernelFile::Force.groups().iter().copied().filter(|g| *g != Group::Hash).collect();
+    let mut texts = vec![("kernels/force.cu".to_string(), KernelFile::Force.source().to_string())];
+    for v in Variant::all() {
+        let [(_, defines), (_, effects)] = Specialisation::example(v).headers(&physics);
+        texts.push((format!("{v:?} defines"), defines));
+        texts.push((format!("{v:?} effects"), effects));
+    }
+    for name in &names {
+        for (what, text) in &texts {
+            let used = text
+                .match_indices(name.as_str())
+                .any(|(at, _)| !text[at + name.len()..].starts_with(|c: char| c.is_ascii_alphanumeric() || c == '_'));
+            assert!(!used, "{what} reads {name}: force.cu's physics must then be compiled for every structure");
+        }
+    }
+    let (covered, all) = (covering(), Variant::all());
+    for file in KernelFile::ALL.into_iter().filter(|f| *f != KernelFile::Force) {
+        let want: Vec<_> = jobs_of(file, &all).into_keys().collect();
+        let got: Vec<_> = jobs_of(file, &covered).into_keys().collect();
+        assert!(
+            want == got,
+            "{}: the covering misses {} of its {} variants",
+            file.file_name(),
+            want.len() - got.len(),
+            want.len()
+        );
+    }
+}
+
+fn the_kernel_variants_compile_to_cubin_for_sm_90() {
     let version = nvrtc::version().expect("NVRTC version");
     let archs = nvrtc::supported_archs().expect("NVRTC architectures");
     assert!(archs.contains(&ARCH), "NVRTC {version:?} cannot compile for sm_{ARCH}: {archs:?}");
 
     // Each file depends only on its groups of defines: compile each distinct header once.
-    let variants = Variant::all();
-    let mut jobs: BTreeMap<(KernelFile, Headers), Variant> = BTreeMap::new();
-    for &v in &variants {
-        let spec = Specialisation::example(v);
-        for file in KernelFile::ALL {
-            jobs.entry((file, spec.headers(file.groups()))).or_insert(v);
-        }
-    }
+    let variants = covering();
+    let jobs: Vec<(KernelFile, Variant)> = KernelFile::ALL
+        .into_iter()
+        .flat_map(|file| jobs_of(file, &variants).into_values().map(move |v| (file, v)))
+        .collect();
     let done = AtomicUsize::new(0);
     let failures = Mutex::new(Vec::new());
     let sizes = Mutex::new(BTreeMap::<&str, (usize, usize)>::new());
-    jobs.par_iter().for_each(|((file, _), v)| {
+    jobs.par_iter().for_each(|(file, v)| {
         match nvrtc::compile_file(*file, &Specialisation::example(*v), ARCH) {
             Ok(cubin) => {
                 assert!(cubin.len() > 4 && &cubin[..4] == b"\x7fELF", "{} {v:?}: not an ELF CUBIN", file.file_name());
@@ -51,7 +130,14 @@ fn every_kernel_variant_compiles_to_cubin_for_sm_90() {
     }
     let failures = failures.into_inner().unwrap();
     assert!(failures.is_empty(), "{} of {} compiles failed:\n{}", failures.len(), jobs.len(), failures.join("\n\n"));
-    println!("{} compiles for {} variants with NVRTC {}.{}", done.into_inner(), variants.len(), version.0, version.1);
+    println!(
+        "{} compiles for {} of the {} variants with NVRTC {}.{}",
+        done.into_inner(),
+        variants.len(),
+        Variant::all().len(),
+        version.0,
+        version.1
+    );
 }
 
 /// kernels/twins.cu (the device functions evaluated one by one, run only on a GPU by
@@ -145,12 +231,12 @@ fn a_compile_error_reports_the_file_and_the_nvrtc_log() {
     assert!(text.contains("kernels/broken.cu") && text.contains("undeclared"), "{text}");
 }
 
-/// Every test needs NVRTC: without it they are reported as ignored (libtest-mimic: the standard
+/// The compile tests need NVRTC: without it they are reported as ignored (libtest-mimic: the standard
 /// harness cannot decide that at run time), unless `SPH_REQUIRE_NVRTC` is set (CI sets it), which
 /// makes a missing NVRTC a failure.
 fn main() {
     let tests: &[(&str, fn())] = &[
-        ("every_kernel_variant_compiles_to_cubin_for_sm_90", every_kernel_variant_compiles_to_cubin_for_sm_90),
+        ("the_kernel_variants_compile_to_cubin_for_sm_90", the_kernel_variants_compile_to_cubin_for_sm_90),
         (
             "the_twin_kernel_compiles_for_every_physics_combination",
             the_twin_kernel_compiles_for_every_physics_combination,
@@ -168,15 +254,17 @@ fn main() {
         }
         eprintln!("kernels_compile: ignored: NVRTC not found; set SPH_REQUIRE_NVRTC=1 to make this a failure");
     }
-    let trials = tests
-        .iter()
-        .map(|&(name, test)| {
-            libtest_mimic::Trial::test(name, move || {
-                test();
-                Ok(())
-            })
-            .with_ignored_flag(missing)
+    let trial = |name: &str, test: fn()| {
+        libtest_mimic::Trial::test(name, move || {
+            test();
+            Ok(())
         })
-        .collect();
+    };
+    let mut trials: Vec<_> = tests.iter().map(|&(name, test)| trial(name, test).with_ignored_flag(missing)).collect();
+    // The covering's premise is read from the sources: no NVRTC needed.
+    trials.push(trial(
+        "the_neighbour_search_structure_stays_out_of_the_physics",
+        the_neighbour_search_structure_stays_out_of_the_physics,
+    ));
     libtest_mimic::run(&args, trials).exit();
 }
