@@ -10,7 +10,9 @@ pub mod comm;
 pub mod decomp;
 /// Experiments: the experiment language, sweeps, launching runs, run records.
 pub mod experiment;
-/// Run outputs: VTU frames, timings and probes CSV, summary JSON.
+/// SIGINT / SIGTERM: a run stops between steps with its state and summary written.
+pub mod interrupt;
+/// Run outputs: VTU frames, timings and probes CSV, summary JSON, written whole or not at all.
 pub mod io;
 /// Block hashing, sorting and neighbour-block ranges.
 pub mod neighbour;

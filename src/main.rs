@@ -110,6 +110,7 @@ fn command(command: Command, quiet: bool) -> Result<(), Failure> {
             Ok(())
         }
         Command::Exp { command: ExpCommand::Run { experiments, force, quick, profile, mpiexec, out } } => {
+            sph::interrupt::install().map_err(|e| runtime(format!("cannot catch SIGINT / SIGTERM: {e}")))?;
             let exe = std::env::current_exe()
                 .map_err(|e| runtime(format!("cannot find this binary to run the points: {e}")))?;
             let profile = if quick { Some(experiment::spec::QUICK.to_string()) } else { profile };
@@ -124,6 +125,7 @@ fn command(command: Command, quiet: bool) -> Result<(), Failure> {
             Ok(())
         }
         Command::Run { scene: path, backend, steps, until, out, overrides, force } => {
+            sph::interrupt::install().map_err(|e| runtime(format!("cannot catch SIGINT / SIGTERM: {e}")))?;
             let comm = communicator()?;
             let root = comm.rank() == 0;
             share_cores(comm.as_ref());
@@ -265,7 +267,7 @@ fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> Re
     }
     let mut result = Ok(());
     for exp in &experiments {
-        let outcome = experiment::run(exp, opts).map_err(runtime)?;
+        let outcome = experiment::run(exp, opts).map_err(failed)?;
         if !opts.quiet {
             println!(
                 "sph exp: {}: {} runs, {} skipped (done), {} failed; results in {}",
@@ -286,6 +288,17 @@ fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> Re
         }
         if outcome.failed > 0 {
             result = Err(Failure::Said(1));
+        }
+        if let Some(signal) = outcome.interrupted {
+            return Err(Failure::Failed {
+                message: format!(
+                    "{}: interrupted by {} after {} runs; `sph exp run` again runs the one interrupted and the rest",
+                    exp.name,
+                    signal.name(),
+                    outcome.ran
+                ),
+                code: signal.exit_code(),
+            });
         }
     }
     result

@@ -8,9 +8,10 @@ use std::time::Instant;
 use crate::backend::{self, Backend, BackendChoice, GuardViolation, PhaseTimes, StepError};
 use crate::comm::Communicator;
 use crate::decomp::{DecompError, Distributed};
+use crate::interrupt::{self, Signal};
 use crate::io::folder::{self, FolderError, FolderLock};
 use crate::io::summary::{self, StepPoint, Summary, TimingRow};
-use crate::io::{vtu, CsvLog, OutputError};
+use crate::io::{atomic, vtu, CsvLog, OutputError};
 use crate::physics::timestep::StepRule;
 use crate::provenance;
 use crate::render::{Recorder, RenderError};
@@ -62,10 +63,14 @@ pub enum RunError {
          stiffness) and the guard bounds, nothing was run"
     )]
     InitialState(String),
+    #[error("interrupted by {} after step {step} (t = {time:.6e} s); the state reached is in {frame}", signal.name())]
+    Interrupted { signal: Signal, step: u64, time: f64, frame: String },
+    #[error("rank {rank} could not write its outputs after step {step} (its own error says why); every rank stopped")]
+    OtherRankOutput { rank: usize, step: u64 },
 }
 
 impl ExitStatus for RunError {
-    /// Usage errors exit with 2, runtime failures with 1.
+    /// Usage errors exit with 2, runtime failures with 1, a signal with 128 + its number.
     fn exit_code(&self) -> i32 {
         match self {
             RunError::NoStop
@@ -73,7 +78,12 @@ impl ExitStatus for RunError {
             | RunError::InitialState(_)
             | RunError::Backend(backend::BackendError::NoGpu(_)) => 2,
             RunError::Folder(e) => e.exit_code(),
-            RunError::Backend(_) | RunError::Output(_) | RunError::Render(_) | RunError::Guard { .. } => 1,
+            RunError::Interrupted { signal, .. } => signal.exit_code(),
+            RunError::Backend(_)
+            | RunError::Output(_)
+            | RunError::Render(_)
+            | RunError::Guard { .. }
+            | RunError::OtherRankOutput { .. } => 1,
         }
     }
 }
@@ -315,7 +325,7 @@ fn claim_folder(opts: &RunOptions, comm: &dyn Communicator, host: &str) -> Resul
         folder::claim(&opts.out, opts.force, &keep, host).map_err(RunError::from).and_then(|lock| {
             if let Some(text) = &opts.scene_text {
                 let copy = opts.out.join("scene.kdl");
-                std::fs::write(&copy, text).map_err(|source| OutputError::Io { path: copy, source })?;
+                atomic::write(&copy, text).map_err(|source| OutputError::Io { path: copy, source })?;
             }
             Ok(Some(lock))
         })
@@ -366,30 +376,32 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         row.extend(backend.probe(&scene.probes));
         log.as_mut().map_or(Ok(()), |log| log.row(&row))
     };
-    sample(backend.as_mut(), t, &mut probes)?;
+    // An output that fails is kept, not returned at once: every rank still takes part in the
+    // collectives of this step's outputs, then all stop together (`halt_after`).
+    let mut failed = None;
+    keep(&mut failed, sample(backend.as_mut(), t, &mut probes));
     if scene.output.interval.is_some() {
-        frames.write(scene, backend.as_mut(), t)?;
+        keep(&mut failed, frames.write(scene, backend.as_mut(), t));
     }
     let mut renders = Recorder::new(scene, out);
     if let Some(r) = renders.as_mut() {
-        r.at(scene, t, backend.as_mut(), comm)?;
+        keep(&mut failed, r.at(scene, t, backend.as_mut(), comm));
     }
+    let mut halt = halt_after(comm, failed);
     let mut next_probe = scene.output.probe_interval.unwrap_or(0.0);
     let mut next_frame = scene.output.interval.unwrap_or(f64::INFINITY);
     let mut progress = Progress::new(opts.progress && root);
-    let mut failure: Option<GuardViolation> = None;
-    let mut broken: Option<backend::BackendError> = None;
 
-    while !stop.done(step, t) {
+    while halt.is_none() && !stop.done(step, t) {
         let dt = stop.dt(&rule, &report, t);
         match backend.step(dt) {
             Ok(r) => report = r,
             Err(StepError::Guard(v)) => {
-                failure = Some(v);
+                halt = Some(Halt::Guard(v));
                 break;
             }
             Err(StepError::Backend(e)) => {
-                broken = Some(e);
+                halt = Some(Halt::Backend(e));
                 break;
             }
         }
@@ -399,6 +411,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         phases.push(report.times);
         let ranks = backend.ranks();
         let imbalance = totals.add(&ranks);
+        let mut failed = None;
         if let Some(log) = timings.as_mut() {
             let at = StepPoint {
                 step,
@@ -408,24 +421,33 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
                 max_density_error: report.max_density_error,
             };
             for r in &ranks {
-                log.record(&TimingRow::new(&at, r, imbalance).values())?;
+                if keep(&mut failed, log.record(&TimingRow::new(&at, r, imbalance).values())).is_none() {
+                    break;
+                }
             }
         }
         if t >= next_probe {
-            sample(backend.as_mut(), t, &mut probes)?;
+            keep(&mut failed, sample(backend.as_mut(), t, &mut probes));
             next_probe = scene.output.probe_interval.map_or(0.0, |i| next_multiple(t, i));
         }
         if let Some(i) = scene.output.interval.filter(|_| t >= next_frame) {
-            frames.write(scene, backend.as_mut(), t)?;
+            keep(&mut failed, frames.write(scene, backend.as_mut(), t));
             next_frame = next_multiple(t, i);
         }
         if let Some(r) = renders.as_mut() {
-            r.at(scene, t, backend.as_mut(), comm)?;
+            keep(&mut failed, r.at(scene, t, backend.as_mut(), comm));
         }
+        halt = halt_after(comm, failed);
         progress.update(stop.fraction(step, t), step, t);
     }
     progress.finish();
 
+    // The state reached is written as a last frame when a guard or a signal stopped the run
+    // (every rank stopped at the same step), not after a failed output, which it would repeat.
+    let last_frame = match &halt {
+        Some(Halt::Guard(_) | Halt::Signal(_)) => Some(frames.write(scene, backend.as_mut(), t)?.display().to_string()),
+        _ => None,
+    };
     let step_seconds: f64 = phases.iter().map(PhaseTimes::total).sum();
     let particles = backend.fluid_particles() as u64;
     let mut summary = Summary {
@@ -465,33 +487,82 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         scene_sha256: opts.scene_text.as_deref().map(|t| provenance::sha256_hex(t.as_bytes())),
         host,
     };
-    let guard = match failure {
-        Some(v) => {
-            let message = guard_message(step + 1, t, &v);
-            let frame = frames.write(scene, backend.as_mut(), t)?;
-            summary.status = message.clone();
-            summary.frames = frames.written.len() as u64;
-            Some((message, frame))
-        }
-        None => None,
-    };
     summary.wall_seconds = wall.elapsed().as_secs_f64();
-    if let Some(e) = &broken {
-        summary.status = format!("the backend failed at step {}: {e}", step + 1);
+    if let Some(h) = &halt {
+        summary.status = status(h, step, t);
     }
     if root {
         let path = out.join("summary.json");
         let json = serde_json::to_string_pretty(&summary)
             .map_err(|source| OutputError::Json { path: path.clone(), source })?;
-        std::fs::write(&path, json + "\n").map_err(|source| OutputError::Io { path, source })?;
+        atomic::write(&path, json + "\n").map_err(|source| OutputError::Io { path, source })?;
     }
-    if let Some(e) = broken {
-        return Err(RunError::Backend(e));
-    }
-    match guard {
-        Some((message, frame)) => {
-            Err(RunError::Guard { message, frame: frame.display().to_string(), summary: Box::new(summary) })
-        }
+    let frame = last_frame.unwrap_or_default();
+    match halt {
         None => Ok(summary),
+        Some(Halt::Guard(_)) => {
+            Err(RunError::Guard { message: summary.status.clone(), frame, summary: Box::new(summary) })
+        }
+        Some(Halt::Backend(e)) => Err(RunError::Backend(e)),
+        Some(Halt::Signal(signal)) => Err(RunError::Interrupted { signal, step, time: t, frame }),
+        Some(Halt::Output(e)) => Err(e),
+        Some(Halt::OtherRank(rank)) => Err(RunError::OtherRankOutput { rank, step }),
     }
+}
+
+/// The summary's status of a run that `halt` stopped after `step` steps at time `t` \[s\].
+fn status(halt: &Halt, step: u64, t: f64) -> String {
+    match halt {
+        Halt::Guard(v) => guard_message(step + 1, t, v),
+        Halt::Backend(e) => format!("the backend failed at step {}: {e}", step + 1),
+        Halt::Signal(_) => INTERRUPTED.to_string(),
+        Halt::Output(e) => format!("output failed after step {step}: {e}"),
+        Halt::OtherRank(rank) => RunError::OtherRankOutput { rank: *rank, step }.to_string(),
+    }
+}
+
+/// The status of a run a signal stopped.
+pub const INTERRUPTED: &str = "interrupted";
+
+/// Why a run ended before its stop condition.
+enum Halt {
+    Guard(GuardViolation),
+    Backend(backend::BackendError),
+    /// A signal, seen by some rank: every rank stops at the same step.
+    Signal(Signal),
+    /// This rank could not write one of its outputs.
+    Output(RunError),
+    /// That rank could not write one of its outputs.
+    OtherRank(usize),
+}
+
+/// Keeps the first error of a step's outputs; the value when there is none.
+fn keep<T, E: Into<RunError>>(first: &mut Option<RunError>, result: Result<T, E>) -> Option<T> {
+    match result {
+        Ok(v) => Some(v),
+        Err(e) => {
+            first.get_or_insert(e.into());
+            None
+        }
+    }
+}
+
+/// Whether the run stops after a step (`failed`: this rank's first output error). Every rank
+/// learns what every rank saw, so that all stop at the same step: mpiexec passes a signal on to
+/// every rank, and each may see it at a step of its own.
+fn halt_after(comm: &dyn Communicator, failed: Option<RunError>) -> Option<Halt> {
+    let signal = interrupt::received();
+    if comm.size() == 1 {
+        return failed.map(Halt::Output).or(signal.map(Halt::Signal));
+    }
+    let mine = [f64::from(u8::from(failed.is_some())), signal.map_or(0.0, |s| f64::from(s.0))];
+    let all = comm.all_gather(&mine);
+    if let Some(e) = failed {
+        return Some(Halt::Output(e));
+    }
+    let seen: Vec<&[f64]> = all.chunks(2).collect();
+    if let Some(rank) = seen.iter().position(|r| r[0] != 0.0) {
+        return Some(Halt::OtherRank(rank));
+    }
+    seen.iter().find(|r| r[1] != 0.0).map(|r| Halt::Signal(Signal(r[1] as i32)))
 }

@@ -150,6 +150,30 @@ fn reruns_skip_points_done_and_force_reruns_them() {
     assert_ne!(again, first);
 }
 
+/// One `sph exp run` per experiment folder: while another process holds it (here the test
+/// itself), a second is refused with exit 2, naming the holder, and touches nothing.
+#[test]
+fn a_second_run_of_one_experiment_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("tiny.kdl"), TINY).unwrap();
+    let dir = tmp.path().join("r/tiny-quick");
+    let held = sph::io::folder::lock(&dir, "the-test-host").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_sph"))
+        .args(["exp", "run", "tiny.kdl", "--quick", "--out", "r"])
+        .current_dir(tmp.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let holder = format!("pid {} on the-test-host", std::process::id());
+    assert!(stderr.contains("is in use by another sph run") && stderr.contains(&holder), "{stderr}");
+    let left: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(left, [sph::io::folder::LOCK_FILE], "nothing written beside the lock");
+    drop(held);
+    let (ok, out, err) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r"], tmp.path());
+    assert!(ok && out.contains("4 runs, 0 skipped"), "once it is free:\n{out}\n{err}");
+}
+
 /// `--profile NAME` runs that profile into `OUT/<experiment>-NAME`, its `threads` reach every
 /// run (the CPU backend reports its pool), experiments without it are skipped and a profile
 /// that no experiment has is an error before anything runs.

@@ -30,6 +30,18 @@ pub enum ExperimentError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("{0}")]
     Results(String),
+    #[error(transparent)]
+    Folder(#[from] crate::io::folder::FolderError),
+}
+
+impl crate::ExitStatus for ExperimentError {
+    /// 2 when the experiment folder is refused (another `sph exp run` holds it), else 1.
+    fn exit_code(&self) -> i32 {
+        match self {
+            ExperimentError::Folder(e) => e.exit_code(),
+            ExperimentError::Io { .. } | ExperimentError::Results(_) => 1,
+        }
+    }
 }
 
 /// Reads and checks an experiment file: the language, the scene it names, every sweep

@@ -3,8 +3,7 @@
 //! follows the Rust type (f64 -> Float64, integers -> Int64, String -> String, Option -> nulls),
 //! so no column list is kept by hand.
 
-use std::fs::File;
-use std::io::{Cursor, Write};
+use std::io::Cursor;
 use std::panic::AssertUnwindSafe;
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -149,8 +148,7 @@ pub fn read<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, ExperimentError>
 }
 
 /// Writes the records with the checksum of their pages in the footer, replacing the file
-/// atomically (written to a temporary file, synced, renamed: a crash leaves the old or the new
-/// one).
+/// atomically (`io::atomic`: a crash leaves the old or the new one).
 pub fn write<T: Serialize>(path: &Path, records: &[T]) -> Result<(), ExperimentError> {
     let mut df = to_frame(records).map_err(|e| err(path, e))?;
     let encode = |df: &mut DataFrame, checksum: Option<u32>| -> PolarsResult<Vec<u8>> {
@@ -171,10 +169,7 @@ pub fn write<T: Serialize>(path: &Path, records: &[T]) -> Result<(), ExperimentE
     if sum.is_none() || checksum(&bytes) != sum {
         return Err(err(path, "the Parquet encoder wrote different pages twice; nothing was replaced"));
     }
-    let tmp = path.with_extension("parquet.tmp");
-    let mut file = File::create(&tmp).map_err(|e| err(&tmp, e))?;
-    file.write_all(&bytes).and_then(|()| file.sync_all()).map_err(|e| err(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| err(path, e))
+    crate::io::atomic::write(path, bytes).map_err(|e| err(path, e))
 }
 
 /// The bytes of a Parquet file before its footer (the magic and the row groups), or None when

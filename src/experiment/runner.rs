@@ -10,6 +10,10 @@ use std::process::Command;
 
 use kdl::KdlDocument;
 
+use crate::interrupt::{self, Signal};
+use crate::io::{atomic, folder};
+use crate::run::INTERRUPTED;
+
 use super::generate;
 use super::metrics;
 use super::record::{self, RunRecord};
@@ -42,6 +46,9 @@ pub struct Outcome {
     pub ran: usize,
     pub skipped: usize,
     pub failed: usize,
+    /// The signal that stopped the experiment after the run it interrupted (recorded as
+    /// `interrupted`, so that the next `sph exp run` runs it again with the ones not reached).
+    pub interrupted: Option<Signal>,
 }
 
 /// The report folder of an experiment.
@@ -81,9 +88,11 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
         let path = path.to_path_buf();
         move |source| ExperimentError::Io { path, source }
     };
-    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    // One `sph exp run` per experiment folder: a second would delete the first one's run
+    // folders and replace its results.
+    let _lock = folder::lock(&dir, &crate::comm::host_name())?;
     let copy = dir.join("experiment.kdl");
-    std::fs::write(&copy, &exp.text).map_err(io(&copy))?;
+    atomic::write(&copy, &exp.text).map_err(io(&copy))?;
     let results = dir.join("results.parquet");
     let mut records: Vec<RunRecord> = if results.exists() { frame::read(&results)? } else { Vec::new() };
     let points = sweep::points(exp, opts.profile.as_deref());
@@ -114,8 +123,15 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
         } else if !opts.quiet || row.error.is_some() {
             eprintln!("sph exp: [{}/{}] {} {} #{repeat}: {line}", k + 1, todo.len(), exp.name, point.label);
         }
+        // SIGINT / SIGTERM reach the run's process too (one process group; Slurm signals every
+        // process of the job), which writes its state and stops; the experiment stops after it.
+        let mut row = row;
+        outcome.interrupted = interrupt::received();
+        if outcome.interrupted.is_some() && row.status != "ok" {
+            row.status = INTERRUPTED.into();
+        }
         outcome.ran += 1;
-        outcome.failed += usize::from(row.status != "ok");
+        outcome.failed += usize::from(row.status != "ok" && outcome.interrupted.is_none());
         records.retain(|x| !same(x, &row.settings, row.repeat));
         records.push(row);
         records.sort_by(|a, b| {
@@ -124,6 +140,9 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
         });
         frame::write(&results, &records)?;
         bar.inc(1);
+        if outcome.interrupted.is_some() {
+            break;
+        }
     }
     bar.finish_and_clear();
     // Only the folders of failed runs are kept; `runs` goes when there are none.
@@ -216,7 +235,7 @@ fn launch(
     let _ = std::fs::remove_dir_all(run_dir);
     std::fs::create_dir_all(run_dir).map_err(|e| format!("cannot create {}: {e}", run_dir.display()))?;
     let scene = run_dir.join("scene.kdl");
-    std::fs::write(&scene, scene_text(exp, point)?).map_err(|e| format!("cannot write {}: {e}", scene.display()))?;
+    atomic::write(&scene, scene_text(exp, point)?).map_err(|e| format!("cannot write {}: {e}", scene.display()))?;
     let r = &point.run;
     let mut args: Vec<String> = vec![
         "run".into(),

@@ -59,14 +59,14 @@ pub struct FolderLock {
     _file: File,
 }
 
-/// Creates `dir`, locks it for this process and checks that it holds no earlier outputs
-/// (removing them when `force`). `keep` are files of this run already in the folder (the scene
-/// being run, when it lies there): they count as neither.
-pub fn claim(dir: &Path, force: bool, keep: &[PathBuf], host: &str) -> Result<FolderLock, FolderError> {
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| FolderError::Io { path, source }
-    };
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> FolderError {
+    let path = path.to_path_buf();
+    move |source| FolderError::Io { path, source }
+}
+
+/// Creates `dir` and locks it for this process (`sph exp run` locks its experiment folder so;
+/// `claim` does for a run's).
+pub fn lock(dir: &Path, host: &str) -> Result<FolderLock, FolderError> {
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let lock_path = dir.join(LOCK_FILE);
     let mut file = OpenOptions::new()
@@ -93,7 +93,14 @@ pub fn claim(dir: &Path, force: bool, keep: &[PathBuf], host: &str) -> Result<Fo
         .and_then(|_| file.write_all(owner.as_bytes()))
         .and_then(|_| file.sync_all())
         .map_err(io(&lock_path))?;
+    Ok(FolderLock { _file: file })
+}
 
+/// Creates `dir`, locks it for this process and checks that it holds no earlier outputs
+/// (removing them when `force`). `keep` are files of this run already in the folder (the scene
+/// being run, when it lies there): they count as neither.
+pub fn claim(dir: &Path, force: bool, keep: &[PathBuf], host: &str) -> Result<FolderLock, FolderError> {
+    let lock = lock(dir, host)?;
     let keep: Vec<&std::ffi::OsStr> =
         keep.iter().filter(|k| same_dir(k.parent(), dir)).filter_map(|k| k.file_name()).collect();
     let (mut ours, mut foreign) = (Vec::new(), Vec::new());
@@ -123,7 +130,7 @@ pub fn claim(dir: &Path, force: bool, keep: &[PathBuf], host: &str) -> Result<Fo
         let removed = if is_dir { std::fs::remove_dir_all(path) } else { std::fs::remove_file(path) };
         removed.map_err(io(path))?;
     }
-    Ok(FolderLock { _file: file })
+    Ok(lock)
 }
 
 /// Whether `parent` (of a kept file) is the folder `dir`.
@@ -153,7 +160,8 @@ fn is_output(path: &Path) -> bool {
                 entries.filter_map(Result::ok).all(|e| {
                     let n = e.file_name();
                     let n = n.to_string_lossy();
-                    e.file_type().is_ok_and(|t| t.is_file()) && is_numbered(&n, "piece_", 4, ".vtu")
+                    e.file_type().is_ok_and(|t| t.is_file())
+                        && (is_numbered(&n, "piece_", 4, ".vtu") || is_temporary(&n))
                 })
             })
         };
@@ -170,6 +178,12 @@ fn is_output(path: &Path) -> bool {
             | super::vtu::BOUNDARY_INDEX
     ) || is_numbered(name, "frame_", 5, ".vtu")
         || is_numbered(name, "frame_", 5, ".pvtu")
+        || (meta.is_file() && is_temporary(name))
+}
+
+/// A file an atomic write of sph's had not yet renamed into place when its process died.
+fn is_temporary(name: &str) -> bool {
+    name.starts_with(super::atomic::TEMP_PREFIX)
 }
 
 /// `name` is `prefix`, at least `digits` decimal digits, `suffix`.
@@ -214,6 +228,9 @@ mod tests {
         std::fs::create_dir(d.join("frame_00000")).unwrap();
         std::fs::write(d.join("frame_00000/piece_0000.vtu"), "").unwrap();
         std::fs::write(d.join("frame_00000.pvtu"), "").unwrap();
+        // What a killed process left of its atomic writes.
+        std::fs::write(d.join(".sph-tmp.Ab12Cd"), "half").unwrap();
+        std::fs::write(d.join("frame_00000/.sph-tmp.Ef34Gh"), "half").unwrap();
         let err = claim(d, false, &[], "here").expect_err("earlier outputs");
         assert!(matches!(err, FolderError::Earlier { .. }), "{err}");
         assert!(err.to_string().contains("frame_00000.pvtu"), "{err}");

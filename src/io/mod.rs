@@ -1,10 +1,14 @@
 //! Run outputs: ParaView frames (VTU), per-step timings and probes (CSV), the run summary (JSON),
-//! the output folder's lock.
+//! the output folder's lock. Files are written whole or not at all (`atomic`); the CSV streams
+//! end in a whole row whatever happens.
 
+pub mod atomic;
 pub mod folder;
 pub mod summary;
 pub mod vtu;
 
+use std::fs::File;
+use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 /// An output file could not be written.
@@ -27,33 +31,69 @@ pub fn create_dir(dir: &Path) -> Result<(), OutputError> {
     std::fs::create_dir_all(dir).map_err(|source| OutputError::Io { path: dir.to_path_buf(), source })
 }
 
-/// A CSV file written row by row and flushed after each, so a crash keeps what was written.
+/// A CSV file written row by row, each row in one write straight to the file, so that a crash
+/// keeps every row written before it. A row that cannot be written whole (a full disk, a file
+/// size limit) is cut off again: the file always ends with its last whole row.
 pub struct CsvLog {
     path: PathBuf,
-    writer: csv::Writer<std::fs::File>,
+    file: File,
+    /// The length of the file up to its last whole row.
+    whole: u64,
 }
 
 impl CsvLog {
     pub fn create(path: PathBuf, header: &[String]) -> Result<Self, OutputError> {
-        let mut writer =
-            csv::Writer::from_path(&path).map_err(|source| OutputError::Csv { path: path.clone(), source })?;
-        writer.write_record(header).map_err(|source| OutputError::Csv { path: path.clone(), source })?;
-        Ok(Self { path, writer })
+        let file = File::create(&path).map_err(|source| OutputError::Io { path: path.clone(), source })?;
+        let mut log = Self { path, file, whole: 0 };
+        log.record(header)?;
+        Ok(log)
     }
 
     pub fn row(&mut self, values: &[f64]) -> Result<(), OutputError> {
-        let result = self.writer.write_record(values.iter().map(|v| v.to_string()));
-        self.finish(result)
+        self.write(values.iter().map(|v| v.to_string()))
     }
 
     pub fn record(&mut self, values: &[String]) -> Result<(), OutputError> {
-        let result = self.writer.write_record(values);
-        self.finish(result)
+        self.write(values)
     }
 
-    fn finish(&mut self, result: Result<(), csv::Error>) -> Result<(), OutputError> {
-        result
-            .and_then(|_| self.writer.flush().map_err(csv::Error::from))
-            .map_err(|source| OutputError::Csv { path: self.path.clone(), source })
+    fn write<I: IntoIterator<Item = T>, T: AsRef<[u8]>>(&mut self, values: I) -> Result<(), OutputError> {
+        let csv = |source| OutputError::Csv { path: self.path.clone(), source };
+        let mut encoder = csv::Writer::from_writer(Vec::new());
+        encoder.write_record(values).map_err(csv)?;
+        let line = encoder.into_inner().map_err(|e| csv(e.into_error().into()))?;
+        match self.file.write_all(&line) {
+            Ok(()) => {
+                self.whole += line.len() as u64;
+                Ok(())
+            }
+            Err(source) => {
+                // Best effort: the error is the write's, whether or not the cut succeeds.
+                let _ = self.file.set_len(self.whole).and_then(|()| self.file.seek(SeekFrom::Start(self.whole)));
+                Err(OutputError::Io { path: self.path.clone(), source })
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    /// The cut itself (a row half written when the file reaches its size limit) is exercised by
+    /// tests/faults.rs under RLIMIT_FSIZE, where writes really stop part way.
+    fn a_failed_row_names_the_file_and_keeps_the_rows_before() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("probes.csv");
+        let mut log = CsvLog::create(path.clone(), &["t".to_string(), "h".to_string()]).unwrap();
+        log.row(&[0.5, 1.25]).unwrap();
+        // A write that fails: the file is read-only underneath the log.
+        let whole = std::fs::read_to_string(&path).unwrap();
+        log.file = File::open(&path).unwrap();
+        let err = log.row(&[1.0, 2.0]).unwrap_err();
+        assert!(err.to_string().contains("probes.csv"), "{err}");
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), whole);
+        assert_eq!(whole, "t,h\n0.5,1.25\n");
     }
 }

@@ -19,7 +19,7 @@ use vtkio::model::{
 };
 use vtkio::xml::Compressor;
 
-use super::OutputError;
+use super::{atomic, OutputError};
 use crate::backend::Snapshot;
 use crate::scene::Field;
 
@@ -135,7 +135,7 @@ fn write_index(path: &Path, fields: &[Field], pieces: &[String]) -> Result<(), O
         text.push_str(&format!("    <Piece Source=\"{piece}\"/>\n"));
     }
     text.push_str("  </PUnstructuredGrid>\n</VTKFile>\n");
-    std::fs::write(path, text).map_err(|source| OutputError::Io { path: path.to_path_buf(), source })
+    atomic::write(path, text).map_err(|source| OutputError::Io { path: path.to_path_buf(), source })
 }
 
 /// Writes the fluid particles of `snapshot` with the requested point fields.
@@ -167,7 +167,7 @@ fn write_vtu(path: &Path, title: &str, position: &[[f32; 3]], point_data: Vec<At
     let error = |e: &dyn std::fmt::Display| OutputError::Vtk { path: path.to_path_buf(), message: e.to_string() };
     let file =
         model(title, position, point_data).try_into_xml_format(Compressor::ZLib, ZLIB_LEVEL).map_err(|e| error(&e))?;
-    file.export(path).map_err(|e| error(&e))
+    atomic::write_with(path, |out| file.write(out).map_err(std::io::Error::other)).map_err(|e| error(&e))
 }
 
 /// The unstructured grid of `position` as vertices with `point_data`.
@@ -207,7 +207,7 @@ pub fn write_collection(dir: &Path, frames: &[(f64, PathBuf)], boundary: Option<
         }
     }
     text.push_str("  </Collection>\n</VTKFile>\n");
-    std::fs::write(&path, text).map_err(|source| OutputError::Io { path, source })
+    atomic::write(&path, text).map_err(|source| OutputError::Io { path, source })
 }
 
 #[cfg(test)]

@@ -30,15 +30,15 @@ impl Image {
 
     /// Writes the image as a PNG file.
     pub fn write_png(&self, path: &Path) -> Result<(), RenderError> {
-        let file =
-            std::fs::File::create(path).map_err(|source| RenderError::Io { path: path.to_path_buf(), source })?;
-        let mut encoder = png::Encoder::new(BufWriter::new(file), self.width, self.height);
+        let mut bytes = Vec::new();
+        let mut encoder = png::Encoder::new(&mut bytes, self.width, self.height);
         encoder.set_color(png::ColorType::Rgb);
         encoder.set_depth(png::BitDepth::Eight);
         let png_error = |e: png::EncodingError| RenderError::Png { path: path.to_path_buf(), message: e.to_string() };
         let mut writer = encoder.write_header().map_err(png_error)?;
         writer.write_image_data(&self.rgb).map_err(png_error)?;
-        writer.finish().map_err(png_error)
+        writer.finish().map_err(png_error)?;
+        crate::io::atomic::write(path, bytes).map_err(|source| RenderError::Io { path: path.to_path_buf(), source })
     }
 
     /// Reads an 8-bit RGB PNG file.

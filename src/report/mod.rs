@@ -76,7 +76,7 @@ pub fn write(dir: &Path) -> Result<PathBuf, ReportError> {
         }
     }
     let path = dir.join("report.md");
-    std::fs::write(&path, md).map_err(|source| ReportError::Io { path: path.clone(), source })?;
+    crate::io::atomic::write(&path, md).map_err(|source| ReportError::Io { path: path.clone(), source })?;
     Ok(path)
 }
 
