@@ -560,9 +560,9 @@ fn halt_after(comm: &dyn Communicator, failed: Option<RunError>) -> Option<Halt>
     if let Some(e) = failed {
         return Some(Halt::Output(e));
     }
-    let seen: Vec<&[f64]> = all.chunks(2).collect();
-    if let Some(rank) = seen.iter().position(|r| r[0] != 0.0) {
+    // Per rank: [output failed, signal number].
+    if let Some(rank) = all.chunks(2).position(|r| r[0] != 0.0) {
         return Some(Halt::OtherRank(rank));
     }
-    seen.iter().find(|r| r[1] != 0.0).map(|r| Halt::Signal(Signal(r[1] as i32)))
+    all.chunks(2).find(|r| r[1] != 0.0).map(|r| Halt::Signal(Signal(r[1] as i32)))
 }

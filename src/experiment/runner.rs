@@ -110,7 +110,7 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
     let commit = crate::provenance::commit();
     for (k, (point, repeat)) in todo.iter().enumerate() {
         bar.set_message(format!("{} #{repeat}", point.label));
-        let row = run_one(exp, opts, &dir, point, *repeat, &commit);
+        let mut row = run_one(exp, opts, &dir, point, *repeat, &commit);
         let line = match &row.error {
             None => {
                 format!("ok, {:.3e} particle-updates/s, {:.2} s", row.particle_updates_per_second, row.wall_seconds)
@@ -125,7 +125,6 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
         }
         // SIGINT / SIGTERM reach the run's process too (one process group; Slurm signals every
         // process of the job), which writes its state and stops; the experiment stops after it.
-        let mut row = row;
         outcome.interrupted = interrupt::received();
         if outcome.interrupted.is_some() && row.status != "ok" {
             row.status = INTERRUPTED.into();

@@ -5,6 +5,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use super::RenderError;
+use crate::io::atomic;
 
 /// An 8-bit sRGB image, row-major, top row first.
 #[derive(Debug, Clone, PartialEq)]
@@ -38,7 +39,7 @@ impl Image {
         let mut writer = encoder.write_header().map_err(png_error)?;
         writer.write_image_data(&self.rgb).map_err(png_error)?;
         writer.finish().map_err(png_error)?;
-        crate::io::atomic::write(path, bytes).map_err(|source| RenderError::Io { path: path.to_path_buf(), source })
+        atomic::write(path, bytes).map_err(|source| RenderError::Io { path: path.to_path_buf(), source })
     }
 
     /// Reads an 8-bit RGB PNG file.
@@ -65,17 +66,19 @@ pub fn psnr(a: &Image, b: &Image) -> f64 {
     10.0 * (255.0f64 * 255.0 / mse).log10()
 }
 
-/// An animated PNG (APNG) written frame by frame.
+/// An animated PNG (APNG) written frame by frame, under its name only once finished
+/// (`io::atomic::Pending`).
 pub struct Animation {
     path: PathBuf,
     writer: png::Writer<BufWriter<std::fs::File>>,
+    pending: atomic::Pending,
 }
 
 impl Animation {
     /// Starts `path` for `frames` frames of `width` x `height`, shown `1 / fps` s each, looping.
     pub fn create(path: &Path, width: u32, height: u32, frames: u32, fps: f64) -> Result<Animation, RenderError> {
-        let file =
-            std::fs::File::create(path).map_err(|source| RenderError::Io { path: path.to_path_buf(), source })?;
+        let (file, pending) =
+            atomic::begin(path).map_err(|source| RenderError::Io { path: path.to_path_buf(), source })?;
         let png_error = |e: png::EncodingError| RenderError::Png { path: path.to_path_buf(), message: e.to_string() };
         let mut encoder = png::Encoder::new(BufWriter::new(file), width, height);
         encoder.set_color(png::ColorType::Rgb);
@@ -84,7 +87,7 @@ impl Animation {
         let delay = (1000.0 / fps).round().clamp(1.0, u16::MAX as f64) as u16;
         encoder.set_frame_delay(delay, 1000).map_err(png_error)?;
         let writer = encoder.write_header().map_err(png_error)?;
-        Ok(Animation { path: path.to_path_buf(), writer })
+        Ok(Animation { path: path.to_path_buf(), writer, pending })
     }
 
     pub fn push(&mut self, image: &Image) -> Result<(), RenderError> {
@@ -93,8 +96,10 @@ impl Animation {
             .map_err(|e| RenderError::Png { path: self.path.clone(), message: e.to_string() })
     }
 
+    /// Ends the animation (its writer flushes every byte into the file) and puts it in place.
     pub fn finish(self) -> Result<(), RenderError> {
         let path = self.path;
-        self.writer.finish().map_err(|e| RenderError::Png { path, message: e.to_string() })
+        self.writer.finish().map_err(|e| RenderError::Png { path: path.clone(), message: e.to_string() })?;
+        self.pending.commit().map_err(|source| RenderError::Io { path, source })
     }
 }

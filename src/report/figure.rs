@@ -9,6 +9,8 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
 
+use crate::render::image::Image;
+
 static FONT: Once = Once::new();
 
 fn register() {
@@ -39,13 +41,20 @@ pub struct Figure {
 
 const SIZE: (u32, u32) = (900, 560);
 
-/// Writes `stem.svg` and `stem.png`.
+/// Writes `stem.svg` and `stem.png`, each whole or not at all (drawn in memory, then
+/// `io::atomic`).
 pub fn write(stem: &Path, figure: &Figure) -> Result<(), String> {
     register();
     let svg = stem.with_extension("svg");
     let png = stem.with_extension("png");
-    draw(SVGBackend::new(&svg, SIZE).into_drawing_area(), figure).map_err(|e| format!("{}: {e}", svg.display()))?;
-    draw(BitMapBackend::new(&png, SIZE).into_drawing_area(), figure).map_err(|e| format!("{}: {e}", png.display()))
+    let mut text = String::new();
+    draw(SVGBackend::with_string(&mut text, SIZE).into_drawing_area(), figure)
+        .map_err(|e| format!("{}: {e}", svg.display()))?;
+    crate::io::atomic::write(&svg, text).map_err(|e| format!("{}: {e}", svg.display()))?;
+    let mut rgb = vec![0; 3 * SIZE.0 as usize * SIZE.1 as usize];
+    draw(BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area(), figure)
+        .map_err(|e| format!("{}: {e}", png.display()))?;
+    Image { width: SIZE.0, height: SIZE.1, rgb }.write_png(&png).map_err(|e| e.to_string())
 }
 
 fn axis(v: f64, log: bool) -> f64 {
