@@ -34,9 +34,10 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Simulate a scene.
+    /// Simulate a scene, or go on with a run from its newest checkpoint (`--resume DIR`).
     Run {
-        scene: PathBuf,
+        #[arg(required_unless_present = "resume")]
+        scene: Option<PathBuf>,
         #[arg(long, value_enum, default_value = "auto")]
         backend: BackendChoice,
         /// Stop after N steps (replaces the scene's stop conditions).
@@ -55,6 +56,11 @@ pub enum Command {
         /// removed; a folder holding anything else is refused).
         #[arg(long)]
         force: bool,
+        /// Go on with the run in DIR from its newest complete checkpoint, appending to its
+        /// outputs: the scene is DIR/scene.kdl with the run's --set (or SCENE with yours, which
+        /// must give the same scene); its --steps / --until unless you give them.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "force"])]
+        resume: Option<PathBuf>,
     },
     /// List CUDA GPUs (name, memory, compute capability) and the NVRTC version; exits 1 when
     /// there is no usable GPU.

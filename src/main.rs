@@ -8,7 +8,7 @@ use sph::cli::{Cli, Command, ExpCommand};
 use sph::comm::Communicator;
 use sph::experiment;
 use sph::render;
-use sph::run::{run, RunError, RunOptions};
+use sph::run::{run, Resume, RunError, RunOptions};
 use sph::scene;
 use sph::ExitStatus;
 
@@ -124,30 +124,63 @@ fn command(command: Command, quiet: bool) -> Result<(), Failure> {
             }
             Ok(())
         }
-        Command::Run { scene: path, backend, steps, until, out, overrides, force } => {
+        Command::Run { scene: path, backend, steps, until, out, overrides, force, resume } => {
             sph::interrupt::install().map_err(|e| runtime(format!("cannot catch SIGINT / SIGTERM: {e}")))?;
             let comm = communicator()?;
             let root = comm.rank() == 0;
             share_cores(comm.as_ref());
-            // Every rank parses the scene; only rank 0 prints its diagnostics.
-            let (scene, scene_text) = scene::load_with_text(&path, &overrides).map_err(|report| {
-                if root {
-                    Failure::Input(report)
-                } else {
-                    Failure::Said(2)
+            // Rank 0 says why a checkpoint or scene is refused; the others only stop.
+            let said = |failure: Failure| if root { failure } else { Failure::Said(failure.exit_code()) };
+            let resume = match resume {
+                Some(dir) => {
+                    let (checkpoint, manifest) = sph::io::checkpoint::newest(&dir).map_err(|e| said(failed(e)))?;
+                    Some((dir, Resume { dir: checkpoint, manifest }))
                 }
-            })?;
-            let out = out.unwrap_or_else(|| std::path::Path::new("runs").join(&scene.name));
+                None => None,
+            };
+            // A resume without SCENE: the run's own copy of its scene, with its --set.
+            let (path, scene_file, overrides, copy) = match (path, &resume) {
+                (Some(p), _) => (p.clone(), p.display().to_string(), overrides, false),
+                (None, Some((dir, r))) => {
+                    let mut kept = r
+                        .manifest
+                        .overrides
+                        .iter()
+                        .map(|o| o.parse::<scene::Override>())
+                        .collect::<Result<Vec<_>, _>>()
+                        .map_err(|e| said(Failure::Usage(format!("the checkpoint's --set: {e}"))))?;
+                    kept.extend(overrides);
+                    (dir.join("scene.kdl"), r.manifest.scene_file.clone(), kept, true)
+                }
+                (None, None) => return Err(Failure::Usage("give a SCENE, or --resume DIR".to_string())),
+            };
+            // Every rank parses the scene; only rank 0 prints its diagnostics.
+            let (mut scene, scene_text) =
+                scene::load_with_text(&path, &overrides).map_err(|report| said(Failure::Input(report)))?;
+            if let (true, Some((_, r))) = (copy, &resume) {
+                // Named after its file's stem, the copy would be `scene`.
+                scene.name.clone_from(&r.manifest.scene);
+            }
+            let (steps, until) = match &resume {
+                Some((_, r)) if steps.is_none() && until.is_none() => (r.manifest.stop_steps, r.manifest.stop_until),
+                _ => (steps, until),
+            };
+            let (out, resume) = match resume {
+                Some((dir, r)) => (dir, Some(r)),
+                None => (out.unwrap_or_else(|| std::path::Path::new("runs").join(&scene.name)), None),
+            };
             let opts = RunOptions {
                 backend,
                 steps,
                 until,
                 out,
-                scene_file: path.display().to_string(),
+                scene_file,
                 scene_text: Some(scene_text),
                 command_line: std::env::args().collect(),
                 force,
                 progress: !quiet,
+                overrides: overrides.iter().map(ToString::to_string).collect(),
+                resume,
             };
             let summary = run(&scene, &opts, comm.as_ref()).map_err(|e| match e {
                 // A backend error is a rank's own (its GPU, its memory): every rank says it.

@@ -5,17 +5,19 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::backend::{self, Backend, BackendChoice, GuardViolation, PhaseTimes, StepError};
+use crate::backend::{self, Backend, BackendChoice, GuardViolation, Particles, PhaseTimes, StepError, StepReport};
 use crate::comm::Communicator;
-use crate::decomp::{DecompError, Distributed};
+use crate::decomp::{DecompError, Distributed, Start};
 use crate::interrupt::{self, Signal};
+use crate::io::checkpoint::{self, CheckpointError, Manifest, RunState};
 use crate::io::folder::{self, FolderError, FolderLock};
 use crate::io::summary::{self, StepPoint, Summary, TimingRow};
 use crate::io::{atomic, vtu, CsvLog, OutputError};
 use crate::physics::timestep::StepRule;
 use crate::provenance;
 use crate::render::{Recorder, RenderError};
-use crate::scene::{geometry, Probe, Scene};
+use crate::scene::geometry::{self, Region};
+use crate::scene::{Probe, Scene};
 use crate::ExitStatus;
 
 /// How to run a scene (from the command line).
@@ -38,6 +40,37 @@ pub struct RunOptions {
     pub force: bool,
     /// Progress (a bar on a terminal, else plain lines) and notes on stderr; off: errors only.
     pub progress: bool,
+    /// The `--set` overrides (kept in checkpoints, for a resume).
+    pub overrides: Vec<String>,
+    /// Go on from this checkpoint of the run in `out` (`sph run --resume`) instead of t = 0.
+    pub resume: Option<Resume>,
+}
+
+impl RunOptions {
+    /// A run on `backend` into `out` with the scene's own stop conditions, quiet, nothing else
+    /// given (the fields say what each adds).
+    pub fn new(backend: BackendChoice, out: PathBuf) -> Self {
+        RunOptions {
+            backend,
+            steps: None,
+            until: None,
+            out,
+            scene_file: String::new(),
+            scene_text: None,
+            command_line: Vec::new(),
+            force: false,
+            progress: false,
+            overrides: Vec::new(),
+            resume: None,
+        }
+    }
+}
+
+/// A checkpoint to go on from: its folder and manifest (`checkpoint::newest`).
+#[derive(Debug, Clone)]
+pub struct Resume {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -63,10 +96,18 @@ pub enum RunError {
          stiffness) and the guard bounds, nothing was run"
     )]
     InitialState(String),
-    #[error("interrupted by {} after step {step} (t = {time:.6e} s); the state reached is in {frame}", signal.name())]
-    Interrupted { signal: Signal, step: u64, time: f64, frame: String },
+    #[error(
+        "interrupted by {} after step {step} (t = {time:.6e} s); the state reached is in {frame} and the checkpoint \
+         {checkpoint}: `sph run --resume {out}` goes on from it",
+        signal.name()
+    )]
+    Interrupted { signal: Signal, step: u64, time: f64, frame: String, checkpoint: String, out: String },
     #[error("rank {rank} could not write its outputs after step {step} (its own error says why); every rank stopped")]
     OtherRankOutput { rank: usize, step: u64 },
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error("another rank could not read its part of the checkpoint (its own error says why); every rank stopped")]
+    OtherRankCheckpoint,
 }
 
 impl ExitStatus for RunError {
@@ -79,6 +120,8 @@ impl ExitStatus for RunError {
             | RunError::Backend(backend::BackendError::NoGpu(_)) => 2,
             RunError::Folder(e) => e.exit_code(),
             RunError::Interrupted { signal, .. } => signal.exit_code(),
+            RunError::Checkpoint(e) => e.exit_code(),
+            RunError::OtherRankCheckpoint => 2,
             RunError::Backend(_)
             | RunError::Output(_)
             | RunError::Render(_)
@@ -277,6 +320,18 @@ struct RankTotals {
 }
 
 impl RankTotals {
+    /// The totals of the steps before a checkpoint (the imbalance medians cover the steps after).
+    fn resumed(s: &RunState) -> Self {
+        RankTotals {
+            ghosts: s.ghosts,
+            rank_steps: s.rank_steps,
+            migrated: s.migrated,
+            bytes: s.bytes,
+            imbalance: Vec::new(),
+            ownership_checks: s.ownership_checks,
+        }
+    }
+
     fn add(&mut self, ranks: &[backend::RankStep]) -> f64 {
         let imbalance = summary::imbalance(ranks);
         self.imbalance.push(imbalance);
@@ -298,18 +353,57 @@ pub(crate) struct Created<'c> {
     pub(crate) placement: String,
 }
 
-/// The backend of a run: the rank-local one, or a decomposition over the ranks of `comm`.
+/// The backend of a run: the rank-local one, or a decomposition over the ranks of `comm`; with
+/// the scene's initial particles, or those of a checkpoint (`resume`).
 pub(crate) fn create<'c>(
     scene: &Scene,
     choice: BackendChoice,
     comm: &'c dyn Communicator,
+    resume: Option<&Resume>,
 ) -> Result<Created<'c>, RunError> {
+    let last = resume.map(|r| StepReport {
+        max_speed: r.manifest.run.max_speed,
+        max_accel: r.manifest.run.max_accel,
+        ..StepReport::default()
+    });
     if comm.size() == 1 {
-        let (backend, note) = backend::create(scene, choice)?;
+        let particles = match resume {
+            Some(r) => checkpoint::read_all(&r.dir, &r.manifest)?,
+            None => Particles::of_scene(scene),
+        };
+        let restore = resume.map(|_| (particles.id.clone(), particles.acceleration.clone()));
+        let (mut backend, note) = backend::create_from(scene, choice, particles, Region::ALL, 0)?;
+        if let Some((id, acceleration)) = restore {
+            backend.restore_accelerations(&id, &acceleration)?;
+        }
         let placement = format!("rank 0 on {}: {} {}", comm.placement().host, backend.name(), backend.device());
         return Ok(Created { backend, note, placement });
     }
-    match Distributed::new(comm, scene, choice) {
+    // Every rank reads what it needs: its own part on as many ranks as the checkpoint's, else
+    // every part (spread anew); none goes on into the collectives when one could not.
+    let own = resume.and_then(|r| {
+        r.manifest.decomposition.clone().filter(|_| r.manifest.parts.len() == comm.size()).map(|state| (r, state))
+    });
+    let read = match (resume, &own) {
+        (_, Some((r, _))) => checkpoint::read_part(&r.dir, &r.manifest.parts[comm.rank()]).map(Some),
+        (Some(r), None) => checkpoint::read_all(&r.dir, &r.manifest).map(Some),
+        (None, None) => Ok(None),
+    };
+    let every_rank = comm.all_ok(read.is_ok());
+    let particles = read?;
+    if !every_rank {
+        return Err(RunError::OtherRankCheckpoint);
+    }
+    let all;
+    let start = match (particles, own, last) {
+        (Some(particles), Some((_, state)), Some(last)) => Start::Own { particles, state, last },
+        (Some(particles), None, Some(last)) => {
+            all = particles;
+            Start::All { all: &all, last }
+        }
+        _ => Start::Scene,
+    };
+    match Distributed::start(comm, scene, choice, start) {
         Ok((d, placement)) => Ok(Created { backend: Box::new(d), note: Some(placement.clone()), placement }),
         Err(DecompError::Layout(why)) => Err(RunError::Decomposition(why)),
         Err(DecompError::Backend(e)) => Err(RunError::Backend(e)),
@@ -318,9 +412,21 @@ pub(crate) fn create<'c>(
 
 /// Rank 0 locks the output folder and clears or refuses an earlier run's outputs
 /// (`io::folder::claim`), then copies the scene text into it; every rank learns whether it
-/// could, so that none goes on alone.
+/// could, so that none goes on alone. A resumed run only locks the folder it goes on in, and
+/// removes the frames written after its checkpoint.
 fn claim_folder(opts: &RunOptions, comm: &dyn Communicator, host: &str) -> Result<Option<FolderLock>, RunError> {
-    let claimed = if comm.rank() == 0 {
+    let claimed = if let (0, Some(r)) = (comm.rank(), &opts.resume) {
+        folder::lock(&opts.out, host).map_err(RunError::from).and_then(|lock| {
+            let run = &r.manifest.run;
+            vtu::remove_frames_from(&opts.out, run.frames.len())?;
+            if !run.frames.is_empty() {
+                let frames: Vec<(f64, PathBuf)> = run.frames.iter().map(|(t, f)| (*t, opts.out.join(f))).collect();
+                vtu::write_collection(&opts.out, &frames, run.boundary.as_deref())?;
+            }
+            folder::remove_temporaries(&opts.out)?;
+            Ok(Some(lock))
+        })
+    } else if comm.rank() == 0 {
         let keep = [PathBuf::from(&opts.scene_file)];
         folder::claim(&opts.out, opts.force, &keep, host).map_err(RunError::from).and_then(|lock| {
             if let Some(text) = &opts.scene_text {
@@ -344,7 +450,11 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     let wall = Instant::now();
     let stop = Stop::new(scene, opts.steps, opts.until)?;
     let root = comm.rank() == 0;
-    let Created { mut backend, note, placement } = create(scene, opts.backend, comm)?;
+    let resume = opts.resume.as_ref();
+    if let Some(r) = resume {
+        check_resume(scene, r)?;
+    }
+    let Created { mut backend, note, placement } = create(scene, opts.backend, comm, resume)?;
     if let Some(v) = backend.check_state()? {
         return Err(RunError::InitialState(describe(&v)));
     }
@@ -354,22 +464,36 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     let out: &Path = &opts.out;
     let host = comm.placement().host;
     let _lock = claim_folder(opts, comm, &host)?;
-    let (mut timings, mut probes) = if root {
-        (
-            Some(CsvLog::create(out.join("timings.csv"), &TimingRow::header())?),
-            Some(CsvLog::create(out.join("probes.csv"), &probe_names(&scene.probes))?),
-        )
-    } else {
-        (None, None)
+    let state = resume.map(|r| &r.manifest.run);
+    let (timings_path, probes_path) = (out.join("timings.csv"), out.join("probes.csv"));
+    let (mut timings, mut probes) = match state.filter(|_| root) {
+        Some(s) => {
+            (Some(CsvLog::resume(timings_path, s.timings_bytes)?), Some(CsvLog::resume(probes_path, s.probes_bytes)?))
+        }
+        None if root => (
+            Some(CsvLog::create(timings_path, &TimingRow::header())?),
+            Some(CsvLog::create(probes_path, &probe_names(&scene.probes))?),
+        ),
+        None => (None, None),
     };
-    let mut frames = Frames { dir: out.to_path_buf(), written: Vec::new(), boundary: None, comm };
-    let mut totals = RankTotals::default();
+    let in_out = |file: &PathBuf| out.join(file);
+    let mut frames = Frames {
+        dir: out.to_path_buf(),
+        written: state.map_or_else(Vec::new, |s| s.frames.iter().map(|(t, f)| (*t, in_out(f))).collect()),
+        boundary: state.and_then(|s| s.boundary.as_ref().map(in_out)),
+        comm,
+    };
+    let mut totals = state.map_or_else(RankTotals::default, RankTotals::resumed);
     let rule = StepRule::new(scene);
-    let initial_particles = backend.fluid_particles() as i64;
+    let initial_particles = state.map_or(backend.fluid_particles() as i64, |s| s.initial_particles);
 
     let mut report = backend.report();
-    let (mut t, mut step) = (0.0f64, 0u64);
-    let mut max_density_error = report.max_density_error;
+    let (mut t, mut step) = resume.map_or((0.0f64, 0u64), |r| (r.manifest.time, r.manifest.step));
+    let mut max_density_error = state.map_or(report.max_density_error, |s| s.max_density_error);
+    if let Some(s) = state {
+        (report.max_speed, report.max_accel) = (s.max_speed, s.max_accel);
+    }
+    let step_seconds_before = state.map_or(0.0, |s| s.step_seconds);
     let mut phases = Vec::new();
     let sample = |backend: &mut dyn Backend, t: f64, log: &mut Option<CsvLog>| -> Result<(), OutputError> {
         let mut row = vec![t];
@@ -379,18 +503,58 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     // An output that fails is kept, not returned at once: every rank still takes part in the
     // collectives of this step's outputs, then all stop together (`halt_after`).
     let mut failed = None;
-    keep(&mut failed, sample(backend.as_mut(), t, &mut probes));
-    if scene.output.interval.is_some() {
-        keep(&mut failed, frames.write(scene, backend.as_mut(), t));
-    }
     let mut renders = Recorder::new(scene, out);
-    if let Some(r) = renders.as_mut() {
-        keep(&mut failed, r.at(scene, t, backend.as_mut(), comm));
+    // A resumed run's state at t was sampled, written and rendered by the run it continues.
+    match state {
+        Some(s) => {
+            if let (Some(r), Some(at)) = (renders.as_mut(), s.render) {
+                r.resume_at(at);
+            }
+        }
+        None => {
+            keep(&mut failed, sample(backend.as_mut(), t, &mut probes));
+            if scene.output.interval.is_some() {
+                keep(&mut failed, frames.write(scene, backend.as_mut(), t));
+            }
+            if let Some(r) = renders.as_mut() {
+                keep(&mut failed, r.at(scene, t, backend.as_mut(), comm));
+            }
+        }
     }
     let mut halt = halt_after(comm, failed);
-    let mut next_probe = scene.output.probe_interval.unwrap_or(0.0);
-    let mut next_frame = scene.output.interval.unwrap_or(f64::INFINITY);
+    let mut next_probe = state.map_or(scene.output.probe_interval.unwrap_or(0.0), |s| s.next_probe);
+    let mut next_frame = state.map_or(scene.output.interval.unwrap_or(f64::INFINITY), |s| s.next_frame);
+    let mut next_checkpoint =
+        state.map_or(scene.output.checkpoint_interval.unwrap_or(f64::INFINITY), |s| s.next_checkpoint);
     let mut progress = Progress::new(opts.progress && root);
+    // A checkpoint of the state after the outputs of a step, with what this driver needs to go
+    // on (a macro: the counters it records change between its two uses).
+    macro_rules! checkpoint_now {
+        () => {{
+            let run = RunState {
+                max_speed: report.max_speed,
+                max_accel: report.max_accel,
+                max_density_error,
+                initial_particles,
+                next_probe,
+                next_frame,
+                next_checkpoint,
+                frames: frames.written.iter().map(|(t, p)| (*t, file_name(p))).collect(),
+                boundary: frames.boundary.as_deref().map(file_name),
+                render: renders.as_ref().map(Recorder::position),
+                timings_bytes: timings.as_ref().map_or(0, CsvLog::bytes),
+                probes_bytes: probes.as_ref().map_or(0, CsvLog::bytes),
+                step_seconds: step_seconds_before + phases.iter().map(PhaseTimes::total).sum::<f64>(),
+                ghosts: totals.ghosts,
+                rank_steps: totals.rank_steps,
+                migrated: totals.migrated,
+                bytes: totals.bytes,
+                ownership_checks: totals.ownership_checks,
+            };
+            write_checkpoint(scene, opts, backend.as_mut(), comm, step, t, run)
+        }};
+    }
+    let mut last_checkpoint = None;
 
     while halt.is_none() && !stop.done(step, t) {
         let dt = stop.dt(&rule, &report, t);
@@ -437,18 +601,31 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         if let Some(r) = renders.as_mut() {
             keep(&mut failed, r.at(scene, t, backend.as_mut(), comm));
         }
+        // Due on every rank at once (a collective), even after a failed output of this rank.
+        if let Some(i) = scene.output.checkpoint_interval.filter(|_| t >= next_checkpoint) {
+            next_checkpoint = next_multiple(t, i);
+            last_checkpoint = keep(&mut failed, checkpoint_now!());
+        }
         halt = halt_after(comm, failed);
         progress.update(stop.fraction(step, t), step, t);
     }
     progress.finish();
 
+    // A signal: the state reached is checkpointed (before the last frame, which a resume
+    // removes again, so that its frames are those of an uninterrupted run).
+    if let Some(Halt::Signal(_)) = &halt {
+        match checkpoint_now!() {
+            Ok(dir) => last_checkpoint = Some(dir),
+            Err(e) => halt = Some(Halt::Output(e.into())),
+        }
+    }
     // The state reached is written as a last frame when a guard or a signal stopped the run
     // (every rank stopped at the same step), not after a failed output, which it would repeat.
     let last_frame = match &halt {
         Some(Halt::Guard(_) | Halt::Signal(_)) => Some(frames.write(scene, backend.as_mut(), t)?.display().to_string()),
         _ => None,
     };
-    let step_seconds: f64 = phases.iter().map(PhaseTimes::total).sum();
+    let step_seconds: f64 = step_seconds_before + phases.iter().map(PhaseTimes::total).sum::<f64>();
     let particles = backend.fluid_particles() as u64;
     let mut summary = Summary {
         scene: scene.name.clone(),
@@ -486,6 +663,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         command_line: opts.command_line.clone(),
         scene_sha256: opts.scene_text.as_deref().map(|t| provenance::sha256_hex(t.as_bytes())),
         host,
+        resumed_from: resume.map(|r| r.manifest.step),
     };
     summary.wall_seconds = wall.elapsed().as_secs_f64();
     if let Some(h) = &halt {
@@ -504,10 +682,96 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
             Err(RunError::Guard { message: summary.status.clone(), frame, summary: Box::new(summary) })
         }
         Some(Halt::Backend(e)) => Err(RunError::Backend(e)),
-        Some(Halt::Signal(signal)) => Err(RunError::Interrupted { signal, step, time: t, frame }),
+        Some(Halt::Signal(signal)) => Err(RunError::Interrupted {
+            signal,
+            step,
+            time: t,
+            frame,
+            checkpoint: last_checkpoint.map(|p| p.display().to_string()).unwrap_or_default(),
+            out: out.display().to_string(),
+        }),
         Some(Halt::Output(e)) => Err(e),
         Some(Halt::OtherRank(rank)) => Err(RunError::OtherRankOutput { rank, step }),
     }
+}
+
+/// A file's name, as the checkpoint keeps the frames (the output folder may move).
+fn file_name(path: &Path) -> PathBuf {
+    path.file_name().map_or_else(|| path.to_path_buf(), PathBuf::from)
+}
+
+/// Refuses a checkpoint of another scene (the validated scene's hash, overrides applied) or of
+/// a scene whose particles are not those of the checkpoint's.
+fn check_resume(scene: &Scene, r: &Resume) -> Result<(), CheckpointError> {
+    let path = r.dir.join(checkpoint::MANIFEST);
+    let m = &r.manifest;
+    if checkpoint::scene_hash(scene) != m.scene_sha256 {
+        return Err(CheckpointError::Mismatch {
+            path,
+            what: format!("scene `{}` from {} with --set {:?}", m.scene, m.scene_file, m.overrides),
+            this: "this scene differs from it (a changed file or --set)".to_string(),
+        });
+    }
+    let parts: u64 = m.parts.iter().map(|p| p.particles).sum();
+    if parts != m.particles {
+        return Err(CheckpointError::Corrupt {
+            path,
+            why: format!("its parts hold {parts} particles, its manifest says {}", m.particles),
+            older: None,
+        });
+    }
+    Ok(())
+}
+
+/// Writes a checkpoint of the state after `step` steps at `t` \[s\]: every rank its part,
+/// then rank 0 the manifest with `run` (a collective; every rank learns whether every part
+/// was written, and rank 0 commits only then). Its folder.
+fn write_checkpoint(
+    scene: &Scene,
+    opts: &RunOptions,
+    backend: &mut dyn Backend,
+    comm: &dyn Communicator,
+    step: u64,
+    t: f64,
+    run: RunState,
+) -> Result<PathBuf, OutputError> {
+    let dir = checkpoint::step_dir(&opts.out, step);
+    let particles = Particles::of_snapshot(&backend.snapshot());
+    let written = checkpoint::write_part(&dir, comm.rank(), &particles);
+    let mine = written.as_ref().map_or_else(|_| Vec::new(), |p| serde_json::to_vec(p).expect("plain data"));
+    let every_rank = comm.all_ok(written.is_ok());
+    let gathered = comm.all_gather_bytes(&mine);
+    written?;
+    if !every_rank {
+        return Err(OutputError::OtherRank { dir });
+    }
+    let committed = if comm.rank() == 0 {
+        let parts = gathered.iter().map(|b| serde_json::from_slice(b).expect("written above")).collect::<Vec<_>>();
+        let manifest = Manifest {
+            format: checkpoint::FORMAT,
+            scene: scene.name.clone(),
+            scene_sha256: checkpoint::scene_hash(scene),
+            scene_file: opts.scene_file.clone(),
+            overrides: opts.overrides.clone(),
+            stop_steps: opts.steps,
+            stop_until: opts.until,
+            step,
+            time: t,
+            particles: backend.fluid_particles() as u64,
+            parts,
+            decomposition: backend.decomposition(),
+            run,
+        };
+        checkpoint::commit(&opts.out, &dir, &manifest)
+    } else {
+        Ok(())
+    };
+    let every_rank = comm.all_ok(committed.is_ok());
+    committed?;
+    if !every_rank {
+        return Err(OutputError::OtherRank { dir });
+    }
+    Ok(dir)
 }
 
 /// The summary's status of a run that `halt` stopped after `step` steps at time `t` \[s\].

@@ -275,6 +275,38 @@ fn the_parity_scenes_parse() {
     assert_eq!((forced.name.as_str(), forced.search.cells_per_radius), ("parity-seed-cells-3", Some(3)));
 }
 
+/// The last probe row of the run of `scene` on `backend` into `out` (`steps` steps), resumed
+/// from the newest checkpoint in `out` when `resume`.
+fn probes_after(scene: &Scene, backend: BackendChoice, out: &std::path::Path, steps: u64, resume: bool) -> Vec<f64> {
+    let resume = resume.then(|| {
+        let (dir, manifest) = sph::io::checkpoint::newest(out).unwrap_or_else(|e| panic!("{e}"));
+        sph::run::Resume { dir, manifest }
+    });
+    let opts = sph::run::RunOptions { steps: Some(steps), resume, ..sph::run::RunOptions::new(backend, out.into()) };
+    sph::run::run(scene, &opts, &sph::comm::Single).unwrap_or_else(|e| panic!("{backend:?}: {e}"));
+    let probes = std::fs::read_to_string(out.join("probes.csv")).expect("probes.csv");
+    probes.lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect()
+}
+
+/// A GPU run stopped after a checkpoint and resumed ends as the GPU run never stopped, within
+/// the parity bound: C_GROWTH times the distance of the GPU's uninterrupted run from the CPU's
+/// (float32 chaos measured in the same scene), plus 1e-6 relative.
+fn a_resumed_gpu_run_matches_the_uninterrupted_one_within_the_parity_bound() {
+    let scene = shipped("experiments/scenes/dam-break.kdl", &["output.checkpoint-interval=0.003"]);
+    let tmp = tempfile::tempdir().unwrap();
+    let (steps, stop_at) = (80, 45);
+    let cpu = probes_after(&scene, BackendChoice::Cpu, &tmp.path().join("cpu"), steps, false);
+    let gpu = probes_after(&scene, BackendChoice::Cuda, &tmp.path().join("gpu"), steps, false);
+    let out = tmp.path().join("resumed");
+    probes_after(&scene, BackendChoice::Cuda, &out, stop_at, false);
+    let resumed = probes_after(&scene, BackendChoice::Cuda, &out, steps, true);
+    for k in 1..gpu.len() {
+        let (parity, off) = ((gpu[k] - cpu[k]).abs(), (resumed[k] - gpu[k]).abs());
+        println!("probe {k}: resumed {:e} from the GPU run, which is {parity:e} from the CPU's", off);
+        assert!(off <= C_GROWTH * parity + 1e-6 * gpu[k].abs(), "probe {k}: {} vs {}", resumed[k], gpu[k]);
+    }
+}
+
 fn probes_match_the_cpu() {
     let scene = probe_scene();
     let mut c = cpu::build(&scene);
@@ -502,6 +534,11 @@ fn main() {
     let tests: &[(&str, fn(), bool)] = &[
         ("gpu_matches_cpu_over_a_short_horizon", gpu_matches_cpu_over_a_short_horizon, true),
         ("probes_match_the_cpu", probes_match_the_cpu, true),
+        (
+            "a_resumed_gpu_run_matches_the_uninterrupted_one_within_the_parity_bound",
+            a_resumed_gpu_run_matches_the_uninterrupted_one_within_the_parity_bound,
+            true,
+        ),
         ("ranks_sharing_the_gpu_match_one_cpu_rank", ranks_sharing_the_gpu_match_one_cpu_rank, true),
         (
             "violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu",

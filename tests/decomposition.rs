@@ -102,17 +102,8 @@ fn a_decomposed_run_writes_a_piece_per_rank_and_a_parallel_index_that_vtk_reads(
     use vtkio::model::{Attribute, DataSet, Vtk};
     let dir = tempfile::tempdir().expect("tempdir");
     let scene = dam_break(r#""grid" { ranks 2 1 2 }"#);
-    let opts = sph::run::RunOptions {
-        backend: BackendChoice::Cpu,
-        steps: Some(2),
-        until: None,
-        out: dir.path().to_path_buf(),
-        scene_file: "dam-break.kdl".into(),
-        scene_text: None,
-        command_line: Vec::new(),
-        force: false,
-        progress: false,
-    };
+    let opts =
+        sph::run::RunOptions { steps: Some(2), ..sph::run::RunOptions::new(BackendChoice::Cpu, dir.path().into()) };
     let particles = threads::run(4, |comm| sph::run::run(&scene, &opts, comm).expect("run").particles);
     let collection = std::fs::read_to_string(dir.path().join("frames.pvd")).expect("frames.pvd");
     assert!(collection.contains("file=\"frame_00000.pvtu\""), "{collection}");

@@ -13,6 +13,7 @@ mod unix {
     use std::time::{Duration, Instant};
 
     use super::common::decomposed::dam_break;
+    use super::common::no_temporaries;
     use sph::backend::BackendChoice;
     use sph::comm::threads;
     use sph::run::{RunError, RunOptions};
@@ -71,25 +72,6 @@ mod unix {
         rows.count()
     }
 
-    fn no_temporaries(dir: &Path) {
-        for entry in walk(dir) {
-            let name = entry.file_name().unwrap().to_string_lossy().into_owned();
-            assert!(!name.starts_with(sph::io::atomic::TEMP_PREFIX), "{} was left behind", entry.display());
-        }
-    }
-
-    fn walk(dir: &Path) -> Vec<PathBuf> {
-        let mut out = Vec::new();
-        for entry in std::fs::read_dir(dir).unwrap() {
-            let path = entry.unwrap().path();
-            if path.is_dir() {
-                out.extend(walk(&path));
-            }
-            out.push(path);
-        }
-        out
-    }
-
     #[test]
     fn a_signal_stops_the_run_with_its_state_and_summary() {
         for (signal, name, code) in [(libc::SIGTERM, "SIGTERM", 143), (libc::SIGINT, "SIGINT", 130)] {
@@ -129,17 +111,7 @@ mod unix {
         sph::interrupt::install().unwrap();
         let tmp = tempfile::tempdir().unwrap();
         let scene = dam_break(r#""slab" axis="x""#);
-        let opts = RunOptions {
-            backend: BackendChoice::Cpu,
-            steps: Some(100_000_000),
-            until: None,
-            out: tmp.path().to_path_buf(),
-            scene_file: DAM_BREAK.into(),
-            scene_text: None,
-            command_line: Vec::new(),
-            force: false,
-            progress: false,
-        };
+        let opts = RunOptions { steps: Some(100_000_000), ..RunOptions::new(BackendChoice::Cpu, tmp.path().into()) };
         let timings = tmp.path().join("timings.csv");
         let signal = std::thread::spawn(move || {
             let start = Instant::now();

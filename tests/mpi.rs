@@ -179,3 +179,48 @@ fn the_experiment_runner_launches_ranks_with_mpiexec() {
     assert!(rows.iter().all(|r| r.status == "ok" && r.particles == rows[0].particles));
     assert!(rows[1..].iter().all(|r| r.ghosts.is_some_and(|g| g > 0.0)), "multi-rank runs have ghosts");
 }
+
+/// `sph run` under mpiexec with `args` (after the program), one thread per rank.
+fn mpi_sph(ranks: usize, args: &[&str]) {
+    let output = Command::new(mpiexec())
+        .args(["-n", &ranks.to_string(), env!("CARGO_BIN_EXE_sph")])
+        .args(args)
+        .args(["--backend", "cpu", "--quiet"])
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap_or_else(|e| panic!("cannot start {}: {e}", mpiexec()));
+    assert!(output.status.success(), "{ranks} ranks, {args:?}: {}", String::from_utf8_lossy(&output.stderr));
+}
+
+/// A checkpoint of 4 ranks (each its part, rank 0 the manifest) resumed under mpiexec on 4
+/// ranks ends as the run never stopped, probes byte for byte; resumed on 2 (spread anew), it
+/// ends within this file's tolerance of it, with no particle lost.
+#[test]
+fn a_four_rank_checkpoint_resumes_on_four_exactly_and_on_two() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = scene_file(dir.path(), "experiments/scenes/dam-break.kdl", r#""slab" axis="x""#);
+    let text = std::fs::read_to_string(&scene)
+        .unwrap()
+        .replace("probe-interval=", "checkpoint-interval=0.003 probe-interval=");
+    std::fs::write(&scene, text).unwrap();
+    let path = |name: &str| dir.path().join(name).display().to_string();
+    let s = scene.display().to_string();
+    mpi_sph(4, &["run", &s, "--steps", "80", "--out", &path("want")]);
+    mpi_sph(4, &["run", &s, "--steps", "50", "--out", &path("got")]);
+    let copy = Command::new("cp").args(["-r", &path("got"), &path("got2")]).status().unwrap();
+    assert!(copy.success());
+    std::fs::remove_file(dir.path().join("got2/.sph.lock")).ok();
+    mpi_sph(4, &["run", "--resume", &path("got"), "--steps", "80"]);
+    let read = |name: &str, file: &str| std::fs::read_to_string(dir.path().join(name).join(file)).unwrap();
+    assert_eq!(read("got", "probes.csv"), read("want", "probes.csv"), "resumed on 4 ranks");
+    mpi_sph(2, &["run", "--resume", &path("got2"), "--steps", "80"]);
+    let summary: serde_json::Value = serde_json::from_str(&read("got2", "summary.json")).unwrap();
+    assert_eq!((summary["steps"].as_u64(), summary["lost_particles"].as_i64()), (Some(80), Some(0)));
+    assert_eq!(summary["ranks"].as_u64(), Some(2));
+    let last = |name: &str| -> Vec<f64> {
+        read(name, "probes.csv").lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect()
+    };
+    let (got, want) = (last("got2"), last("want"));
+    let ke = read("want", "probes.csv").lines().next().unwrap().split(',').position(|n| n == "kinetic_energy").unwrap();
+    assert!((got[ke] - want[ke]).abs() <= 1e-3 * want[ke].abs(), "kinetic energy {} vs {}", got[ke], want[ke]);
+}

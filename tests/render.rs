@@ -200,17 +200,7 @@ fn run_scene(extra: &str) -> Scene {
 }
 
 fn run_into(scene: &Scene, dir: &Path, ranks: usize) {
-    let opts = RunOptions {
-        backend: BackendChoice::Cpu,
-        steps: None,
-        until: None,
-        out: dir.to_path_buf(),
-        scene_file: "test.kdl".into(),
-        scene_text: None,
-        command_line: Vec::new(),
-        force: false,
-        progress: false,
-    };
+    let opts = RunOptions::new(BackendChoice::Cpu, dir.to_path_buf());
     threads::run(ranks, |comm| run(scene, &opts, comm).expect("run"));
 }
 

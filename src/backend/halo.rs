@@ -95,7 +95,7 @@ pub fn layout_coordinate(c: f32) -> f64 {
 /// has cuts along one axis, a grid along two or three). The outermost subdomains extend to
 /// infinity, so every position has exactly one owner. `decomp::layout` places the cuts; this is
 /// the geometry a backend routes by.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Layout {
     /// Ranks along each axis; their product is the number of ranks.
     pub ranks: [usize; 3],

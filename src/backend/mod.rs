@@ -380,6 +380,10 @@ pub trait Backend {
     fn layout(&self) -> Option<&halo::Layout> {
         None
     }
+    /// What a checkpoint keeps of the decomposition (`None` on one rank).
+    fn decomposition(&self) -> Option<crate::decomp::DecompState> {
+        None
+    }
     /// Each rank's figures of the last step.
     fn ranks(&self) -> Vec<RankStep> {
         let owned = self.fluid_particles() as u64;
@@ -421,6 +425,28 @@ pub trait LocalBackend: Backend {
     /// Owned particles per bin of `bins` equal bins over [lo, hi] along `axis` (coordinates
     /// outside fall into the end bins; non-finite ones are left out).
     fn histogram(&mut self, axis: usize, lo: f64, hi: f64, bins: usize) -> Result<Vec<f64>, BackendError>;
+    /// Replaces the accelerations the constructor computed with those of a checkpoint (`id`:
+    /// the particles' ids, `acceleration`: theirs, any order; ghost bits ignored): the first
+    /// half kick of a resumed run is that of the run it continues, whose last force pass saw
+    /// the half-step velocities.
+    fn restore_accelerations(&mut self, id: &[u32], acceleration: &[[f32; 3]]) -> Result<(), BackendError>;
+}
+
+/// The accelerations of `from_id` / `from` in the order of `ids` (ghost bits ignored on both),
+/// for `LocalBackend::restore_accelerations`.
+pub(crate) fn accelerations_for(
+    ids: impl Iterator<Item = u32>,
+    from_id: &[u32],
+    from: &[[f32; 3]],
+) -> Result<Vec<[f32; 3]>, BackendError> {
+    let index: std::collections::HashMap<u32, usize> =
+        from_id.iter().enumerate().map(|(i, &id)| (id & !GHOST_BIT, i)).collect();
+    ids.map(|id| {
+        index.get(&(id & !GHOST_BIT)).map(|&i| from[i]).ok_or_else(|| {
+            BackendError::Resume(format!("particle {} has no acceleration in the checkpoint", id & !GHOST_BIT))
+        })
+    })
+    .collect()
 }
 
 /// Which backend the user asked for.
@@ -444,6 +470,8 @@ pub enum BackendError {
     RankFailed(usize),
     #[error("decomposition: {0}")]
     Decomposition(String),
+    #[error("resuming: {0}")]
+    Resume(String),
     #[error(
         "the CPU backend needs {particles} particles x {} B = {} of memory, but only {} is available; \
          use a larger spacing, or a GPU (--backend cuda keeps the particles on the device)",

@@ -108,6 +108,54 @@ impl StepRow {
     }
 }
 
+/// Where the particles of a decomposed run come from (made once per run: its size is no
+/// concern).
+#[allow(clippy::large_enum_variant)]
+pub enum Start<'a> {
+    /// The scene's initial lattice.
+    Scene,
+    /// A checkpoint of as many ranks: this rank's own particles (in the order its backend held
+    /// them), the decomposition's state, and the last step's reductions (`last`: max speed and
+    /// acceleration, which bound the next drift).
+    Own { particles: Particles, state: DecompState, last: StepReport },
+    /// A checkpoint's particles of every rank, spread anew over these ranks.
+    All { all: &'a Particles, last: StepReport },
+}
+
+/// The decomposition's state between steps, as a checkpoint keeps it: the cuts, the compute
+/// seconds per rank since the last rebalance, the steps taken, the last drift bound \[m\].
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct DecompState {
+    pub layout: Layout,
+    pub window: Vec<f64>,
+    pub steps: u64,
+    pub drifted: f64,
+}
+
+/// The particles of `near` that rank `me` owns by `layout`, and ghost copies of those another
+/// rank owns within 2 r (`support`) of its subdomain.
+fn split(layout: &Layout, me: usize, support: f64, near: &Particles) -> (Particles, Particles) {
+    let route = layout.route(me, 2.0 * support, Vec::new());
+    let (mut owned, mut ghosts) = (Particles::default(), Particles::default());
+    for i in 0..near.len() {
+        let x = near.position[i];
+        if route.owner(x) == me {
+            owned.push_from(near, i);
+        } else if route.near_me(x, 2.0 * support) {
+            ghosts.push_from(near, i);
+            let last = ghosts.id.len() - 1;
+            ghosts.id[last] |= GHOST_BIT;
+        }
+    }
+    (owned, ghosts)
+}
+
+/// Per axis, the particle coordinates (each counted once) that `Layout::new` places its
+/// quantile cuts by.
+fn axis_counts(position: &[[f32; 3]]) -> [Vec<(f32, u64)>; 3] {
+    std::array::from_fn(|a| position.iter().map(|p| (p[a], 1)).collect())
+}
+
 /// What the halo exchange of one step left on this rank.
 struct Halo {
     owned: usize,
@@ -164,28 +212,48 @@ impl<'c> Distributed<'c> {
         scene: &Scene,
         choice: BackendChoice,
     ) -> Result<(Self, String), DecompError> {
-        let layout =
-            Layout::new(scene, comm.size(), &geometry::fluid_axis_counts(scene)).map_err(DecompError::Layout)?;
+        Self::start(comm, scene, choice, Start::Scene)
+    }
+
+    /// `new` from `start`: the scene's lattice, or a checkpoint (`io::checkpoint`).
+    pub fn start(
+        comm: &'c dyn Communicator,
+        scene: &Scene,
+        choice: BackendChoice,
+        start: Start<'_>,
+    ) -> Result<(Self, String), DecompError> {
         let me = comm.rank();
         let support = scene.fluid.kernel_radius;
-        // The lattice of this rank's subdomain and of the 2 r around it, nothing more.
+        let (layout, owned, ghosts, resumed) = match start {
+            Start::Scene => {
+                let layout = Layout::new(scene, comm.size(), &geometry::fluid_axis_counts(scene))
+                    .map_err(DecompError::Layout)?;
+                // The lattice of this rank's subdomain and of the 2 r around it, nothing more.
+                let (position, velocity, id) =
+                    geometry::fluid_particles_in(scene, &layout.subdomain(me).grown(2.0 * support));
+                let acceleration = vec![[0.0; 3]; id.len()];
+                let near = Particles { position, velocity, acceleration, id };
+                let (owned, ghosts) = split(&layout, me, support, &near);
+                (layout, owned, ghosts, None)
+            }
+            Start::Own { particles, state, last } => {
+                if state.layout.ranks.iter().product::<usize>() != comm.size() {
+                    return Err(DecompError::Layout(format!(
+                        "the checkpoint's cuts are for {} ranks, not {}",
+                        state.layout.ranks.iter().product::<usize>(),
+                        comm.size()
+                    )));
+                }
+                (state.layout.clone(), particles, Particles::default(), Some((Some(state), last)))
+            }
+            Start::All { all, last } => {
+                let layout =
+                    Layout::new(scene, comm.size(), &axis_counts(&all.position)).map_err(DecompError::Layout)?;
+                let (owned, ghosts) = split(&layout, me, support, all);
+                (layout, owned, ghosts, Some((None, last)))
+            }
+        };
         let mine = layout.subdomain(me);
-        let (position, velocity, id) = geometry::fluid_particles_in(scene, &mine.grown(2.0 * support));
-        let route = layout.route(me, 2.0 * support, Vec::new());
-        let (mut owned, mut ghosts) = (Particles::default(), Particles::default());
-        for ((x, v), id) in position.into_iter().zip(velocity).zip(id) {
-            let (set, id) = if route.owner(x) == me {
-                (&mut owned, id)
-            } else if route.near_me(x, 2.0 * support) {
-                (&mut ghosts, id | GHOST_BIT)
-            } else {
-                continue;
-            };
-            set.position.push(x);
-            set.velocity.push(v);
-            set.acceleration.push([0.0; 3]);
-            set.id.push(id);
-        }
         let owned_count = owned.len();
         let mut local_set = owned;
         for i in 0..ghosts.len() {
@@ -193,7 +261,11 @@ impl<'c> Distributed<'c> {
         }
         let held = mine.grown(2.0 * boundary_reach(2.0 * support, 0.0, support));
         let placement = comm.placement();
-        let (local, note) = backend::create_from(scene, choice, local_set, held, placement.node_rank)?;
+        let restore = resumed.as_ref().map(|_| (local_set.id.clone(), local_set.acceleration.clone()));
+        let (mut local, note) = backend::create_from(scene, choice, local_set, held, placement.node_rank)?;
+        if let Some((id, acceleration)) = restore {
+            local.restore_accelerations(&id, &acceleration)?;
+        }
         let line = format!(
             "rank {me} on {} (node rank {} of {}): {} {}",
             placement.host,
@@ -242,7 +314,26 @@ impl<'c> Distributed<'c> {
         let report = d.local.report();
         let row = StepRow::default().with_report(&report, d.owned);
         d.absorb(&d.gather(row));
+        if let Some((state, last)) = resumed {
+            d.report.max_speed = last.max_speed;
+            d.report.max_accel = last.max_accel;
+            if let Some(state) = state {
+                d.window = state.window;
+                d.steps = state.steps;
+                d.drifted = state.drifted;
+            }
+        }
         Ok((d, placement))
+    }
+
+    /// What a checkpoint keeps of the decomposition, for a resume on as many ranks.
+    pub fn state(&self) -> DecompState {
+        DecompState {
+            layout: self.layout.clone(),
+            window: self.window.clone(),
+            steps: self.steps,
+            drifted: self.drifted,
+        }
     }
 
     fn gather(&self, row: StepRow) -> Vec<StepRow> {
@@ -543,6 +634,10 @@ impl Backend for Distributed<'_> {
 
     fn layout(&self) -> Option<&Layout> {
         Some(&self.layout)
+    }
+
+    fn decomposition(&self) -> Option<DecompState> {
+        Some(self.state())
     }
 
     /// Rank 0's device memory per particle it holds (owned and ghosts).

@@ -134,6 +134,22 @@ pub fn claim(dir: &Path, force: bool, keep: &[PathBuf], host: &str) -> Result<Fo
 }
 
 /// Whether `parent` (of a kept file) is the folder `dir`.
+/// Removes the temporary files (`atomic::TEMP_PREFIX`) that a killed process left in `dir` and
+/// its subfolders: a resumed run, which holds the lock, goes on in the folder.
+pub fn remove_temporaries(dir: &Path) -> Result<(), FolderError> {
+    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+        let entry = entry.map_err(io(dir))?;
+        let path = entry.path();
+        let kind = entry.file_type().map_err(io(&path))?;
+        if kind.is_dir() {
+            remove_temporaries(&path)?;
+        } else if is_temporary(&entry.file_name().to_string_lossy()) {
+            std::fs::remove_file(&path).map_err(io(&path))?;
+        }
+    }
+    Ok(())
+}
+
 fn same_dir(parent: Option<&Path>, dir: &Path) -> bool {
     let parent = match parent {
         Some(p) if p.as_os_str().is_empty() => Path::new("."),
@@ -165,7 +181,13 @@ fn is_output(path: &Path) -> bool {
                 })
             })
         };
-        return (name == "boundary" || is_numbered(name, "frame_", 5, "")) && pieces_only(path);
+        let checkpoints_only = |dir: &Path| {
+            std::fs::read_dir(dir).is_ok_and(|entries| {
+                entries.filter_map(Result::ok).all(|e| super::checkpoint::is_checkpoint_entry(&e.path()))
+            })
+        };
+        return ((name == "boundary" || is_numbered(name, "frame_", 5, "")) && pieces_only(path))
+            || (name == super::checkpoint::DIR && checkpoints_only(path));
     }
     matches!(
         name,
@@ -231,6 +253,12 @@ mod tests {
         // What a killed process left of its atomic writes.
         std::fs::write(d.join(".sph-tmp.Ab12Cd"), "half").unwrap();
         std::fs::write(d.join("frame_00000/.sph-tmp.Ef34Gh"), "half").unwrap();
+        // A checkpoint, and one a killed run left partial.
+        for (step, file) in [(12, "checkpoint.json"), (24, "rank-0001.bin")] {
+            let dir = d.join(format!("checkpoints/step-{step:010}"));
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(dir.join(file), "").unwrap();
+        }
         let err = claim(d, false, &[], "here").expect_err("earlier outputs");
         assert!(matches!(err, FolderError::Earlier { .. }), "{err}");
         assert!(err.to_string().contains("frame_00000.pvtu"), "{err}");

@@ -3,6 +3,7 @@
 //! end in a whole row whatever happens.
 
 pub mod atomic;
+pub mod checkpoint;
 pub mod folder;
 pub mod summary;
 pub mod vtu;
@@ -47,6 +48,26 @@ impl CsvLog {
         let mut log = Self { path, file, whole: 0 };
         log.record(header)?;
         Ok(log)
+    }
+
+    /// Goes on with the log at `path` from its first `len` bytes (a checkpoint's length of it):
+    /// the rows after are cut off, so that a resumed run writes none twice.
+    pub fn resume(path: PathBuf, len: u64) -> Result<Self, OutputError> {
+        let io = |source| OutputError::Io { path: path.clone(), source };
+        let mut file = std::fs::OpenOptions::new().write(true).open(&path).map_err(io)?;
+        let found = file.metadata().map_err(io)?.len();
+        if found < len {
+            return Err(io(std::io::Error::other(format!(
+                "it has {found} bytes, fewer than the {len} it had at the checkpoint"
+            ))));
+        }
+        file.set_len(len).and_then(|()| file.seek(SeekFrom::Start(len))).map_err(io)?;
+        Ok(Self { path, file, whole: len })
+    }
+
+    /// The length of the file up to its last whole row \[bytes\].
+    pub fn bytes(&self) -> u64 {
+        self.whole
     }
 
     pub fn row(&mut self, values: &[f64]) -> Result<(), OutputError> {

@@ -66,6 +66,9 @@ pub struct Summary {
     pub scene_sha256: Option<String>,
     /// Rank 0's host.
     pub host: String,
+    /// The step of the checkpoint this run continued from (`sph run --resume`); the sums and
+    /// counts above cover the whole run, the phase medians and the imbalance the steps after it.
+    pub resumed_from: Option<u64>,
 }
 
 /// One row of `timings.csv`: one step of one rank. Written through `header` and `values`

@@ -41,6 +41,26 @@ pub fn parallel_frame_path(dir: &Path, index: usize) -> PathBuf {
     dir.join(format!("frame_{index:05}.pvtu"))
 }
 
+/// Removes frames `first`, `first + 1`, ... (files, indexes and piece folders) until one is
+/// missing: the frames of a run past the checkpoint it is resumed from.
+pub fn remove_frames_from(dir: &Path, first: usize) -> Result<(), OutputError> {
+    for index in first.. {
+        let pieces = dir.join(format!("frame_{index:05}"));
+        let found: Vec<PathBuf> = [frame_path(dir, index), parallel_frame_path(dir, index), pieces]
+            .into_iter()
+            .filter(|p| p.symlink_metadata().is_ok())
+            .collect();
+        if found.is_empty() {
+            return Ok(());
+        }
+        for path in found {
+            let removed = if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+            removed.map_err(|source| OutputError::Io { path, source })?;
+        }
+    }
+    Ok(())
+}
+
 /// The piece of `rank` in frame `index`, relative to `dir` (as the index names it).
 fn piece_name(index: usize, rank: usize) -> String {
     format!("frame_{index:05}/piece_{rank:04}.vtu")

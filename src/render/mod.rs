@@ -407,4 +407,14 @@ impl Recorder {
     pub fn written(&self) -> usize {
         self.written
     }
+
+    /// When the next image is due \[s\] and the images written so far (for a checkpoint).
+    pub fn position(&self) -> (f64, usize) {
+        (self.next, self.written)
+    }
+
+    /// Goes on from a checkpoint's `position`.
+    pub fn resume_at(&mut self, (next, written): (f64, usize)) {
+        (self.next, self.written) = (next, written);
+    }
 }

@@ -228,6 +228,9 @@ pub struct Output {
     /// Simulated time between rendered images \[s\], > 0; only with a `render` node, whose
     /// default is `interval`. `None` renders nothing during the run.
     pub render_interval: Option<f64>,
+    /// Simulated time between checkpoints (`io::checkpoint`) \[s\], > 0; `None` writes one only
+    /// when a signal stops the run.
+    pub checkpoint_interval: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

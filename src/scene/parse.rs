@@ -434,7 +434,13 @@ impl Builder {
             );
         }
         let render_interval = given.and_then(|e| doc::number(e.value())).or(interval).filter(|_| has_render);
-        Output { interval, fields, probe_interval: node.and_then(|n| real(n, "probe-interval")), render_interval }
+        Output {
+            interval,
+            fields,
+            probe_interval: node.and_then(|n| real(n, "probe-interval")),
+            render_interval,
+            checkpoint_interval: node.and_then(|n| real(n, "checkpoint-interval")),
+        }
     }
 
     fn render(&mut self, node: &KdlNode, fluid: &Fluid) -> Render {

@@ -511,6 +511,13 @@ const OUTPUT: Node = with_children(
                 "`interval` when there is a `render` node",
                 "Simulated time between images `render_NNNNN.png` (needs a `render` node).",
             ),
+            prop(
+                "checkpoint-interval",
+                POSITIVE,
+                "s",
+                "none (a checkpoint only on SIGINT / SIGTERM)",
+                "Simulated time between checkpoints `checkpoints/step-N/`, which `sph run --resume` goes on from.",
+            ),
         ],
     ),
     &[leaf(

@@ -199,7 +199,11 @@ fn output(o: &Output) -> String {
         Some(dt) => format!("probes every {dt} s"),
         None => "probes every step".into(),
     };
-    format!("{frames}; {samples}")
+    let checkpoints = match o.checkpoint_interval {
+        Some(dt) => format!("checkpoints every {dt} s"),
+        None => "a checkpoint on SIGINT / SIGTERM".into(),
+    };
+    format!("{frames}; {samples}; {checkpoints}")
 }
 
 fn field_name(f: Field) -> &'static str {

@@ -416,7 +416,7 @@ pub fn serve(args: &ViewArgs, comm: &dyn Communicator, quiet: bool) -> Result<i3
         }
     };
     let stop = Stop::new(&scene, args.steps, args.until)?;
-    let Created { mut backend, note, .. } = run::create(&scene, args.backend, comm)?;
+    let Created { mut backend, note, .. } = run::create(&scene, args.backend, comm, None)?;
     if let Some(v) = backend.check_state().map_err(RunError::from)? {
         return Err(RunError::InitialState(run::describe(&v)).into());
     }

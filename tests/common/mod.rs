@@ -110,6 +110,27 @@ pub fn diff(scene: &Scene, reference: &Snapshot, other: &Snapshot) -> Diff {
     }
     d
 }
+/// Every file and folder below `dir`.
+pub fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            out.extend(walk(&path));
+        }
+        out.push(path);
+    }
+    out
+}
+
+/// No temporary file of an atomic write (`io::atomic`) is left below `dir`.
+pub fn no_temporaries(dir: &std::path::Path) {
+    for entry in walk(dir) {
+        let name = entry.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(!name.starts_with(sph::io::atomic::TEMP_PREFIX), "{} was left behind", entry.display());
+    }
+}
+
 pub mod decomposed;
 pub mod diagnostics;
 pub mod hard_cases;

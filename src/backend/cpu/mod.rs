@@ -703,4 +703,9 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Lo
             );
         Ok(counts.into_iter().map(|c| c as f64).collect())
     }
+
+    fn restore_accelerations(&mut self, id: &[u32], acceleration: &[[f32; 3]]) -> Result<(), BackendError> {
+        self.fluid.acc = crate::backend::accelerations_for(self.fluid.id.iter().copied(), id, acceleration)?;
+        Ok(())
+    }
 }

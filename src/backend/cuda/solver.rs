@@ -1497,6 +1497,17 @@ impl LocalBackend for CudaSolver {
     fn histogram(&mut self, axis: usize, lo: f64, hi: f64, bins: usize) -> Result<Vec<f64>, BackendError> {
         Ok(self.try_histogram(axis, lo, hi, bins)?)
     }
+
+    fn restore_accelerations(&mut self, id: &[u32], acceleration: &[[f32; 3]]) -> Result<(), BackendError> {
+        let n = self.params.n as usize;
+        let what = "restoring a checkpoint's accelerations";
+        let pos4 = self.stream.clone_dtoh(&self.state[self.active].pos.slice(0..n)).map_err(driver(what))?;
+        let held = pos4.iter().map(|p| p[3].to_bits());
+        let acc = crate::backend::accelerations_for(held, id, acceleration)?;
+        let s = &mut self.state[self.active];
+        self.stream.memcpy_htod(&acc, &mut s.acc.slice_mut(0..n)).map_err(driver(what))?;
+        Ok(self.sync(what)?)
+    }
 }
 
 impl std::fmt::Debug for CudaSolver {
