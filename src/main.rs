@@ -140,7 +140,10 @@ fn command(command: Command, quiet: bool) -> Result<(), Failure> {
             };
             // A resume without SCENE: the run's own copy of its scene, with its --set.
             let (path, scene_file, overrides, copy) = match (path, &resume) {
-                (Some(p), _) => (p.clone(), p.display().to_string(), overrides, false),
+                (Some(p), _) => {
+                    let file = p.display().to_string();
+                    (p, file, overrides, false)
+                }
                 (None, Some((dir, r))) => {
                     let mut kept = r
                         .manifest

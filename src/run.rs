@@ -367,15 +367,10 @@ pub(crate) fn create<'c>(
         ..StepReport::default()
     });
     if comm.size() == 1 {
-        let particles = match resume {
-            Some(r) => checkpoint::read_all(&r.dir, &r.manifest)?,
-            None => Particles::of_scene(scene),
+        let (backend, note) = match resume {
+            Some(r) => backend::resume_from(scene, choice, checkpoint::read_all(&r.dir, &r.manifest)?, Region::ALL, 0)?,
+            None => backend::create(scene, choice)?,
         };
-        let restore = resume.map(|_| (particles.id.clone(), particles.acceleration.clone()));
-        let (mut backend, note) = backend::create_from(scene, choice, particles, Region::ALL, 0)?;
-        if let Some((id, acceleration)) = restore {
-            backend.restore_accelerations(&id, &acceleration)?;
-        }
         let placement = format!("rank 0 on {}: {} {}", comm.placement().host, backend.name(), backend.device());
         return Ok(Created { backend, note, placement });
     }

@@ -505,6 +505,21 @@ pub fn create(
     create_from(scene, choice, Particles::of_scene(scene), Region::ALL, 0)
 }
 
+/// `create_from` with the particles of a checkpoint, whose accelerations (those of the run's
+/// last force pass) replace the ones the constructor computes.
+pub fn resume_from(
+    scene: &crate::scene::Scene,
+    choice: BackendChoice,
+    particles: Particles,
+    boundary: Region,
+    gpu: usize,
+) -> Result<(Box<dyn LocalBackend>, Option<String>), BackendError> {
+    let (id, acceleration) = (particles.id.clone(), particles.acceleration.clone());
+    let (mut backend, note) = create_from(scene, choice, particles, boundary, gpu)?;
+    backend.restore_accelerations(&id, &acceleration)?;
+    Ok((backend, note))
+}
+
 /// Creates the backend with the given fluid particles and the boundary particles in `boundary`;
 /// a CUDA backend runs on GPU `gpu` modulo the number of GPUs. The note says what `auto` chose
 /// and why. On a machine with a usable GPU, a CUDA failure (compile, out of memory) is an error,

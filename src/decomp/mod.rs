@@ -261,11 +261,8 @@ impl<'c> Distributed<'c> {
         }
         let held = mine.grown(2.0 * boundary_reach(2.0 * support, 0.0, support));
         let placement = comm.placement();
-        let restore = resumed.as_ref().map(|_| (local_set.id.clone(), local_set.acceleration.clone()));
-        let (mut local, note) = backend::create_from(scene, choice, local_set, held, placement.node_rank)?;
-        if let Some((id, acceleration)) = restore {
-            local.restore_accelerations(&id, &acceleration)?;
-        }
+        let create = if resumed.is_some() { backend::resume_from } else { backend::create_from };
+        let (local, note) = create(scene, choice, local_set, held, placement.node_rank)?;
         let line = format!(
             "rank {me} on {} (node rank {} of {}): {} {}",
             placement.host,

@@ -277,7 +277,7 @@ pub fn read_all(dir: &Path, manifest: &Manifest) -> Result<Particles, Checkpoint
     Ok(all)
 }
 
-/// Whether `name` (an entry of `OUT/checkpoints`) is a checkpoint folder sph wrote.
+/// Whether `path` (an entry of `OUT/checkpoints`) is a checkpoint folder sph wrote.
 pub fn is_checkpoint_entry(path: &Path) -> bool {
     let named = |n: &str| {
         n == MANIFEST

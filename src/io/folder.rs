@@ -125,15 +125,11 @@ pub fn claim(dir: &Path, force: bool, keep: &[PathBuf], host: &str) -> Result<Fo
         return Err(FolderError::Earlier { dir: dir.to_path_buf(), entries: list(&ours) });
     }
     for path in &ours {
-        // A symlink is removed itself, never followed.
-        let is_dir = path.symlink_metadata().map_err(io(path))?.is_dir();
-        let removed = if is_dir { std::fs::remove_dir_all(path) } else { std::fs::remove_file(path) };
-        removed.map_err(io(path))?;
+        remove_entry(path).map_err(io(path))?;
     }
     Ok(lock)
 }
 
-/// Whether `parent` (of a kept file) is the folder `dir`.
 /// Removes the temporary files (`atomic::TEMP_PREFIX`) that a killed process left in `dir` and
 /// its subfolders: a resumed run, which holds the lock, goes on in the folder.
 pub fn remove_temporaries(dir: &Path) -> Result<(), FolderError> {
@@ -150,6 +146,16 @@ pub fn remove_temporaries(dir: &Path) -> Result<(), FolderError> {
     Ok(())
 }
 
+/// Removes a file, or a folder with what it holds (a link itself, never its target).
+pub(crate) fn remove_entry(path: &Path) -> std::io::Result<()> {
+    if path.symlink_metadata()?.is_dir() {
+        std::fs::remove_dir_all(path)
+    } else {
+        std::fs::remove_file(path)
+    }
+}
+
+/// Whether `parent` (of a kept file) is the folder `dir`.
 fn same_dir(parent: Option<&Path>, dir: &Path) -> bool {
     let parent = match parent {
         Some(p) if p.as_os_str().is_empty() => Path::new("."),

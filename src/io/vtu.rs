@@ -54,8 +54,7 @@ pub fn remove_frames_from(dir: &Path, first: usize) -> Result<(), OutputError> {
             return Ok(());
         }
         for path in found {
-            let removed = if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
-            removed.map_err(|source| OutputError::Io { path, source })?;
+            super::folder::remove_entry(&path).map_err(|source| OutputError::Io { path, source })?;
         }
     }
     Ok(())
