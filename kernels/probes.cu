@@ -93,3 +93,57 @@ extern "C" __global__ void pressure_at(
         atomicAdd(&out->probe_weight, den);
     }
 }
+
+// A region fluid must not enter, from scene::geometry::walls (Rust twin: geometry::WallBox, the
+// same layout): a box, its sides possibly infinite, with the faces that meet the fluid in `faces`
+// (bit 2 axis for the lower face, 2 axis + 1 for the upper).
+struct WallBox {
+    float min[3];
+    float max[3];
+    unsigned int faces;
+};
+
+// How deep x is in the box, 0 outside. Rust twin: geometry::WallBox::depth.
+SPH_DEVICE float wall_box_depth(const WallBox& w, const float x[3]) {
+    float depth = __int_as_float(0x7f800000);
+    for (int a = 0; a < 3; ++a) {
+        if (!(w.min[a] < x[a] && x[a] < w.max[a])) {
+            return 0.0f;
+        }
+        if (w.faces & (1u << (2 * a))) {
+            depth = fminf(depth, x[a] - w.min[a]);
+        }
+        if (w.faces & (1u << (2 * a + 1))) {
+            depth = fminf(depth, w.max[a] - x[a]);
+        }
+    }
+    return isinf(depth) ? 0.0f : depth;
+}
+
+// Owned fluid particles deeper than `leak` in a wall (counted into probe_sum) and the deepest
+// depth (probe_max). Rust twin: backend::cpu::CpuSolver::wall_depths.
+extern "C" __global__ void wall_depths(
+    const StepParams p, const float4* __restrict__ pos, const WallBox* __restrict__ walls, int n_walls,
+    float leak, Scalars* __restrict__ out) {
+    unsigned int deepest = ordered_key(0.0f);
+    unsigned long long leaked = 0ull;
+    for (unsigned int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += gridDim.x * blockDim.x) {
+        const float4 x4 = pos[i];
+        if (is_ghost(x4)) {
+            continue;
+        }
+        const float x[3] = {x4.x, x4.y, x4.z};
+        float depth = 0.0f;
+        for (int w = 0; w < n_walls; ++w) {
+            depth = fmaxf(depth, wall_box_depth(walls[w], x));
+        }
+        leaked += depth > leak ? 1ull : 0ull;
+        deepest = max(deepest, ordered_key(depth));
+    }
+    deepest = warp_max(deepest);
+    leaked = warp_sum(leaked);
+    if ((threadIdx.x & 31u) == 0) {
+        atomicMax(&out->probe_max, deepest);
+        atomicAdd(&out->probe_sum, (double)leaked);
+    }
+}

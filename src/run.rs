@@ -234,7 +234,9 @@ fn probe_names(probes: &[Probe]) -> Vec<String> {
         | Probe::WaterHeight { name, .. }
         | Probe::PressureAt { name, .. }
         | Probe::KineticEnergy { name }
-        | Probe::DensityError { name } => name.clone(),
+        | Probe::DensityError { name }
+        | Probe::LeakedParticles { name }
+        | Probe::WallPenetration { name } => name.clone(),
     }));
     header
 }
@@ -622,6 +624,19 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
     };
     let step_seconds: f64 = step_seconds_before + phases.iter().map(PhaseTimes::total).sum::<f64>();
     let particles = backend.fluid_particles() as u64;
+    // Every rank stopped at the same step with the same halt, so all or none take part.
+    let walls = match &halt {
+        Some(Halt::Backend(_)) => None,
+        _ => Some(backend.probe(&Probe::WALLS)),
+    };
+    let (leaked_particles, wall_penetration) = (walls.as_ref().map(|w| w[0] as u64), walls.map(|w| w[1]));
+    if let (Some(leaked_particles @ 1..), Some(wall_penetration), true) = (leaked_particles, wall_penetration, root) {
+        eprintln!(
+            "sph: warning: {leaked_particles} fluid particles ended past the first wall layer (the deepest \
+             {wall_penetration:.2} spacings in); more `boundary layers`, a smaller time step or a stiffer \
+             pressure keep them out"
+        );
+    }
     let mut summary = Summary {
         scene: scene.name.clone(),
         scene_file: opts.scene_file.clone(),
@@ -642,6 +657,8 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         spacing: scene.fluid.spacing,
         kernel_radius: scene.fluid.kernel_radius,
         lost_particles: initial_particles - particles as i64,
+        leaked_particles,
+        wall_penetration,
         max_density_error,
         status: "ok".to_string(),
         frames: frames.written.len() as u64,

@@ -82,6 +82,8 @@ fn run_writes_summary_timings_probes_and_frames() {
         "particle_updates_per_second",
         "effects",
         "lost_particles",
+        "leaked_particles",
+        "wall_penetration",
         "max_density_error",
         "status",
     ] {
@@ -350,16 +352,7 @@ fn devices_exits_non_zero_without_a_usable_gpu() {
 
 #[test]
 fn set_overrides_change_the_scene() {
-    let out = sph(&[
-        "check",
-        "experiments/scenes/collision.kdl",
-        "--set",
-        "fluid.spacing=0.02",
-        "--set",
-        "fluid.mass=0.008",
-        "--set",
-        "fluid.kernel-radius=0.04",
-    ]);
+    let out = sph(&["check", "experiments/scenes/collision.kdl", "--set", "fluid.spacing=0.02"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert!(text(&out.stdout).contains("2000 fluid"), "{}", text(&out.stdout));
     let out = sph(&["check", "experiments/scenes/collision.kdl", "--set", "fluid.spacingg=0.02"]);
@@ -459,4 +452,33 @@ fn a_scene_whose_initial_state_is_not_finite_never_starts() {
     let stderr = text(&out.stderr);
     assert!(stderr.contains("initial state fails the step guard") && stderr.contains("is not finite"), "{stderr}");
     assert!(!dir.exists(), "nothing is written for a state that never starts");
+}
+
+/// The block of tests/physics.rs `a_block_thrown_through_the_floor_is_counted_as_leaked`, run by
+/// `sph run`: summary.json counts the 125 leaked particles, a declared probe samples them into
+/// probes.csv, and the run warns.
+#[test]
+fn summary_and_probes_count_particles_leaked_through_a_wall() {
+    let dir = tmp("leaks");
+    std::fs::create_dir_all(&dir).unwrap();
+    let scene = dir.join("s.kdl");
+    std::fs::write(
+        &scene,
+        "fluid spacing=0.01\nblock {\n    min 0 0 0\n    max 0.05 0.05 0.1\n    velocity 0 0 -1\n}\n\
+         boundary layers=2 {\n    tank {\n        min 0 0 0\n        max 0.05 0.05 0.2\n        open \"z+\"\n    }\n}\n\
+         time steps=52 {\n    fixed dt=0.001\n}\nguard max-density-ratio=100\noutput probe-interval=0.01\n\
+         probes {\n    leaked-particles\n}\n",
+    )
+    .unwrap();
+    let out = sph(&["run", scene.to_str().unwrap(), "--backend", "cpu", "--out", dir.join("o").to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("warning: 125 fluid particles ended past the first wall layer"));
+    let summary: serde_json::Value = serde_json::from_str(&read(&dir.join("o/summary.json"))).unwrap();
+    assert_eq!(summary["leaked_particles"], 125, "{summary}");
+    assert!((summary["wall_penetration"].as_f64().unwrap() - 4.7).abs() < 1e-4, "{summary}");
+    let probes = read(&dir.join("o/probes.csv"));
+    assert_eq!(probes.lines().next(), Some("t,leaked-particles"));
+    let counts: Vec<&str> = probes.lines().skip(1).map(|l| l.split(',').nth(1).unwrap()).collect();
+    assert_eq!(counts.first(), Some(&"0"), "{probes}");
+    assert!(counts.windows(2).all(|w| w[0].parse::<f64>().unwrap() <= w[1].parse::<f64>().unwrap()), "{probes}");
 }

@@ -399,7 +399,11 @@ fn zero_viscosity_dam_break_stays_finite_on_the_gpu() {
 
 fn walls_hold_a_falling_block_without_leaks_on_the_gpu() {
     let depth = hard_cases::walls_hold_a_falling_block(GPU);
-    println!("falling block: deepest penetration beyond a wall face {depth} m");
+    println!("falling block: deepest penetration into a wall {depth} spacings");
+}
+
+fn a_block_thrown_through_the_floor_is_counted_as_leaked_on_the_gpu() {
+    hard_cases::a_block_thrown_through_the_floor(GPU);
 }
 
 fn a_guard_violation_rolls_back_to_the_last_good_state() {
@@ -564,6 +568,11 @@ fn main() {
         (
             "walls_hold_a_falling_block_without_leaks_on_the_gpu",
             walls_hold_a_falling_block_without_leaks_on_the_gpu,
+            true,
+        ),
+        (
+            "a_block_thrown_through_the_floor_is_counted_as_leaked_on_the_gpu",
+            a_block_thrown_through_the_floor_is_counted_as_leaked_on_the_gpu,
             true,
         ),
         (

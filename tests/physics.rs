@@ -217,3 +217,22 @@ fn morris_viscosity_is_the_laplacian_of_the_velocity() {
     println!("Morris 1997 on a lattice, H = 4 s: a_x = {:e}, nu lap v = {expected:e}, error {error:.2e}", parabola[0]);
     assert!(error < 0.03 && parabola[1].abs() < 1e-6 * nu && parabola[2].abs() < 1e-6 * nu, "{parabola:?}");
 }
+
+/// `hard_cases::a_block_thrown_through_the_floor` on one CPU rank and summed over 2 and 3 slabs
+/// cut across the fall.
+#[test]
+fn a_block_thrown_through_the_floor_is_counted_as_leaked() {
+    use common::hard_cases;
+    use sph::backend::{Backend, BackendChoice};
+    let scene = hard_cases::a_block_thrown_through_the_floor(&cpu::build_from);
+    for ranks in [2, 3] {
+        let all = sph::comm::threads::run(ranks, |comm| {
+            let (mut d, _) = sph::decomp::Distributed::new(comm, &scene, BackendChoice::Cpu).expect("decomposed");
+            steps(&scene, &mut d, 52);
+            d.probe(&sph::scene::Probe::WALLS)
+        });
+        for got in all {
+            hard_cases::thrown_block_leaks(&format!("{ranks} slabs"), &got);
+        }
+    }
+}

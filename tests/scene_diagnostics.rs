@@ -106,6 +106,35 @@ fn overrides_change_values() {
     assert_eq!(loaded(&["output.fields="]).output.fields, []);
 }
 
+/// `--set fluid.spacing=` alone scales the shipped dam break: the mass keeps its lattice density
+/// and the kernel radius its number of spacings (to rounding: both are recomputed in f64).
+#[test]
+fn the_spacing_is_the_one_resolution_knob() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/scenes/dam-break.kdl");
+    let file = scene::load(&path, &[]).expect("the dam break loads");
+    let half = scene::load(&path, &set(&[&format!("fluid.spacing={}", file.fluid.spacing / 2.0)])).expect("halved");
+    let density = |f: &scene::Fluid| f.mass / f.spacing.powi(3);
+    let radius = |f: &scene::Fluid| f.kernel_radius / f.spacing;
+    assert_eq!(half.fluid.spacing, file.fluid.spacing / 2.0);
+    assert!((density(&half.fluid) / density(&file.fluid) - 1.0).abs() < 1e-12, "{:?} {:?}", half.fluid, file.fluid);
+    assert!((radius(&half.fluid) - radius(&file.fluid)).abs() < 1e-12, "{:?} {:?}", half.fluid, file.fluid);
+    assert!((density(&file.fluid) - file.fluid.rest_density).abs() < 1e-9, "lattice-factor=1: a cubic lattice at rho0");
+}
+
+/// A spacing from `--set` over a file that fixes the mass or the kernel radius in absolute units
+/// would be another scene, not this one at another resolution: refused at the file's value.
+#[test]
+fn a_spacing_override_refuses_absolute_mass_and_radius_in_the_file() {
+    let text = "fluid spacing=0.01 mass=0.001 kernel-radius=0.0174\nblock {\n    min 0 0 0\n    max 0.1 0.1 0.1\n}\n";
+    let report = scene::parse_str("abs", "abs.kdl", text, &set(&["fluid.spacing=0.009"])).expect_err("refused");
+    let rendered = render(&report);
+    assert_eq!(primary_location(report.as_ref()), Some(("abs.kdl".to_string(), 1, 25)), "{rendered}");
+    assert!(rendered.contains("`--set fluid.spacing` changes the resolution, but the file fixes `mass`"), "{rendered}");
+    assert!(rendered.contains("fixes `kernel-radius`") && rendered.contains("kernel-spacings"), "{rendered}");
+    let both = set(&["fluid.spacing=0.009", "fluid.mass=0.000729", "fluid.kernel-radius=0.01566"]);
+    assert!(scene::parse_str("abs", "abs.kdl", text, &both).is_ok(), "all three from --set is a new scene on purpose");
+}
+
 #[test]
 fn overrides_create_missing_nodes() {
     let s = loaded(&["effects.gravity=0,0,-9.81"]);
@@ -201,8 +230,17 @@ fn spacing_is_derived_from_mass() {
 
 #[test]
 fn given_spacing_mass_and_radius_are_kept() {
-    let s = parse(&format!("fluid spacing=0.01 mass=0.5 kernel-radius=0.025\n{ONE_BLOCK}"));
-    assert_eq!((s.fluid.spacing, s.fluid.mass, s.fluid.kernel_radius), (0.01, 0.5, 0.025));
+    let s = parse(&format!("fluid spacing=0.01 mass=0.0012 kernel-radius=0.025\n{ONE_BLOCK}"));
+    assert_eq!((s.fluid.spacing, s.fluid.mass, s.fluid.kernel_radius), (0.01, 0.0012, 0.025));
+}
+
+#[test]
+fn lattice_factor_and_kernel_spacings_scale_with_the_resolution() {
+    let s = parse(&format!("fluid spacing=0.01 lattice-factor=1 kernel-spacings=2.6\n{ONE_BLOCK}"));
+    assert!((s.fluid.mass - 1000.0 * 0.01f64.powi(3)).abs() < 1e-15, "{}", s.fluid.mass);
+    assert!((s.fluid.kernel_radius - 0.026).abs() < 1e-15, "{}", s.fluid.kernel_radius);
+    let s = parse(&format!("fluid mass=0.002 rest-density=500 lattice-factor=1.1\n{ONE_BLOCK}"));
+    assert!((s.fluid.spacing - 1.1 * (0.002f64 / 500.0).cbrt()).abs() < 1e-15, "{}", s.fluid.spacing);
 }
 
 #[test]

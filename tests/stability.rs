@@ -46,5 +46,5 @@ fn zero_viscosity_dam_break_stays_finite() {
 fn walls_hold_a_falling_block_without_leaks() {
     let depth = hard_cases::walls_hold_a_falling_block(CPU);
     // Measured: 0.18 spacings at this resolution.
-    eprintln!("deepest penetration beyond a wall face: {depth} m");
+    eprintln!("deepest penetration into a wall: {depth} spacings");
 }

@@ -209,7 +209,7 @@ fn the_server_steps_pauses_and_changes_parameters() {
     assert_eq!(status["step"], 1, "a change keeps the state");
 
     let (ok, message) = server.command(json!({"command": "set", "path": "fluid.spacing", "value": "0.002286"}));
-    assert!(!ok && message.contains("`fluid.spacing`") && message.contains("fixed"), "{message}");
+    assert!(!ok && message.contains("`fluid.spacing=0.002286`") && message.contains("fixed"), "{message}");
     let (ok, message) = server.command(json!({"command": "set", "path": "effects.viscosity.alpha", "value": "-1"}));
     assert!(!ok && message.contains("not applied") && message.contains("alpha"), "{message}");
     let (ok, message) = server.command(json!({"command": "seek", "frame": 3}));

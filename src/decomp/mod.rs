@@ -611,11 +611,12 @@ impl Backend for Distributed<'_> {
             .iter()
             .enumerate()
             .map(|(k, p)| match p {
-                Probe::KineticEnergy { .. } => per_rank(k).sum(),
+                Probe::KineticEnergy { .. } | Probe::LeakedParticles { .. } => per_rank(k).sum(),
                 Probe::PressureAt { at, .. } => all[self.layout.owner(at.map(|c| c as f32)) * probes.len() + k],
-                Probe::SurgeFront { .. } | Probe::WaterHeight { .. } | Probe::DensityError { .. } => {
-                    per_rank(k).fold(f64::NEG_INFINITY, f64::max)
-                }
+                Probe::SurgeFront { .. }
+                | Probe::WaterHeight { .. }
+                | Probe::DensityError { .. }
+                | Probe::WallPenetration { .. } => per_rank(k).fold(f64::NEG_INFINITY, f64::max),
             })
             .collect()
     }

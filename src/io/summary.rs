@@ -34,6 +34,12 @@ pub struct Summary {
     pub kernel_radius: f64,
     /// Particles at the end minus at the start (0 unless particles were lost).
     pub lost_particles: i64,
+    /// Fluid particles past the first wall layer at the end (`Probe::LeakedParticles`); none
+    /// when the backend failed.
+    pub leaked_particles: Option<u64>,
+    /// How deep the deepest fluid particle is in a wall or solid at the end, in spacings
+    /// (`Probe::WallPenetration`); none when the backend failed.
+    pub wall_penetration: Option<f64>,
     /// Largest (rho - rho0) / rho0 over the run.
     pub max_density_error: f64,
     /// "ok", or the reason the run stopped.

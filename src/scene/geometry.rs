@@ -225,6 +225,94 @@ pub fn count_boundary_in(scene: &Scene, region: &Region) -> u64 {
     n
 }
 
+/// A solid region that fluid must not enter: an axis-aligned box (sides possibly at infinity)
+/// whose faces in `faces` (bit `Face as usize`) touch the fluid. A fluid position inside it is
+/// `depth` deep: its distance to the nearest of those faces. The layout is the CUDA
+/// `WallBox` of kernels/probes.cu.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C)]
+pub struct WallBox {
+    pub min: [f32; 3],
+    pub max: [f32; 3],
+    pub faces: u32,
+}
+
+impl WallBox {
+    /// How deep `x` is inside the box \[m\]; 0 outside. CUDA twin: `wall_depth`.
+    pub fn depth(&self, x: [f32; 3]) -> f32 {
+        let mut depth = f32::INFINITY;
+        for (a, &c) in x.iter().enumerate() {
+            if !(self.min[a] < c && c < self.max[a]) {
+                return 0.0;
+            }
+            if self.faces & (1 << (2 * a)) != 0 {
+                depth = depth.min(c - self.min[a]);
+            }
+            if self.faces & (1 << (2 * a + 1)) != 0 {
+                depth = depth.min(self.max[a] - c);
+            }
+        }
+        if depth.is_finite() {
+            depth
+        } else {
+            0.0
+        }
+    }
+}
+
+/// The walls of the scene: behind each closed tank face a slab reaching to infinity, as wide as
+/// the tank plus the wall layers of the closed faces beside it (edges and corners included; a
+/// particle above an open face is above the wall, not in it), and each solid box. A fluid
+/// particle deeper than half a spacing in one of them is past the first wall layer: leaked.
+pub fn walls(scene: &Scene) -> Vec<WallBox> {
+    let thickness = scene.boundary.layers as f64 * scene.fluid.spacing;
+    let mut out = Vec::new();
+    if let Some(tank) = &scene.boundary.tank {
+        let closed = |face: usize| !tank.open[face] && !scene.boundary.periodic[face / 2];
+        let span = |a: usize| {
+            let lo = if closed(2 * a) { tank.min[a] - thickness } else { tank.min[a] };
+            let hi = if closed(2 * a + 1) { tank.max[a] + thickness } else { tank.max[a] };
+            match scene.boundary.periodic[a] {
+                true => (f32::NEG_INFINITY, f32::INFINITY),
+                false => (lo as f32, hi as f32),
+            }
+        };
+        for face in (0..6).filter(|&f| closed(f)) {
+            let a = face / 2;
+            let mut min: [f32; 3] = std::array::from_fn(|b| span(b).0);
+            let mut max: [f32; 3] = std::array::from_fn(|b| span(b).1);
+            // The wall faces the fluid with its side opposite to `face`'s direction.
+            let faces = if face % 2 == 0 {
+                (min[a], max[a]) = (f32::NEG_INFINITY, tank.min[a] as f32);
+                1 << (2 * a + 1)
+            } else {
+                (min[a], max[a]) = (tank.max[a] as f32, f32::INFINITY);
+                1 << (2 * a)
+            };
+            out.push(WallBox { min, max, faces });
+        }
+    }
+    // A solid's face flush with a tank side (on a periodic axis: spanning the period) meets no fluid.
+    let tol = 0.01 * scene.fluid.spacing;
+    for solid in &scene.boundary.solids {
+        let flush = |face: usize| {
+            let a = face / 2;
+            scene.boundary.tank.as_ref().is_some_and(|t| match face % 2 {
+                0 => solid.min[a] <= t.min[a] + tol,
+                _ => solid.max[a] >= t.max[a] - tol,
+            })
+        };
+        let faces = (0..6).filter(|&f| !flush(f)).fold(0, |m, f| m | 1 << f);
+        out.push(WallBox { min: solid.min.map(|c| c as f32), max: solid.max.map(|c| c as f32), faces });
+    }
+    out
+}
+
+/// The depth of `x` in the deepest of `walls` \[m\], 0 when in none.
+pub fn wall_depth(walls: &[WallBox], x: [f32; 3]) -> f32 {
+    walls.iter().map(|w| w.depth(x)).fold(0.0, f32::max)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -239,5 +327,29 @@ mod tests {
             assert!(shares.iter().all(|s| !s.is_empty()), "{ranks} ranks: an empty share");
             assert_eq!(shares.concat(), all, "{ranks} ranks");
         }
+    }
+
+    /// The dam break's tank (closed but for z+, periodic in y) and a box solid added to it.
+    #[test]
+    fn wall_depth_is_the_distance_behind_the_nearest_wetted_face() {
+        let set = [
+            "boundary.solid.min=0.2,0,0".parse().expect("override"),
+            "boundary.solid.max=0.25,0.02286,0.03".parse().expect("override"),
+        ];
+        let scene = crate::scene::load(std::path::Path::new("experiments/scenes/dam-break.kdl"), &set).expect("scene");
+        let walls = walls(&scene);
+        let tank = scene.boundary.tank.clone().expect("a tank");
+        let (x0, z0, z1) = (tank.min[0] as f32, tank.min[2] as f32, tank.max[2] as f32);
+        assert_eq!(walls.len(), 4, "x-, x+, z- and the solid: y is periodic, z+ open");
+        let depth = |x: [f32; 3]| wall_depth(&walls, x);
+        assert_eq!(depth([0.1, 0.02, 0.05]), 0.0, "in the fluid region");
+        assert!((depth([0.1, 0.02, z0 - 0.001]) - 0.001).abs() < 1e-6, "under the floor");
+        assert!((depth([0.1, 7.0, z0 - 0.001]) - 0.001).abs() < 1e-6, "under the floor anywhere along periodic y");
+        assert!((depth([x0 - 0.002, 0.02, z0 - 0.001]) - 0.002).abs() < 1e-6, "in the corner: the deeper wall");
+        assert!((depth([x0 - 0.5, 0.02, 0.05]) - 0.5).abs() < 1e-6, "through the wall and beyond");
+        assert_eq!(depth([x0 - 0.002, 0.02, z1 + 0.01]), 0.0, "over the open top, outside the tank: not in a wall");
+        assert!((depth([0.205, 0.02, 0.02]) - 0.005).abs() < 1e-6, "in the solid, nearest its x- face");
+        assert!((depth([0.225, 0.022, 0.028]) - 0.002).abs() < 1e-6, "nearest its top: y spans the period");
+        assert!((depth([0.225, 0.01, 0.001]) - 0.025).abs() < 1e-6, "its bottom stands on the floor: x- or x+");
     }
 }

@@ -80,7 +80,7 @@ pub fn parse_str(
     let mut document = sources.document()?;
     stop_on(&sources, overrides::apply(&mut document, overrides, &sources))?;
     stop_on(&sources, check::check(&document))?;
-    let (scene, spans) = parse::build(&document, name_hint).map_err(|p| sources.report(p))?;
+    let (scene, spans) = parse::build(&document, name_hint, text.len()).map_err(|p| sources.report(p))?;
     stop_on(&sources, validate::validate(&scene, &spans))?;
     Ok(scene)
 }

@@ -39,13 +39,14 @@ pub struct Scene {
 pub struct Fluid {
     /// Rest density rho0 \[kg/m^3\], > 0. Default 1000.
     pub rest_density: f64,
-    /// Particle mass m \[kg\], > 0. When the scene gives only `spacing`, m = rho0 (s / 0.9)^3
-    /// (the seed report's eq. 10 solved for m).
+    /// Particle mass m \[kg\], > 0. When the scene gives only `spacing`, m = rho0 (s / f)^3
+    /// with f the scene's `lattice-factor` (default the seed report's 0.9, its eq. 10 solved for m).
     pub mass: f64,
     /// Initial lattice spacing s \[m\], > 0. When the scene gives only `mass`,
-    /// s = 0.9 (m / rho0)^(1/3) (seed report eq. 10).
+    /// s = f (m / rho0)^(1/3) (seed report eq. 10).
     pub spacing: f64,
-    /// Kernel support radius r \[m\] (W = 0 beyond it), > 0. Default 1.74 s (seed eq. 11).
+    /// Kernel support radius r \[m\] (W = 0 beyond it), > s. The scene's `kernel-spacings` times s,
+    /// default 1.74 s (seed eq. 11), unless it gives `kernel-radius` in m.
     pub kernel_radius: f64,
     /// Stiffness k of the linear equation of state \[m^2/s^2\], > 0. Default 2 (seed).
     pub stiffness: f64,
@@ -260,6 +261,17 @@ pub enum Probe {
     /// max (rho - rho0) / rho0 over fluid particles: compression only (free-surface particles
     /// are under-dense by construction) \[-\].
     DensityError { name: String },
+    /// Fluid particles more than half a spacing deep in a wall or solid (past the first wall
+    /// layer), `scene::geometry::walls` \[-\].
+    LeakedParticles { name: String },
+    /// The deepest fluid particle in a wall or solid, in spacings (0 when none is in one) \[-\].
+    WallPenetration { name: String },
+}
+
+impl Probe {
+    /// The leak probes, unnamed: what summary.json reports at the end of every run.
+    pub const WALLS: [Probe; 2] =
+        [Probe::LeakedParticles { name: String::new() }, Probe::WallPenetration { name: String::new() }];
 }
 
 /// The step guard: the run stops with an error naming step, time, particle and quantity when a

@@ -36,14 +36,23 @@ pub(crate) struct SceneSpans {
     pub periodic: [Option<SourceSpan>; 3],
 }
 
-/// Default kernel radius in spacings (seed eq. 11).
+/// Default kernel radius in spacings, `fluid kernel-spacings` (seed eq. 11).
 const DEFAULT_RADIUS_FACTOR: f64 = 1.74;
-/// Spacing = LATTICE_FACTOR (m / rho0)^(1/3) (seed eq. 10).
+/// Default `fluid lattice-factor`: spacing = factor (m / rho0)^(1/3) (seed eq. 10).
 const LATTICE_FACTOR: f64 = 0.9;
+/// The lattice density m / s^3 a scene may start with, as a fraction of rho0: the seed's factor
+/// 0.9 gives 1.37, a cubic lattice at rest density 1; beyond this range the first density pass
+/// is off by a factor of two and the run starts with an explosion or a collapse.
+const LATTICE_DENSITY_RANGE: (f64, f64) = (0.5, 2.0);
 
-/// Builds the scene; `name_hint` names it when there is no `scene` node.
-pub(crate) fn build(document: &KdlDocument, name_hint: &str) -> Result<(Scene, SceneSpans), Vec<Problem>> {
-    let mut b = Builder { problems: Vec::new() };
+/// Builds the scene; `name_hint` names it when there is no `scene` node. Spans at or past
+/// `file_len` come from `--set` overrides (`error::Sources` puts their texts after the file's).
+pub(crate) fn build(
+    document: &KdlDocument,
+    name_hint: &str,
+    file_len: usize,
+) -> Result<(Scene, SceneSpans), Vec<Problem>> {
+    let mut b = Builder { problems: Vec::new(), file_len };
     let scene = b.scene(document, name_hint);
     if b.problems.is_empty() {
         Ok(scene)
@@ -54,6 +63,7 @@ pub(crate) fn build(document: &KdlDocument, name_hint: &str) -> Result<(Scene, S
 
 struct Builder {
     problems: Vec<Problem>,
+    file_len: usize,
 }
 
 fn real(node: &KdlNode, name: &str) -> Option<f64> {
@@ -223,11 +233,25 @@ impl Builder {
         let rest_density = real(node, "rest-density").unwrap_or(1000.0);
         let given_spacing = real(node, "spacing");
         let given_mass = real(node, "mass");
+        let given_factor = real(node, "lattice-factor");
         let resolution = doc::prop(node, "spacing").or(doc::prop(node, "mass")).map_or(name_span(node), value_span);
+        let factor = given_factor.unwrap_or(LATTICE_FACTOR);
+        self.check_one_knob(node);
         let (spacing, mass) = match (given_spacing, given_mass) {
-            (Some(s), Some(m)) => (s, m),
-            (Some(s), None) => (s, rest_density * (s / LATTICE_FACTOR).powi(3)),
-            (None, Some(m)) => (LATTICE_FACTOR * (m / rest_density).cbrt(), m),
+            (Some(s), Some(m)) => {
+                if given_factor.is_some() {
+                    self.conflict(
+                        node,
+                        "lattice-factor",
+                        "`spacing`, `mass` and `lattice-factor` are all given".into(),
+                        "give two of them: the third follows from s = lattice-factor (m / rest-density)^(1/3)".into(),
+                    );
+                }
+                self.check_lattice_density(node, s, m, rest_density);
+                (s, m)
+            }
+            (Some(s), None) => (s, rest_density * (s / factor).powi(3)),
+            (None, Some(m)) => (factor * (m / rest_density).cbrt(), m),
             (None, None) => {
                 self.push(
                     Problem::new(ErrorKind::Missing, "`fluid` needs `spacing` or `mass`")
@@ -244,13 +268,28 @@ impl Builder {
                     .help(format!("spacing = {spacing:e} m, mass = {mass:e} kg; give less extreme values")),
             );
         }
-        let kernel_radius = real(node, "kernel-radius").unwrap_or(DEFAULT_RADIUS_FACTOR * spacing);
+        if doc::prop(node, "kernel-radius").is_some() && doc::prop(node, "kernel-spacings").is_some() {
+            self.conflict(
+                node,
+                "kernel-spacings",
+                "`kernel-radius` and `kernel-spacings` are both given".into(),
+                "give one: `kernel-spacings` (in spacings) scales with the spacing, `kernel-radius` is in m".into(),
+            );
+        }
+        let radius_factor = real(node, "kernel-spacings").unwrap_or(DEFAULT_RADIUS_FACTOR);
+        let kernel_radius = real(node, "kernel-radius").unwrap_or(radius_factor * spacing);
         if kernel_radius <= spacing {
-            let span = doc::prop(node, "kernel-radius").map_or(name_span(node), value_span);
+            let span = doc::prop(node, "kernel-radius")
+                .or(doc::prop(node, "kernel-spacings"))
+                .map_or(name_span(node), value_span);
             self.push(
                 Problem::new(
                     ErrorKind::OutOfRange,
-                    format!("`kernel-radius` ({} m) must exceed the spacing ({} m)", num(kernel_radius), num(spacing)),
+                    format!(
+                        "the kernel radius ({} m) must exceed the spacing ({} m)",
+                        num(kernel_radius),
+                        num(spacing)
+                    ),
                 )
                 .label(span, "no neighbour would be in reach")
                 .help(format!(
@@ -268,6 +307,63 @@ impl Builder {
             viscosity: real(node, "viscosity").unwrap_or(0.35),
         };
         (fluid, resolution)
+    }
+
+    /// A `Conflict` problem at property `name` of `node` (the node itself when absent).
+    fn conflict(&mut self, node: &KdlNode, name: &str, message: String, help: String) {
+        let span = doc::prop(node, name).map_or(name_span(node), value_span);
+        self.push(Problem::new(ErrorKind::Conflict, message).label(span, "here").help(help));
+    }
+
+    /// Mass and spacing both given must pack the lattice near the rest density.
+    fn check_lattice_density(&mut self, node: &KdlNode, spacing: f64, mass: f64, rest_density: f64) {
+        let ratio = mass / spacing.powi(3) / rest_density;
+        let (lo, hi) = LATTICE_DENSITY_RANGE;
+        if ratio.is_finite() && !(lo..=hi).contains(&ratio) {
+            let suggested = rest_density * (spacing / LATTICE_FACTOR).powi(3);
+            self.conflict(
+                node,
+                "mass",
+                format!(
+                    "`mass` ({mass:e} kg) and `spacing` ({} m) pack the lattice at {} times `rest-density`",
+                    num(spacing),
+                    num(ratio)
+                ),
+                format!(
+                    "the lattice density mass / spacing^3 must be {lo} to {hi} times rest-density; drop `mass` (it \
+                     follows from `spacing` and `lattice-factor`, default {LATTICE_FACTOR}: {suggested:.4e} kg) or give \
+                     one that fits"
+                ),
+            );
+        }
+    }
+
+    /// `--set fluid.spacing=` (or `mass`) must not leave the file's other resolution quantities in
+    /// metres or kilograms behind: the run would be another scene, not the same at another resolution.
+    fn check_one_knob(&mut self, node: &KdlNode) {
+        let file_len = self.file_len;
+        let from_override = |name: &str| doc::prop(node, name).map(|e| value_span(e).offset() >= file_len);
+        let (spacing, mass) = (from_override("spacing"), from_override("mass"));
+        let knob = match (spacing, mass) {
+            (Some(true), _) => "spacing",
+            (_, Some(true)) => "mass",
+            _ => return,
+        };
+        for (name, instead) in
+            [("spacing", "lattice-factor"), ("mass", "lattice-factor"), ("kernel-radius", "kernel-spacings")]
+        {
+            if name != knob && from_override(name) == Some(false) {
+                self.conflict(
+                    node,
+                    name,
+                    format!("`--set fluid.{knob}` changes the resolution, but the file fixes `{name}` in absolute units"),
+                    format!(
+                        "write the file's `fluid` with `{instead}` instead of `{name}` (it scales with the spacing), or \
+                         also `--set fluid.{name}=...`"
+                    ),
+                );
+            }
+        }
     }
 
     #[allow(clippy::type_complexity)]
@@ -565,6 +661,8 @@ impl Builder {
             "pressure" => Probe::PressureAt { name, at: vector(find(n.children(), "at")).0 },
             "kinetic-energy" => Probe::KineticEnergy { name },
             "density-error" => Probe::DensityError { name },
+            "leaked-particles" => Probe::LeakedParticles { name },
+            "wall-penetration" => Probe::WallPenetration { name },
             _ => return None,
         })
     }

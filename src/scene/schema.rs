@@ -244,7 +244,9 @@ const FLUID: Node = with_props(
         Args::None,
         "",
         "",
-        "The fluid material and the resolution. Give `spacing`, `mass` or both.",
+        "The fluid material and the resolution. Give `spacing` (with `lattice-factor` and \
+         `kernel-spacings` the resolution is this one knob: `--set fluid.spacing=...` gives the same scene \
+         at another resolution), `mass`, or both.",
     )),
     &[
         prop("rest-density", POSITIVE, "kg/m^3", "1000", "Rest density rho0."),
@@ -252,22 +254,39 @@ const FLUID: Node = with_props(
             "spacing",
             POSITIVE,
             "m",
-            "0.9 (mass / rest-density)^(1/3)",
+            "lattice-factor (mass / rest-density)^(1/3)",
             "Initial lattice spacing s. Required unless `mass` is given.",
         ),
         prop(
             "mass",
             POSITIVE,
             "kg",
-            "rest-density (spacing / 0.9)^3",
-            "Particle mass m. Required unless `spacing` is given.",
+            "rest-density (spacing / lattice-factor)^3",
+            "Particle mass m. Required unless `spacing` is given; with both, mass / spacing^3 must be 0.5 to 2 \
+             times rest-density.",
+        ),
+        prop(
+            "lattice-factor",
+            POSITIVE,
+            "",
+            "0.9",
+            "s = lattice-factor (m / rest-density)^(1/3): 0.9 is the seed's (eq. 10; its lattice starts 1.37 times \
+             denser than rest density), 1 a cubic lattice at rest density. Not with both `spacing` and `mass`.",
+        ),
+        prop(
+            "kernel-spacings",
+            POSITIVE,
+            "",
+            "1.74",
+            "Kernel support radius in spacings, r = kernel-spacings s (seed eq. 11); scales with the spacing. \
+             Not with `kernel-radius`.",
         ),
         prop(
             "kernel-radius",
             POSITIVE,
             "m",
-            "1.74 spacing",
-            "Kernel support radius r (W = 0 beyond it); must exceed `spacing`.",
+            "kernel-spacings spacing",
+            "Kernel support radius r (W = 0 beyond it) in m; must exceed `spacing`. Not with `kernel-spacings`.",
         ),
         prop("stiffness", POSITIVE, "m^2/s^2", "2", "Stiffness k of the linear equation of state."),
         prop("viscosity", NON_NEGATIVE, "Pa s", "0.35", "Dynamic viscosity mu of the Müller 2003 viscosity."),
@@ -576,6 +595,23 @@ const PROBES: Node = with_children(
             "",
             "max (rho - rho0) / rho0 over fluid particles: compression only, free-surface particles are \
              under-dense by construction [-].",
+        )),
+        repeated(leaf(
+            "leaked-particles",
+            PROBE_NAME,
+            "",
+            "",
+            "Fluid particles more than half a spacing deep in a wall (behind a closed tank face, as wide as \
+             the tank and its walls) or in a solid: past the first wall layer [-]. summary.json always has it \
+             at the end (`leaked_particles`).",
+        )),
+        repeated(leaf(
+            "wall-penetration",
+            PROBE_NAME,
+            "",
+            "",
+            "How deep the deepest fluid particle is in a wall or solid, in spacings; 0 when none is in one \
+             [-]. summary.json always has it at the end (`wall_penetration`).",
         )),
     ],
 );

@@ -230,6 +230,8 @@ fn probes(probes: &[Probe]) -> String {
             Probe::PressureAt { name, at } => format!("{name} (pressure at {} {} {})", at[0], at[1], at[2]),
             Probe::KineticEnergy { name } => format!("{name} (kinetic energy)"),
             Probe::DensityError { name } => format!("{name} (density error)"),
+            Probe::LeakedParticles { name } => format!("{name} (leaked particles)"),
+            Probe::WallPenetration { name } => format!("{name} (wall penetration)"),
         })
         .collect();
     each.join(", ")

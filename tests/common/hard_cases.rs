@@ -3,7 +3,7 @@
 //! scenes, steps and bounds; each returns what the caller prints or compares further.
 
 use sph::backend::{LocalBackend, Particles, Snapshot};
-use sph::scene::Scene;
+use sph::scene::{Probe, Scene};
 
 use super::{advance, all_finite, scene, shipped, steps, velocity_sum};
 
@@ -103,7 +103,7 @@ pub fn a_very_stiff_fluid_with_cfl_stepping(build: Build) -> f64 {
 pub fn stiff_scene() -> Scene {
     shipped(
         "experiments/scenes/hydrostatic.kdl",
-        &["effects.pressure.sound-speed=1500", "fluid.spacing=0.01", "fluid.mass=0.001", "fluid.kernel-radius=0.02"],
+        &["effects.pressure.sound-speed=1500", "fluid.spacing=0.01", "fluid.kernel-spacings=2"],
     )
 }
 
@@ -128,31 +128,64 @@ pub fn inviscid_dam_break() -> Scene {
 }
 
 /// The drop scene at a coarse resolution: a block falls 0.1 m into a pool and splashes for
-/// 0.3 s; no fluid particle gets half a spacing beyond a wall face (it could only by tunnelling
-/// through the boundary layers, whose first layer is s/2 behind the face) and none is lost.
-/// Returns the deepest penetration beyond a wall face [m].
-pub fn walls_hold_a_falling_block(build: Build) -> f32 {
-    let scene = shipped(
-        "experiments/scenes/drop.kdl",
-        &["fluid.spacing=0.0075", "fluid.mass=4.21875e-4", "fluid.kernel-radius=0.0195"],
-    );
-    let tank = scene.boundary.tank.clone().expect("the drop scene has a tank");
+/// 0.3 s; after every step no fluid particle is half a spacing deep in a wall (it could only be
+/// by tunnelling through the boundary layers, whose first layer is s/2 behind the face: the
+/// leak probe would count it) and none is lost. Returns the deepest penetration in spacings.
+pub fn walls_hold_a_falling_block(build: Build) -> f64 {
+    let scene = shipped("experiments/scenes/drop.kdl", &["fluid.spacing=0.0075", "fluid.kernel-spacings=2.6"]);
     let mut backend = build(&scene, Particles::of_scene(&scene));
     let n = backend.fluid_particles();
-    let mut depth = 0f32;
-    advance(&scene, backend.as_mut(), 0.3, |_, b| {
-        for p in &b.snapshot().position {
-            for (a, &c) in p.iter().enumerate() {
-                depth = depth.max(tank.min[a] as f32 - c);
-                if a < 2 {
-                    depth = depth.max(c - tank.max[a] as f32);
-                }
-            }
-        }
+    let mut depth = 0f64;
+    advance(&scene, backend.as_mut(), 0.3, |t, b| {
+        let [leaked, deepest] = b.probe(&Probe::WALLS)[..] else { unreachable!("two probes") };
+        assert_eq!(leaked, 0.0, "at t = {t} s {leaked} particles are past the first wall layer");
+        depth = depth.max(deepest);
     });
-    let s = scene.fluid.spacing as f32;
-    assert!(depth < 0.5 * s, "a particle reached {depth} m beyond a wall face (the first layer is s/2 behind it)");
+    assert!(depth < 0.5, "a particle reached {depth} spacings into a wall (the first layer is s/2 behind its face)");
     assert_eq!(backend.fluid_particles(), n);
     assert!(all_finite(&backend.snapshot()));
     depth
+}
+
+/// A block with no effects flies straight through the floor (no pressure: the wall pushes
+/// nothing back). After 52 steps of 1 ms at 1 m/s its lattice layers, starting at z = 0.005 +
+/// 0.01 k, are at 0.005 + 0.01 k - 0.052: layers k = 0..4 are 0.047 ... 0.007 m below the floor,
+/// deeper than half a spacing, k = 5 only 0.003 m. So 5 x 25 particles have leaked and the
+/// deepest is 4.7 spacings in. (The guard is widened: the wall particles count in the density of
+/// the fluid passing through them.) Returns the scene.
+pub fn a_block_thrown_through_the_floor(build: Build) -> Scene {
+    let scene = scene(
+        r#"
+        fluid spacing=0.01
+        block {
+            min 0 0 0
+            max 0.05 0.05 0.1
+            velocity 0 0 -1
+        }
+        boundary layers=2 {
+            tank {
+                min 0 0 0
+                max 0.05 0.05 0.2
+                open "z+"
+            }
+        }
+        time steps=52 {
+            fixed dt=0.001
+        }
+        guard max-density-ratio=100
+        decomposition "slab" axis="z"
+        "#,
+    );
+    let mut backend = build(&scene, Particles::of_scene(&scene));
+    assert_eq!(backend.probe(&Probe::WALLS), [0.0, 0.0], "nothing is in a wall at the start");
+    steps(&scene, backend.as_mut(), 52);
+    thrown_block_leaks("one rank", &backend.probe(&Probe::WALLS));
+    scene
+}
+
+/// `Probe::WALLS` of `a_block_thrown_through_the_floor` at its end: 125 leaked, 4.7 spacings
+/// deep (to float32 rounding of 52 drifts: 1e-4 spacings is 1 um).
+pub fn thrown_block_leaks(what: &str, got: &[f64]) {
+    assert_eq!(got[0], 125.0, "{what}: leaked particles");
+    assert!((got[1] - 4.7).abs() < 1e-4, "{what}: penetration {} spacings, expected 4.7", got[1]);
 }

@@ -24,7 +24,7 @@ use crate::physics::eos::EquationOfState;
 use crate::physics::kernels::SmoothingKernel;
 use crate::physics::viscosity::{Pair, ViscosityModel};
 use crate::physics::{Model, ModelVisitor};
-use crate::scene::geometry::{self, Region};
+use crate::scene::geometry::{self, Region, WallBox};
 use crate::scene::{Probe, Scene};
 
 #[inline(always)]
@@ -132,6 +132,8 @@ pub struct CpuSolver<K, P, V, G> {
     support2: f32,
     guard: GuardBounds,
     frame: ProbeFrame,
+    /// The walls fluid must not enter (`Probe::LeakedParticles`, `Probe::WallPenetration`).
+    walls: Vec<WallBox>,
     fluid: FluidState,
     last_good: FluidState,
     boundary: BoundaryState,
@@ -206,6 +208,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             support2: support * support,
             guard: GuardBounds::of(scene),
             frame: probe_frame(scene),
+            walls: geometry::walls(scene),
             fluid,
             last_good: FluidState::default(),
             boundary: BoundaryState::default(),
@@ -481,6 +484,18 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         }
     }
 
+    /// The owned fluid particles past the first wall layer, and the deepest depth in a wall \[m\].
+    fn wall_depths(&self) -> (u64, f32) {
+        let f = &self.fluid;
+        let leak = self.frame.half_spacing;
+        (0..f.pos.len())
+            .into_par_iter()
+            .filter(|&i| !is_ghost(f.id[i]))
+            .map(|i| geometry::wall_depth(&self.walls, f.pos[i]))
+            .map(|d| ((d > leak) as u64, d))
+            .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)))
+    }
+
     /// Shepard-normalised SPH interpolation of pressure at a point.
     fn pressure_at(&self, at: [f64; 3]) -> f64 {
         let f = &self.fluid;
@@ -584,6 +599,8 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
                     chunks.iter().sum()
                 }
                 Probe::DensityError { .. } => self.report.max_density_error,
+                Probe::LeakedParticles { .. } => self.wall_depths().0 as f64,
+                Probe::WallPenetration { .. } => (self.wall_depths().1 / (2.0 * self.frame.half_spacing)) as f64,
             })
             .collect()
     }

@@ -105,6 +105,7 @@ pub enum Kernel {
     MaxCoordinate,
     KineticEnergy,
     PressureAt,
+    WallDepths,
     RouteCount,
     RoutePack,
     UnpackRecords,
@@ -113,7 +114,7 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 20] = [
+    pub const ALL: [Kernel; 21] = [
         Kernel::CountFluid,
         Kernel::ScatterFluid,
         Kernel::CountBoundary,
@@ -129,6 +130,7 @@ impl Kernel {
         Kernel::MaxCoordinate,
         Kernel::KineticEnergy,
         Kernel::PressureAt,
+        Kernel::WallDepths,
         Kernel::RouteCount,
         Kernel::RoutePack,
         Kernel::UnpackRecords,
@@ -154,6 +156,7 @@ impl Kernel {
             Kernel::MaxCoordinate => "max_coordinate",
             Kernel::KineticEnergy => "kinetic_energy",
             Kernel::PressureAt => "pressure_at",
+            Kernel::WallDepths => "wall_depths",
             Kernel::RouteCount => "route_count",
             Kernel::RoutePack => "route_pack",
             Kernel::UnpackRecords => "unpack_records",
@@ -171,9 +174,11 @@ impl Kernel {
             Kernel::Density => KernelFile::Density,
             Kernel::Force => KernelFile::Force,
             Kernel::ResetScalars | Kernel::FinishStep | Kernel::GuardDetail => KernelFile::Integrate,
-            Kernel::PressureField | Kernel::MaxCoordinate | Kernel::KineticEnergy | Kernel::PressureAt => {
-                KernelFile::Probes
-            }
+            Kernel::PressureField
+            | Kernel::MaxCoordinate
+            | Kernel::KineticEnergy
+            | Kernel::PressureAt
+            | Kernel::WallDepths => KernelFile::Probes,
             Kernel::RouteCount
             | Kernel::RoutePack
             | Kernel::UnpackRecords

@@ -206,6 +206,12 @@ unsafe impl DeviceRepr for crate::backend::halo::Record {}
 // SAFETY: all-zero bits are a valid Record (floats 0.0, id 0).
 unsafe impl ValidAsZeroBits for crate::backend::halo::Record {}
 
+// SAFETY: `geometry::WallBox` is a `#[repr(C)]` struct of six f32 and a u32, read by the kernels
+// as the `WallBox` of kernels/probes.cu (the same fields in the same order).
+unsafe impl DeviceRepr for crate::scene::geometry::WallBox {}
+// SAFETY: all-zero bits are a valid WallBox (an empty box with no faces).
+unsafe impl ValidAsZeroBits for crate::scene::geometry::WallBox {}
+
 /// A float as an unsigned key with the same order (CUDA twin: `ordered_key`).
 pub fn ordered_key(f: f32) -> u32 {
     let u = f.to_bits();

@@ -41,7 +41,7 @@ use crate::backend::{
     Snapshot, StepError, StepReport,
 };
 use crate::neighbour::BlockHash;
-use crate::scene::geometry::{self, Region};
+use crate::scene::geometry::{self, Region, WallBox};
 use crate::scene::{Probe, Scene};
 
 /// Elements per scan tile (CUDA twin: `SPH_SCAN_TILE` in kernels/scan.cu).
@@ -147,6 +147,9 @@ pub struct CudaSolver {
     boundary: CudaSlice<[f32; 4]>,
     boundary_cells: CudaSlice<u32>,
     scalars: CudaSlice<Scalars>,
+    /// `geometry::walls` of the scene (the leak probes).
+    walls: CudaSlice<WallBox>,
+    wall_count: i32,
     events: Vec<CudaEvent>,
     frame: ProbeFrame,
     report: StepReport,
@@ -356,6 +359,8 @@ impl CudaSolver {
         let boundary = alloc.zeros("boundary particles (float4, Psi in w)", nb)?;
         let boundary_cells = alloc.zeros("boundary cell table", boundary_cell_mask as usize + 2)?;
         let scalars = alloc.zeros("step scalars", 1)?;
+        let wall_boxes = geometry::walls(scene);
+        let walls = alloc.upload("wall regions", &wall_boxes)?;
         let events = (0..13)
             .map(|_| ctx.new_event(Some(sys::CUevent_flags::CU_EVENT_DEFAULT)))
             .collect::<Result<Vec<_>, _>>()
@@ -378,6 +383,8 @@ impl CudaSolver {
             boundary,
             boundary_cells,
             scalars,
+            walls,
+            wall_count: wall_boxes.len() as i32,
             events,
             frame: probe_frame(scene),
             report: StepReport::default(),
@@ -865,6 +872,23 @@ impl CudaSolver {
         let s = &self.state[self.active];
         match *probe {
             Probe::DensityError { .. } => return Ok(self.report.max_density_error),
+            Probe::LeakedParticles { .. } | Probe::WallPenetration { .. } => {
+                // SAFETY: reset_scalars(Scalars*): one Scalars struct.
+                launch!(self, Kernel::ResetScalars, one, &self.scalars);
+                // SAFETY: wall_depths(StepParams, const float4*, const WallBox*, int, float,
+                // Scalars*): n positions, wall_count boxes of the same layout.
+                launch!(
+                    self,
+                    Kernel::WallDepths,
+                    config(grid),
+                    &self.params,
+                    &s.pos,
+                    &self.walls,
+                    &self.wall_count,
+                    &fr.half_spacing,
+                    &self.scalars
+                );
+            }
             Probe::SurgeFront { axis, .. } | Probe::WaterHeight { axis, .. } => {
                 let (mode, at, half) = match *probe {
                     Probe::WaterHeight { at, width, .. } => (1i32, at as f32, 0.5 * width as f32),
@@ -942,6 +966,8 @@ impl CudaSolver {
                 }
             }
             Probe::DensityError { .. } => self.report.max_density_error,
+            Probe::LeakedParticles { .. } => r.probe_sum,
+            Probe::WallPenetration { .. } => (from_ordered_key(r.probe_max).max(0.0) / (2.0 * fr.half_spacing)) as f64,
         })
     }
 
