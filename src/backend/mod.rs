@@ -149,6 +149,13 @@ pub(crate) struct ProbeFrame {
     pub floor: f32,
 }
 
+impl ProbeFrame {
+    /// A wall depth \[m\] in spacings (`Probe::WallPenetration`).
+    pub fn in_spacings(&self, depth: f32) -> f64 {
+        (depth.max(0.0) / (2.0 * self.half_spacing)) as f64
+    }
+}
+
 pub(crate) fn probe_frame(scene: &crate::scene::Scene) -> ProbeFrame {
     let g = scene.effects.gravity.unwrap_or([0.0, 0.0, -1.0]);
     let up = (0..3).max_by(|&a, &b| g[a].abs().total_cmp(&g[b].abs())).unwrap_or(2);

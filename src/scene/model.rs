@@ -272,6 +272,11 @@ impl Probe {
     /// The leak probes, unnamed: what summary.json reports at the end of every run.
     pub const WALLS: [Probe; 2] =
         [Probe::LeakedParticles { name: String::new() }, Probe::WallPenetration { name: String::new() }];
+
+    /// Whether any of `probes` reads the wall depths (one pass serves both leak probes).
+    pub fn reads_walls(probes: &[Probe]) -> bool {
+        probes.iter().any(|p| matches!(p, Probe::LeakedParticles { .. } | Probe::WallPenetration { .. }))
+    }
 }
 
 /// The step guard: the run stops with an error naming step, time, particle and quantity when a

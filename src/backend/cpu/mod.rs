@@ -573,6 +573,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
     }
 
     fn probe(&mut self, probes: &[Probe]) -> Vec<f64> {
+        let (leaked, deepest) = if Probe::reads_walls(probes) { self.wall_depths() } else { (0, 0.0) };
         probes
             .iter()
             .map(|p| match *p {
@@ -599,8 +600,8 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
                     chunks.iter().sum()
                 }
                 Probe::DensityError { .. } => self.report.max_density_error,
-                Probe::LeakedParticles { .. } => self.wall_depths().0 as f64,
-                Probe::WallPenetration { .. } => (self.wall_depths().1 / (2.0 * self.frame.half_spacing)) as f64,
+                Probe::LeakedParticles { .. } => leaked as f64,
+                Probe::WallPenetration { .. } => self.frame.in_spacings(deepest),
             })
             .collect()
     }

@@ -861,10 +861,37 @@ impl CudaSolver {
 
     /// Samples the probes, in order.
     pub fn try_probe(&mut self, probes: &[Probe]) -> Result<Vec<f64>, CudaError> {
-        probes.iter().map(|p| self.probe_one(p)).collect()
+        let walls = if Probe::reads_walls(probes) { Some(self.wall_depths()?) } else { None };
+        probes.iter().map(|p| self.probe_one(p, walls)).collect()
     }
 
-    fn probe_one(&mut self, probe: &Probe) -> Result<f64, CudaError> {
+    /// `wall_depths`: the owned fluid particles past the first wall layer, and the deepest
+    /// depth in spacings (one pass for both leak probes).
+    fn wall_depths(&mut self) -> Result<(f64, f64), CudaError> {
+        let grid = grid_for(self.params.n as usize).min(self.reduce_grid);
+        let one = LaunchConfig { grid_dim: (1, 1, 1), block_dim: (1, 1, 1), shared_mem_bytes: 0 };
+        let s = &self.state[self.active];
+        // SAFETY: reset_scalars(Scalars*): one Scalars struct.
+        launch!(self, Kernel::ResetScalars, one, &self.scalars);
+        // SAFETY: wall_depths(StepParams, const float4*, const WallBox*, int, float, Scalars*): n
+        // positions, wall_count boxes of the same layout.
+        launch!(
+            self,
+            Kernel::WallDepths,
+            config(grid),
+            &self.params,
+            &s.pos,
+            &self.walls,
+            &self.wall_count,
+            &self.frame.half_spacing,
+            &self.scalars
+        );
+        let r = self.read_scalars("reading the wall depths")?;
+        Ok((r.probe_sum, self.frame.in_spacings(from_ordered_key(r.probe_max))))
+    }
+
+    /// One probe; `walls` is `wall_depths` when a leak probe is among those sampled.
+    fn probe_one(&mut self, probe: &Probe, walls: Option<(f64, f64)>) -> Result<f64, CudaError> {
         let n = self.params.n as usize;
         let grid = grid_for(n).min(self.reduce_grid);
         let fr = self.frame;
@@ -873,21 +900,8 @@ impl CudaSolver {
         match *probe {
             Probe::DensityError { .. } => return Ok(self.report.max_density_error),
             Probe::LeakedParticles { .. } | Probe::WallPenetration { .. } => {
-                // SAFETY: reset_scalars(Scalars*): one Scalars struct.
-                launch!(self, Kernel::ResetScalars, one, &self.scalars);
-                // SAFETY: wall_depths(StepParams, const float4*, const WallBox*, int, float,
-                // Scalars*): n positions, wall_count boxes of the same layout.
-                launch!(
-                    self,
-                    Kernel::WallDepths,
-                    config(grid),
-                    &self.params,
-                    &s.pos,
-                    &self.walls,
-                    &self.wall_count,
-                    &fr.half_spacing,
-                    &self.scalars
-                );
+                let (leaked, deepest) = walls.expect("try_probe samples the walls when a leak probe is asked");
+                return Ok(if matches!(probe, Probe::LeakedParticles { .. }) { leaked } else { deepest });
             }
             Probe::SurgeFront { axis, .. } | Probe::WaterHeight { axis, .. } => {
                 let (mode, at, half) = match *probe {
@@ -966,8 +980,7 @@ impl CudaSolver {
                 }
             }
             Probe::DensityError { .. } => self.report.max_density_error,
-            Probe::LeakedParticles { .. } => r.probe_sum,
-            Probe::WallPenetration { .. } => (from_ordered_key(r.probe_max).max(0.0) / (2.0 * fr.half_spacing)) as f64,
+            Probe::LeakedParticles { .. } | Probe::WallPenetration { .. } => unreachable!("answered above"),
         })
     }
 
