@@ -55,6 +55,8 @@ struct StepParams {
     float density_hi[3];
     float force_lo[3];                // the box of particles whose force no record reaches
     float force_hi[3];
+    float wall_lo[3];                 // the box of boundary particles whose pressure no record reaches
+    float wall_hi[3];
 };
 
 // StepParams::sort_set. Rust twins: backend::cuda::params::SORT_*.
@@ -355,13 +357,21 @@ SPH_DEVICE void for_each_range(float3 x, const CellPos& at, const unsigned int* 
 
 // Whether a particle belongs to the launch's pass: all; the interior (table 1, inside the box
 // no halo record reaches); or the strip (the rest, table 2 included).
+SPH_DEVICE bool in_box(float3 x, const float* lo, const float* hi) {
+    return x.x >= lo[0] && x.x <= hi[0] && x.y >= lo[1] && x.y <= hi[1] && x.z >= lo[2] && x.z <= hi[2];
+}
+
 SPH_DEVICE bool in_pass(unsigned int i, float3 x, const float* lo, const float* hi, const StepParams& p) {
     if (p.pass == SPH_PASS_ALL) {
         return true;
     }
-    const bool inside = i < p.n_first && x.x >= lo[0] && x.x <= hi[0] && x.y >= lo[1] && x.y <= hi[1] &&
-                        x.z >= lo[2] && x.z <= hi[2];
+    const bool inside = i < p.n_first && in_box(x, lo, hi);
     return (p.pass == SPH_PASS_INTERIOR) == inside;
+}
+
+// in_pass for a boundary particle at x: the interior pass takes those in the wall box.
+SPH_DEVICE bool in_wall_pass(float3 x, const StepParams& p) {
+    return p.pass == SPH_PASS_ALL || (p.pass == SPH_PASS_INTERIOR) == in_box(x, p.wall_lo, p.wall_hi);
 }
 
 // for_each_range over the fluid: table 1, and table 2 (its ranges shifted past table 1's

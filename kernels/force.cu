@@ -1,5 +1,6 @@
 // Accelerations: pressure (seed report eq. 6 or Monaghan 1992, `pressure_pair`; boundary: the
-// pressure and density of i mirrored, Akinci et al. 2012), viscosity (Müller et al. 2003 or
+// pressure and density of i mirrored, Akinci et al. 2012, or with SPH_WALL_PRESSURE the boundary
+// particle's extrapolated ones from kernels/wall.cu, Adami et al. 2012), viscosity (Müller et al. 2003 or
 // Monaghan 1992, with wall friction against boundary particles) and the body force. An absent
 // effect is compiled out (SPH_PRESSURE, SPH_VISCOSITY, SPH_GRAVITY); without pressure and
 // viscosity there is no neighbour loop at all.
@@ -15,7 +16,7 @@ extern "C" __global__ void force(
     const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
     const float* __restrict__ rho, const unsigned int* __restrict__ start, const unsigned int* __restrict__ second,
     const float4* __restrict__ boundary, const unsigned int* __restrict__ boundary_start,
-    float3* __restrict__ acc) {
+    const float2* __restrict__ wall, float3* __restrict__ acc) {
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= p.n) {
         return;
@@ -75,7 +76,12 @@ extern "C" __global__ void force(
                            const float grad_factor = 0.0f;
 #endif
 #if SPH_PRESSURE
+#if SPH_WALL_PRESSURE
+                           const float2 pb = wall[j];
+                           const float coef = -b.w * pressure_pair(p_i, rho_i, pb.x, pb.y) * grad_factor;
+#else
                            const float coef = -b.w * pressure_pair(p_i, rho_i, p_i, rho_i) * grad_factor;
+#endif
                            axpy3(a, coef, xij);
 #endif
 #if SPH_VISCOSITY

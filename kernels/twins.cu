@@ -15,6 +15,7 @@ struct TwinInput {
     float vij[3];
     float mass_j;
     float grad_factor;
+    float wall_sums[5];
 };
 
 struct TwinOutput {
@@ -24,10 +25,11 @@ struct TwinOutput {
     float pressure_pair;
     float viscosity[3];
     float body[3];
+    float wall[2];
 };
 
-static_assert(sizeof(TwinInput) == 52, "TwinInput differs from backend::cuda::twins::TwinInput");
-static_assert(sizeof(TwinOutput) == 40, "TwinOutput differs from backend::cuda::twins::TwinOutput");
+static_assert(sizeof(TwinInput) == 72, "TwinInput differs from backend::cuda::twins::TwinInput");
+static_assert(sizeof(TwinOutput) == 48, "TwinOutput differs from backend::cuda::twins::TwinOutput");
 
 extern "C" __global__ void eval_twins(const TwinInput* in, TwinOutput* out, unsigned int n) {
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
@@ -64,5 +66,13 @@ extern "C" __global__ void eval_twins(const TwinInput* in, TwinOutput* out, unsi
     o.body[0] = g.x;
     o.body[1] = g.y;
     o.body[2] = g.z;
+#if SPH_WALL_PRESSURE
+    const WallSums s = {a.wall_sums[0], a.wall_sums[1], make_float3(a.wall_sums[2], a.wall_sums[3], a.wall_sums[4])};
+    const float2 wall = wall_state(s);
+#else
+    const float2 wall = make_float2(0.0f, 0.0f);
+#endif
+    o.wall[0] = wall.x;
+    o.wall[1] = wall.y;
     out[i] = o;
 }

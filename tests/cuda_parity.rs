@@ -27,7 +27,7 @@
 
 mod common;
 
-use common::decomposed::{collision, dam_break, matches_single_rank};
+use common::decomposed::{collision, dam_break, matches_single_rank, with_wall_pressure};
 use common::hard_cases::{self, Build};
 use common::{all_finite, diff, one_ulp, scene, scene_with, shipped, steps};
 use sph::backend::cuda::config::{EosChoice, Specialisation, Variant, ViscosityChoice, KERNELS};
@@ -222,6 +222,7 @@ fn gpu_matches_cpu_over_a_short_horizon() {
         Case::of(shipped("experiments/scenes/hydrostatic.kdl", &[])),
         Case::of(shipped("experiments/scenes/dam-break.kdl", &[])),
         Case::of(shipped("experiments/scenes/collision.kdl", &[])),
+        Case::of(shipped("experiments/scenes/dam-break.kdl", &["scene=dam-break-adami2012", "boundary.pressure=adami2012"])),
         // Every cell span of the GPU's neighbour search, on open and periodic axes: the scenes
         // above get the default (`default_cell_span`: 1 for the seed's r = 1.74 s, 2 for the
         // others at 2 s and 2.6 s), these force the spans the default does not pick.
@@ -346,6 +347,8 @@ fn ranks_sharing_the_gpu_match_one_cpu_rank() {
     }
     let o = matches_single_rank(&collision(r#""slab" axis="x""#), 3, 40, BackendChoice::Cuda);
     assert!(o.migrated > 0, "nothing migrated between the colliding blocks");
+    // Extrapolated wall pressures: the 3 r halo and the wall box of an overlapped step.
+    matches_single_rank(&with_wall_pressure(dam_break(r#""slab" axis="x""#)), 3, 40, BackendChoice::Cuda);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -466,6 +469,7 @@ fn twin_variants() -> Vec<Variant> {
             gravity: k % 2 == 0,
             periodic: false,
             boundary: true,
+            wall: k % 4 >= 2,
             cell_span: 1,
         })
         .collect()
@@ -503,8 +507,12 @@ fn every_device_function_matches_its_rust_twin() {
             same("pressure_pair", g.pressure_pair, c.pressure_pair);
             (0..3).for_each(|i| same("viscosity_accel", g.viscosity[i], c.viscosity[i]));
             (0..3).for_each(|i| same("body_accel", g.body[i], c.body[i]));
+            same("wall_state pressure", g.wall[0], c.wall[0]);
             match tait {
-                None => same("eos_pressure", g.pressure, c.pressure),
+                None => {
+                    same("eos_pressure", g.pressure, c.pressure);
+                    same("wall_state density", g.wall[1], c.wall[1]);
+                }
                 Some((b, gamma)) => {
                     let ratio = (a.rho_i as f64 / scene.fluid.rest_density).powf(gamma);
                     let bound = 8.0 * EPS * (b * ratio + (c.pressure as f64).abs());
@@ -517,6 +525,15 @@ fn every_device_function_matches_its_rust_twin() {
                         c.pressure
                     );
                     worst_pressure = worst_pressure.max(d / bound);
+                    // rho_b = rho0 max((p / B + 1)^(1/gamma), 1/2): the same 4-ulp powf, then
+                    // one product.
+                    let dr = (g.wall[1] as f64 - c.wall[1] as f64).abs();
+                    assert!(
+                        dr <= 8.0 * EPS * c.wall[1] as f64,
+                        "{v:?}: wall_state density at input {k}: GPU {}, CPU {}",
+                        g.wall[1],
+                        c.wall[1]
+                    );
                 }
             }
         }

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::decomposed::{collision, dam_break, Outcome};
+use common::decomposed::{collision, dam_break, with_wall_pressure, Outcome};
 use common::scene;
 use sph::backend::BackendChoice;
 use sph::comm::threads;
@@ -23,6 +23,15 @@ const STEPS: usize = 40;
 fn slabs_match_one_rank_on_the_dam_break() {
     for ranks in 1..=4 {
         matches_single_rank(&dam_break(r#""slab" axis="x""#), ranks, STEPS);
+    }
+}
+
+/// The deeper halo of extrapolated wall pressures: the floor's wall particles at a cut read fluid
+/// 2 r from the owned particles they push, whose densities read 3 r.
+#[test]
+fn slabs_match_one_rank_with_extrapolated_wall_pressures() {
+    for (ranks, decomposition) in [(2, r#""slab" axis="x""#), (3, r#""grid" { ranks 3 1 1 }"#)] {
+        matches_single_rank(&with_wall_pressure(dam_break(decomposition)), ranks, STEPS);
     }
 }
 

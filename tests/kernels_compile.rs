@@ -18,9 +18,10 @@ const ARCH: i32 = 90;
 
 /// The variants whose kernels are compiled: the product of every choice but the neighbour search's
 /// structure (periodic wrap x cell span, six), which takes turns instead: each physics combination
-/// (216) with and without boundary particles gets one structure, the next combination the next
-/// one. That is 432 variants instead of 2592 (CI's 2 cores took 585 s for the full product), with
-/// every structure met by every kernel family, pressure model, viscosity and boundary setting.
+/// (216) without boundary particles, with them, and (192 with pressure) with extrapolated walls
+/// gets one structure, the next combination the next one. That is 624 variants instead of 3744
+/// (CI's 2 cores took 585 s for the 2592 of the product before the walls), with every structure
+/// met by every kernel family, pressure model, viscosity, boundary and wall setting.
 /// It covers every file's own combinations where the file reads no physics (checked below), and
 /// for force.cu it relies on the structure reaching only the cell loop of common.cuh, never the
 /// physics it calls: `the_neighbour_search_structure_stays_out_of_the_physics` checks that.
@@ -33,7 +34,7 @@ fn covering() -> Vec<Variant> {
             let p = *physics.entry((v.kernel, v.eos, v.viscosity, v.gravity)).or_insert(next);
             let spans = CELL_SPANS.count();
             let structure = usize::from(v.periodic) * spans + (v.cell_span - CELL_SPANS.start()) as usize;
-            structure == (p + usize::from(v.boundary)) % (2 * spans)
+            structure == (p + usize::from(v.boundary) + usize::from(v.wall)) % (2 * spans)
         })
         .collect()
 }

@@ -6,11 +6,12 @@ mod common;
 use common::{advance, shipped};
 use sph::backend::cpu;
 use sph::experiment::metrics;
-use sph::scene::Probe;
+use sph::scene::{BoundaryPressure, Probe};
 
 #[test]
 fn hydrostatic_tank_settles_to_rho_g_h() {
     let scene = shipped("experiments/scenes/hydrostatic.kdl", &[]);
+    assert_eq!(scene.boundary.pressure, BoundaryPressure::Adami2012);
     let mut backend = cpu::build(&scene);
     let probes = scene.probes.clone();
     let mut samples: Vec<(f64, Vec<f64>)> = Vec::new();
@@ -18,20 +19,31 @@ fn hydrostatic_tank_settles_to_rho_g_h() {
     let find = |f: fn(&Probe) -> bool| probes.iter().position(f).unwrap();
     let ke = find(|p| matches!(p, Probe::KineticEnergy { .. }));
     let surface = find(|p| matches!(p, Probe::WaterHeight { .. }));
+    let penetration = find(|p| matches!(p, Probe::WallPenetration { .. }));
     // Average over the last 0.2 s: WCSPH pressure carries acoustic noise of several percent.
     let tail: Vec<&Vec<f64>> = samples.iter().filter(|(t, _)| *t > 0.4).map(|(_, v)| v).collect();
     let mean = |k: usize| tail.iter().map(|v| v[k]).sum::<f64>() / tail.len() as f64;
     let height = mean(surface);
     assert!((height - 0.1).abs() < 0.004, "the surface settled at {height} m (filled to 0.1 m)");
-    for (k, probe) in probes.iter().enumerate() {
-        let Probe::PressureAt { at, .. } = probe else { continue };
-        let depth = height - at[2];
-        let expect = 1000.0 * 9.81 * depth;
-        let p = mean(k);
-        // Tolerance 10 %: measured 1 % and 4 % high at 2.6 spacings support with 7 and 20
-        // spacings of depth (a first-order Shepard interpolation of a noisy WCSPH field).
-        assert!((p - expect).abs() < 0.1 * expect, "pressure at depth {depth}: {p} Pa vs rho g h = {expect} Pa");
+    let gauges: Vec<(f64, f64)> = probes
+        .iter()
+        .enumerate()
+        .filter_map(|(k, p)| if let Probe::PressureAt { at, .. } = p { Some((at[2], mean(k))) } else { None })
+        .collect();
+    for &(z, p) in &gauges {
+        let expect = 1000.0 * 9.81 * (height - z);
+        // 5 %: measured +2.3 % and +1.3 % at 12 and 20 spacings of depth, the same ~10 Pa over
+        // rho g h at both (the gradient below is right), with the Shepard interpolation of the
+        // summed density; the mirrored walls read +3.9 % at 20 spacings.
+        assert!((p - expect).abs() < 0.05 * expect, "pressure at z = {z}: {p} Pa vs rho g h = {expect} Pa");
     }
+    // The head between the gauges: 1 % (the goal). Measured -0.3 % with the extrapolated
+    // walls; the mirrored ones (Akinci et al. 2012) give +8.8 %.
+    let [(z_hi, p_hi), (z_lo, p_lo)] = gauges[..] else { panic!("two pressure gauges expected: {gauges:?}") };
+    let (head, expect) = (p_lo - p_hi, 1000.0 * 9.81 * (z_hi - z_lo));
+    assert!((head - expect).abs() < 0.01 * expect, "{head} Pa between z = {z_hi} and {z_lo}: rho g dz = {expect} Pa");
+    let deepest = samples.iter().map(|(_, v)| v[penetration]).fold(0.0, f64::max);
+    assert!(deepest < 0.1, "a particle reached {deepest} spacings into a wall");
     let peak = samples.iter().map(|(_, v)| v[ke]).fold(0.0, f64::max);
     let last = samples.last().unwrap().1[ke];
     assert!(peak > 0.0);

@@ -254,15 +254,19 @@ pub struct Overlap {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Interior {
     pub density: Region,
+    /// The boundary particles whose extrapolated pressure (`physics::wall`) reads only interior
+    /// densities.
+    pub wall: Region,
     pub force: Region,
 }
 
 impl Interior {
     /// For a subdomain whose `cut` sides face other ranks: ghosts come within the drift `d` of
     /// it, arrivals lie within the last step's drift `d_last` inside it, a density reaches the
-    /// support `r`, a force the neighbours' densities (2 r). The margins grow by a millionth for
-    /// float32 rounding.
-    pub fn of(subdomain: &Region, r: f64, d: f64, d_last: f64) -> Interior {
+    /// support `r`, a force `depth` supports (`physics::force_depth`: the neighbours' densities,
+    /// 2 r, or through the wall pressures, 3 r), a wall pressure one support less. The margins
+    /// grow by a millionth for float32 rounding.
+    pub fn of(subdomain: &Region, r: f64, depth: u32, d: f64, d_last: f64) -> Interior {
         let shrink = |m: f64| {
             let m = m * (1.0 + 1e-6);
             Region {
@@ -270,7 +274,12 @@ impl Interior {
                 max: subdomain.max.map(|c| if c.is_finite() { c - m } else { c }),
             }
         };
-        Interior { density: shrink(r + d + d_last), force: shrink(2.0 * r + d + d_last) }
+        let depth = depth as f64;
+        Interior {
+            density: shrink(r + d + d_last),
+            wall: shrink((depth - 1.0) * r + d + d_last),
+            force: shrink(depth * r + d + d_last),
+        }
     }
 }
 
@@ -287,10 +296,12 @@ mod tests {
     fn the_interior_shrinks_only_the_sides_that_face_other_ranks() {
         let slab =
             Region { min: [0.0, f64::NEG_INFINITY, f64::NEG_INFINITY], max: [1.0, f64::INFINITY, f64::INFINITY] };
-        let i = Interior::of(&slab, 0.1, 0.01, 0.02);
+        let i = Interior::of(&slab, 0.1, 2, 0.01, 0.02);
         assert!((i.density.min[0] - 0.13).abs() < 1e-6 && (i.density.max[0] - 0.87).abs() < 1e-6, "{i:?}");
         assert!((i.force.min[0] - 0.23).abs() < 1e-6 && (i.force.max[0] - 0.77).abs() < 1e-6, "{i:?}");
         assert_eq!(i.force.min[1], f64::NEG_INFINITY, "an open side stays open");
+        let walls = Interior::of(&slab, 0.1, 3, 0.01, 0.02);
+        assert!((walls.wall.min[0] - 0.23).abs() < 1e-6 && (walls.force.min[0] - 0.33).abs() < 1e-6, "{walls:?}");
     }
 
     #[test]

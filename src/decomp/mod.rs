@@ -7,7 +7,8 @@
 //!
 //!   h = 2 r + 2 d,   d = (max |v| + max |a| dt / 2) dt   (the farthest a particle drifts),
 //!
-//! of its subdomain, with their accelerations. The local backend then runs the ordinary step on
+//! of its subdomain (3 r + 2 d with extrapolated wall pressures: `physics::force_depth`), with
+//! their accelerations. The local backend then runs the ordinary step on
 //! owned + ghost particles: ghosts are kicked and drifted exactly as their owners kick and drift
 //! them, so after the drift every neighbour (within r) of an owned particle is present, and so
 //! is every neighbour of those neighbours (within 2 r), whose densities the force pass reads.
@@ -133,15 +134,16 @@ pub struct DecompState {
 }
 
 /// The particles of `near` that rank `me` owns by `layout`, and ghost copies of those another
-/// rank owns within 2 r (`support`) of its subdomain.
-fn split(layout: &Layout, me: usize, support: f64, near: &Particles) -> (Particles, Particles) {
-    let route = layout.route(me, 2.0 * support, Vec::new());
+/// rank owns within `depth` (the halo's static part, `physics::force_depth` supports) of its
+/// subdomain.
+fn split(layout: &Layout, me: usize, depth: f64, near: &Particles) -> (Particles, Particles) {
+    let route = layout.route(me, depth, Vec::new());
     let (mut owned, mut ghosts) = (Particles::default(), Particles::default());
     for i in 0..near.len() {
         let x = near.position[i];
         if route.owner(x) == me {
             owned.push_from(near, i);
-        } else if route.near_me(x, 2.0 * support) {
+        } else if route.near_me(x, depth) {
             ghosts.push_from(near, i);
             let last = ghosts.id.len() - 1;
             ghosts.id[last] |= GHOST_BIT;
@@ -183,6 +185,8 @@ pub struct Distributed<'c> {
     decomposition: Decomposition,
     layout: Layout,
     support: f64,
+    /// The halo's static part in supports (`physics::force_depth`).
+    depth: u32,
     local: Box<dyn LocalBackend>,
     transport: Box<dyn Transport>,
     /// Owned particles after the last exchange.
@@ -224,16 +228,18 @@ impl<'c> Distributed<'c> {
     ) -> Result<(Self, String), DecompError> {
         let me = comm.rank();
         let support = scene.fluid.kernel_radius;
+        let depth = crate::physics::force_depth(scene);
+        let halo_depth = depth as f64 * support;
         let (layout, owned, ghosts, resumed) = match start {
             Start::Scene => {
                 let layout = Layout::new(scene, comm.size(), &geometry::fluid_axis_counts(scene))
                     .map_err(DecompError::Layout)?;
-                // The lattice of this rank's subdomain and of the 2 r around it, nothing more.
+                // The lattice of this rank's subdomain and of the halo around it, nothing more.
                 let (position, velocity, id) =
-                    geometry::fluid_particles_in(scene, &layout.subdomain(me).grown(2.0 * support));
+                    geometry::fluid_particles_in(scene, &layout.subdomain(me).grown(halo_depth));
                 let acceleration = vec![[0.0; 3]; id.len()];
                 let near = Particles { position, velocity, acceleration, id };
-                let (owned, ghosts) = split(&layout, me, support, &near);
+                let (owned, ghosts) = split(&layout, me, halo_depth, &near);
                 (layout, owned, ghosts, None)
             }
             Start::Own { particles, state, last } => {
@@ -249,7 +255,7 @@ impl<'c> Distributed<'c> {
             Start::All { all, last } => {
                 let layout =
                     Layout::new(scene, comm.size(), &axis_counts(&all.position)).map_err(DecompError::Layout)?;
-                let (owned, ghosts) = split(&layout, me, support, all);
+                let (owned, ghosts) = split(&layout, me, halo_depth, all);
                 (layout, owned, ghosts, Some((None, last)))
             }
         };
@@ -259,7 +265,7 @@ impl<'c> Distributed<'c> {
         for i in 0..ghosts.len() {
             local_set.push_from(&ghosts, i);
         }
-        let held = mine.grown(2.0 * boundary_reach(2.0 * support, 0.0, support));
+        let held = mine.grown(2.0 * boundary_reach(halo_depth, 0.0, support));
         let placement = comm.placement();
         let create = if resumed.is_some() { backend::resume_from } else { backend::create_from };
         let (local, note) = create(scene, choice, local_set, held, placement.node_rank)?;
@@ -296,6 +302,7 @@ impl<'c> Distributed<'c> {
             decomposition: scene.decomposition.clone(),
             layout,
             support,
+            depth,
             local,
             transport: Box::new(HostStaging),
             owned: owned_count,
@@ -516,7 +523,7 @@ impl Backend for Distributed<'_> {
         }
         let drift = (self.report.max_speed + 0.5 * self.report.max_accel * dt) * dt;
         // 0.1 % and a micro-support over the drift bound absorb float32 rounding.
-        let h = 2.0 * self.support * (1.0 + 1e-6) + 2.0 * drift * 1.001;
+        let h = self.depth as f64 * self.support * (1.0 + 1e-6) + 2.0 * drift * 1.001;
         let mine = next.subdomain(self.comm.rank());
         let reach = boundary_reach(h, drift, self.support);
         if failure.is_none() && !self.held.covers(&mine.grown(reach)) {
@@ -529,7 +536,7 @@ impl Backend for Distributed<'_> {
         // A step that moves the cuts can bring arrivals from deep inside the new subdomain: it
         // does not overlap.
         let interior =
-            (self.overlap && next == self.layout).then(|| Interior::of(&mine, self.support, drift, self.drifted));
+            (self.overlap && next == self.layout).then(|| Interior::of(&mine, self.support, self.depth, drift, self.drifted));
         let halo = self.exchange(&next, h, dt, interior, &mut times);
         self.layout = next;
         self.drifted = drift;

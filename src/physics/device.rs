@@ -23,11 +23,20 @@ pub enum Slot {
     Viscosity,
     /// The body force: `body_accel`.
     BodyForce,
+    /// The wall pressure: `SPH_WALL_PRESSURE` and `wall_state`.
+    Wall,
 }
 
 impl Slot {
-    pub const ALL: [Slot; 6] =
-        [Slot::Kernel, Slot::Material, Slot::Pressure, Slot::PressureForce, Slot::Viscosity, Slot::BodyForce];
+    pub const ALL: [Slot; 7] = [
+        Slot::Kernel,
+        Slot::Material,
+        Slot::Pressure,
+        Slot::PressureForce,
+        Slot::Viscosity,
+        Slot::BodyForce,
+        Slot::Wall,
+    ];
 
     /// The `SPH_HAS_*` suffix of the slot in the generated header.
     pub fn macro_name(self) -> &'static str {
@@ -38,6 +47,7 @@ impl Slot {
             Slot::PressureForce => "PRESSURE_FORCE",
             Slot::Viscosity => "VISCOSITY",
             Slot::BodyForce => "GRAVITY",
+            Slot::Wall => "WALL",
         }
     }
 }

@@ -14,6 +14,10 @@ pub trait EquationOfState: DeviceTwin + Copy + Send + Sync + 'static {
     fn pressure(&self, rho: f32) -> f32;
     /// The pair coefficient C of a_i += -m_j C grad W_ij (see `physics::pressure`).
     fn pair(&self, p_i: f32, rho_i: f32, p_j: f32, rho_j: f32) -> f32;
+    /// (pressure, density) of a boundary particle whose extrapolated pressure is `p`
+    /// (`physics::wall`): `p` clamped as `pressure` clamps, and the density at which `pressure`
+    /// gives it, floored at rho0 / 2 (an extrapolation from few neighbours can ask for less).
+    fn state_at(&self, p: f32) -> (f32, f32);
     /// The device code of the force formulation.
     fn emit_force(&self, out: &mut Emitted);
 }
@@ -21,7 +25,12 @@ pub trait EquationOfState: DeviceTwin + Copy + Send + Sync + 'static {
 /// An equation of state p(rho) alone.
 pub trait StateEquation: DeviceTwin + Copy + Send + Sync + 'static {
     fn pressure(&self, rho: f32) -> f32;
+    /// See `EquationOfState::state_at`.
+    fn state_at(&self, p: f32) -> (f32, f32);
 }
+
+/// The wall density floor of `state_at`, in rest densities.
+const WALL_DENSITY_FLOOR: f32 = 0.5;
 
 /// No pressure force.
 #[derive(Debug, Clone, Copy)]
@@ -36,6 +45,10 @@ impl EquationOfState for NoPressure {
     #[inline(always)]
     fn pair(&self, _p_i: f32, _rho_i: f32, _p_j: f32, _rho_j: f32) -> f32 {
         0.0
+    }
+    /// Never asked: `physics::dispatch` gives a scene without pressure mirrored walls.
+    fn state_at(&self, _p: f32) -> (f32, f32) {
+        (0.0, 1.0)
     }
     fn emit_force(&self, _out: &mut Emitted) {}
 }
@@ -63,6 +76,10 @@ impl<E: StateEquation, F: PressureForce> EquationOfState for Pressure<E, F> {
     #[inline(always)]
     fn pair(&self, p_i: f32, rho_i: f32, p_j: f32, rho_j: f32) -> f32 {
         self.form.pair(p_i, rho_i, p_j, rho_j)
+    }
+    #[inline(always)]
+    fn state_at(&self, p: f32) -> (f32, f32) {
+        self.eos.state_at(p)
     }
     fn emit_force(&self, out: &mut Emitted) {
         self.form.emit(out);
@@ -94,6 +111,12 @@ impl StateEquation for Linear {
             p
         }
     }
+    /// rho = rho0 + p / k.
+    #[inline(always)]
+    fn state_at(&self, p: f32) -> (f32, f32) {
+        let p = if self.clamp_negative { p.max(0.0) } else { p };
+        (p, (self.rest_density + p / self.stiffness).max(WALL_DENSITY_FLOOR * self.rest_density))
+    }
 }
 
 impl DeviceTwin for Linear {
@@ -113,6 +136,9 @@ pub struct Tait {
     gamma: f32,
     inv_rest_density: f32,
     clamp_negative: bool,
+    rest_density: f32,
+    inv_b: f32,
+    inv_gamma: f32,
 }
 
 impl Tait {
@@ -122,6 +148,9 @@ impl Tait {
             gamma,
             inv_rest_density: 1.0 / rest_density,
             clamp_negative,
+            rest_density,
+            inv_b: gamma / (rest_density * sound_speed * sound_speed),
+            inv_gamma: 1.0 / gamma,
         }
     }
 }
@@ -136,6 +165,13 @@ impl StateEquation for Tait {
             p
         }
     }
+    /// rho = rho0 (p / B + 1)^(1 / gamma).
+    #[inline(always)]
+    fn state_at(&self, p: f32) -> (f32, f32) {
+        let p = if self.clamp_negative { p.max(0.0) } else { p };
+        let ratio = (p * self.inv_b + 1.0).max(0.0).powf(self.inv_gamma);
+        (p, self.rest_density * ratio.max(WALL_DENSITY_FLOOR))
+    }
 }
 
 impl DeviceTwin for Tait {
@@ -144,6 +180,8 @@ impl DeviceTwin for Tait {
         out.float("SPH_EOS_TAIT_B", self.b, "Tait::b [Pa]");
         out.float("SPH_EOS_TAIT_GAMMA", self.gamma, "Tait::gamma");
         out.float("SPH_EOS_TAIT_INV_REST_DENSITY", self.inv_rest_density, "Tait::inv_rest_density");
+        out.float("SPH_EOS_TAIT_INV_B", self.inv_b, "Tait::inv_b [1/Pa]");
+        out.float("SPH_EOS_TAIT_INV_GAMMA", self.inv_gamma, "Tait::inv_gamma");
         out.flag("SPH_EOS_CLAMP_NEGATIVE", self.clamp_negative, "Tait::clamp_negative");
         out.code(effect_source!("eos_tait.cuh"));
     }

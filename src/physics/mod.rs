@@ -5,7 +5,8 @@
 //! `ENABLED = false`, so their code is not in the monomorphised solver. `dispatch` performs the
 //! one runtime match, at start-up, for both backends: the CPU solver is generic over the model,
 //! and the CUDA specialisation is the model's `emit` (each effect writes its own defines and
-//! CUDA fragment, `device::DeviceTwin`).
+//! CUDA fragment, `device::DeviceTwin`). The wall pressure (`wall`) is a runtime field of the
+//! model on the CPU; its module says why.
 
 /// A CUDA fragment of kernels/effects/ for `device::Emitted::code`, embedded at build time:
 /// `effect_source!("name.cuh")` is `("effects/name.cuh", its text)`.
@@ -22,14 +23,16 @@ pub mod kernels;
 pub mod pressure;
 pub mod timestep;
 pub mod viscosity;
+pub mod wall;
 
-use crate::scene::{EquationOfState as EosKind, KernelKind, PressureForm, Scene, Viscosity};
+use crate::scene::{BoundaryPressure, EquationOfState as EosKind, KernelKind, PressureForm, Scene, Viscosity};
 use body_force::{BodyForce, Gravity, NoGravity};
-use device::{Emitted, Slot};
+use device::{DeviceTwin, Emitted, Slot};
 use eos::{EquationOfState, Linear, NoPressure, Pressure, StateEquation, Tait};
 use kernels::{CubicSpline, Muller2003, SmoothingKernel, ViscosityLaplacian, WendlandC2};
 use pressure::{Monaghan1992, SeedSymmetric};
 use viscosity::{Artificial, NoViscosity, ViscosityModel};
+use wall::WallPressure;
 
 /// The physics of one scene, with the enabled effects as type parameters.
 #[derive(Debug, Clone, Copy)]
@@ -44,6 +47,8 @@ pub struct Model<K, P, V, G> {
     pub rest_density: f32,
     /// Friction against boundary particles, 0 (free slip) to 1 (no slip).
     pub wall_friction: f32,
+    /// The pressure of boundary particles in the pressure force.
+    pub wall: WallPressure,
 }
 
 impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Model<K, P, V, G> {
@@ -65,8 +70,26 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Mo
                 }
             }
             Slot::BodyForce => self.gravity.emit(&mut out),
+            Slot::Wall => self.wall.emit(&mut out),
         }
         out
+    }
+}
+
+/// The scene's boundary particles carry an extrapolated pressure (`wall`). Without pressure
+/// there is nothing to extrapolate (validation refuses the combination): the walls mirror.
+fn extrapolated_walls(scene: &Scene) -> bool {
+    scene.boundary.pressure == BoundaryPressure::Adami2012 && scene.effects.pressure.is_some()
+}
+
+/// How many kernel radii from a particle its force reads positions: 2 (its neighbours'
+/// densities read theirs), 3 with extrapolated wall pressures (a wall particle within r reads
+/// the fluid within 2 r, whose densities read 3 r). A decomposed run's halo is this deep.
+pub fn force_depth(scene: &Scene) -> u32 {
+    if extrapolated_walls(scene) {
+        3
+    } else {
+        2
     }
 }
 
@@ -160,7 +183,9 @@ fn with_gravity<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, Vis: 
     }
 }
 
-fn assemble<K, P, V, G>(scene: &Scene, parts: Parts<K, P, V>, gravity: G) -> Model<K, P, V, G> {
+fn assemble<K, P, V, G: BodyForce>(scene: &Scene, parts: Parts<K, P, V>, gravity: G) -> Model<K, P, V, G> {
+    // Static walls: Adami's g - a_b is the body force.
+    let wall = if extrapolated_walls(scene) { WallPressure::Adami2012 { body: gravity.accel() } } else { WallPressure::Mirror };
     Model {
         kernel: parts.kernel,
         eos: parts.eos,
@@ -169,5 +194,6 @@ fn assemble<K, P, V, G>(scene: &Scene, parts: Parts<K, P, V>, gravity: G) -> Mod
         mass: scene.fluid.mass as f32,
         rest_density: scene.fluid.rest_density as f32,
         wall_friction: scene.boundary.wall_friction as f32,
+        wall,
     }
 }

@@ -91,6 +91,19 @@ pub struct Boundary {
     pub layers: u32,
     /// Scale of viscous friction against walls: 0 = free slip, 1 = no slip. Default 1.
     pub wall_friction: f64,
+    /// The pressure of boundary particles in the pressure force (`physics::wall`). Default
+    /// `Mirror`.
+    pub pressure: BoundaryPressure,
+}
+
+/// How boundary particles get their pressure (`physics::wall`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BoundaryPressure {
+    /// Akinci et al. 2012: the pressure and density of the fluid particle they push.
+    Mirror,
+    /// Adami et al. 2012: extrapolated from the fluid around each, with the hydrostatic head.
+    Adami2012,
 }
 
 /// A box of walls around the fluid: the fluid region is [min, max]; wall particles sit outside it.

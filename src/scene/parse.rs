@@ -170,6 +170,16 @@ impl Builder {
         let boundary_node = find(root, "boundary");
         let (boundary, tank, solids, periodic) = self.boundary(boundary_node);
         let effects = self.effects(find(root, "effects"), &fluid, &blocks);
+        if let (BoundaryPressure::Adami2012, None, Some(node)) = (boundary.pressure, &effects.pressure, boundary_node) {
+            self.conflict(
+                node,
+                "pressure",
+                "`boundary pressure=\"adami2012\"` extrapolates the fluid's pressure to the walls, but the scene has no \
+                 pressure"
+                    .into(),
+                "add `pressure` to `effects`, or remove `pressure=\"adami2012\"`".into(),
+            );
+        }
         let reference = reference_speed(&blocks, effects.gravity);
         let time = time(find(root, "time"));
         let decomposition = self.decomposition(find(root, "decomposition"));
@@ -387,7 +397,11 @@ impl Builder {
         }
         let layers = node.and_then(|n| int(n, "layers")).map_or(2, |l| u32::try_from(l).unwrap_or(u32::MAX));
         let wall_friction = node.and_then(|n| real(n, "wall-friction")).unwrap_or(1.0);
-        (Boundary { tank, solids, periodic, layers, wall_friction }, tank_spans, solid_spans, periodic_spans)
+        let pressure = match node.and_then(|n| text(n, "pressure")) {
+            Some("adami2012") => BoundaryPressure::Adami2012,
+            _ => BoundaryPressure::Mirror,
+        };
+        (Boundary { tank, solids, periodic, layers, wall_friction, pressure }, tank_spans, solid_spans, periodic_spans)
     }
 
     fn effects(&mut self, node: Option<&KdlNode>, fluid: &Fluid, blocks: &[FluidBlock]) -> Effects {

@@ -24,6 +24,7 @@ pub const AXES: Choices = Choices { noun: "axis", options: &["x", "y", "z"] };
 /// Equations of state (`effects.pressure eos=`).
 pub const EOS: Choices = Choices { noun: "equation of state", options: &["linear", "tait"] };
 /// Pressure-force formulations (`effects.pressure form=`).
+pub const BOUNDARY_PRESSURES: Choices = Choices { noun: "wall pressure", options: &["mirror", "adami2012"] };
 pub const PRESSURE_FORMS: Choices = Choices { noun: "pressure-force formulation", options: &["monaghan1992", "seed"] };
 /// Viscosity models (`effects.viscosity model=`).
 pub const VISCOSITY_MODELS: Choices =
@@ -348,6 +349,16 @@ const BOUNDARY: Node = with_children(
                 "",
                 "1",
                 "Scale of viscous friction against walls: 0 = free slip, 1 = no slip.",
+            ),
+            prop(
+                "pressure",
+                Value::Choice(&BOUNDARY_PRESSURES),
+                "",
+                "mirror",
+                "Pressure of the wall particles in the pressure force: `mirror`: that of the fluid particle they push \
+                 (Akinci et al. 2012); `adami2012`: extrapolated from the fluid around each wall particle with the \
+                 hydrostatic head (Adami et al. 2012), so walls press with rho g h and pressure sensors read it; \
+                 needs `effects { pressure }`, costs a pass over the wall particles and a 1.5x deeper halo.",
             ),
         ],
     ),

@@ -22,6 +22,13 @@ pub fn dam_break(decomposition: &str) -> Scene {
     scene(&format!("{text}\ndecomposition {decomposition}\n"))
 }
 
+/// `scene` with extrapolated wall pressures (Adami et al. 2012): a halo of 3 r instead of 2 r.
+pub fn with_wall_pressure(mut scene: Scene) -> Scene {
+    scene.name.push_str("-adami2012");
+    scene.boundary.pressure = sph::scene::BoundaryPressure::Adami2012;
+    scene
+}
+
 pub fn collision(decomposition: &str) -> Scene {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/scenes/collision.kdl"))
         .expect("collision.kdl");

@@ -5,8 +5,10 @@
 //! 2. hash + sort: block keys, particles sorted by key and all arrays reordered;
 //! 3. blocks: block list, neighbour-block ranges (fluid and boundary);
 //! 4. density: rho_i = sum_j m W_ij + sum_b Psi_b W_ib (Akinci et al. 2012), p_i = p(rho_i);
-//! 5. force: pressure (seed eq. 6; boundary with mirrored pressure, Akinci et al. 2012),
-//!    viscosity, body force;
+//!    with extrapolated walls, then each boundary particle's pressure (Adami et al. 2012,
+//!    `physics::wall`);
+//! 5. force: pressure (seed eq. 6 or Monaghan 1992; boundary with mirrored pressure, Akinci et
+//!    al. 2012, or the extrapolated one), viscosity, body force;
 //! 6. integrate: v += dt/2 a, reductions, step guard.
 //!
 //! Generic over the `Model` type: an absent effect is not in the machine code.
@@ -23,6 +25,7 @@ use crate::physics::body_force::BodyForce;
 use crate::physics::eos::EquationOfState;
 use crate::physics::kernels::SmoothingKernel;
 use crate::physics::viscosity::{Pair, ViscosityModel};
+use crate::physics::wall::WallSums;
 use crate::physics::{Model, ModelVisitor};
 use crate::scene::geometry::{self, Region, WallBox};
 use crate::scene::{Probe, Scene};
@@ -109,6 +112,8 @@ struct BoundaryState {
     pos: Vec<[f32; 3]>,
     /// Pseudo-mass Psi_b = rho0 V_b (Akinci et al. 2012; `geometry::boundary_samples`) \[kg\].
     psi: Vec<f32>,
+    /// Extrapolated walls (`physics::wall`): (p_b, rho_b) of the last density pass; else empty.
+    state: Vec<(f32, f32)>,
     blocks: BlockList,
 }
 
@@ -120,6 +125,8 @@ struct Workspace {
     blocks: BlockList,
     fluid: NeighbourTable,
     boundary: NeighbourTable,
+    /// Extrapolated walls: the fluid ranges around each boundary block.
+    walls: NeighbourTable,
     scratch3: Vec<[f32; 3]>,
     scratch_u32: Vec<u32>,
 }
@@ -226,7 +233,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         }
         let mut times = PhaseTimes::default();
         solver.neighbours(&mut times);
-        timed(&mut times.density, || solver.density());
+        timed(&mut times.density, || solver.densities());
         timed(&mut times.force, || solver.force());
         solver.report = solver.reductions(times);
         solver
@@ -243,7 +250,8 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         let psi = order.iter().map(|&(_, i)| rho0 * volume[i as usize]).collect();
         let pos = order.iter().map(|&(_, i)| pos[i as usize]).collect();
         let keys: Vec<u64> = order.iter().map(|&(k, _)| k).collect();
-        self.boundary = BoundaryState { pos, psi, blocks: BlockList::build(&keys) };
+        let state = if self.model.wall.extrapolated() { vec![(0.0, rho0); keys.len()] } else { Vec::new() };
+        self.boundary = BoundaryState { pos, psi, state, blocks: BlockList::build(&keys) };
     }
 
     /// Hash, sort, reorder, block list and neighbour tables.
@@ -277,6 +285,41 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             w.blocks.rebuild(&w.keys);
             neighbour::neighbour_table(hash, &w.blocks, &w.blocks, &mut w.fluid);
             neighbour::neighbour_table(hash, &w.blocks, &self.boundary.blocks, &mut w.boundary);
+            if self.model.wall.extrapolated() {
+                neighbour::neighbour_table(hash, &self.boundary.blocks, &w.blocks, &mut w.walls);
+            }
+        });
+    }
+
+    /// Densities, then (extrapolated walls) the boundary particles' pressures.
+    fn densities(&mut self) {
+        self.density();
+        if self.model.wall.extrapolated() {
+            self.wall_pressure();
+        }
+    }
+
+    /// (p_b, rho_b) of every boundary particle from the fluid around it (Adami et al. 2012,
+    /// `physics::wall::WallPressure::state`; same loop order as the CUDA twin).
+    fn wall_pressure(&mut self) {
+        let Model { kernel, eos, wall, .. } = self.model;
+        let (shifts, support2) = (self.shifts, self.support2);
+        let (w, f) = (&self.work, &self.fluid);
+        let b = &mut self.boundary;
+        let (pos, blocks) = (&b.pos, &b.blocks);
+        b.state.par_iter_mut().enumerate().for_each(|(k, state)| {
+            let mut sums = WallSums::default();
+            for r in w.walls.of(blocks.block_of[k] as usize) {
+                let q = sub(pos[k], shifts[r.shift as usize]);
+                for j in r.start as usize..r.end as usize {
+                    let r_bf = sub(q, f.pos[j]);
+                    let r2 = dot(r_bf, r_bf);
+                    if r2 < support2 {
+                        sums.add(kernel.w(r2), f.pressure[j], f.rho[j], r_bf);
+                    }
+                }
+            }
+            *state = wall.state(&eos, &sums);
         });
     }
 
@@ -325,10 +368,11 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
     }
 
     /// Accelerations: pressure (a_i = -sum_j m C(p_i, rho_i, p_j, rho_j) grad W; boundary:
-    /// -Psi_b C(p_i, rho_i, p_i, rho_i) grad W, Akinci et al. 2012), viscosity, body force; none
-    /// for ghosts.
+    /// -Psi_b C(p_i, rho_i, p_b, rho_b) grad W with (p_b, rho_b) = (p_i, rho_i), Akinci et al.
+    /// 2012, or extrapolated, `physics::wall`), viscosity, body force; none for ghosts.
     fn force(&mut self) {
-        let Model { kernel, eos, viscosity, gravity, mass, rest_density, wall_friction } = self.model;
+        let Model { kernel, eos, viscosity, gravity, mass, rest_density, wall_friction, wall } = self.model;
+        let extrapolated = wall.extrapolated();
         let (shifts, support2) = (self.shifts, self.support2);
         let w = &self.work;
         let b = &self.boundary;
@@ -376,7 +420,8 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
                         }
                         let grad_factor = if P::ENABLED || V::USES_GRAD { kernel.grad_factor(r2) } else { 0.0 };
                         if P::ENABLED {
-                            let c = -b.psi[j] * eos.pair(p_i, rho_i, p_i, rho_i) * grad_factor;
+                            let (p_b, rho_b) = if extrapolated { b.state[j] } else { (p_i, rho_i) };
+                            let c = -b.psi[j] * eos.pair(p_i, rho_i, p_b, rho_b) * grad_factor;
                             axpy(&mut a, c, xij);
                         }
                         if V::ENABLED {
@@ -552,7 +597,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
             self.drift(dt);
         });
         self.neighbours(&mut times);
-        timed(&mut times.density, || self.density());
+        timed(&mut times.density, || self.densities());
         timed(&mut times.force, || self.force());
         let violation = timed(&mut times.integrate, || {
             self.kick(0.5 * dt);

@@ -82,11 +82,13 @@ pub struct Specialisation {
     pub periodic: bool,
     /// The scene has boundary particles.
     pub boundary: bool,
+    /// Boundary particles carry extrapolated pressures (`physics::wall`): the wall pass runs.
+    pub wall_pressure: bool,
     /// Rest density \[kg/m^3\] (the host's density-error reductions).
     pub rest_density: f32,
     pub guard: GuardBounds,
     /// The device code of each physics slot, in `Slot::ALL` order.
-    physics: [Emitted; 6],
+    physics: [Emitted; 7],
 }
 
 /// Builds the specialisation from the model `physics::dispatch` makes of a scene.
@@ -110,6 +112,7 @@ impl ModelVisitor for Builder<'_> {
                 .unwrap_or_else(|| default_cell_span(scene.fluid.kernel_radius, scene.fluid.spacing)),
             periodic: scene.boundary.tank.is_some() && scene.boundary.periodic.iter().any(|&p| p),
             boundary: self.has_boundary,
+            wall_pressure: self.has_boundary && model.wall.extrapolated(),
             rest_density: model.rest_density,
             guard: GuardBounds::of(scene),
             physics: Slot::ALL.map(|slot| model.emit(slot)),
@@ -248,13 +251,17 @@ pub struct Variant {
     pub gravity: bool,
     pub periodic: bool,
     pub boundary: bool,
+    /// Extrapolated wall pressures (`boundary pressure="adami2012"`; with boundary particles and
+    /// pressure only).
+    pub wall: bool,
     /// Cells per support radius (one of `CELL_SPANS`).
     pub cell_span: u32,
 }
 
 impl Variant {
     /// Every combination: 3 kernels x 9 pressure models x 4 viscosities x gravity x periodicity
-    /// x boundary x 3 cell spans = 2592.
+    /// x boundary x 3 cell spans = 2592, and the 1152 of them with boundary particles and
+    /// pressure again with extrapolated walls: 3744.
     pub fn all() -> Vec<Variant> {
         let mut out = Vec::new();
         for kernel in KERNELS {
@@ -263,16 +270,21 @@ impl Variant {
                     for gravity in [false, true] {
                         for periodic in [false, true] {
                             for boundary in [false, true] {
-                                for cell_span in CELL_SPANS {
-                                    out.push(Variant {
-                                        kernel,
-                                        eos,
-                                        viscosity,
-                                        gravity,
-                                        periodic,
-                                        boundary,
-                                        cell_span,
-                                    });
+                                let walls: &[bool] =
+                                    if boundary && eos != EosChoice::None { &[false, true] } else { &[false] };
+                                for &wall in walls {
+                                    for cell_span in CELL_SPANS {
+                                        out.push(Variant {
+                                            kernel,
+                                            eos,
+                                            viscosity,
+                                            gravity,
+                                            periodic,
+                                            boundary,
+                                            wall,
+                                            cell_span,
+                                        });
+                                    }
                                 }
                             }
                         }
@@ -320,9 +332,10 @@ impl Variant {
             ViscosityChoice::Artificial => effects.push_str("    viscosity model=\"artificial\"\n"),
         }
         let periodic = if self.periodic { "        periodic \"x\"\n" } else { "" };
+        let wall = if self.wall { " pressure=\"adami2012\"" } else { "" };
         let text = format!(
             "scene \"variant\"\nfluid spacing=0.01\nkernel \"{kernel}\"\nblock {{\n    min 0 0 0\n    max 0.1 0.1 0.05\n}}\n\
-             boundary {{\n    tank {{\n        min 0 0 0\n        max 0.1 0.1 0.1\n        open \"x-\" \"x+\" \"z+\"\n    }}\n{periodic}}}\n\
+             boundary{wall} {{\n    tank {{\n        min 0 0 0\n        max 0.1 0.1 0.1\n        open \"x-\" \"x+\" \"z+\"\n    }}\n{periodic}}}\n\
              effects {{\n{effects}}}\nneighbour-search cells-per-radius={}\ntime steps=1 {{\n    fixed dt=1e-4\n}}\n",
             self.cell_span,
         );
@@ -346,12 +359,12 @@ mod tests {
         }
     }
 
-    /// The force pass reads every group but the guard: each of the 2592 structural variants
+    /// The force pass reads every group but the guard: each of the 3744 structural variants
     /// must give it a header of its own, or some scene choice does not reach the kernels.
     #[test]
     fn every_structural_choice_reaches_the_force_kernel() {
         let all = Variant::all();
-        assert_eq!(all.len(), 2592);
+        assert_eq!(all.len(), 3744);
         let headers: std::collections::HashSet<_> =
             all.iter().map(|&v| Specialisation::example(v).headers(KernelFile::Force.groups())).collect();
         assert_eq!(headers.len(), all.len());
@@ -366,15 +379,24 @@ mod tests {
             gravity: true,
             periodic: true,
             boundary: true,
+            wall: true,
             cell_span: 2,
         };
         let [(_, config), (_, effects)] = Specialisation::example(v).headers(KernelFile::Force.groups());
-        for fragment in ["kernel_wendland_c2", "eos_tait", "pressure_seed_symmetric", "viscosity_artificial", "gravity"]
+        for fragment in
+            ["kernel_wendland_c2", "eos_tait", "pressure_seed_symmetric", "viscosity_artificial", "gravity", "wall_adami2012"]
         {
             assert!(effects.contains(&format!("effects/{fragment}.cuh")), "{fragment} missing:\n{effects}");
         }
-        assert_eq!(effects.matches("// ---- effects/").count(), 5, "{effects}");
-        for define in ["SPH_EOS_CLAMP_NEGATIVE 1", "SPH_VISCOSITY_USES_GRAD 1", "SPH_PERIODIC 1", "SPH_BOUNDARY 1"] {
+        assert_eq!(effects.matches("// ---- effects/").count(), 6, "{effects}");
+        for define in [
+            "SPH_EOS_CLAMP_NEGATIVE 1",
+            "SPH_VISCOSITY_USES_GRAD 1",
+            "SPH_PERIODIC 1",
+            "SPH_BOUNDARY 1",
+            "SPH_WALL_PRESSURE 1",
+            "SPH_WALL_BODY_Z (-9.81e0f)",
+        ] {
             assert!(config.contains(&format!("#define {define}")), "{define} missing:\n{config}");
         }
     }
@@ -388,14 +410,18 @@ mod tests {
             gravity: false,
             periodic: false,
             boundary: false,
+            wall: false,
             cell_span: 1,
         };
-        let groups = [Slot::Pressure, Slot::PressureForce, Slot::Viscosity, Slot::BodyForce].map(Group::Physics);
+        let groups =
+            [Slot::Pressure, Slot::PressureForce, Slot::Viscosity, Slot::BodyForce, Slot::Wall].map(Group::Physics);
         let [(_, config), (_, effects)] = Specialisation::example(v).headers(&groups);
-        for off in ["SPH_PRESSURE 0", "SPH_VISCOSITY 0", "SPH_GRAVITY 0"] {
+        for off in ["SPH_PRESSURE 0", "SPH_VISCOSITY 0", "SPH_GRAVITY 0", "SPH_WALL_PRESSURE 0"] {
             assert!(config.contains(&format!("#define {off}")), "{off} missing:\n{config}");
         }
         assert!(!config.contains("SPH_EOS_") && !config.contains("SPH_GRAVITY_X"), "{config}");
+        assert!(!config.contains("SPH_WALL_BODY"), "{config}");
         assert!(!effects.contains("pressure_pair") && !effects.contains("viscosity_accel"), "{effects}");
+        assert!(!effects.contains("wall_state"), "{effects}");
     }
 }

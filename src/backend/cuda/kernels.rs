@@ -7,6 +7,7 @@ use crate::physics::device::Slot;
 const KERNEL: Group = Group::Physics(Slot::Kernel);
 const MATERIAL: Group = Group::Physics(Slot::Material);
 const PRESSURE: Group = Group::Physics(Slot::Pressure);
+const WALL: Group = Group::Physics(Slot::Wall);
 
 /// kernels/common.cuh, included by every kernel file.
 pub const COMMON_HEADER: &str = include_str!("../../../kernels/common.cuh");
@@ -17,6 +18,7 @@ pub enum KernelFile {
     Hash,
     Scan,
     Density,
+    Wall,
     Force,
     Integrate,
     Probes,
@@ -24,10 +26,11 @@ pub enum KernelFile {
 }
 
 impl KernelFile {
-    pub const ALL: [KernelFile; 7] = [
+    pub const ALL: [KernelFile; 8] = [
         KernelFile::Hash,
         KernelFile::Scan,
         KernelFile::Density,
+        KernelFile::Wall,
         KernelFile::Force,
         KernelFile::Integrate,
         KernelFile::Probes,
@@ -40,6 +43,7 @@ impl KernelFile {
             KernelFile::Hash => "hash.cu",
             KernelFile::Scan => "scan.cu",
             KernelFile::Density => "density.cu",
+            KernelFile::Wall => "wall.cu",
             KernelFile::Force => "force.cu",
             KernelFile::Integrate => "integrate.cu",
             KernelFile::Probes => "probes.cu",
@@ -52,6 +56,7 @@ impl KernelFile {
             KernelFile::Hash => include_str!("../../../kernels/hash.cu"),
             KernelFile::Scan => include_str!("../../../kernels/scan.cu"),
             KernelFile::Density => include_str!("../../../kernels/density.cu"),
+            KernelFile::Wall => include_str!("../../../kernels/wall.cu"),
             KernelFile::Force => include_str!("../../../kernels/force.cu"),
             KernelFile::Integrate => include_str!("../../../kernels/integrate.cu"),
             KernelFile::Probes => include_str!("../../../kernels/probes.cu"),
@@ -65,6 +70,7 @@ impl KernelFile {
             KernelFile::Hash => &[Group::Hash],
             KernelFile::Scan => &[],
             KernelFile::Density => &[Group::Hash, KERNEL, MATERIAL, Group::Boundary],
+            KernelFile::Wall => &[Group::Hash, KERNEL, MATERIAL, PRESSURE, WALL],
             KernelFile::Force => &[
                 Group::Hash,
                 KERNEL,
@@ -74,6 +80,7 @@ impl KernelFile {
                 Group::Physics(Slot::PressureForce),
                 Group::Physics(Slot::Viscosity),
                 Group::Physics(Slot::BodyForce),
+                WALL,
             ],
             KernelFile::Integrate => &[Group::Guard],
             KernelFile::Probes => &[Group::Hash, KERNEL, MATERIAL, PRESSURE],
@@ -97,6 +104,7 @@ pub enum Kernel {
     ScanTiles,
     ScanAdd,
     Density,
+    WallPressure,
     Force,
     ResetScalars,
     FinishStep,
@@ -114,7 +122,7 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 21] = [
+    pub const ALL: [Kernel; 22] = [
         Kernel::CountFluid,
         Kernel::ScatterFluid,
         Kernel::CountBoundary,
@@ -122,6 +130,7 @@ impl Kernel {
         Kernel::ScanTiles,
         Kernel::ScanAdd,
         Kernel::Density,
+        Kernel::WallPressure,
         Kernel::Force,
         Kernel::ResetScalars,
         Kernel::FinishStep,
@@ -148,6 +157,7 @@ impl Kernel {
             Kernel::ScanTiles => "scan_tiles",
             Kernel::ScanAdd => "scan_add",
             Kernel::Density => "density",
+            Kernel::WallPressure => "wall_pressure",
             Kernel::Force => "force",
             Kernel::ResetScalars => "reset_scalars",
             Kernel::FinishStep => "finish_step",
@@ -172,6 +182,7 @@ impl Kernel {
             }
             Kernel::ScanTiles | Kernel::ScanAdd => KernelFile::Scan,
             Kernel::Density => KernelFile::Density,
+            Kernel::WallPressure => KernelFile::Wall,
             Kernel::Force => KernelFile::Force,
             Kernel::ResetScalars | Kernel::FinishStep | Kernel::GuardDetail => KernelFile::Integrate,
             Kernel::PressureField

@@ -147,6 +147,9 @@ device_struct! {
         /// The box of particles whose force no halo record reaches \[m\].
         pub force_lo: [f32; 3],
         pub force_hi: [f32; 3],
+        /// The box of boundary particles whose extrapolated pressure no halo record reaches \[m\].
+        pub wall_lo: [f32; 3],
+        pub wall_hi: [f32; 3],
     }
 }
 
@@ -314,7 +317,7 @@ mod tests {
 
     #[test]
     fn layouts_have_no_implicit_padding_at_the_end() {
-        assert_eq!(StepParams::layout().size, 168);
+        assert_eq!(StepParams::layout().size, 192);
         assert_eq!(Scalars::layout().size, 56);
         assert_eq!(RouteParams::layout().size, 48);
     }

@@ -146,6 +146,8 @@ pub struct CudaSolver {
     scan: Scan,
     boundary: CudaSlice<[f32; 4]>,
     boundary_cells: CudaSlice<u32>,
+    /// Extrapolated walls (`physics::wall`): (p_b, rho_b) per boundary particle, as float2.
+    wall_state: CudaSlice<f32>,
     scalars: CudaSlice<Scalars>,
     /// `geometry::walls` of the scene (the leak probes).
     walls: CudaSlice<WallBox>,
@@ -323,10 +325,12 @@ impl CudaSolver {
             density_hi: [f32::INFINITY; 3],
             force_lo: [f32::NEG_INFINITY; 3],
             force_hi: [f32::INFINITY; 3],
+            wall_lo: [f32::NEG_INFINITY; 3],
+            wall_hi: [f32::INFINITY; 3],
         };
 
         let mut alloc = Allocator { stream: stream.clone(), list: Vec::new() };
-        let required = required_bytes(capacity, nb, cell_mask, boundary_cell_mask);
+        let required = required_bytes(capacity, nb, cell_mask, boundary_cell_mask) + 4 * wall_state_len(&spec, nb);
         if let Ok((free, total)) = ctx.mem_get_info() {
             if required > free {
                 return Err(CudaError::OutOfMemory {
@@ -358,6 +362,7 @@ impl CudaSolver {
         let scan = Scan::new(&mut alloc, (cell_mask as usize + 2).max(boundary_cell_mask as usize + 2))?;
         let boundary = alloc.zeros("boundary particles (float4, Psi in w)", nb)?;
         let boundary_cells = alloc.zeros("boundary cell table", boundary_cell_mask as usize + 2)?;
+        let wall_state = alloc.zeros(WALL_STATE, wall_state_len(&spec, nb))?;
         let scalars = alloc.zeros("step scalars", 1)?;
         let wall_boxes = geometry::walls(scene);
         let walls = alloc.upload("wall regions", &wall_boxes)?;
@@ -382,6 +387,7 @@ impl CudaSolver {
             scan,
             boundary,
             boundary_cells,
+            wall_state,
             scalars,
             walls,
             wall_count: wall_boxes.len() as i32,
@@ -545,7 +551,8 @@ impl CudaSolver {
         self.record(ev[3])
     }
 
-    /// The density pass (`PASS_*`) over the first `n` particles of state `on`; event `ev` after.
+    /// The density pass (`PASS_*`) over the first `n` particles of state `on`, then (extrapolated
+    /// walls) the same pass of the boundary particles' pressures; event `ev` after.
     fn density_pass(&mut self, pass: u32, n: usize, on: usize, ev: usize) -> Result<(), CudaError> {
         (self.params.pass, self.params.n) = (pass, n as u32);
         // SAFETY: density(StepParams, const float4*, const unsigned*, const unsigned*, const
@@ -564,6 +571,23 @@ impl CudaSolver {
             &self.rho,
             &self.neighbours
         );
+        if self.spec.wall_pressure && self.params.n_boundary > 0 {
+            // SAFETY: wall_pressure(StepParams, const float4*, const float*, const unsigned*, const
+            // unsigned*, const float4*, float2*): the state's positions and densities (n), both
+            // fluid tables, the boundary (n_boundary) and 2 n_boundary floats.
+            launch!(
+                self,
+                Kernel::WallPressure,
+                config(grid_for(self.params.n_boundary as usize)),
+                &self.params,
+                &self.state[on].pos,
+                &self.rho,
+                &self.cells,
+                &self.second,
+                &self.boundary,
+                &self.wall_state
+            );
+        }
         self.record(ev)
     }
 
@@ -571,8 +595,9 @@ impl CudaSolver {
     fn force_pass(&mut self, pass: u32, n: usize, on: usize, ev: usize) -> Result<(), CudaError> {
         (self.params.pass, self.params.n) = (pass, n as u32);
         // SAFETY: force(StepParams, const float4*, const float3*, const float*, const unsigned*,
-        // const unsigned*, const float4*, const unsigned*, float3*): the state and densities,
-        // both fluid tables, the boundary and its table, n accelerations.
+        // const unsigned*, const float4*, const unsigned*, const float2*, float3*): the state and
+        // densities, both fluid tables, the boundary, its table and its pressures (read with
+        // SPH_WALL_PRESSURE only, then 2 n_boundary floats), n accelerations.
         launch!(
             self,
             Kernel::Force,
@@ -585,6 +610,7 @@ impl CudaSolver {
             &self.second,
             &self.boundary,
             &self.boundary_cells,
+            &self.wall_state,
             &self.state[on].acc
         );
         self.record(ev)
@@ -756,6 +782,7 @@ impl CudaSolver {
         let f32s = |v: [f64; 3]| v.map(|c| c as f32);
         (self.params.density_lo, self.params.density_hi) = (f32s(interior.density.min), f32s(interior.density.max));
         (self.params.force_lo, self.params.force_hi) = (f32s(interior.force.min), f32s(interior.force.max));
+        (self.params.wall_lo, self.params.wall_hi) = (f32s(interior.wall.min), f32s(interior.wall.max));
         self.density_pass(PASS_INTERIOR, kept, b, 4)?;
         self.force_pass(PASS_INTERIOR, kept, b, 5)
     }
@@ -1116,8 +1143,10 @@ impl CudaSolver {
         let mut alloc = Allocator { stream: self.stream.clone(), list: std::mem::take(&mut self.memory) };
         alloc.release("boundary particles (float4, Psi in w)");
         alloc.release("boundary cell table");
+        alloc.release(WALL_STATE);
         self.boundary = alloc.zeros("boundary particles (float4, Psi in w)", nb)?;
         self.boundary_cells = alloc.zeros("boundary cell table", mask as usize + 2)?;
+        self.wall_state = alloc.zeros(WALL_STATE, wall_state_len(&self.spec, nb))?;
         self.params.n_boundary = nb as u32;
         self.params.boundary_cell_mask = mask;
         let longest = (self.params.cell_mask as usize + 2).max(mask as usize + 2);
@@ -1398,6 +1427,19 @@ impl Scan {
             }
             l = tiles;
         }
+    }
+}
+
+/// The name of the boundary pressures' allocation.
+const WALL_STATE: &str = "boundary pressures and densities (float2)";
+
+/// The floats of the boundary pressures: two per boundary particle with extrapolated walls, none
+/// (one, the allocator's minimum) with mirrored ones.
+fn wall_state_len(spec: &Specialisation, nb: usize) -> usize {
+    if spec.wall_pressure {
+        2 * nb
+    } else {
+        0
     }
 }
 

@@ -1,6 +1,6 @@
 //! Each device physics function checked against its Rust twin: kernels/twins.cu evaluates
-//! `kernel_w`, `kernel_grad_factor`, `eos_pressure`, `pressure_pair`, `viscosity_accel` and
-//! `body_accel` of a scene's specialisation over a table of inputs on the GPU, and
+//! `kernel_w`, `kernel_grad_factor`, `eos_pressure`, `pressure_pair`, `viscosity_accel`,
+//! `body_accel` and (extrapolated walls) `wall_state` of a scene's specialisation over a table of inputs on the GPU, and
 //! [`cpu_twins`] evaluates the same table with the scene's `physics::Model`, so a test can
 //! compare function by function rather than whole steps (tests/cuda_parity.rs).
 
@@ -17,6 +17,7 @@ use crate::physics::device::Slot;
 use crate::physics::eos::EquationOfState;
 use crate::physics::kernels::SmoothingKernel;
 use crate::physics::viscosity::{Pair, ViscosityModel};
+use crate::physics::wall::WallSums;
 use crate::physics::{self, Model, ModelVisitor};
 use crate::scene::Scene;
 
@@ -36,6 +37,8 @@ pub struct TwinInput {
     pub vij: [f32; 3],
     pub mass_j: f32,
     pub grad_factor: f32,
+    /// `physics::wall::WallSums`: w, pressure_w, rho_r_w.
+    pub wall_sums: [f32; 5],
 }
 
 /// What each function gave (CUDA twin: `TwinOutput`).
@@ -50,6 +53,8 @@ pub struct TwinOutput {
     pub pressure_pair: f32,
     pub viscosity: [f32; 3],
     pub body: [f32; 3],
+    /// `wall_state(wall_sums)` (0, 0 with mirrored walls).
+    pub wall: [f32; 2],
 }
 
 // SAFETY: plain #[repr(C)] data of f32s with the layout of the CUDA structs (sizes checked by
@@ -59,13 +64,14 @@ unsafe impl DeviceRepr for TwinOutput {}
 unsafe impl ValidAsZeroBits for TwinOutput {}
 
 /// The groups twins.cu is compiled with: every physics slot.
-pub fn groups() -> [Group; 6] {
+pub fn groups() -> [Group; 7] {
     Slot::ALL.map(Group::Physics)
 }
 
 /// A table of inputs for a scene with support radius `support` and rest density `rho0`:
 /// distances from 0 past the support (r = 0 and r = H included), densities from 0.5 to 1.5
-/// rho0, pressures of either sign, approaching and receding pairs.
+/// rho0, pressures of either sign, approaching and receding pairs; wall sums of both signs of
+/// pressure and head, every 16th without fluid (sum W = 0).
 pub fn inputs(support: f32, rho0: f32) -> Vec<TwinInput> {
     let mut state = 0x2545_f491_u32;
     let mut next = move || {
@@ -91,6 +97,10 @@ pub fn inputs(support: f32, rho0: f32) -> Vec<TwinInput> {
                 vij: [next(), next(), next()],
                 mass_j: rho0 * support * support * support * (0.05 + 0.01 * next()),
                 grad_factor: -1e6 * (1.0 + next()),
+                wall_sums: {
+                    let w = if k % 16 == 0 { 0.0 } else { (1.0 + next()) / (support * support * support) };
+                    [w, w * 1e3 * next(), w * rho0 * support * next(), w * rho0 * support * next(), w * rho0 * support * next()]
+                },
             }
         })
         .collect()
@@ -154,6 +164,14 @@ impl ModelVisitor for CpuTwins<'_> {
                     grad_factor: a.grad_factor,
                 }),
                 body: model.gravity.accel(),
+                wall: if model.wall.extrapolated() {
+                    let s = &a.wall_sums;
+                    let sums = WallSums { w: s[0], pressure_w: s[1], rho_r_w: [s[2], s[3], s[4]] };
+                    let (p, rho) = model.wall.state(&model.eos, &sums);
+                    [p, rho]
+                } else {
+                    [0.0; 2]
+                },
             })
             .collect()
     }
