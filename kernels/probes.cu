@@ -66,11 +66,14 @@ extern "C" __global__ void kinetic_energy(
 }
 
 // Shepard-normalised interpolation of pressure at a point: numerator and denominator, one block.
+// The fluid particles (volume m / rho_j), and with `with_walls` (extrapolated wall pressures) the
+// boundary particles (volume Psi_b / rho0, pressure p_b), so a point on a wall face reads both.
 // Rust twin: backend::cpu::CpuSolver::pressure_at
 extern "C" __global__ void pressure_at(
     const StepParams p, float x, float y, float z, const float4* __restrict__ pos,
     const float* __restrict__ rho, const unsigned int* __restrict__ start, const unsigned int* __restrict__ second,
-    Scalars* __restrict__ out) {
+    const float4* __restrict__ boundary, const unsigned int* __restrict__ boundary_start,
+    const float2* __restrict__ wall, unsigned int with_walls, Scalars* __restrict__ out) {
     const float3 at = make_float3(x, y, z);
     const CellPos cell = locate(at, p);
     double num = 0.0;
@@ -86,6 +89,21 @@ extern "C" __global__ void pressure_at(
             }
         }
     });
+    if (with_walls) {
+        for_each_range(at, cell, boundary_start, p.boundary_cell_mask, p,
+                       [&](float3 q, unsigned int begin, unsigned int end) {
+                           for (unsigned int j = begin + threadIdx.x; j < end; j += blockDim.x) {
+                               const float4 b = boundary[j];
+                               const float3 d = sub3(q, xyz(b));
+                               const float r2 = dot3(d, d);
+                               if (r2 < SPH_SUPPORT2) {
+                                   const double wv = (double)(b.w * kernel_w(r2) / SPH_REST_DENSITY);
+                                   num += wv * (double)wall[j].x;
+                                   den += wv;
+                               }
+                           }
+                       });
+    }
     num = warp_sum(num);
     den = warp_sum(den);
     if ((threadIdx.x & 31u) == 0) {

@@ -34,7 +34,7 @@ use sph::backend::cuda::config::{EosChoice, Specialisation, Variant, ViscosityCh
 use sph::backend::cuda::{self, twins, CudaSolver};
 use sph::backend::{cpu, Backend, BackendChoice, LocalBackend, Particles, StepError};
 use sph::physics::timestep::StepRule;
-use sph::scene::Scene;
+use sph::scene::{Probe, Scene};
 
 const EPS: f64 = f32::EPSILON as f64;
 /// Factor over the measured divergence of a rounding-level perturbation (see above).
@@ -326,6 +326,20 @@ fn probes_match_the_cpu() {
     for (k, (a, b)) in pc.iter().zip(&pg).enumerate() {
         let scale = if k >= 2 { a.abs().max(1e-12) } else { 1.0 };
         assert!((a - b).abs() / scale <= tol[k], "probe {k}: CPU {a} vs GPU {b}");
+    }
+    // The extrapolated wall pressures in the pressure probe: the hydrostatic tank's gauges, the
+    // one on its floor included, within the same 1e-4 relative.
+    let scene = shipped("experiments/scenes/hydrostatic.kdl", &[]);
+    let gauges: Vec<Probe> = scene.probes.iter().filter(|p| matches!(p, Probe::PressureAt { .. })).cloned().collect();
+    let (mut c, mut g) = (cpu::build(&scene), gpu(&scene, Particles::of_scene(&scene)));
+    for _ in 0..20 {
+        c.step(1e-4).expect("cpu step");
+        g.try_step(1e-4).expect("cuda").expect("gpu step");
+    }
+    let (pc, pg) = (c.probe(&gauges), g.try_probe(&gauges).expect("cuda probes"));
+    println!("wall gauges CPU {pc:?}\nwall gauges GPU {pg:?}");
+    for (probe, (a, b)) in gauges.iter().zip(pc.iter().zip(&pg)) {
+        assert!((a - b).abs() <= 1e-4 * a.abs().max(1e-12), "{probe:?}: CPU {a} vs GPU {b}");
     }
 }
 

@@ -4,12 +4,14 @@
 //! ignored, with the reason, unless `SPH_REQUIRE_NVRTC` is set (CI sets it), so CI cannot skip
 //! them silently.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use rayon::prelude::*;
-use sph::backend::cuda::config::{Group, Headers, Specialisation, Variant, CELL_SPANS};
+use sph::backend::cuda::config::{
+    EosChoice, Group, Headers, Specialisation, Variant, ViscosityChoice, CELL_SPANS, KERNELS,
+};
 use sph::backend::cuda::kernels::{KernelFile, COMMON_HEADER};
 use sph::backend::cuda::{nvrtc, params, twins};
 
@@ -26,13 +28,19 @@ const ARCH: i32 = 90;
 /// for force.cu it relies on the structure reaching only the cell loop of common.cuh, never the
 /// physics it calls: `the_neighbour_search_structure_stays_out_of_the_physics` checks that.
 fn covering() -> Vec<Variant> {
-    let mut physics = HashMap::new();
+    let (eos, spans) = (EosChoice::all(), CELL_SPANS.count());
+    let index = |found: Option<usize>| found.expect("a listed choice");
     Variant::all()
         .into_iter()
         .filter(|v| {
-            let next = physics.len();
-            let p = *physics.entry((v.kernel, v.eos, v.viscosity, v.gravity)).or_insert(next);
-            let spans = CELL_SPANS.count();
+            // The combination's number, viscosity fastest: any four consecutive ones (the
+            // viscosities of one kernel, pressure model and gravity) meet four structures.
+            let p = ((index(KERNELS.iter().position(|k| *k == v.kernel)) * eos.len()
+                + index(eos.iter().position(|e| *e == v.eos)))
+                * 2
+                + usize::from(v.gravity))
+                * ViscosityChoice::ALL.len()
+                + index(ViscosityChoice::ALL.iter().position(|x| *x == v.viscosity));
             let structure = usize::from(v.periodic) * spans + (v.cell_span - CELL_SPANS.start()) as usize;
             structure == (p + usize::from(v.boundary) + usize::from(v.wall)) % (2 * spans)
         })

@@ -25,11 +25,11 @@ fn hydrostatic_tank_settles_to_rho_g_h() {
     let mean = |k: usize| tail.iter().map(|v| v[k]).sum::<f64>() / tail.len() as f64;
     let height = mean(surface);
     assert!((height - 0.1).abs() < 0.004, "the surface settled at {height} m (filled to 0.1 m)");
-    let gauges: Vec<(f64, f64)> = probes
+    let (floor, gauges): (Vec<(f64, f64)>, Vec<(f64, f64)>) = probes
         .iter()
         .enumerate()
         .filter_map(|(k, p)| if let Probe::PressureAt { at, .. } = p { Some((at[2], mean(k))) } else { None })
-        .collect();
+        .partition(|&(z, _)| z == 0.0);
     for &(z, p) in &gauges {
         let expect = 1000.0 * 9.81 * (height - z);
         // 5 %: measured +2.3 % and +1.3 % at 12 and 20 spacings of depth, the same ~10 Pa over
@@ -42,6 +42,11 @@ fn hydrostatic_tank_settles_to_rho_g_h() {
     let [(z_hi, p_hi), (z_lo, p_lo)] = gauges[..] else { panic!("two pressure gauges expected: {gauges:?}") };
     let (head, expect) = (p_lo - p_hi, 1000.0 * 9.81 * (z_hi - z_lo));
     assert!((head - expect).abs() < 0.01 * expect, "{head} Pa between z = {z_hi} and {z_lo}: rho g dz = {expect} Pa");
+    // The floor carries the column's weight, rho0 g 0.1 m whatever the compression: the gauge on
+    // it reads the fluid and the wall particles' extrapolated pressures.
+    let [(_, p_floor)] = floor[..] else { panic!("one floor gauge expected: {floor:?}") };
+    let weight = 1000.0 * 9.81 * 0.1;
+    assert!((p_floor - weight).abs() < 0.02 * weight, "floor pressure {p_floor} Pa vs rho0 g H = {weight} Pa");
     let deepest = samples.iter().map(|(_, v)| v[penetration]).fold(0.0, f64::max);
     assert!(deepest < 0.1, "a particle reached {deepest} spacings into a wall");
     let peak = samples.iter().map(|(_, v)| v[ke]).fold(0.0, f64::max);

@@ -595,7 +595,14 @@ const PROBES: Node = with_children(
             ],
         )),
         repeated(with_children(
-            leaf("pressure", PROBE_NAME, "", "", "SPH-interpolated pressure at a point [Pa]."),
+            leaf(
+                "pressure",
+                PROBE_NAME,
+                "",
+                "",
+                "SPH-interpolated pressure at a point [Pa] (Shepard); with `boundary pressure=\"adami2012\"` the wall \
+                 particles' pressures count too, so a point on a wall face is a pressure sensor.",
+            ),
             &[required(leaf("at", Args::Vector, "m", "", "The point."))],
         )),
         repeated(leaf("kinetic-energy", PROBE_NAME, "", "", "Total kinetic energy of the fluid [J].")),

@@ -541,11 +541,14 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)))
     }
 
-    /// Shepard-normalised SPH interpolation of pressure at a point.
+    /// Shepard-normalised SPH interpolation of pressure at a point: the fluid particles (volume
+    /// m / rho_j) and, with extrapolated walls, the boundary particles (volume Psi_b / rho0,
+    /// pressure p_b), so a point on a wall face reads both.
     fn pressure_at(&self, at: [f64; 3]) -> f64 {
         let f = &self.fluid;
+        let b = &self.boundary;
         let x = at.map(|c| c as f32);
-        let kernel = self.model.kernel;
+        let Model { kernel, mass, rest_density, wall, .. } = self.model;
         let (mut num, mut den) = (0.0f64, 0.0f64);
         for r in neighbour::point_ranges(&self.hash, x, &self.work.blocks) {
             let q = sub(x, self.shifts[r.shift as usize]);
@@ -553,9 +556,23 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
                 let d = sub(q, f.pos[j]);
                 let r2 = dot(d, d);
                 if r2 < self.support2 {
-                    let wv = (self.model.mass * kernel.w(r2) / f.rho[j]) as f64;
+                    let wv = (mass * kernel.w(r2) / f.rho[j]) as f64;
                     num += wv * f.pressure[j] as f64;
                     den += wv;
+                }
+            }
+        }
+        if wall.extrapolated() {
+            for r in neighbour::point_ranges(&self.hash, x, &b.blocks) {
+                let q = sub(x, self.shifts[r.shift as usize]);
+                for j in r.start as usize..r.end as usize {
+                    let d = sub(q, b.pos[j]);
+                    let r2 = dot(d, d);
+                    if r2 < self.support2 {
+                        let wv = (b.psi[j] * kernel.w(r2) / rest_density) as f64;
+                        num += wv * b.state[j].0 as f64;
+                        den += wv;
+                    }
                 }
             }
         }

@@ -968,9 +968,11 @@ impl CudaSolver {
                 let [x, y, z] = at.map(|c| c as f32);
                 // SAFETY: reset_scalars(Scalars*): one Scalars struct.
                 launch!(self, Kernel::ResetScalars, one, &self.scalars);
+                let with_walls = u32::from(self.spec.wall_pressure && self.params.n_boundary > 0);
                 // SAFETY: pressure_at(StepParams, float, float, float, const float4*, const float*,
-                // const unsigned*, const unsigned*, Scalars*): n positions and densities, both fluid
-                // tables' cell starts.
+                // const unsigned*, const unsigned*, const float4*, const unsigned*, const float2*,
+                // unsigned, Scalars*): n positions and densities, both fluid tables' cell starts,
+                // the boundary, its table and (read when with_walls) its 2 n_boundary pressures.
                 launch!(
                     self,
                     Kernel::PressureAt,
@@ -983,6 +985,10 @@ impl CudaSolver {
                     &self.rho,
                     &self.cells,
                     &self.second,
+                    &self.boundary,
+                    &self.boundary_cells,
+                    &self.wall_state,
+                    &with_walls,
                     &self.scalars
                 );
             }
