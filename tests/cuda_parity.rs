@@ -222,7 +222,10 @@ fn gpu_matches_cpu_over_a_short_horizon() {
         Case::of(shipped("experiments/scenes/hydrostatic.kdl", &[])),
         Case::of(shipped("experiments/scenes/dam-break.kdl", &[])),
         Case::of(shipped("experiments/scenes/collision.kdl", &[])),
-        Case::of(shipped("experiments/scenes/dam-break.kdl", &["scene=dam-break-adami2012", "boundary.pressure=adami2012"])),
+        Case::of(shipped(
+            "experiments/scenes/dam-break.kdl",
+            &["scene=dam-break-adami2012", "boundary.pressure=adami2012"],
+        )),
         // Every cell span of the GPU's neighbour search, on open and periodic axes: the scenes
         // above get the default (`default_cell_span`: 1 for the seed's r = 1.74 s, 2 for the
         // others at 2 s and 2.6 s), these force the spans the default does not pick.

@@ -25,7 +25,9 @@ fn hydrostatic_tank_settles_to_rho_g_h() {
     let mean = |k: usize| tail.iter().map(|v| v[k]).sum::<f64>() / tail.len() as f64;
     let height = mean(surface);
     assert!((height - 0.1).abs() < 0.004, "the surface settled at {height} m (filled to 0.1 m)");
-    let (floor, gauges): (Vec<(f64, f64)>, Vec<(f64, f64)>) = probes
+    // (z, mean pressure) of each gauge: on the floor, and in the water.
+    type Gauges = Vec<(f64, f64)>;
+    let (floor, gauges): (Gauges, Gauges) = probes
         .iter()
         .enumerate()
         .filter_map(|(k, p)| if let Probe::PressureAt { at, .. } = p { Some((at[2], mean(k))) } else { None })

@@ -535,8 +535,8 @@ impl Backend for Distributed<'_> {
         }
         // A step that moves the cuts can bring arrivals from deep inside the new subdomain: it
         // does not overlap.
-        let interior =
-            (self.overlap && next == self.layout).then(|| Interior::of(&mine, self.support, self.depth, drift, self.drifted));
+        let interior = (self.overlap && next == self.layout)
+            .then(|| Interior::of(&mine, self.support, self.depth, drift, self.drifted));
         let halo = self.exchange(&next, h, dt, interior, &mut times);
         self.layout = next;
         self.drifted = drift;

@@ -185,7 +185,11 @@ fn with_gravity<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, Vis: 
 
 fn assemble<K, P, V, G: BodyForce>(scene: &Scene, parts: Parts<K, P, V>, gravity: G) -> Model<K, P, V, G> {
     // Static walls: Adami's g - a_b is the body force.
-    let wall = if extrapolated_walls(scene) { WallPressure::Adami2012 { body: gravity.accel() } } else { WallPressure::Mirror };
+    let wall = if extrapolated_walls(scene) {
+        WallPressure::Adami2012 { body: gravity.accel() }
+    } else {
+        WallPressure::Mirror
+    };
     Model {
         kernel: parts.kernel,
         eos: parts.eos,

@@ -102,7 +102,8 @@ mod tests {
     #[test]
     fn the_extrapolation_adds_the_hydrostatic_head_between_fluid_and_wall() {
         let (rho0, g, depth) = (1000.0f32, 9.81f32, 0.5f32);
-        let eos = Pressure { eos: Linear { stiffness: 1e6, rest_density: rho0, clamp_negative: true }, form: Monaghan1992 };
+        let eos =
+            Pressure { eos: Linear { stiffness: 1e6, rest_density: rho0, clamp_negative: true }, form: Monaghan1992 };
         let wall = WallPressure::Adami2012 { body: [0.0, 0.0, -g] };
         let mut sums = WallSums::default();
         for (k, w) in [(1.0f32, 0.5f32), (2.0, 0.3), (3.0, 0.1)] {

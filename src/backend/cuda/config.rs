@@ -383,9 +383,14 @@ mod tests {
             cell_span: 2,
         };
         let [(_, config), (_, effects)] = Specialisation::example(v).headers(KernelFile::Force.groups());
-        for fragment in
-            ["kernel_wendland_c2", "eos_tait", "pressure_seed_symmetric", "viscosity_artificial", "gravity", "wall_adami2012"]
-        {
+        for fragment in [
+            "kernel_wendland_c2",
+            "eos_tait",
+            "pressure_seed_symmetric",
+            "viscosity_artificial",
+            "gravity",
+            "wall_adami2012",
+        ] {
             assert!(effects.contains(&format!("effects/{fragment}.cuh")), "{fragment} missing:\n{effects}");
         }
         assert_eq!(effects.matches("// ---- effects/").count(), 6, "{effects}");

@@ -99,7 +99,13 @@ pub fn inputs(support: f32, rho0: f32) -> Vec<TwinInput> {
                 grad_factor: -1e6 * (1.0 + next()),
                 wall_sums: {
                     let w = if k % 16 == 0 { 0.0 } else { (1.0 + next()) / (support * support * support) };
-                    [w, w * 1e3 * next(), w * rho0 * support * next(), w * rho0 * support * next(), w * rho0 * support * next()]
+                    [
+                        w,
+                        w * 1e3 * next(),
+                        w * rho0 * support * next(),
+                        w * rho0 * support * next(),
+                        w * rho0 * support * next(),
+                    ]
                 },
             }
         })
