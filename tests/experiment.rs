@@ -346,7 +346,10 @@ fn quick_profiles_run_end_to_end_on_the_cpu() {
         let dir = out.join(format!("{}-quick", exp.name));
         let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
         assert!(report.contains(&format!("sph exp run {f} --quick")), "{report}");
-        for p in exp.plots.iter().map(|p| &p.name).chain(exp.pareto.iter().map(|p| &p.name)) {
+        let figures = exp.plots.iter().map(|p| p.name.clone()).chain(exp.pareto.iter().map(|p| p.name.clone()));
+        let efficiency = exp.plots.iter().filter(|p| p.ideal.is_some()).map(|p| format!("{}-efficiency", p.name));
+        let curves = exp.metrics.iter().map(|m| format!("{}-vs-measured", m.curve.node()));
+        for p in figures.chain(efficiency).chain(curves) {
             for ext in ["svg", "png"] {
                 let fig = dir.join(format!("{p}.{ext}"));
                 assert!(std::fs::metadata(&fig).is_ok_and(|m| m.len() > 1000), "{} missing or empty", fig.display());
@@ -380,4 +383,25 @@ fn quick_profiles_run_end_to_end_on_the_cpu() {
     assert!(seed.contains("Table 1 beside ours") && seed.contains("| 0.1 | 37.83 |"), "{seed}");
     let accuracy = records(&out.join("accuracy-cost-quick"));
     assert!(accuracy.iter().all(|r| r.front_rms.is_some_and(|e| e > 0.0 && e < 1.0)), "{accuracy:#?}");
+    // Each run's normalised curves are kept beside the measured ones they were compared with.
+    let validation = out.join("dam-break-validation-quick");
+    for r in records(&validation) {
+        assert!(
+            r.front_rms.is_some_and(|e| e > 0.0 && e < 1.0) && r.height_rms.is_some_and(|e| e > 0.0 && e < 1.0),
+            "{r:#?}"
+        );
+        for curve in ["surge-front", "column-height"] {
+            let kept = validation.join(format!("curves/{}-{}-{curve}.csv", r.point_index, r.repeat));
+            let samples = sph::experiment::metrics::read_curve(&kept).unwrap();
+            let t_end = samples.last().unwrap().0;
+            assert!(
+                samples.len() > 20 && (0.6..0.7).contains(&t_end),
+                "{}: {} samples to T = {t_end}",
+                kept.display(),
+                samples.len()
+            );
+        }
+    }
+    let figure = std::fs::read_to_string(validation.join("surge-front-vs-measured.svg")).unwrap();
+    assert!(figure.contains("Moyce (1952)") && figure.contains("adami2012"), "the legend names the data and the runs");
 }

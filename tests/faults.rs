@@ -82,8 +82,12 @@ mod unix {
                     .spawn()
                     .unwrap();
             wait_for_lines(&out.join("timings.csv"), 20, &mut child);
-            // SAFETY: a plain kill(2) of our own child.
-            assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
+            // The same request twice at once (as Slurm and `sph exp run` may both deliver it):
+            // one stop, with the state written, not the signal's default action.
+            for _ in 0..2 {
+                // SAFETY: a plain kill(2) of our own child.
+                assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
+            }
             let done = child.wait_with_output().unwrap();
             let stderr = String::from_utf8_lossy(&done.stderr);
             assert_eq!(done.status.code(), Some(code), "{name}: {stderr}");
@@ -136,37 +140,41 @@ mod unix {
         no_temporaries(tmp.path());
     }
 
-    /// Ctrl-C on `sph exp run` (SIGINT to its process group: the runner and the run it started)
-    /// stops the run, which writes its state, and then the experiment, which records the run as
+    /// Ctrl-C on `sph exp run` (SIGINT to its process group) and a SIGINT to the runner alone both
+    /// stop the run it started (in a process group of its own, it gets the signal from the runner
+    /// once), which writes its state, and then the experiment, which records the run as
     /// interrupted (to be run again) and exits 130.
     #[test]
     fn ctrl_c_stops_an_experiment_after_the_run_it_interrupts() {
-        let tmp = tempfile::tempdir().unwrap();
-        let exp =
-            "experiment \"long\"\nbox particles=1000 {\n    aspect 1 1 1\n}\nrun backend=\"cpu\" steps=100000000\n\
-                   sweep \"particles\" 1000 2000\n";
-        std::fs::write(tmp.path().join("long.kdl"), exp).unwrap();
-        let mut child = Command::new(env!("CARGO_BIN_EXE_sph"))
-            .args(["exp", "run", "long.kdl", "--out", "r"])
-            .current_dir(tmp.path())
-            .process_group(0)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let dir = tmp.path().join("r/long");
-        wait_for_lines(&dir.join("runs/0-0/timings.csv"), 10, &mut child);
-        // SAFETY: kill(2) of the process group the test made.
-        assert_eq!(unsafe { libc::kill(-(child.id() as i32), libc::SIGINT) }, 0);
-        let done = child.wait_with_output().unwrap();
-        let stderr = String::from_utf8_lossy(&done.stderr);
-        assert_eq!(done.status.code(), Some(130), "{stderr}");
-        assert!(stderr.contains("interrupted by SIGINT after 1 runs"), "{stderr}");
-        let records =
-            sph::experiment::results::read::<sph::experiment::RunRecord>(&dir.join("results.parquet")).unwrap();
-        assert_eq!(records.len(), 1, "the second point never started");
-        assert_eq!(records[0].status, "interrupted");
-        assert_eq!(summary(&dir.join("runs/0-0"))["status"], "interrupted", "the run's own summary");
+        for to_group in [true, false] {
+            let tmp = tempfile::tempdir().unwrap();
+            let exp =
+                "experiment \"long\"\nbox particles=1000 {\n    aspect 1 1 1\n}\nrun backend=\"cpu\" steps=100000000\n\
+                       sweep \"particles\" 1000 2000\n";
+            std::fs::write(tmp.path().join("long.kdl"), exp).unwrap();
+            let mut child = Command::new(env!("CARGO_BIN_EXE_sph"))
+                .args(["exp", "run", "long.kdl", "--out", "r"])
+                .current_dir(tmp.path())
+                .process_group(0)
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap();
+            let dir = tmp.path().join("r/long");
+            wait_for_lines(&dir.join("runs/0-0/timings.csv"), 10, &mut child);
+            let pid = child.id() as i32;
+            // SAFETY: kill(2) of the process group the test made, or of its leader alone.
+            assert_eq!(unsafe { libc::kill(if to_group { -pid } else { pid }, libc::SIGINT) }, 0);
+            let done = child.wait_with_output().unwrap();
+            let stderr = String::from_utf8_lossy(&done.stderr);
+            assert_eq!(done.status.code(), Some(130), "to the group: {to_group}: {stderr}");
+            assert!(stderr.contains("interrupted by SIGINT after 1 runs"), "{stderr}");
+            let records =
+                sph::experiment::results::read::<sph::experiment::RunRecord>(&dir.join("results.parquet")).unwrap();
+            assert_eq!(records.len(), 1, "the second point never started");
+            assert_eq!(records[0].status, "interrupted");
+            assert_eq!(summary(&dir.join("runs/0-0"))["status"], "interrupted", "the run's own summary");
+        }
     }
 
     /// Runs `args` with writes past `bytes` failing in every file (EFBIG, as a full disk fails

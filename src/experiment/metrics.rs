@@ -1,8 +1,51 @@
-//! Error metrics of a run against measured data: the surge front of a dam break against
-//! Martin & Moyce (1952), in their normalised units Z = x / a, T = t sqrt(g / a) (a the initial
-//! column width). One implementation for the validation test and the accuracy-cost experiment.
+//! Error metrics of a run against measured data: the surge front and the column height of a dam
+//! break against Martin & Moyce (1952), in their normalised units Z = x / a, H = eta / a,
+//! T = t sqrt(g / a) (a the initial column width). One implementation for the validation test and
+//! the experiments. The runner keeps each run's normalised curve (`curves/`), so a report can draw
+//! it over the measured points.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+use super::spec::Curve;
+
+/// The most samples a kept curve has: enough for a smooth line in a figure.
+const CURVE_SAMPLES: usize = 400;
+
+/// Where the runner keeps the normalised curve of a point's repeat, in the report folder `dir`.
+pub fn curve_path(dir: &Path, curve: Curve, point_index: usize, repeat: u64) -> PathBuf {
+    dir.join("curves").join(format!("{point_index}-{repeat}-{}.csv", curve.node()))
+}
+
+/// Where the runner keeps a copy of a metric's measured curve, so a report folder stands alone.
+pub fn reference_path(dir: &Path, curve: Curve) -> PathBuf {
+    dir.join("curves").join(format!("{}-reference.csv", curve.node()))
+}
+
+/// Whom a reference file cites: its first comment line up to the first `)` (the authors and the
+/// year, e.g. "Martin & Moyce (1952)"), else the file's name.
+pub fn describe_reference(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let first = text.lines().find_map(|l| l.strip_prefix('#')).and_then(|l| Some(l[..=l.find(')')?].trim()));
+    match first {
+        Some(s) if !s.is_empty() => s.to_string(),
+        _ => path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+    }
+}
+
+/// Writes a normalised curve up to `t_max` (and its first sample past it), thinned evenly to at
+/// most `CURVE_SAMPLES` samples, as `T,value` lines that [`read_curve`] reads back.
+pub fn write_curve(path: &Path, curve: &[(f64, f64)], t_max: f64) -> Result<(), String> {
+    let end = curve.partition_point(|(t, _)| *t <= t_max).saturating_add(1).min(curve.len());
+    let stride = end.div_ceil(CURVE_SAMPLES).max(1);
+    let mut text = String::from("# T = t sqrt(g / a), value / a\n");
+    for (t, v) in curve[..end].iter().step_by(stride) {
+        text.push_str(&format!("{t},{v}\n"));
+    }
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    }
+    crate::io::atomic::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
 
 /// The reference curve (T, Z) from a CSV file whose data lines start with a digit (header and
 /// comment lines are skipped).
@@ -62,6 +105,22 @@ mod tests {
         assert_eq!(pairs.len(), 7, "T = 0, 0.3, ..., 1.8");
         assert!((rms(&pairs).unwrap() - 0.1).abs() < 1e-12);
         assert_eq!(rms(&[]), None);
+    }
+
+    #[test]
+    fn a_kept_curve_is_thinned_to_its_samples_and_read_back_up_to_t_max() {
+        let dir = std::env::temp_dir().join(format!("sph-curve-{}", std::process::id()));
+        let path = curve_path(&dir, Curve::ColumnHeight, 3, 1);
+        let curve: Vec<(f64, f64)> = (0..2000).map(|i| (i as f64 * 0.002, 1.0 - i as f64 * 1e-4)).collect();
+        write_curve(&path, &curve, 2.0).unwrap();
+        let back = read_curve(&path).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(path.ends_with("curves/3-1-column-height.csv"));
+        assert!(back.len() <= CURVE_SAMPLES && back.len() >= CURVE_SAMPLES / 2, "{}", back.len());
+        assert_eq!(back[0], curve[0]);
+        assert!(back.iter().all(|p| curve.contains(p)), "samples are kept exactly");
+        let last = back.last().unwrap().0;
+        assert!(last <= 2.002 && last > 1.98, "the curve ends near t_max: {last}");
     }
 
     #[test]

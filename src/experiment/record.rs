@@ -81,6 +81,9 @@ pub struct RunRecord {
     pub max_density_error: f64,
     /// RMS surge-front error against the reference, in column widths (`metrics surge-front`).
     pub front_rms: Option<f64>,
+    /// RMS column-height error against the reference, in column widths (`metrics column-height`).
+    #[serde(default)]
+    pub height_rms: Option<f64>,
     /// "ok" or "failed".
     pub status: String,
     pub error: Option<String>,

@@ -4,9 +4,11 @@
 //! crash keeps what finished). Points already done with the same settings are skipped unless
 //! `force`; a failed run is recorded with its error and the others go on.
 
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Read};
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
 
 use kdl::KdlDocument;
 
@@ -18,7 +20,7 @@ use super::generate;
 use super::metrics;
 use super::record::{self, RunRecord};
 use super::results as frame;
-use super::spec::{Experiment, Metric, SceneSource, FULL};
+use super::spec::{Curve, Experiment, SceneSource, FULL};
 use super::sweep::{self, Point};
 use super::ExperimentError;
 
@@ -123,8 +125,8 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
         } else if !opts.quiet || row.error.is_some() {
             eprintln!("sph exp: [{}/{}] {} {} #{repeat}: {line}", k + 1, todo.len(), exp.name, point.label);
         }
-        // SIGINT / SIGTERM reach the run's process too (one process group; Slurm signals every
-        // process of the job), which writes its state and stops; the experiment stops after it.
+        // A SIGINT / SIGTERM was passed on to the run (`run_child`), which wrote its state and
+        // stopped; the experiment stops after it.
         outcome.interrupted = interrupt::received();
         if outcome.interrupted.is_some() && row.status != "ok" {
             row.status = INTERRUPTED.into();
@@ -191,8 +193,12 @@ pub fn scene_path(exp: &Experiment, path: &Path) -> PathBuf {
     exp.file.parent().unwrap_or(Path::new(".")).join(path)
 }
 
+/// The folder of one run while it runs (kept only when it fails).
+fn run_folder(dir: &Path, point: &Point, repeat: u64) -> PathBuf {
+    dir.join("runs").join(format!("{}-{repeat}", point.index))
+}
+
 fn run_one(exp: &Experiment, opts: &RunnerOptions, dir: &Path, point: &Point, repeat: u64, commit: &str) -> RunRecord {
-    let run_dir = dir.join("runs").join(format!("{}-{repeat}", point.index));
     let mut row = RunRecord {
         experiment: exp.name.clone(),
         experiment_file: exp.file.display().to_string(),
@@ -212,25 +218,68 @@ fn run_one(exp: &Experiment, opts: &RunnerOptions, dir: &Path, point: &Point, re
         params: point.params.iter().map(|(k, v)| (format!("sweep.{k}"), v.clone())).collect(),
         ..RunRecord::default()
     };
-    match launch(exp, opts, &run_dir, point, &mut row) {
+    match launch(exp, opts, (dir, repeat), point, &mut row) {
         Ok(()) => {
             row.status = "ok".into();
-            // Successful run folders are not kept: the record holds what the report needs.
-            let _ = std::fs::remove_dir_all(&run_dir);
+            // Successful run folders are not kept: the record and the curves hold what the report
+            // needs.
+            let _ = std::fs::remove_dir_all(run_folder(dir, point, repeat));
         }
         Err(e) => row.error = Some(e),
     }
     row
 }
 
+/// Runs a point's process to its end with its output captured. It runs in a process group of its
+/// own, and a SIGINT or SIGTERM that reaches the runner is passed on to it once: so a Ctrl-C at the
+/// terminal and a signal sent to the runner alone both stop the run with its state written (a
+/// copy that reaches the run directly too, as from Slurm, is the same request: `interrupt`). It
+/// gets SIGTERM if the runner dies.
+fn run_child(command: &mut Command) -> std::io::Result<Output> {
+    command.process_group(0).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
+    // SAFETY: prctl(2) is async-signal-safe, as is all that runs between fork and exec.
+    unsafe {
+        command.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+    let mut child = command.spawn()?;
+    fn drain(pipe: Option<impl Read + Send + 'static>) -> std::thread::JoinHandle<Vec<u8>> {
+        std::thread::spawn(move || {
+            let mut bytes = Vec::new();
+            if let Some(mut pipe) = pipe {
+                let _ = pipe.read_to_end(&mut bytes);
+            }
+            bytes
+        })
+    }
+    let (stdout, stderr) = (drain(child.stdout.take()), drain(child.stderr.take()));
+    let mut passed_on = false;
+    let status = loop {
+        if let Some(status) = child.try_wait()? {
+            break status;
+        }
+        if let (false, Some(signal)) = (passed_on, interrupt::received()) {
+            // SAFETY: kill(2) of our child, which has not been reaped (try_wait saw it running).
+            unsafe { libc::kill(child.id() as i32, signal.0) };
+            passed_on = true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let joined = |h: std::thread::JoinHandle<Vec<u8>>| h.join().unwrap_or_default();
+    Ok(Output { status, stdout: joined(stdout), stderr: joined(stderr) })
+}
+
 /// Runs the point's child process and fills `row` from its outputs.
 fn launch(
     exp: &Experiment,
     opts: &RunnerOptions,
-    run_dir: &Path,
+    (dir, repeat): (&Path, u64),
     point: &Point,
     row: &mut RunRecord,
 ) -> Result<(), String> {
+    let run_dir = &run_folder(dir, point, repeat);
     let _ = std::fs::remove_dir_all(run_dir);
     std::fs::create_dir_all(run_dir).map_err(|e| format!("cannot create {}: {e}", run_dir.display()))?;
     let scene = run_dir.join("scene.kdl");
@@ -265,7 +314,7 @@ fn launch(
         command.env("RAYON_NUM_THREADS", n.to_string());
     }
     row.command = format!("{command:?}").replace('"', "");
-    let output = command.output().map_err(|e| format!("cannot start {}: {e}", row.command))?;
+    let output = run_child(&mut command).map_err(|e| format!("cannot run {}: {e}", row.command))?;
     let summary = record::read_summary(&run_dir.join("summary.json"));
     if !output.status.success() {
         let stderr = String::from_utf8_lossy(&output.stderr);
@@ -303,13 +352,20 @@ fn launch(
     row.bytes_per_particle = s.bytes_per_particle;
     row.max_density_error = s.max_density_error;
     for m in &exp.metrics {
-        match m {
-            Metric::SurgeFront { probe, reference, length, gravity, t_max } => {
-                let samples = record::read_probe(&run_dir.join("probes.csv"), probe)?;
-                let reference = metrics::read_curve(&scene_path(exp, reference))?;
-                let pairs = metrics::compare(&metrics::normalise(&samples, *length, *gravity), &reference, *t_max);
-                row.front_rms = metrics::rms(&pairs);
-            }
+        let samples = record::read_probe(&run_dir.join("probes.csv"), &m.probe)?;
+        let reference = metrics::read_curve(&scene_path(exp, &m.reference))?;
+        let simulated = metrics::normalise(&samples, m.length, m.gravity);
+        let rms = metrics::rms(&metrics::compare(&simulated, &reference, m.t_max));
+        match m.curve {
+            Curve::SurgeFront => row.front_rms = rms,
+            Curve::ColumnHeight => row.height_rms = rms,
+        }
+        metrics::write_curve(&metrics::curve_path(dir, m.curve, point.index, repeat), &simulated, m.t_max)?;
+        let copy = metrics::reference_path(dir, m.curve);
+        if !copy.exists() {
+            let source = scene_path(exp, &m.reference);
+            let text = std::fs::read(&source).map_err(|e| format!("cannot read {}: {e}", source.display()))?;
+            atomic::write(&copy, text).map_err(|e| format!("cannot write {}: {e}", copy.display()))?;
         }
     }
     Ok(())

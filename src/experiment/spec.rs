@@ -12,9 +12,13 @@
 //!     point "monaghan1992"
 //!     point "seed" effects.pressure.form="seed"
 //! }
-//! metrics { surge-front probe="front" reference="../tests/data/front.csv" length=0.05715 }
+//! metrics {                                  // RMS against measured curves (T = t sqrt(g/a))
+//!     surge-front probe="front" reference="../tests/data/front.csv" length=0.05715
+//!     column-height probe="height_back" reference="../tests/data/height.csv" length=0.05715
+//! }
 //! table "cost" columns="wall_seconds front_rms"
 //! plot "pareto" x="wall_seconds" y="front_rms" series="sweep.form" log-x=#true
+//! plot "time" x="ranks" y="step_seconds" log-x=#true log-y=#true ideal="strong"  // + "time-efficiency"
 //! pareto "worth-it" cost="wall_seconds" error="front_rms"
 //! seed table=3 by="sweep.decomposition"
 //! profile "quick" { run backend="cpu" steps=3; sweep "time.cfl" 0.25 }
@@ -138,21 +142,58 @@ pub enum SettingKind {
     Scene(Override),
 }
 
-/// An error metric computed from each run's outputs.
+/// A curve of a dam break that a metric compares with measured data, both in Martin & Moyce's
+/// (1952) normalised units: lengths over the column width a, time T = t sqrt(g / a).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Curve {
+    /// The surge front Z = x / a.
+    SurgeFront,
+    /// The residual column height at the back wall H = eta / a.
+    ColumnHeight,
+}
+
+impl Curve {
+    pub const ALL: [Curve; 2] = [Curve::SurgeFront, Curve::ColumnHeight];
+
+    /// The node in `metrics`.
+    pub fn node(self) -> &'static str {
+        match self {
+            Curve::SurgeFront => "surge-front",
+            Curve::ColumnHeight => "column-height",
+        }
+    }
+
+    /// The result column of its RMS error.
+    pub fn column(self) -> &'static str {
+        match self {
+            Curve::SurgeFront => "front_rms",
+            Curve::ColumnHeight => "height_rms",
+        }
+    }
+
+    /// The axis label of the normalised curve.
+    pub fn label(self) -> &'static str {
+        match self {
+            Curve::SurgeFront => "surge front Z = x / a",
+            Curve::ColumnHeight => "column height H = eta / a",
+        }
+    }
+}
+
+/// An error metric computed from each run's outputs: the RMS of a probe's curve against measured
+/// data (see `experiment::metrics`).
 #[derive(Debug, Clone, PartialEq)]
-pub enum Metric {
-    /// RMS of the surge front against measured data (see `experiment::metrics`).
-    SurgeFront {
-        probe: String,
-        /// CSV of (T, Z) = (t sqrt(g/a), x/a), relative to the experiment file.
-        reference: PathBuf,
-        /// The column width a \[m\].
-        length: f64,
-        /// |g| \[m/s^2\].
-        gravity: f64,
-        /// Compare up to this T.
-        t_max: f64,
-    },
+pub struct Metric {
+    pub curve: Curve,
+    pub probe: String,
+    /// CSV of (T, value) in normalised units, relative to the experiment file.
+    pub reference: PathBuf,
+    /// The column width a \[m\].
+    pub length: f64,
+    /// |g| \[m/s^2\].
+    pub gravity: f64,
+    /// Compare up to this T.
+    pub t_max: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -169,6 +210,17 @@ pub struct PlotSpec {
     pub series: Option<String>,
     pub log_x: bool,
     pub log_y: bool,
+    /// Draw what ideal scaling would give, and an efficiency figure beside it.
+    pub ideal: Option<Scaling>,
+}
+
+/// Ideal parallel scaling from a series' first point (its smallest x, e.g. one rank).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scaling {
+    /// Fixed problem: y falls as 1 / x (efficiency y0 x0 / (x y)).
+    Strong,
+    /// Problem grows with x: y stays y0 (efficiency y0 / y).
+    Weak,
 }
 
 /// Pareto front of `error` over `cost`: which settings are worth it.
@@ -488,8 +540,10 @@ impl Parser {
                     self.shape(node, &[], 0);
                     for child in doc::nodes(node.children()) {
                         match child.name().value() {
-                            "surge-front" => metrics.extend(self.surge_front(child)),
-                            _ => self.unknown_node(child, &["surge-front"], "`metrics`"),
+                            name => match Curve::ALL.into_iter().find(|c| c.node() == name) {
+                                Some(curve) => metrics.extend(self.curve_metric(child, curve)),
+                                None => self.unknown_node(child, &Curve::ALL.map(Curve::node), "`metrics`"),
+                            },
                         }
                     }
                 }
@@ -505,13 +559,14 @@ impl Parser {
                     }
                 }
                 "plot" => {
-                    self.shape(node, &["x", "y", "series", "log-x", "log-y"], 1);
+                    self.shape(node, &["x", "y", "series", "log-x", "log-y", "ideal"], 1);
                     let name = self.text_arg(node, "a name");
                     let (x, y) = (self.required_text(node, "x"), self.required_text(node, "y"));
                     let series = self.text_prop(node, "series");
                     let (log_x, log_y) = (self.bool_prop(node, "log-x"), self.bool_prop(node, "log-y"));
+                    let ideal = self.scaling(node);
                     if let (Some((name, _)), Some(x), Some(y)) = (name, x, y) {
-                        plots.push(PlotSpec { name, x, y, series, log_x, log_y });
+                        plots.push(PlotSpec { name, x, y, series, log_x, log_y, ideal });
                     }
                 }
                 "pareto" => {
@@ -722,6 +777,28 @@ impl Parser {
         Some(run)
     }
 
+    /// A plot's `ideal="strong"|"weak"`.
+    fn scaling(&mut self, node: &KdlNode) -> Option<Scaling> {
+        const NAMES: [&str; 2] = ["strong", "weak"];
+        let e = doc::prop(node, "ideal")?;
+        match e.value().as_string() {
+            Some("strong") => Some(Scaling::Strong),
+            Some("weak") => Some(Scaling::Weak),
+            Some(other) => {
+                self.push(
+                    Problem::new(ErrorKind::UnknownValue, format!("unknown scaling `{other}`"))
+                        .label(value_span(e), "not a scaling")
+                        .help(unknown_name_help(other, &NAMES, "")),
+                );
+                None
+            }
+            None => {
+                self.wrong_type(e, "`ideal`", "a string");
+                None
+            }
+        }
+    }
+
     fn backend(&mut self, e: &KdlEntry) -> Option<String> {
         match e.value().as_string() {
             Some(b) if BACKENDS.contains(&b) => Some(b.to_string()),
@@ -888,19 +965,20 @@ impl Parser {
         Some(Setting { what, span })
     }
 
-    fn surge_front(&mut self, node: &KdlNode) -> Option<Metric> {
+    fn curve_metric(&mut self, node: &KdlNode, curve: Curve) -> Option<Metric> {
         self.shape(node, &["probe", "reference", "length", "gravity", "t-max"], 0);
         let probe = self.required_text(node, "probe");
         let reference = self.required_text(node, "reference");
         if doc::prop(node, "length").is_none() {
             self.push(
-                Problem::new(ErrorKind::Missing, "`surge-front` needs the property `length`")
+                Problem::new(ErrorKind::Missing, format!("`{}` needs the property `length`", curve.node()))
                     .label(name_span(node), "no `length` here")
-                    .help("the column width a [m] that normalises the front (Z = x / a, T = t sqrt(g / a))"),
+                    .help("the column width a [m] that normalises lengths and time (x / a, T = t sqrt(g / a))"),
             );
         }
         let length = self.positive(node, "length");
-        Some(Metric::SurgeFront {
+        Some(Metric {
+            curve,
             probe: probe?,
             reference: PathBuf::from(reference?),
             length: length?,

@@ -36,7 +36,9 @@ impl PointStats {
     }
 }
 
-/// Groups the runs with status "ok" by point: median, min and max of every numeric column.
+/// Groups the runs with status "ok" by point: median, min and max of every numeric column. Eager
+/// polars (columns read once, rows grouped here): the lazy engine would bring the streaming engine
+/// and its cloud I/O stack into the build for one group-by of a few hundred rows.
 pub fn point_stats(df: &DataFrame) -> PolarsResult<Vec<PointStats>> {
     if df.height() == 0 {
         return Ok(Vec::new());
@@ -49,57 +51,56 @@ pub fn point_stats(df: &DataFrame) -> PolarsResult<Vec<PointStats>> {
         .collect();
     let sweeps: Vec<String> =
         df.get_column_names().iter().filter(|n| n.starts_with("sweep.")).map(|n| n.to_string()).collect();
-    let mut keys: Vec<Expr> = vec![col("point_index"), col("point")];
-    keys.extend(sweeps.iter().map(|s| col(s.as_str())));
-    let mut aggs: Vec<Expr> = vec![col("repeat").count().alias("runs")];
-    for c in &numeric {
-        let x = col(c.as_str()).cast(DataType::Float64);
-        aggs.push(x.clone().median().alias(c.as_str()));
-        aggs.push(x.clone().min().alias(format!("{c}:min")));
-        aggs.push(x.max().alias(format!("{c}:max")));
+    let floats = |name: &str| -> PolarsResult<Vec<Option<f64>>> {
+        let column = df.column(name)?.cast(&DataType::Float64)?;
+        let values = column.f64()?;
+        Ok((0..values.len()).map(|i| values.get(i)).collect())
+    };
+    let texts = |name: &str| -> PolarsResult<Vec<String>> {
+        let column = df.column(name)?.cast(&DataType::String)?;
+        let values = column.str()?;
+        Ok((0..values.len()).map(|i| values.get(i).unwrap_or_default().to_string()).collect())
+    };
+    let (index, point, status) = (floats("point_index")?, texts("point")?, texts("status")?);
+    let labels: Vec<Vec<String>> = sweeps.iter().map(|n| texts(n)).collect::<PolarsResult<_>>()?;
+    let columns: Vec<Vec<Option<f64>>> = numeric.iter().map(|c| floats(c)).collect::<PolarsResult<_>>()?;
+    let mut groups: BTreeMap<(u64, String, Vec<String>), Vec<usize>> = BTreeMap::new();
+    for row in (0..df.height()).filter(|&i| status[i] == "ok") {
+        let key =
+            (index[row].unwrap_or(0.0) as u64, point[row].clone(), labels.iter().map(|l| l[row].clone()).collect());
+        groups.entry(key).or_default().push(row);
     }
-    let grouped = df
-        .clone()
-        .lazy()
-        .filter(col("status").eq(lit("ok")))
-        .group_by(keys)
-        .agg(aggs)
-        .sort(["point_index"], SortMultipleOptions::default())
-        .collect()?;
-    let f = |name: &str, i: usize| -> PolarsResult<Option<f64>> {
-        Ok(match grouped.column(name)?.get(i)? {
-            AnyValue::Float64(x) => Some(x),
-            AnyValue::Null => None,
-            other => other.extract::<f64>(),
-        })
-    };
-    let s = |name: &str, i: usize| -> PolarsResult<String> {
-        Ok(match grouped.column(name)?.get(i)? {
-            AnyValue::String(s) => s.to_string(),
-            AnyValue::StringOwned(s) => s.to_string(),
-            AnyValue::Null => String::new(),
-            other => other.to_string(),
-        })
-    };
-    (0..grouped.height())
-        .map(|i| {
-            let mut values = BTreeMap::new();
-            for c in &numeric {
-                if let (Some(m), Some(lo), Some(hi)) =
-                    (f(c, i)?, f(&format!("{c}:min"), i)?, f(&format!("{c}:max"), i)?)
-                {
-                    values.insert(c.clone(), (m, lo, hi));
-                }
-            }
-            Ok(PointStats {
-                index: f("point_index", i)?.unwrap_or(0.0) as u64,
-                point: s("point", i)?,
-                params: sweeps.iter().map(|n| Ok((n.clone(), s(n, i)?))).collect::<PolarsResult<_>>()?,
-                runs: f("runs", i)?.unwrap_or(0.0) as u64,
+    Ok(groups
+        .into_iter()
+        .map(|((index, point, labels), rows)| {
+            let values = numeric
+                .iter()
+                .zip(&columns)
+                .filter_map(|(name, column)| Some((name.clone(), spread(rows.iter().filter_map(|&r| column[r]))?)))
+                .collect();
+            PointStats {
+                index,
+                point,
+                params: sweeps.iter().cloned().zip(labels).collect(),
+                runs: rows.len() as u64,
                 values,
-            })
+            }
         })
-        .collect()
+        .collect())
+}
+
+/// (median, min, max) of the values (the median of an even count is the mean of the middle two),
+/// `None` for none.
+fn spread(values: impl Iterator<Item = f64>) -> Option<(f64, f64, f64)> {
+    let mut v: Vec<f64> = values.collect();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let median = match n {
+        0 => return None,
+        _ if n % 2 == 1 => v[n / 2],
+        _ => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    };
+    Some((median, v[0], v[n - 1]))
 }
 
 /// Title, unit and scale of a result column for tables and axes.
@@ -114,6 +115,7 @@ pub fn describe(column: &str) -> (String, &'static str, f64) {
         "particle_updates_per_second" => ("particle-updates/s", "1/s", 1.0),
         "interactions_per_second" => ("G interactions/s", "1e9/s", 1e-9),
         "front_rms" => ("front RMS error", "column widths a", 1.0),
+        "height_rms" => ("column height RMS error", "column widths a", 1.0),
         "max_density_error" => ("max density error", "", 1.0),
         "mean_neighbours" => ("neighbours per particle", "", 1.0),
         "ghosts" => ("ghosts per rank", "particles", 1.0),
@@ -184,6 +186,13 @@ pub fn markdown(stats: &[PointStats], columns: &[String]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_spread_of_repeats_is_median_min_max() {
+        assert_eq!(spread([3.0, 1.0, 2.0].into_iter()), Some((2.0, 1.0, 3.0)));
+        assert_eq!(spread([4.0, 1.0, 2.0, 3.0].into_iter()), Some((2.5, 1.0, 4.0)));
+        assert_eq!(spread(std::iter::empty()), None);
+    }
 
     #[test]
     fn numbers_keep_four_significant_digits() {
