@@ -539,11 +539,10 @@ impl Parser {
                 "metrics" => {
                     self.shape(node, &[], 0);
                     for child in doc::nodes(node.children()) {
-                        match child.name().value() {
-                            name => match Curve::ALL.into_iter().find(|c| c.node() == name) {
-                                Some(curve) => metrics.extend(self.curve_metric(child, curve)),
-                                None => self.unknown_node(child, &Curve::ALL.map(Curve::node), "`metrics`"),
-                            },
+                        let name = child.name().value();
+                        match Curve::ALL.into_iter().find(|c| c.node() == name) {
+                            Some(curve) => metrics.extend(self.curve_metric(child, curve)),
+                            None => self.unknown_node(child, &Curve::ALL.map(Curve::node), "`metrics`"),
                         }
                     }
                 }
