@@ -778,39 +778,33 @@ impl Parser {
 
     /// A plot's `ideal="strong"|"weak"`.
     fn scaling(&mut self, node: &KdlNode) -> Option<Scaling> {
-        const NAMES: [&str; 2] = ["strong", "weak"];
         let e = doc::prop(node, "ideal")?;
-        match e.value().as_string() {
-            Some("strong") => Some(Scaling::Strong),
-            Some("weak") => Some(Scaling::Weak),
-            Some(other) => {
-                self.push(
-                    Problem::new(ErrorKind::UnknownValue, format!("unknown scaling `{other}`"))
-                        .label(value_span(e), "not a scaling")
-                        .help(unknown_name_help(other, &NAMES, "")),
-                );
-                None
-            }
-            None => {
-                self.wrong_type(e, "`ideal`", "a string");
-                None
-            }
+        match self.choice(e, "ideal", "scaling", &["strong", "weak"])? {
+            "strong" => Some(Scaling::Strong),
+            _ => Some(Scaling::Weak),
         }
     }
 
     fn backend(&mut self, e: &KdlEntry) -> Option<String> {
+        self.choice(e, "backend", "backend", &BACKENDS).map(str::to_string)
+    }
+
+    /// The value of `e` if it is one of `names` (else a diagnostic naming `what` it should be).
+    fn choice(&mut self, e: &KdlEntry, key: &str, what: &str, names: &[&'static str]) -> Option<&'static str> {
         match e.value().as_string() {
-            Some(b) if BACKENDS.contains(&b) => Some(b.to_string()),
-            Some(b) => {
-                self.push(
-                    Problem::new(ErrorKind::UnknownValue, format!("unknown backend `{b}`"))
-                        .label(value_span(e), "not a backend")
-                        .help(unknown_name_help(b, &BACKENDS, "")),
-                );
-                None
-            }
+            Some(v) => match names.iter().find(|n| **n == v) {
+                Some(n) => Some(n),
+                None => {
+                    self.push(
+                        Problem::new(ErrorKind::UnknownValue, format!("unknown {what} `{v}`"))
+                            .label(value_span(e), format!("not a {what}"))
+                            .help(unknown_name_help(v, names, "")),
+                    );
+                    None
+                }
+            },
             None => {
-                self.wrong_type(e, "`backend`", "a string");
+                self.wrong_type(e, &format!("`{key}`"), "a string");
                 None
             }
         }
