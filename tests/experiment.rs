@@ -385,6 +385,9 @@ fn quick_profiles_run_end_to_end_on_the_cpu() {
     assert!(accuracy.iter().all(|r| r.front_rms.is_some_and(|e| e > 0.0 && e < 1.0)), "{accuracy:#?}");
     // Each run's normalised curves are kept beside the measured ones they were compared with.
     let validation = out.join("dam-break-validation-quick");
+    let exp = experiment::load(&root().join("experiments/dam-break-validation.kdl")).unwrap();
+    let metric = &exp.metrics[0];
+    let t_end = exp.plan(Some("quick")).0.until.unwrap() * (metric.gravity / metric.length).sqrt();
     for r in records(&validation) {
         assert!(
             r.front_rms.is_some_and(|e| e > 0.0 && e < 1.0) && r.height_rms.is_some_and(|e| e > 0.0 && e < 1.0),
@@ -393,10 +396,10 @@ fn quick_profiles_run_end_to_end_on_the_cpu() {
         for curve in ["surge-front", "column-height"] {
             let kept = validation.join(format!("curves/{}-{}-{curve}.csv", r.point_index, r.repeat));
             let samples = sph::experiment::metrics::read_curve(&kept).unwrap();
-            let t_end = samples.last().unwrap().0;
+            let last = samples.last().unwrap().0;
             assert!(
-                samples.len() > 20 && (0.6..0.7).contains(&t_end),
-                "{}: {} samples to T = {t_end}",
+                samples.len() > 20 && (last - t_end).abs() < 0.01,
+                "{}: {} samples to T = {last}, not {t_end}",
                 kept.display(),
                 samples.len()
             );
