@@ -356,6 +356,17 @@ fn launch(
         let reference = metrics::read_curve(&scene_path(exp, &m.reference))?;
         let simulated = metrics::normalise(&samples, m.length, m.gravity);
         let rms = metrics::rms(&metrics::compare(&simulated, &reference, m.t_max));
+        if rms.is_none() {
+            let end = simulated.last().map_or(0.0, |s| s.0);
+            eprintln!(
+                "sph exp: warning: {} {}: no measured point of {} lies within the run and t-max (the run ends at T = {end:.3}, the first point is at T = {:.3}): its {} is empty",
+                exp.name,
+                point.label,
+                m.reference.display(),
+                reference.first().map_or(f64::NAN, |r| r.0),
+                m.curve.column()
+            );
+        }
         match m.curve {
             Curve::SurgeFront => row.front_rms = rms,
             Curve::ColumnHeight => row.height_rms = rms,
