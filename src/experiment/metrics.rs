@@ -51,6 +51,11 @@ pub fn write_curve(path: &Path, curve: &[(f64, f64)], t_max: f64) -> Result<(), 
 /// comment lines are skipped).
 pub fn read_curve(path: &Path) -> Result<Vec<(f64, f64)>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    parse_curve(&text, path)
+}
+
+/// The (T, Z) lines of a curve file's `text` (`path` names it in errors).
+pub fn parse_curve(text: &str, path: &Path) -> Result<Vec<(f64, f64)>, String> {
     text.lines()
         .filter(|l| l.starts_with(|c: char| c.is_ascii_digit()))
         .map(|l| {

@@ -353,7 +353,11 @@ fn launch(
     row.max_density_error = s.max_density_error;
     for m in &exp.metrics {
         let samples = record::read_probe(&run_dir.join("probes.csv"), &m.probe)?;
-        let reference = metrics::read_curve(&scene_path(exp, &m.reference))?;
+        // Read once: compared here and copied beside the kept curves, so the report draws what
+        // the run was compared with.
+        let source = scene_path(exp, &m.reference);
+        let text = std::fs::read_to_string(&source).map_err(|e| format!("cannot read {}: {e}", source.display()))?;
+        let reference = metrics::parse_curve(&text, &source)?;
         let simulated = metrics::normalise(&samples, m.length, m.gravity);
         let rms = metrics::rms(&metrics::compare(&simulated, &reference, m.t_max));
         if rms.is_none() {
@@ -373,11 +377,7 @@ fn launch(
         }
         metrics::write_curve(&metrics::curve_path(dir, m.curve, point.index, repeat), &simulated, m.t_max)?;
         let copy = metrics::reference_path(dir, m.curve);
-        if !copy.exists() {
-            let source = scene_path(exp, &m.reference);
-            let text = std::fs::read(&source).map_err(|e| format!("cannot read {}: {e}", source.display()))?;
-            atomic::write(&copy, text).map_err(|e| format!("cannot write {}: {e}", copy.display()))?;
-        }
+        atomic::write(&copy, &text).map_err(|e| format!("cannot write {}: {e}", copy.display()))?;
     }
     Ok(())
 }

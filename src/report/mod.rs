@@ -65,10 +65,10 @@ pub fn write(dir: &Path) -> Result<PathBuf, ReportError> {
     }
     for p in &exp.plots {
         let figure = plot_figure(p, &stats);
-        md.push_str(&figure_section(dir, &p.name, &figure, &stats)?);
+        md.push_str(&figure_section(dir, &p.name, &figure, &spread_caption(&figure, &stats))?);
         if let Some(scaling) = p.ideal {
-            let name = format!("{}-efficiency", p.name);
-            md.push_str(&figure_section(dir, &name, &efficiency_figure(p, scaling, &figure), &stats)?);
+            let (name, efficiency) = (format!("{}-efficiency", p.name), efficiency_figure(p, scaling, &figure));
+            md.push_str(&figure_section(dir, &name, &efficiency, &spread_caption(&efficiency, &stats))?);
         }
     }
     if !exp.metrics.is_empty() {
@@ -267,19 +267,24 @@ fn efficiency_figure(p: &PlotSpec, scaling: Scaling, plot: &Figure) -> Figure {
     }
 }
 
-/// A figure's file pair and its markdown, with a caption saying what the error bars span.
-fn figure_section(dir: &Path, name: &str, figure: &Figure, stats: &[PointStats]) -> Result<String, ReportError> {
+/// Writes a figure's SVG and PNG and returns its markdown: a heading, the image and `caption`.
+fn figure_section(dir: &Path, name: &str, figure: &Figure, caption: &str) -> Result<String, ReportError> {
     figure::write(&dir.join(name), figure).map_err(ReportError::Figure)?;
+    Ok(format!("\n### {name}\n\n![{name}]({name}.svg)\n\n{caption} [PNG]({name}.png)\n"))
+}
+
+/// What a figure of point medians shows and what its error bars span.
+fn spread_caption(figure: &Figure, stats: &[PointStats]) -> String {
     let most = stats.iter().map(|s| s.runs).max().unwrap_or(0);
-    let caption = if figure.has_spread() {
+    if figure.has_spread() {
         format!("Medians over up to {most} repeats; error bars span the repeats' minimum to maximum.")
     } else if most > 1 {
         format!("Medians over up to {most} repeats, which agree: no error bars.")
     } else {
         "One run per point: no error bars.".to_string()
-    };
-    Ok(format!("\n### {name}\n\n![{name}]({name}.svg)\n\n{caption} [PNG]({name}.png)\n"))
+    }
 }
+
 /// The most simulated curves drawn over the measured ones; with more points, those on the Pareto
 /// front of the metric's error over wall time.
 const MOST_CURVES: usize = 8;
@@ -288,13 +293,11 @@ const MOST_CURVES: usize = 8;
 /// first successful repeat, as the runner kept them in `curves/` (with a copy of the reference).
 fn curve_section(dir: &Path, m: &Metric, records: &[RunRecord], stats: &[PointStats]) -> Result<String, ReportError> {
     let name = format!("{}-vs-measured", m.curve.node());
-    let mut md = format!("\n### {name}\n\n");
     let reference_path = metrics::reference_path(dir, m.curve);
     let Ok(reference) = metrics::read_curve(&reference_path) else {
-        md.push_str(
-            "The runs of this report kept no curves (they predate `curves/`): rerun them to draw this figure.\n",
-        );
-        return Ok(md);
+        return Ok(format!(
+            "\n### {name}\n\nThe runs of this report kept no curves (they predate `curves/`): rerun them to draw this figure.\n"
+        ));
     };
     let source = metrics::describe_reference(&reference_path);
     let column = m.curve.column();
@@ -336,12 +339,11 @@ fn curve_section(dir: &Path, m: &Metric, records: &[RunRecord], stats: &[PointSt
         log_y: false,
         series,
     };
-    figure::write(&dir.join(&name), &figure).map_err(ReportError::Figure)?;
-    md.push_str(&format!(
-        "![{name}]({name}.svg)\n\nSimulated curves of {chosen} (first repeat; RMS against the measured points up to T = {}), measured points in black. [PNG]({name}.png)\n",
+    let caption = format!(
+        "Simulated curves of {chosen} (first repeat; RMS against the measured points up to T = {}), measured points in black.",
         table::fmt_num(m.t_max)
-    ));
-    Ok(md)
+    );
+    figure_section(dir, &name, &figure, &caption)
 }
 
 /// The points that no other point beats on both cost and error (lower is better for both).
@@ -405,8 +407,7 @@ fn pareto_section(p: &ParetoSpec, stats: &[PointStats], dir: &Path) -> Result<St
             },
         ],
     };
-    figure::write(&dir.join(&p.name), &figure).map_err(ReportError::Figure)?;
-    md.push_str(&format!("\n![{}]({}.svg)\n\n[PNG]({}.png)\n", p.name, p.name, p.name));
+    md.push_str(&figure_section(dir, &p.name, &figure, &spread_caption(&figure, stats))?);
     let best = front.iter().filter(|(_, e)| *e).map(|(s, _)| s.point.as_str()).collect::<Vec<_>>();
     md.push_str(&format!("\nOn the front: {}.\n", if best.is_empty() { "none".into() } else { best.join("; ") }));
     Ok(md)
