@@ -21,6 +21,7 @@
 #define SPH_FLAG_KICK_DRIFT 1u
 #define SPH_FLAG_COPY_ACCEL 2u
 #define SPH_FLAG_FINAL_KICK 4u
+#define SPH_FLAG_DENSITY_STATE 8u
 
 // No particle broke the guard. Rust twin: backend::cuda::params::NO_VIOLATION.
 #define SPH_NO_VIOLATION 0xffffffffu

@@ -41,13 +41,15 @@ extern "C" __global__ void count_fluid(
     slot_of[i] = atomicAdd(&counts[cell], 1u);
 }
 
-// Rust twin: the `sort` phase of backend::cpu::CpuSolver::neighbours (reordering pos, vel, id),
-// fused with the first kick and the drift of CpuSolver::step.
+// Rust twin: the `sort` phase of backend::cpu::CpuSolver::neighbours (reordering pos, vel, id,
+// and with SPH_FLAG_DENSITY_STATE the densities), fused with the first kick and the drift of
+// CpuSolver::step.
 extern "C" __global__ void scatter_fluid(
     const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
-    const float3* __restrict__ acc, const unsigned int* __restrict__ start,
+    const float3* __restrict__ acc, const float* __restrict__ rho, const unsigned int* __restrict__ start,
     const unsigned int* __restrict__ cell_of, const unsigned int* __restrict__ slot_of,
-    float4* __restrict__ pos_out, float3* __restrict__ vel_out, float3* __restrict__ acc_out) {
+    float4* __restrict__ pos_out, float3* __restrict__ vel_out, float3* __restrict__ acc_out,
+    float* __restrict__ rho_out) {
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= p.n || cell_of[i] == SPH_NO_CELL) {
         return;
@@ -64,6 +66,9 @@ extern "C" __global__ void scatter_fluid(
     vel_out[k] = v;
     if (p.flags & SPH_FLAG_COPY_ACCEL) {
         acc_out[k] = a;
+    }
+    if (p.flags & SPH_FLAG_DENSITY_STATE) {
+        rho_out[k] = rho[i];
     }
 }
 

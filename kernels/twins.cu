@@ -26,10 +26,11 @@ struct TwinOutput {
     float viscosity[3];
     float body[3];
     float wall[2];
+    float density_rate;
 };
 
 static_assert(sizeof(TwinInput) == 72, "TwinInput differs from backend::cuda::twins::TwinInput");
-static_assert(sizeof(TwinOutput) == 48, "TwinOutput differs from backend::cuda::twins::TwinOutput");
+static_assert(sizeof(TwinOutput) == 52, "TwinOutput differs from backend::cuda::twins::TwinOutput");
 
 extern "C" __global__ void eval_twins(const TwinInput* in, TwinOutput* out, unsigned int n) {
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
@@ -74,5 +75,11 @@ extern "C" __global__ void eval_twins(const TwinInput* in, TwinOutput* out, unsi
 #endif
     o.wall[0] = wall.x;
     o.wall[1] = wall.y;
+#if SPH_CONTINUITY
+    o.density_rate = density_fluid_rate(make_float3(a.xij[0], a.xij[1], a.xij[2]), a.r2,
+                                        make_float3(a.vij[0], a.vij[1], a.vij[2]), a.rho_i, a.rho_j, a.grad_factor);
+#else
+    o.density_rate = 0.0f;
+#endif
     out[i] = o;
 }

@@ -237,6 +237,16 @@ fn gpu_matches_cpu_over_a_short_horizon() {
             "experiments/scenes/dam-break.kdl",
             &["scene=dam-break-cells-1", "neighbour-search.cells-per-radius=1"],
         )),
+        // The continuity density with delta-SPH (physics::density): the densities are state
+        // on both backends, sorted with the particles.
+        Case::of(shipped(
+            "experiments/scenes/dam-break.kdl",
+            &["scene=dam-break-delta-sph", "effects.density-diffusion.delta=0.1"],
+        )),
+        Case::of(shipped(
+            "experiments/scenes/hydrostatic.kdl",
+            &["scene=hydrostatic-delta-sph", "effects.density-diffusion.delta=0.1"],
+        )),
     ];
     let mut failures = Vec::new();
     for case in &cases {
@@ -474,7 +484,8 @@ fn every_kernel_loads_and_the_memory_is_counted() {
 }
 
 /// The variants of the twin test: every kernel family, pressure model (none; linear or Tait,
-/// clamped or not, either force formulation), viscosity model and body force appears.
+/// clamped or not, either force formulation), viscosity model, body force and density model
+/// appears.
 fn twin_variants() -> Vec<Variant> {
     EosChoice::all()
         .into_iter()
@@ -487,6 +498,7 @@ fn twin_variants() -> Vec<Variant> {
             periodic: false,
             boundary: true,
             wall: k % 4 >= 2,
+            continuity: eos != EosChoice::None && k % 3 != 0,
             cell_span: 1,
         })
         .collect()
@@ -525,6 +537,7 @@ fn every_device_function_matches_its_rust_twin() {
             (0..3).for_each(|i| same("viscosity_accel", g.viscosity[i], c.viscosity[i]));
             (0..3).for_each(|i| same("body_accel", g.body[i], c.body[i]));
             same("wall_state pressure", g.wall[0], c.wall[0]);
+            same("density_fluid_rate", g.density_rate, c.density_rate);
             match tait {
                 None => {
                     same("eos_pressure", g.pressure, c.pressure);

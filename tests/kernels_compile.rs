@@ -20,10 +20,11 @@ const ARCH: i32 = 90;
 
 /// The variants whose kernels are compiled: the product of every choice but the neighbour search's
 /// structure (periodic wrap x cell span, six), which takes turns instead: each physics combination
-/// (216) without boundary particles, with them, and (192 with pressure) with extrapolated walls
-/// gets one structure, the next combination the next one. That is 624 variants instead of 3744
-/// (CI's 2 cores took 585 s for the 2592 of the product before the walls), with every structure
-/// met by every kernel family, pressure model, viscosity, boundary and wall setting.
+/// (216) without boundary particles, with them, and (the 192 with pressure) with extrapolated
+/// walls and with a continuity density gets one structure, the next combination the next one.
+/// That is 1200 variants instead of 7200 (CI's 2 cores took 585 s for the 2592 of the product
+/// before the walls), with every structure met by every kernel family, pressure model,
+/// viscosity, boundary, wall and density setting.
 /// It covers every file's own combinations where the file reads no physics (checked below), and
 /// for force.cu it relies on the structure reaching only the cell loop of common.cuh, never the
 /// physics it calls: `the_neighbour_search_structure_stays_out_of_the_physics` checks that.

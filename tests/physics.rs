@@ -1,5 +1,6 @@
 //! Physics invariants of the CPU solver: pairwise forces equal and opposite, momentum and
-//! particle count conserved for an isolated block, absent effects contributing nothing.
+//! particle count conserved for an isolated block, absent effects contributing nothing, density
+//! diffusion smoothing density noise.
 
 mod common;
 
@@ -235,4 +236,76 @@ fn a_block_thrown_through_the_floor_is_counted_as_leaked() {
             hard_cases::thrown_block_leaks(&format!("{ranks} slabs"), &got);
         }
     }
+}
+
+/// Fluid at rest filling a box periodic on every axis, Tait pressure, no viscosity.
+const PERIODIC_BOX: &str = r#"
+    scene "periodic-box"
+    fluid spacing=0.01 lattice-factor=1 kernel-spacings=2.6
+    kernel "wendland-c2"
+    block {
+        min 0 0 0
+        max 0.1 0.1 0.1
+    }
+    boundary {
+        tank {
+            min 0 0 0
+            max 0.1 0.1 0.1
+            open "x-" "x+" "y-" "y+" "z-" "z+"
+        }
+        periodic "x" "y" "z"
+    }
+    effects {
+        pressure eos="tait" sound-speed=10
+    }
+    time steps=1 {
+        cfl 0.25
+    }
+"#;
+
+/// The periodic box with its densities perturbed by up to 1 % at random (a fixed sequence), run
+/// `n` steps with `density-diffusion delta=DELTA`: the spread (standard deviation) of the
+/// densities before and after \[kg/m^3\], and how far their mean moved.
+fn perturbed_box(delta: &str, n: usize) -> (f64, f64, f64) {
+    let scene = common::scene_with(PERIODIC_BOX, &[&format!("effects.density-diffusion.delta={delta}")]);
+    let mut particles = sph::backend::Particles::of_scene(&scene);
+    let mut state = 0x9e37_79b9_u32;
+    for rho in &mut particles.density {
+        state ^= state << 13;
+        state ^= state >> 17;
+        state ^= state << 5;
+        *rho *= 1.0 + 0.01 * ((state >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * 2.0;
+    }
+    let spread = |rho: &[f32]| {
+        let mean = rho.iter().map(|&r| r as f64).sum::<f64>() / rho.len() as f64;
+        let var = rho.iter().map(|&r| (r as f64 - mean).powi(2)).sum::<f64>() / rho.len() as f64;
+        (var.sqrt(), mean)
+    };
+    let (before, mean_before) = spread(&particles.density);
+    let mut backend = cpu::build_from(&scene, particles);
+    steps(&scene, backend.as_mut(), n);
+    let after = backend.snapshot();
+    assert!(all_finite(&after));
+    let (spread_after, mean) = spread(&after.density);
+    (before, spread_after, mean - mean_before)
+}
+
+/// The delta-SPH term (Molteni & Colagrossi 2009) diffuses density noise; the continuity
+/// equation alone (delta = 0) turns it into sound. Measured after 40 steps: the spread falls from
+/// 5.6 to 4.1 kg/m^3 with delta = 0 and to 0.25 with delta = 0.1. The diffusion itself keeps
+/// sum_i ln rho_i (each pair's terms cancel); the mean moves only with the discrete divergence of
+/// the motion the noise starts: +1.0 kg/m^3 with delta = 0, +0.10 with delta = 0.1 (the CPU run
+/// is the same bits on any thread count: the bounds are twice the measured values).
+#[test]
+fn density_diffusion_smooths_density_noise() {
+    let (before, plain, moved_plain) = perturbed_box("0", 40);
+    let (_, diffused, moved_diffused) = perturbed_box("0.1", 40);
+    println!(
+        "density spread: initial {before:.4}, after 40 steps delta 0: {plain:.4}, delta 0.1: {diffused:.4}; mean \
+         moved {moved_plain:e}, {moved_diffused:e} kg/m^3"
+    );
+    assert!(diffused < 0.1 * before, "delta-SPH left {diffused} of an initial spread of {before} kg/m^3");
+    assert!(diffused < 0.15 * plain, "delta 0.1 spread {diffused}, delta 0 spread {plain}");
+    assert!(moved_diffused.abs() < 0.2, "delta 0.1: the mean density moved by {moved_diffused} kg/m^3");
+    assert!(moved_plain.abs() < 2.0, "delta 0: the mean density moved by {moved_plain} kg/m^3");
 }

@@ -153,6 +153,49 @@ mod unix {
         assert!(summary(&got)["resumed_from"].as_u64().is_some());
     }
 
+    /// A continuity density (`effects.density-diffusion`) is state: stopped by SIGTERM after a
+    /// checkpoint and resumed, the run ends byte for byte as the one never stopped (the
+    /// densities come back from the checkpoint; a resumed run that summed them or restarted
+    /// them at rho0 would differ in the first probe row after the checkpoint).
+    #[test]
+    fn a_continuity_density_resumes_exactly() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (want, got) = (tmp.path().join("want"), tmp.path().join("got"));
+        let (want_s, got_s) = (want.display().to_string(), got.display().to_string());
+        fn args(out: &str) -> [&str; 12] {
+            [
+                "run",
+                DAM_BREAK,
+                "--backend",
+                "cpu",
+                "--steps",
+                "300",
+                "--set",
+                EVERY,
+                "--set",
+                "effects.density-diffusion.delta=0.1",
+                "--out",
+                out,
+            ]
+        }
+        let reference = run(&args(&want_s));
+        assert!(reference.status.success(), "{}", String::from_utf8_lossy(&reference.stderr));
+        assert!(summary(&want)["effects"].to_string().contains("density-diffusion"), "{}", summary(&want));
+        let mut child = sph(&args(&got_s)).spawn().unwrap();
+        let start = Instant::now();
+        while newest_step(&got) < 100 && child.try_wait().unwrap().is_none() {
+            assert!(start.elapsed() < Duration::from_secs(60), "no checkpoint after step 100");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        // SAFETY: a plain kill(2) of our own child.
+        assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+        let stopped = child.wait_with_output().unwrap();
+        assert_eq!(stopped.status.code(), Some(143), "{}", String::from_utf8_lossy(&stopped.stderr));
+        let resumed = run(&["run", "--resume", got_s.as_str()]);
+        assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+        same_run(&got, &want);
+    }
+
     fn options(out: &Path, steps: u64) -> RunOptions {
         RunOptions { steps: Some(steps), ..RunOptions::new(BackendChoice::Cpu, out.to_path_buf()) }
     }

@@ -8,9 +8,23 @@ use sph::backend::cpu;
 use sph::experiment::metrics;
 use sph::scene::{BoundaryPressure, Probe};
 
-#[test]
-fn hydrostatic_tank_settles_to_rho_g_h() {
-    let scene = shipped("experiments/scenes/hydrostatic.kdl", &[]);
+/// What the hydrostatic tank measures after settling (means over 0.4 s < t <= 0.6 s: WCSPH
+/// pressure carries acoustic noise of several percent).
+struct Settled {
+    /// The surface height \[m\] (filled to 0.1 m).
+    height: f64,
+    /// (z, mean pressure) of each gauge in the water, and of the one on the floor.
+    gauges: Vec<(f64, f64)>,
+    floor: f64,
+    /// The deepest a particle reached into a wall, in spacings.
+    deepest: f64,
+    /// Kinetic energy: its peak and its last value \[J\].
+    ke_peak: f64,
+    ke_last: f64,
+}
+
+fn hydrostatic_tank(overrides: &[&str]) -> Settled {
+    let scene = shipped("experiments/scenes/hydrostatic.kdl", overrides);
     assert_eq!(scene.boundary.pressure, BoundaryPressure::Adami2012);
     let mut backend = cpu::build(&scene);
     let probes = scene.probes.clone();
@@ -20,41 +34,75 @@ fn hydrostatic_tank_settles_to_rho_g_h() {
     let ke = find(|p| matches!(p, Probe::KineticEnergy { .. }));
     let surface = find(|p| matches!(p, Probe::WaterHeight { .. }));
     let penetration = find(|p| matches!(p, Probe::WallPenetration { .. }));
-    // Average over the last 0.2 s: WCSPH pressure carries acoustic noise of several percent.
     let tail: Vec<&Vec<f64>> = samples.iter().filter(|(t, _)| *t > 0.4).map(|(_, v)| v).collect();
     let mean = |k: usize| tail.iter().map(|v| v[k]).sum::<f64>() / tail.len() as f64;
-    let height = mean(surface);
-    assert!((height - 0.1).abs() < 0.004, "the surface settled at {height} m (filled to 0.1 m)");
-    // (z, mean pressure) of each gauge: on the floor, and in the water.
     type Gauges = Vec<(f64, f64)>;
     let (floor, gauges): (Gauges, Gauges) = probes
         .iter()
         .enumerate()
         .filter_map(|(k, p)| if let Probe::PressureAt { at, .. } = p { Some((at[2], mean(k))) } else { None })
         .partition(|&(z, _)| z == 0.0);
-    for &(z, p) in &gauges {
-        let expect = 1000.0 * 9.81 * (height - z);
-        // 5 %: measured +2.3 % and +1.3 % at 12 and 20 spacings of depth, the same ~10 Pa over
-        // rho g h at both (the gradient below is right), with the Shepard interpolation of the
-        // summed density; the mirrored walls read +3.9 % at 20 spacings.
-        assert!((p - expect).abs() < 0.05 * expect, "pressure at z = {z}: {p} Pa vs rho g h = {expect} Pa");
+    let [(_, floor)] = floor[..] else { panic!("one floor gauge expected: {floor:?}") };
+    Settled {
+        height: mean(surface),
+        gauges,
+        floor,
+        deepest: samples.iter().map(|(_, v)| v[penetration]).fold(0.0, f64::max),
+        ke_peak: samples.iter().map(|(_, v)| v[ke]).fold(0.0, f64::max),
+        ke_last: samples.last().unwrap().1[ke],
     }
-    // The head between the gauges: 1 % (the goal). Measured -0.3 % with the extrapolated
-    // walls; the mirrored ones (Akinci et al. 2012) give +8.8 %.
-    let [(z_hi, p_hi), (z_lo, p_lo)] = gauges[..] else { panic!("two pressure gauges expected: {gauges:?}") };
+}
+
+/// The checks both density models pass: the surface, the head between the gauges (within
+/// `head_tolerance` of rho g dz), the floor carrying the column's weight (rho0 g 0.1 m whatever
+/// the compression: the floor gauge reads the fluid and the wall particles' extrapolated
+/// pressures), no wall penetration past 0.1 spacing, the kinetic energy decaying. Returns each
+/// gauge's height and relative error against rho g h below the settled surface.
+fn check_settled(s: &Settled, head_tolerance: f64) -> Vec<(f64, f64)> {
+    assert!((s.height - 0.1).abs() < 0.004, "the surface settled at {} m (filled to 0.1 m)", s.height);
+    let [(z_hi, p_hi), (z_lo, p_lo)] = s.gauges[..] else { panic!("two pressure gauges expected: {:?}", s.gauges) };
     let (head, expect) = (p_lo - p_hi, 1000.0 * 9.81 * (z_hi - z_lo));
-    assert!((head - expect).abs() < 0.01 * expect, "{head} Pa between z = {z_hi} and {z_lo}: rho g dz = {expect} Pa");
-    // The floor carries the column's weight, rho0 g 0.1 m whatever the compression: the gauge on
-    // it reads the fluid and the wall particles' extrapolated pressures.
-    let [(_, p_floor)] = floor[..] else { panic!("one floor gauge expected: {floor:?}") };
+    assert!(
+        (head - expect).abs() < head_tolerance * expect,
+        "{head} Pa between z = {z_hi} and {z_lo}: rho g dz = {expect} Pa"
+    );
     let weight = 1000.0 * 9.81 * 0.1;
-    assert!((p_floor - weight).abs() < 0.02 * weight, "floor pressure {p_floor} Pa vs rho0 g H = {weight} Pa");
-    let deepest = samples.iter().map(|(_, v)| v[penetration]).fold(0.0, f64::max);
-    assert!(deepest < 0.1, "a particle reached {deepest} spacings into a wall");
-    let peak = samples.iter().map(|(_, v)| v[ke]).fold(0.0, f64::max);
-    let last = samples.last().unwrap().1[ke];
-    assert!(peak > 0.0);
-    assert!(last < 0.2 * peak, "kinetic energy did not decay: peak {peak} J, end {last} J");
+    assert!((s.floor - weight).abs() < 0.02 * weight, "floor pressure {} Pa vs rho0 g H = {weight} Pa", s.floor);
+    assert!(s.deepest < 0.1, "a particle reached {} spacings into a wall", s.deepest);
+    assert!(s.ke_peak > 0.0);
+    assert!(s.ke_last < 0.2 * s.ke_peak, "kinetic energy did not decay: peak {} J, end {} J", s.ke_peak, s.ke_last);
+    s.gauges.iter().map(|&(z, p)| (z, p / (1000.0 * 9.81 * (s.height - z)) - 1.0)).collect()
+}
+
+/// The summed density. The head between the gauges within 1 % (the goal): measured -0.3 %
+/// with the extrapolated walls; the mirrored ones (Akinci et al. 2012) give +8.8 %.
+#[test]
+fn hydrostatic_tank_settles_to_rho_g_h() {
+    for (z, e) in check_settled(&hydrostatic_tank(&[]), 0.01) {
+        // 5 %: measured +2.3 % and +1.3 % at 12 and 20 spacings of depth, the same ~10 Pa over
+        // rho g h at both (the gradient is right), with the Shepard interpolation of the summed
+        // density; the mirrored walls read +3.9 % at 20 spacings.
+        assert!(e.abs() < 0.05, "pressure at z = {z} off rho g h by {:+.2} %", 100.0 * e);
+    }
+}
+
+/// The continuity density with delta-SPH diffusion and its hydrostatic correction (Fourtakas et
+/// al. 2019): the same tank passes the same checks, and its pressure at depth is within 1 % of
+/// rho g h (the goal), where the summed density's is 2.3 % over.
+///
+/// Measured (0.4 s < t <= 0.6 s): +0.24 % at 12 and +0.76 % at 20 spacings of depth, the floor
+/// +0.7 %; run on to 2 s (`sph run experiments/scenes/hydrostatic.kdl --until 2 --set
+/// effects.density-diffusion.delta=0.1`): +0.18 % and +0.68 %, the summed density +3.8 % and
+/// +2.6 %. The head between the gauges is +1.6 % here: with densities near rho0 the particle
+/// volumes are the lattice's, and the Wendland C2 kernel at 2.6 spacings underestimates a
+/// gradient on the cubic lattice (sum_j V_j F(r) z_ij^2 = 0.979, not 1), so the column needs a
+/// 1 / 0.979 = 2.1 % steeper pressure to stand; the summed density compensates through its
+/// volumes. Its bound is 2.5 %, above that prediction.
+#[test]
+fn hydrostatic_tank_with_density_diffusion_settles_to_rho_g_h() {
+    for (z, e) in check_settled(&hydrostatic_tank(&["effects.density-diffusion.delta=0.1"]), 0.025) {
+        assert!(e.abs() < 0.01, "pressure at z = {z} off rho g h by {:+.2} %", 100.0 * e);
+    }
 }
 
 #[test]

@@ -296,6 +296,10 @@ pub struct Particles {
     /// The accelerations of the last force pass: `Backend::load` uses them for the first half
     /// kick; the constructors compute their own.
     pub acceleration: Vec<[f32; 3]>,
+    /// Densities \[kg/m^3\]: with a continuity density (`physics::density`) part of the
+    /// state, which the constructors take as given; a summed density is recomputed from the
+    /// positions.
+    pub density: Vec<f32>,
     pub id: Vec<u32>,
 }
 
@@ -304,8 +308,24 @@ impl Particles {
     pub fn of_scene(scene: &crate::scene::Scene) -> Self {
         let (position, velocity) = crate::scene::geometry::fluid_particles(scene);
         let id = (0..position.len() as u32).collect();
-        let acceleration = vec![[0.0; 3]; position.len()];
-        Self { position, velocity, acceleration, id }
+        Self::at_rest(scene, position, velocity, id)
+    }
+
+    /// Particles at the given positions, velocities and ids, without acceleration, at rho0.
+    pub fn at_rest(
+        scene: &crate::scene::Scene,
+        position: Vec<[f32; 3]>,
+        velocity: Vec<[f32; 3]>,
+        id: Vec<u32>,
+    ) -> Self {
+        let n = position.len();
+        Self {
+            position,
+            velocity,
+            acceleration: vec![[0.0; 3]; n],
+            density: vec![scene.fluid.rest_density as f32; n],
+            id,
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -321,15 +341,18 @@ impl Particles {
         self.position.push(other.position[i]);
         self.velocity.push(other.velocity[i]);
         self.acceleration.push(other.acceleration[i]);
+        self.density.push(other.density[i]);
         self.id.push(other.id[i]);
     }
 
-    /// The particles of a snapshot (their positions, velocities, accelerations and ids).
+    /// The particles of a snapshot (their positions, velocities, accelerations, densities and
+    /// ids).
     pub fn of_snapshot(s: &Snapshot) -> Self {
         Self {
             position: s.position.clone(),
             velocity: s.velocity.clone(),
             acceleration: s.acceleration.clone(),
+            density: s.density.clone(),
             id: s.id.clone(),
         }
     }

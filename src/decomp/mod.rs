@@ -226,6 +226,13 @@ impl<'c> Distributed<'c> {
         choice: BackendChoice,
         start: Start<'_>,
     ) -> Result<(Self, String), DecompError> {
+        if scene.effects.density_diffusion.is_some() && comm.size() > 1 {
+            return Err(DecompError::Layout(format!(
+                "`density-diffusion` runs on one rank for now ({} asked): the halo records carry no densities, \
+                 which a continuity density needs on the ghosts",
+                comm.size()
+            )));
+        }
         let me = comm.rank();
         let support = scene.fluid.kernel_radius;
         let depth = crate::physics::force_depth(scene);
@@ -237,8 +244,7 @@ impl<'c> Distributed<'c> {
                 // The lattice of this rank's subdomain and of the halo around it, nothing more.
                 let (position, velocity, id) =
                     geometry::fluid_particles_in(scene, &layout.subdomain(me).grown(halo_depth));
-                let acceleration = vec![[0.0; 3]; id.len()];
-                let near = Particles { position, velocity, acceleration, id };
+                let near = Particles::at_rest(scene, position, velocity, id);
                 let (owned, ghosts) = split(&layout, me, halo_depth, &near);
                 (layout, owned, ghosts, None)
             }

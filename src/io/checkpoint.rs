@@ -1,6 +1,7 @@
 //! Checkpoints: what a run needs to go on where it stopped. `OUT/checkpoints/step-NNNNNNNNNN/`
 //! holds one part per rank (`rank-RRRR.bin`: the particles the rank owns, in its backend's
-//! order, with positions, velocities, the accelerations of the last force pass and ids, then the
+//! order, with positions, velocities, the accelerations of the last force pass, the densities
+//! of the last density pass (`backend::Particles`) and ids, then the
 //! SHA-256 of all that) and rank 0's manifest (`checkpoint.json`: time, step, the run's counters,
 //! the decomposition's cuts, each part's size and checksum). Every file is written whole
 //! (`io::atomic`); the manifest is written last, after every rank's part, so a checkpoint without
@@ -21,10 +22,12 @@ pub const DIR: &str = "checkpoints";
 /// The manifest of one checkpoint, written after all its parts.
 pub const MANIFEST: &str = "checkpoint.json";
 /// The version of the layout below; a checkpoint of another is refused.
-pub const FORMAT: u32 = 1;
+pub const FORMAT: u32 = 2;
 /// Complete checkpoints kept: older ones are removed once a newer one is whole.
 const KEEP: usize = 2;
-const MAGIC: &[u8; 8] = b"SPHCKPT1";
+const MAGIC: &[u8; 8] = b"SPHCKPT2";
+/// Bytes per particle: position, velocity, acceleration, density, id.
+const PER_PARTICLE: usize = 44;
 const DIGEST: usize = 32;
 
 // The parts hold the host's f32 and u32 as they are in memory.
@@ -154,12 +157,13 @@ pub fn write_part(dir: &Path, rank: usize, p: &Particles) -> Result<Part, Output
     let path = dir.join(part_name(rank));
     let io = |source| OutputError::Io { path: path.clone(), source };
     std::fs::create_dir_all(dir).map_err(io)?;
-    let mut bytes = Vec::with_capacity(16 + p.len() * 40 + DIGEST);
+    let mut bytes = Vec::with_capacity(16 + p.len() * PER_PARTICLE + DIGEST);
     bytes.extend_from_slice(MAGIC);
     bytes.extend_from_slice(&(p.len() as u64).to_le_bytes());
     for field in [&p.position, &p.velocity, &p.acceleration] {
         bytes.extend_from_slice(bytemuck::cast_slice(field));
     }
+    bytes.extend_from_slice(bytemuck::cast_slice(&p.density));
     bytes.extend_from_slice(bytemuck::cast_slice(&p.id));
     let digest = Sha256::digest(&bytes);
     bytes.extend_from_slice(&digest);
@@ -173,7 +177,7 @@ pub fn read_part(dir: &Path, part: &Part) -> Result<Particles, CheckpointError> 
     let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io { path: path.clone(), source })?;
     let corrupt = |why: String| CheckpointError::Corrupt { path: path.clone(), why, older: None };
     let n = part.particles as usize;
-    let expected = 16 + n * 40 + DIGEST;
+    let expected = 16 + n * PER_PARTICLE + DIGEST;
     if bytes.len() != expected {
         return Err(corrupt(format!(
             "{} bytes where {n} particles take {expected} (the file was cut short or changed)",
@@ -197,8 +201,9 @@ pub fn read_part(dir: &Path, part: &Part) -> Result<Particles, CheckpointError> 
     let position = bytemuck::pod_collect_to_vec(take(n * 12));
     let velocity = bytemuck::pod_collect_to_vec(take(n * 12));
     let acceleration = bytemuck::pod_collect_to_vec(take(n * 12));
+    let density = bytemuck::pod_collect_to_vec(take(n * 4));
     let id = bytemuck::pod_collect_to_vec(take(n * 4));
-    Ok(Particles { position, velocity, acceleration, id })
+    Ok(Particles { position, velocity, acceleration, density, id })
 }
 
 /// Writes the manifest, which completes the checkpoint in `dir`, and removes all but the
@@ -272,6 +277,7 @@ pub fn read_all(dir: &Path, manifest: &Manifest) -> Result<Particles, Checkpoint
         all.position.extend(p.position);
         all.velocity.extend(p.velocity);
         all.acceleration.extend(p.acceleration);
+        all.density.extend(p.density);
         all.id.extend(p.id);
     }
     Ok(all)
@@ -302,6 +308,7 @@ mod tests {
             position: (0..n).map(|i| [i as f32, 0.5, -1.0]).collect(),
             velocity: (0..n).map(|i| [0.0, i as f32 * 1e-3, 2.0]).collect(),
             acceleration: (0..n).map(|i| [-9.81, 0.0, i as f32]).collect(),
+            density: (0..n).map(|i| 1000.0 + i as f32).collect(),
             id: (0..n as u32).rev().collect(),
         }
     }
@@ -317,6 +324,7 @@ mod tests {
             (back.position, back.velocity, back.acceleration, back.id),
             (p.position, p.velocity, p.acceleration, p.id)
         );
+        assert_eq!(back.density, p.density);
         let path = dir.path().join(&part.file);
         let mut bytes = std::fs::read(&path).unwrap();
         bytes[40] ^= 0x10;

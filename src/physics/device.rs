@@ -25,10 +25,12 @@ pub enum Slot {
     BodyForce,
     /// The wall pressure: `SPH_WALL_PRESSURE` and `wall_state`.
     Wall,
+    /// The density model: `SPH_CONTINUITY` and `density_fluid_rate`.
+    Density,
 }
 
 impl Slot {
-    pub const ALL: [Slot; 7] = [
+    pub const ALL: [Slot; 8] = [
         Slot::Kernel,
         Slot::Material,
         Slot::Pressure,
@@ -36,6 +38,7 @@ impl Slot {
         Slot::Viscosity,
         Slot::BodyForce,
         Slot::Wall,
+        Slot::Density,
     ];
 
     /// The `SPH_HAS_*` suffix of the slot in the generated header.
@@ -48,6 +51,7 @@ impl Slot {
             Slot::Viscosity => "VISCOSITY",
             Slot::BodyForce => "GRAVITY",
             Slot::Wall => "WALL",
+            Slot::Density => "DENSITY",
         }
     }
 }

@@ -5,8 +5,8 @@
 //! `ENABLED = false`, so their code is not in the monomorphised solver. `dispatch` performs the
 //! one runtime match, at start-up, for both backends: the CPU solver is generic over the model,
 //! and the CUDA specialisation is the model's `emit` (each effect writes its own defines and
-//! CUDA fragment, `device::DeviceTwin`). The wall pressure (`wall`) is a runtime field of the
-//! model on the CPU; its module says why.
+//! CUDA fragment, `device::DeviceTwin`). The wall pressure (`wall`) and the density model
+//! (`density`) are runtime fields of the model on the CPU; `wall` says why.
 
 /// A CUDA fragment of kernels/effects/ for `device::Emitted::code`, embedded at build time:
 /// `effect_source!("name.cuh")` is `("effects/name.cuh", its text)`.
@@ -17,6 +17,7 @@ macro_rules! effect_source {
 }
 
 pub mod body_force;
+pub mod density;
 pub mod device;
 pub mod eos;
 pub mod kernels;
@@ -27,6 +28,7 @@ pub mod wall;
 
 use crate::scene::{BoundaryPressure, EquationOfState as EosKind, KernelKind, PressureForm, Scene, Viscosity};
 use body_force::{BodyForce, Gravity, NoGravity};
+use density::{Continuity, DensityModel};
 use device::{DeviceTwin, Emitted, Slot};
 use eos::{EquationOfState, Linear, NoPressure, Pressure, StateEquation, Tait};
 use kernels::{CubicSpline, Muller2003, SmoothingKernel, ViscosityLaplacian, WendlandC2};
@@ -49,6 +51,8 @@ pub struct Model<K, P, V, G> {
     pub wall_friction: f32,
     /// The pressure of boundary particles in the pressure force.
     pub wall: WallPressure,
+    /// How fluid densities are found (a sum, or the continuity equation with diffusion).
+    pub density: DensityModel,
 }
 
 impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Model<K, P, V, G> {
@@ -71,6 +75,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Mo
             }
             Slot::BodyForce => self.gravity.emit(&mut out),
             Slot::Wall => self.wall.emit(&mut out),
+            Slot::Density => self.density.emit(&mut out),
         }
         out
     }
@@ -183,12 +188,26 @@ fn with_gravity<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, Vis: 
     }
 }
 
-fn assemble<K, P, V, G: BodyForce>(scene: &Scene, parts: Parts<K, P, V>, gravity: G) -> Model<K, P, V, G> {
+fn assemble<K: SmoothingKernel, P, V, G: BodyForce>(
+    scene: &Scene,
+    parts: Parts<K, P, V>,
+    gravity: G,
+) -> Model<K, P, V, G> {
     // Static walls: Adami's g - a_b is the body force.
     let wall = if extrapolated_walls(scene) {
         WallPressure::Adami2012 { body: gravity.accel() }
     } else {
         WallPressure::Mirror
+    };
+    let density = match scene.effects.density_diffusion {
+        None => DensityModel::Summation,
+        Some(d) => DensityModel::Continuity(Continuity::new(
+            d.delta as f32,
+            parts.kernel.support(),
+            scene.sound_speed() as f32,
+            scene.fluid.rest_density as f32,
+            gravity.accel(),
+        )),
     };
     Model {
         kernel: parts.kernel,
@@ -199,5 +218,6 @@ fn assemble<K, P, V, G: BodyForce>(scene: &Scene, parts: Parts<K, P, V>, gravity
         rest_density: scene.fluid.rest_density as f32,
         wall_friction: scene.boundary.wall_friction as f32,
         wall,
+        density,
     }
 }

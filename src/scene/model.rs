@@ -140,6 +140,17 @@ pub struct Effects {
     pub gravity: Option<Vec3>,
     pub viscosity: Option<Viscosity>,
     pub pressure: Option<Pressure>,
+    /// Density from the continuity equation with delta-SPH diffusion (`physics::density`),
+    /// instead of the neighbour sum. Needs `pressure`.
+    pub density_diffusion: Option<DensityDiffusion>,
+}
+
+/// `effects.density-diffusion`: the continuity density with the diffusive term of Molteni &
+/// Colagrossi (2009) and the hydrostatic correction of Fourtakas et al. (2019).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct DensityDiffusion {
+    /// delta, >= 0 (0.1 is usual; 0 gives the continuity equation alone).
+    pub delta: f64,
 }
 
 /// Viscosity models.
@@ -412,6 +423,9 @@ impl Scene {
             Some(Viscosity::Morris1997 { .. }) => names.push("viscosity:morris1997".into()),
             Some(Viscosity::Artificial { .. }) => names.push("viscosity:artificial".into()),
             None => {}
+        }
+        if self.effects.density_diffusion.is_some() {
+            names.push("density-diffusion".into());
         }
         names
     }

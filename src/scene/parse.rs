@@ -409,7 +409,18 @@ impl Builder {
         let gravity = find(children, "gravity").map(|n| vector(Some(n)).0);
         let viscosity = find(children, "viscosity").map(|n| self.viscosity(n, fluid));
         let pressure = find(children, "pressure").map(|n| self.pressure(n, fluid, blocks, gravity));
-        Effects { gravity, viscosity, pressure }
+        let density_diffusion = find(children, "density-diffusion").map(|n| {
+            if pressure.is_none() {
+                self.conflict(
+                    n,
+                    "delta",
+                    "`density-diffusion` evolves the density for the pressure, but the scene has no pressure".into(),
+                    "add `pressure` to `effects`, or remove `density-diffusion`".into(),
+                );
+            }
+            DensityDiffusion { delta: real(n, "delta").unwrap_or(0.1) }
+        });
+        Effects { gravity, viscosity, pressure, density_diffusion }
     }
 
     fn viscosity(&mut self, node: &KdlNode, fluid: &Fluid) -> Viscosity {

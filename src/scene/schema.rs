@@ -439,9 +439,32 @@ const VISCOSITY: Node = with_props(
     ],
 );
 
+const DENSITY_DIFFUSION: Node = with_props(
+    leaf(
+        "density-diffusion",
+        Args::None,
+        "",
+        "",
+        "The density from the continuity equation with delta-SPH diffusion (Molteni & Colagrossi 2009) and the \
+         hydrostatic correction of Fourtakas et al. 2019, instead of the neighbour sum. Needs `pressure`; one rank.",
+    ),
+    &[prop(
+        "delta",
+        NON_NEGATIVE,
+        "",
+        "0.1",
+        "Diffusion coefficient delta of 2 delta h c0 (h = kernel radius / 2); 0: the continuity equation alone.",
+    )],
+);
+
 const EFFECTS: Node = with_children(
     leaf("effects", Args::None, "", "", "The forces to simulate; an absent child is not simulated and costs nothing."),
-    &[leaf("gravity", Args::Vector, "m/s^2", "none", "Gravitational acceleration."), PRESSURE, VISCOSITY],
+    &[
+        leaf("gravity", Args::Vector, "m/s^2", "none", "Gravitational acceleration."),
+        PRESSURE,
+        VISCOSITY,
+        DENSITY_DIFFUSION,
+    ],
 );
 
 const TIME: Node = Node {

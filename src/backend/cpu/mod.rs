@@ -4,8 +4,9 @@
 //! 1. integrate: v += dt/2 a, x += dt v (wrapped on periodic axes);
 //! 2. hash + sort: block keys, particles sorted by key and all arrays reordered;
 //! 3. blocks: block list, neighbour-block ranges (fluid and boundary);
-//! 4. density: rho_i = sum_j m W_ij + sum_b Psi_b W_ib (Akinci et al. 2012), p_i = p(rho_i);
-//!    with extrapolated walls, then each boundary particle's pressure (Adami et al. 2012,
+//! 4. density: rho_i = sum_j m W_ij + sum_b Psi_b W_ib (Akinci et al. 2012), or with a
+//!    continuity density (`physics::density`) rho_i += dt drho_i/dt, p_i = p(rho_i); with
+//!    extrapolated walls, then each boundary particle's pressure (Adami et al. 2012,
 //!    `physics::wall`);
 //! 5. force: pressure (seed eq. 6 or Monaghan 1992; boundary with mirrored pressure, Akinci et
 //!    al. 2012, or the extrapolated one), viscosity, body force;
@@ -22,6 +23,7 @@ use super::{
 };
 use crate::neighbour::{self, BlockHash, BlockList, NeighbourTable};
 use crate::physics::body_force::BodyForce;
+use crate::physics::density::{Continuity, DensityModel, DensityPair};
 use crate::physics::eos::EquationOfState;
 use crate::physics::kernels::SmoothingKernel;
 use crate::physics::viscosity::{Pair, ViscosityModel};
@@ -56,6 +58,7 @@ struct FluidState {
     pos: Vec<[f32; 3]>,
     vel: Vec<[f32; 3]>,
     acc: Vec<[f32; 3]>,
+    /// Densities: with a continuity density part of the state (sorted with the positions).
     rho: Vec<f32>,
     pressure: Vec<f32>,
     id: Vec<u32>,
@@ -69,12 +72,13 @@ fn gather<T: Copy + Send + Sync>(v: &mut Vec<T>, keep: &[u32]) {
 }
 
 impl FluidState {
-    /// Keeps the particles at `keep` (ascending); densities and neighbour counts are left for
-    /// the next step to compute.
+    /// Keeps the particles at `keep` (ascending); summed densities and neighbour counts are
+    /// left for the next step to compute.
     fn retain(&mut self, keep: &[u32]) {
         gather(&mut self.pos, keep);
         gather(&mut self.vel, keep);
         gather(&mut self.acc, keep);
+        gather(&mut self.rho, keep);
         gather(&mut self.id, keep);
         self.resize_scalars();
     }
@@ -128,6 +132,8 @@ struct Workspace {
     /// Extrapolated walls: the fluid ranges around each boundary block.
     walls: NeighbourTable,
     scratch3: Vec<[f32; 3]>,
+    /// A float per particle: the sort's density copy, the continuity pass's drho/dt.
+    scratch1: Vec<f32>,
     scratch_u32: Vec<u32>,
 }
 
@@ -197,13 +203,13 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             tank.map(|t| (t.min[a] as f32, t.max[a] as f32))
         });
         let hash = BlockHash::new(support, periodic);
-        let Particles { position: pos, velocity: vel, id, .. } = particles;
+        let Particles { position: pos, velocity: vel, density, id, .. } = particles;
         let n = pos.len();
         let fluid = FluidState {
             pos,
             vel,
             acc: vec![[0.0; 3]; n],
-            rho: vec![0.0; n],
+            rho: density,
             pressure: vec![0.0; n],
             id,
             neighbours: vec![0; n],
@@ -233,7 +239,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         }
         let mut times = PhaseTimes::default();
         solver.neighbours(&mut times);
-        timed(&mut times.density, || solver.densities());
+        timed(&mut times.density, || solver.densities(0.0));
         timed(&mut times.force, || solver.force());
         solver.report = solver.reductions(times);
         solver
@@ -275,6 +281,11 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
                 w.scratch3.par_iter_mut().zip(order.par_iter()).for_each(|(d, &(_, i))| *d = field[i as usize]);
                 std::mem::swap(field, &mut w.scratch3);
             }
+            if self.model.density.evolved() {
+                w.scratch1.resize(order.len(), 0.0);
+                w.scratch1.par_iter_mut().zip(order.par_iter()).for_each(|(d, &(_, i))| *d = f.rho[i as usize]);
+                std::mem::swap(&mut f.rho, &mut w.scratch1);
+            }
             w.scratch_u32.resize(order.len(), 0);
             w.scratch_u32.par_iter_mut().zip(order.par_iter()).for_each(|(d, &(_, i))| *d = f.id[i as usize]);
             std::mem::swap(&mut f.id, &mut w.scratch_u32);
@@ -291,9 +302,13 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         });
     }
 
-    /// Densities, then (extrapolated walls) the boundary particles' pressures.
-    fn densities(&mut self) {
-        self.density();
+    /// Densities (a continuity density advanced by `dt`), then (extrapolated walls) the
+    /// boundary particles' pressures.
+    fn densities(&mut self, dt: f32) {
+        match self.model.density {
+            DensityModel::Summation => self.density(),
+            DensityModel::Continuity(c) => self.continuity_density(c, dt),
+        }
         if self.model.wall.extrapolated() {
             self.wall_pressure();
         }
@@ -367,11 +382,61 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         );
     }
 
+    /// Continuity density (`physics::density`): drho/dt at the new positions and half-step
+    /// velocities from every particle's rho_n, then rho += dt drho/dt, the pressure and the
+    /// neighbour counts.
+    fn continuity_density(&mut self, c: Continuity, dt: f32) {
+        let Model { kernel, eos, mass, .. } = self.model;
+        let (shifts, support2) = (self.shifts, self.support2);
+        let Workspace { blocks, fluid: fluid_table, boundary: boundary_table, scratch1: drho, .. } = &mut self.work;
+        let b = &self.boundary;
+        let f = &mut self.fluid;
+        let (pos, vel, rho) = (&f.pos, &f.vel, &f.rho);
+        drho.resize(pos.len(), 0.0);
+        drho.par_iter_mut().zip(f.neighbours.par_iter_mut()).enumerate().for_each(|(i, (drho_i, n_i))| {
+            let block = blocks.block_of[i] as usize;
+            let (xi, vi, rho_i) = (pos[i], vel[i], rho[i]);
+            let mut rate = 0.0f32;
+            let mut count = 0u32;
+            for r in fluid_table.of(block) {
+                let q = sub(xi, shifts[r.shift as usize]);
+                for j in r.start as usize..r.end as usize {
+                    let xij = sub(q, pos[j]);
+                    let r2 = dot(xij, xij);
+                    if r2 < support2 {
+                        count += 1;
+                        if j != i {
+                            let grad_factor = kernel.grad_factor(r2);
+                            let pair = DensityPair { xij, r2, vij: sub(vi, vel[j]), rho_i, rho_j: rho[j], grad_factor };
+                            rate += c.fluid_rate(mass, &pair);
+                        }
+                    }
+                }
+            }
+            for r in boundary_table.of(block) {
+                let q = sub(xi, shifts[r.shift as usize]);
+                for j in r.start as usize..r.end as usize {
+                    let xib = sub(q, b.pos[j]);
+                    let r2 = dot(xib, xib);
+                    if r2 < support2 {
+                        rate += Continuity::boundary_rate(b.psi[j], vi, xib, kernel.grad_factor(r2));
+                    }
+                }
+            }
+            *drho_i = rate;
+            *n_i = count - 1;
+        });
+        f.rho.par_iter_mut().zip(f.pressure.par_iter_mut()).zip(drho.par_iter()).for_each(|((rho, p), d)| {
+            *rho += dt * d;
+            *p = eos.pressure(*rho);
+        });
+    }
+
     /// Accelerations: pressure (a_i = -sum_j m C(p_i, rho_i, p_j, rho_j) grad W; boundary:
     /// -Psi_b C(p_i, rho_i, p_b, rho_b) grad W with (p_b, rho_b) = (p_i, rho_i), Akinci et al.
     /// 2012, or extrapolated, `physics::wall`), viscosity, body force; none for ghosts.
     fn force(&mut self) {
-        let Model { kernel, eos, viscosity, gravity, mass, rest_density, wall_friction, wall } = self.model;
+        let Model { kernel, eos, viscosity, gravity, mass, rest_density, wall_friction, wall, .. } = self.model;
         let extrapolated = wall.extrapolated();
         let (shifts, support2) = (self.shifts, self.support2);
         let w = &self.work;
@@ -614,7 +679,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
             self.drift(dt);
         });
         self.neighbours(&mut times);
-        timed(&mut times.density, || self.densities());
+        timed(&mut times.density, || self.densities(dt));
         timed(&mut times.force, || self.force());
         let violation = timed(&mut times.integrate, || {
             self.kick(0.5 * dt);

@@ -84,11 +84,13 @@ pub struct Specialisation {
     pub boundary: bool,
     /// Boundary particles carry extrapolated pressures (`physics::wall`): the wall pass runs.
     pub wall_pressure: bool,
+    /// The density is state (`physics::density`): sorted with the particles, not summed.
+    pub continuity: bool,
     /// Rest density \[kg/m^3\] (the host's density-error reductions).
     pub rest_density: f32,
     pub guard: GuardBounds,
     /// The device code of each physics slot, in `Slot::ALL` order.
-    physics: [Emitted; 7],
+    physics: [Emitted; 8],
 }
 
 /// Builds the specialisation from the model `physics::dispatch` makes of a scene.
@@ -113,6 +115,7 @@ impl ModelVisitor for Builder<'_> {
             periodic: scene.boundary.tank.is_some() && scene.boundary.periodic.iter().any(|&p| p),
             boundary: self.has_boundary,
             wall_pressure: self.has_boundary && model.wall.extrapolated(),
+            continuity: model.density.evolved(),
             rest_density: model.rest_density,
             guard: GuardBounds::of(scene),
             physics: Slot::ALL.map(|slot| model.emit(slot)),
@@ -254,6 +257,8 @@ pub struct Variant {
     /// Extrapolated wall pressures (`boundary pressure="adami2012"`; with boundary particles and
     /// pressure only).
     pub wall: bool,
+    /// A continuity density (`effects.density-diffusion`; with pressure only).
+    pub continuity: bool,
     /// Cells per support radius (one of `CELL_SPANS`).
     pub cell_span: u32,
 }
@@ -261,7 +266,8 @@ pub struct Variant {
 impl Variant {
     /// Every combination: 3 kernels x 9 pressure models x 4 viscosities x gravity x periodicity
     /// x boundary x 3 cell spans = 2592, and the 1152 of them with boundary particles and
-    /// pressure again with extrapolated walls: 3744.
+    /// pressure again with extrapolated walls: 3744; the 3456 of those with pressure again with
+    /// a continuity density: 7200.
     pub fn all() -> Vec<Variant> {
         let mut out = Vec::new();
         for kernel in KERNELS {
@@ -272,7 +278,10 @@ impl Variant {
                             for boundary in [false, true] {
                                 let walls: &[bool] =
                                     if boundary && eos != EosChoice::None { &[false, true] } else { &[false] };
-                                for &wall in walls {
+                                let densities: &[bool] = if eos != EosChoice::None { &[false, true] } else { &[false] };
+                                for (&wall, &continuity) in
+                                    walls.iter().flat_map(|w| densities.iter().map(move |c| (w, c)))
+                                {
                                     for cell_span in CELL_SPANS {
                                         out.push(Variant {
                                             kernel,
@@ -282,6 +291,7 @@ impl Variant {
                                             periodic,
                                             boundary,
                                             wall,
+                                            continuity,
                                             cell_span,
                                         });
                                     }
@@ -325,6 +335,9 @@ impl Variant {
                 );
             }
         }
+        if self.continuity {
+            effects.push_str("    density-diffusion delta=0.1\n");
+        }
         match self.viscosity {
             ViscosityChoice::None => {}
             ViscosityChoice::Muller2003 => effects.push_str("    viscosity model=\"muller2003\"\n"),
@@ -359,14 +372,20 @@ mod tests {
         }
     }
 
-    /// The force pass reads every group but the guard: each of the 3744 structural variants
-    /// must give it a header of its own, or some scene choice does not reach the kernels.
+    /// The force pass reads every group but the guard and the density model, which the density
+    /// pass reads: each of the 7200 structural variants must give the two a pair of headers of
+    /// its own, or some scene choice does not reach the kernels.
     #[test]
-    fn every_structural_choice_reaches_the_force_kernel() {
+    fn every_structural_choice_reaches_the_force_or_density_kernel() {
         let all = Variant::all();
-        assert_eq!(all.len(), 3744);
-        let headers: std::collections::HashSet<_> =
-            all.iter().map(|&v| Specialisation::example(v).headers(KernelFile::Force.groups())).collect();
+        assert_eq!(all.len(), 7200);
+        let headers: std::collections::HashSet<_> = all
+            .iter()
+            .map(|&v| {
+                let spec = Specialisation::example(v);
+                (spec.headers(KernelFile::Force.groups()), spec.headers(KernelFile::Density.groups()))
+            })
+            .collect();
         assert_eq!(headers.len(), all.len());
     }
 
@@ -380,6 +399,7 @@ mod tests {
             periodic: true,
             boundary: true,
             wall: true,
+            continuity: true,
             cell_span: 2,
         };
         let [(_, config), (_, effects)] = Specialisation::example(v).headers(KernelFile::Force.groups());
@@ -404,6 +424,10 @@ mod tests {
         ] {
             assert!(config.contains(&format!("#define {define}")), "{define} missing:\n{config}");
         }
+        assert!(!config.contains("SPH_CONTINUITY"), "the force pass does not read the density model:\n{config}");
+        let [(_, config), (_, effects)] = Specialisation::example(v).headers(KernelFile::Density.groups());
+        assert!(config.contains("#define SPH_CONTINUITY 1") && config.contains("SPH_HYDROSTATIC_Z"), "{config}");
+        assert!(effects.contains("effects/density_continuity.cuh"), "{effects}");
     }
 
     #[test]
@@ -416,17 +440,19 @@ mod tests {
             periodic: false,
             boundary: false,
             wall: false,
+            continuity: false,
             cell_span: 1,
         };
-        let groups =
-            [Slot::Pressure, Slot::PressureForce, Slot::Viscosity, Slot::BodyForce, Slot::Wall].map(Group::Physics);
+        let groups = [Slot::Pressure, Slot::PressureForce, Slot::Viscosity, Slot::BodyForce, Slot::Wall, Slot::Density]
+            .map(Group::Physics);
         let [(_, config), (_, effects)] = Specialisation::example(v).headers(&groups);
-        for off in ["SPH_PRESSURE 0", "SPH_VISCOSITY 0", "SPH_GRAVITY 0", "SPH_WALL_PRESSURE 0"] {
+        for off in ["SPH_PRESSURE 0", "SPH_VISCOSITY 0", "SPH_GRAVITY 0", "SPH_WALL_PRESSURE 0", "SPH_CONTINUITY 0"] {
             assert!(config.contains(&format!("#define {off}")), "{off} missing:\n{config}");
         }
         assert!(!config.contains("SPH_EOS_") && !config.contains("SPH_GRAVITY_X"), "{config}");
         assert!(!config.contains("SPH_WALL_BODY"), "{config}");
         assert!(!effects.contains("pressure_pair") && !effects.contains("viscosity_accel"), "{effects}");
         assert!(!effects.contains("wall_state"), "{effects}");
+        assert!(!config.contains("SPH_DIFFUSION") && !effects.contains("density_fluid_rate"), "{effects}");
     }
 }

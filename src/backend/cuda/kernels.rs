@@ -69,7 +69,7 @@ impl KernelFile {
         match self {
             KernelFile::Hash => &[Group::Hash],
             KernelFile::Scan => &[],
-            KernelFile::Density => &[Group::Hash, KERNEL, MATERIAL, Group::Boundary],
+            KernelFile::Density => &[Group::Hash, KERNEL, MATERIAL, Group::Boundary, Group::Physics(Slot::Density)],
             KernelFile::Wall => &[Group::Hash, KERNEL, MATERIAL, PRESSURE, WALL],
             KernelFile::Force => &[
                 Group::Hash,

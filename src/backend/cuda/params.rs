@@ -91,6 +91,8 @@ pub const FLAG_KICK_DRIFT: u32 = 1;
 pub const FLAG_COPY_ACCEL: u32 = 2;
 /// `StepParams::flags`: `finish_step` applies the second half kick.
 pub const FLAG_FINAL_KICK: u32 = 4;
+/// `StepParams::flags`: the scatter also reorders the densities (a continuity density is state).
+pub const FLAG_DENSITY_STATE: u32 = 8;
 /// `Scalars::violator` when no particle broke the guard.
 pub const NO_VIOLATION: u32 = u32::MAX;
 /// The id a particle dropped by the halo exchange gets until the next sort leaves it out (CUDA

@@ -31,8 +31,9 @@ use super::config::{Specialisation, BLOCK};
 use super::grid::{CellGrid, PeriodicAxis};
 use super::kernels::{Kernel, KernelFile};
 use super::params::{
-    from_ordered_key, ordered_key, quantity, RouteParams, Scalars, StepParams, FLAG_COPY_ACCEL, FLAG_FINAL_KICK,
-    FLAG_KICK_DRIFT, NO_VIOLATION, PASS_ALL, PASS_INTERIOR, PASS_STRIP, SORT_ALL, SORT_ARRIVED, SORT_KEPT,
+    from_ordered_key, ordered_key, quantity, RouteParams, Scalars, StepParams, FLAG_COPY_ACCEL, FLAG_DENSITY_STATE,
+    FLAG_FINAL_KICK, FLAG_KICK_DRIFT, NO_VIOLATION, PASS_ALL, PASS_INTERIOR, PASS_STRIP, SORT_ALL, SORT_ARRIVED,
+    SORT_KEPT,
 };
 use super::{nvrtc, CudaError};
 use crate::backend::halo::{HaloTimes, Interior, Overlap, Record, Route, Routed, MAX_PARTNERS};
@@ -59,7 +60,14 @@ struct State {
     pos: CudaSlice<[f32; 4]>,
     vel: CudaSlice<[f32; 3]>,
     acc: CudaSlice<[f32; 3]>,
+    /// A continuity density (`physics::density`): the densities, sorted with the particles (the
+    /// density pass writes `CudaSolver::rho`, copied back here). One element otherwise.
+    rho: CudaSlice<f32>,
 }
+
+/// The state's density buffer names (`State::rho`).
+const DENSITY_A: &str = "densities A (continuity state)";
+const DENSITY_B: &str = "densities B (continuity state)";
 
 /// The tile sums of each level of the prefix sum of `len` counters.
 struct Scan {
@@ -279,7 +287,7 @@ impl CudaSolver {
         let periodic = periodic_bounds.map(|b| b.map(|(lo, hi)| PeriodicAxis::new(lo, hi, cell)));
 
         let owned = particles.id.iter().filter(|&&i| !is_ghost(i)).count();
-        let Particles { position: mut pos, velocity: vel, id, .. } = particles;
+        let Particles { position: mut pos, velocity: vel, density, id, .. } = particles;
         for p in &mut pos {
             hash.wrap(p);
         }
@@ -344,16 +352,23 @@ impl CudaSolver {
         }
         let pos4: Vec<[f32; 4]> = pos.iter().zip(&id).map(|(p, &i)| [p[0], p[1], p[2], f32::from_bits(i)]).collect();
         drop((pos, id));
+        let state_len = if spec.continuity { capacity } else { 0 };
         let state_a = State {
             pos: alloc.upload_with_capacity("positions A (float4, id in w)", &pos4, capacity)?,
             vel: alloc.upload_with_capacity("velocities A", &vel, capacity)?,
             acc: alloc.zeros("accelerations A", capacity)?,
+            rho: if spec.continuity {
+                alloc.upload_with_capacity(DENSITY_A, &density, capacity)?
+            } else {
+                alloc.zeros(DENSITY_A, 0)?
+            },
         };
-        drop((pos4, vel));
+        drop((pos4, vel, density));
         let state_b = State {
             pos: alloc.zeros("positions B (float4, id in w)", capacity)?,
             vel: alloc.zeros("velocities B", capacity)?,
             acc: alloc.zeros("accelerations B", capacity)?,
+            rho: alloc.zeros(DENSITY_B, state_len)?,
         };
         let rho = alloc.zeros("densities (cell scratch while sorting)", capacity)?;
         let neighbours = alloc.zeros("neighbour counts (slot scratch while sorting)", capacity)?;
@@ -531,8 +546,10 @@ impl CudaSolver {
         self.run_scan(table, len)?;
         self.record(ev[2])?;
         // SAFETY: scatter_fluid(StepParams, const float4*, const float3*, const float3*, const
-        // unsigned*, const unsigned*, const unsigned*, float4*, float3*, float3*): `from` has n
-        // entries, `to` room for base + the selected ones (capacity >= input), distinct buffers.
+        // float*, const unsigned*, const unsigned*, const unsigned*, float4*, float3*, float3*,
+        // float*): `from` has n entries, `to` room for base + the selected ones (capacity >=
+        // input), distinct buffers; the densities are read and written with
+        // FLAG_DENSITY_STATE only, when both states hold capacity of them.
         launch!(
             self,
             Kernel::ScatterFluid,
@@ -541,12 +558,14 @@ impl CudaSolver {
             &self.state[from].pos,
             &self.state[from].vel,
             &self.state[from].acc,
+            &self.state[from].rho,
             cells,
             &self.rho,
             &self.neighbours,
             &self.state[to].pos,
             &self.state[to].vel,
-            &self.state[to].acc
+            &self.state[to].acc,
+            &self.state[to].rho
         );
         self.record(ev[3])
     }
@@ -555,15 +574,18 @@ impl CudaSolver {
     /// walls) the same pass of the boundary particles' pressures; event `ev` after.
     fn density_pass(&mut self, pass: u32, n: usize, on: usize, ev: usize) -> Result<(), CudaError> {
         (self.params.pass, self.params.n) = (pass, n as u32);
-        // SAFETY: density(StepParams, const float4*, const unsigned*, const unsigned*, const
-        // float4*, const unsigned*, float*, unsigned*): the state's positions, both fluid tables,
-        // the boundary and its table, n outputs.
+        // SAFETY: density(StepParams, const float4*, const float3*, const float*, const unsigned*,
+        // const unsigned*, const float4*, const unsigned*, float*, unsigned*): the state's
+        // positions, velocities and densities (read with SPH_CONTINUITY only, then n of them),
+        // both fluid tables, the boundary and its table, n outputs.
         launch!(
             self,
             Kernel::Density,
             config(grid_for(n)),
             &self.params,
             &self.state[on].pos,
+            &self.state[on].vel,
+            &self.state[on].rho,
             &self.cells,
             &self.second,
             &self.boundary,
@@ -619,12 +641,35 @@ impl CudaSolver {
     /// Hash, scan, scatter A -> B (with `flags`) in one table and density on B; B becomes
     /// active. Events 0..=4 mark the phases.
     fn sort_and_density(&mut self, flags: u32) -> Result<(), CudaError> {
-        self.params.flags = flags;
+        self.params.flags = flags | self.density_flag();
         let (a, b) = (self.active, 1 - self.active);
         self.sort_set(SORT_ALL, Table::Fluid, 0, a, b, [0, 1, 2, 3])?;
         self.params.n_first = self.sorted as u32;
         self.density_pass(PASS_ALL, self.sorted, b, 4)?;
+        self.keep_densities(b)?;
         self.active = b;
+        Ok(())
+    }
+
+    /// `FLAG_DENSITY_STATE` with a continuity density.
+    fn density_flag(&self) -> u32 {
+        if self.spec.continuity {
+            FLAG_DENSITY_STATE
+        } else {
+            0
+        }
+    }
+
+    /// A continuity density: the densities of the last pass become state `on`'s (once every
+    /// density pass of the step has read the state's old ones).
+    fn keep_densities(&mut self, on: usize) -> Result<(), CudaError> {
+        if self.spec.continuity && self.sorted > 0 {
+            let n = self.sorted;
+            let s = &mut self.state[on];
+            self.stream
+                .memcpy_dtod(&self.rho.slice(0..n), &mut s.rho.slice_mut(0..n))
+                .map_err(driver("keeping the continuity densities"))?;
+        }
         Ok(())
     }
 
@@ -773,7 +818,7 @@ impl CudaSolver {
     /// forces of the interior (events 0..=5).
     fn begin_overlapped(&mut self, dt: f64, interior: &Interior) -> Result<(), CudaError> {
         self.set_dt(dt);
-        self.params.flags = FLAG_KICK_DRIFT;
+        self.params.flags = FLAG_KICK_DRIFT | self.density_flag();
         self.params.first_appended = self.input as u32;
         let (a, b) = (self.active, 1 - self.active);
         self.sort_set(SORT_KEPT, Table::Fluid, 0, a, b, [0, 1, 2, 3])?;
@@ -795,6 +840,7 @@ impl CudaSolver {
         let first = self.params.n_first as usize;
         self.sort_set(SORT_ARRIVED, Table::Second, first, a, b, [7, 8, 9, 10])?;
         self.density_pass(PASS_STRIP, self.sorted, b, 11)?;
+        self.keep_densities(b)?;
         self.force_pass(PASS_STRIP, self.sorted, b, 12)?;
         self.active = b;
         let s = self.finish(FLAG_FINAL_KICK)?;
@@ -1088,22 +1134,31 @@ impl CudaSolver {
             "positions B (float4, id in w)",
             "velocities B",
             "accelerations B",
+            DENSITY_A,
+            DENSITY_B,
             "densities (cell scratch while sorting)",
             "neighbour counts (slot scratch while sorting)",
         ] {
             alloc.release(name);
         }
         let keep = self.input;
+        let state_len = if self.spec.continuity { capacity } else { 0 };
         let mut a = State {
             pos: alloc.zeros("positions A (float4, id in w)", capacity)?,
             vel: alloc.zeros("velocities A", capacity)?,
             acc: alloc.zeros("accelerations A", capacity)?,
+            rho: alloc.zeros(DENSITY_A, state_len)?,
         };
         let old = &self.state[self.active];
         if keep > 0 {
             self.stream.memcpy_dtod(&old.pos.slice(0..keep), &mut a.pos.slice_mut(0..keep)).map_err(driver(what))?;
             self.stream.memcpy_dtod(&old.vel.slice(0..keep), &mut a.vel.slice_mut(0..keep)).map_err(driver(what))?;
             self.stream.memcpy_dtod(&old.acc.slice(0..keep), &mut a.acc.slice_mut(0..keep)).map_err(driver(what))?;
+            if self.spec.continuity {
+                self.stream
+                    .memcpy_dtod(&old.rho.slice(0..keep), &mut a.rho.slice_mut(0..keep))
+                    .map_err(driver(what))?;
+            }
         }
         self.sync(what)?;
         self.state = [
@@ -1112,6 +1167,7 @@ impl CudaSolver {
                 pos: alloc.zeros("positions B (float4, id in w)", capacity)?,
                 vel: alloc.zeros("velocities B", capacity)?,
                 acc: alloc.zeros("accelerations B", capacity)?,
+                rho: alloc.zeros(DENSITY_B, state_len)?,
             },
         ];
         self.active = 0;

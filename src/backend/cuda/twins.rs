@@ -1,6 +1,7 @@
 //! Each device physics function checked against its Rust twin: kernels/twins.cu evaluates
 //! `kernel_w`, `kernel_grad_factor`, `eos_pressure`, `pressure_pair`, `viscosity_accel`,
-//! `body_accel` and (extrapolated walls) `wall_state` of a scene's specialisation over a table of inputs on the GPU, and
+//! `body_accel`, (extrapolated walls) `wall_state` and (continuity density) `density_fluid_rate`
+//! of a scene's specialisation over a table of inputs on the GPU, and
 //! [`cpu_twins`] evaluates the same table with the scene's `physics::Model`, so a test can
 //! compare function by function rather than whole steps (tests/cuda_parity.rs).
 
@@ -13,6 +14,7 @@ use super::kernels::COMMON_HEADER;
 use super::solver::{config, driver, grid_for};
 use super::{nvrtc, CudaError};
 use crate::physics::body_force::BodyForce;
+use crate::physics::density::{DensityModel, DensityPair};
 use crate::physics::device::Slot;
 use crate::physics::eos::EquationOfState;
 use crate::physics::kernels::SmoothingKernel;
@@ -55,6 +57,8 @@ pub struct TwinOutput {
     pub body: [f32; 3],
     /// `wall_state(wall_sums)` (0, 0 with mirrored walls).
     pub wall: [f32; 2],
+    /// `density_fluid_rate` of the pair (0 with a summed density).
+    pub density_rate: f32,
 }
 
 // SAFETY: plain #[repr(C)] data of f32s with the layout of the CUDA structs (sizes checked by
@@ -64,7 +68,7 @@ unsafe impl DeviceRepr for TwinOutput {}
 unsafe impl ValidAsZeroBits for TwinOutput {}
 
 /// The groups twins.cu is compiled with: every physics slot.
-pub fn groups() -> [Group; 7] {
+pub fn groups() -> [Group; 8] {
     Slot::ALL.map(Group::Physics)
 }
 
@@ -177,6 +181,20 @@ impl ModelVisitor for CpuTwins<'_> {
                     [p, rho]
                 } else {
                     [0.0; 2]
+                },
+                density_rate: match model.density {
+                    DensityModel::Summation => 0.0,
+                    DensityModel::Continuity(c) => c.fluid_rate(
+                        model.mass,
+                        &DensityPair {
+                            xij: a.xij,
+                            r2: a.r2,
+                            vij: a.vij,
+                            rho_i: a.rho_i,
+                            rho_j: a.rho_j,
+                            grad_factor: a.grad_factor,
+                        },
+                    ),
                 },
             })
             .collect()
