@@ -288,7 +288,8 @@ pub fn is_ghost(id: u32) -> bool {
     id & GHOST_BIT != 0
 }
 
-/// Fluid particles to start from or to load between steps (any order; ids unique).
+/// Fluid particles to start from or to load between steps (any order; ids unique; every field
+/// one entry per particle, which the backends' constructors assert).
 #[derive(Debug, Clone, Default)]
 pub struct Particles {
     pub position: Vec<[f32; 3]>,

@@ -55,9 +55,9 @@ pub fn two_particles_at_one_position(build: Build) -> (Scene, Particles) {
     let scene = scene(BLOCK);
     let mut particles = Particles::of_scene(&scene);
     let n = particles.position.len() as u32;
-    particles.position.push(particles.position[500]);
-    particles.velocity.push([0.0; 3]);
-    particles.id.push(n);
+    particles.push_from(&particles.clone(), 500);
+    particles.velocity[n as usize] = [0.0; 3];
+    particles.id[n as usize] = n;
     let mut backend = build(&scene, particles.clone());
     steps(&scene, backend.as_mut(), 50);
     let s = backend.snapshot();
@@ -77,9 +77,8 @@ pub fn a_particle_flung_far_away(build: Build) -> (Scene, Particles, Particles, 
     let base = Particles::of_scene(&scene);
     let n = base.position.len();
     let mut flung = base.clone();
-    flung.position.push([1.0e5, 0.05, 0.05]);
-    flung.velocity.push([1000.0, 0.0, 0.0]);
-    flung.id.push(n as u32);
+    flung.push_from(&base, 0);
+    (flung.position[n], flung.velocity[n], flung.id[n]) = ([1.0e5, 0.05, 0.05], [1000.0, 0.0, 0.0], n as u32);
     let mut backend = build(&scene, flung.clone());
     steps(&scene, backend.as_mut(), 30);
     let s = backend.snapshot().sorted_by_id();

@@ -205,6 +205,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         let hash = BlockHash::new(support, periodic);
         let Particles { position: pos, velocity: vel, density, id, .. } = particles;
         let n = pos.len();
+        assert!(vel.len() == n && density.len() == n && id.len() == n, "Particles: fields of unequal length");
         let fluid = FluidState {
             pos,
             vel,

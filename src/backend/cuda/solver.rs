@@ -288,6 +288,10 @@ impl CudaSolver {
 
         let owned = particles.id.iter().filter(|&&i| !is_ghost(i)).count();
         let Particles { position: mut pos, velocity: vel, density, id, .. } = particles;
+        assert!(
+            vel.len() == pos.len() && density.len() == pos.len() && id.len() == pos.len(),
+            "Particles: fields of unequal length"
+        );
         for p in &mut pos {
             hash.wrap(p);
         }
