@@ -150,6 +150,34 @@ pub fn log_ticks(range: &Range<f64>, data: &[f64]) -> Vec<f64> {
     unreachable!("the last set of multiples returns")
 }
 
+/// The corner of the plot for the legend: the one whose quarter of the plot holds the fewest of
+/// `points` (x, y in plot units, 0 to 1 across each axis), preferring the upper right, then the
+/// upper left, lower right, lower left.
+pub fn legend_corner(points: impl Iterator<Item = (f64, f64)>) -> SeriesLabelPosition {
+    let mut count = [0usize; 4];
+    for (x, y) in points.filter(|(x, y)| x.is_finite() && y.is_finite()) {
+        count[usize::from(x < 0.5) + 2 * usize::from(y < 0.5)] += 1;
+    }
+    let corners = [
+        SeriesLabelPosition::UpperRight,
+        SeriesLabelPosition::UpperLeft,
+        SeriesLabelPosition::LowerRight,
+        SeriesLabelPosition::LowerLeft,
+    ];
+    let best = (0..4).min_by_key(|&k| count[k]).expect("four corners");
+    corners[best].clone()
+}
+
+/// `v` in units of the plotted `range` (0 at its start, 1 at its end; of the logarithms on a
+/// log axis).
+fn across(v: f64, range: &Range<f64>, log: bool) -> f64 {
+    if log {
+        (v.log10() - range.start.log10()) / (range.end.log10() - range.start.log10())
+    } else {
+        (v - range.start) / (range.end - range.start)
+    }
+}
+
 fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, f: &Figure) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
 where
     DB::ErrorType: 'static,
@@ -159,6 +187,7 @@ where
     let xs: Vec<f64> = points().map(|p| p.0).collect();
     let ys: Vec<f64> = points().flat_map(|p| [p.1, p.2, p.3]).collect();
     let (xr, yr) = (range(xs.iter().copied(), f.log_x), range(ys.iter().copied(), f.log_y));
+    let corner = legend_corner(points().map(|p| (across(p.0, &xr, f.log_x), across(p.1, &yr, f.log_y))));
     let x_log = |xr: Range<f64>| {
         let ticks = log_ticks(&xr, &xs);
         xr.log_scale().with_key_points(ticks)
@@ -168,17 +197,19 @@ where
         yr.log_scale().with_key_points(ticks)
     };
     match (f.log_x, f.log_y) {
-        (false, false) => chart(&root, f, xr, yr)?,
-        (true, false) => chart(&root, f, x_log(xr), yr)?,
-        (false, true) => chart(&root, f, xr, y_log(yr))?,
-        (true, true) => chart(&root, f, x_log(xr), y_log(yr))?,
+        (false, false) => chart(&root, f, corner, xr, yr)?,
+        (true, false) => chart(&root, f, corner, x_log(xr), yr)?,
+        (false, true) => chart(&root, f, corner, xr, y_log(yr))?,
+        (true, true) => chart(&root, f, corner, x_log(xr), y_log(yr))?,
     }
     root.present()
 }
 
+/// The figure on `root` with the legend in `corner` (`legend_corner`).
 fn chart<DB, X, Y>(
     root: &DrawingArea<DB, Shift>,
     f: &Figure,
+    corner: SeriesLabelPosition,
     x: X,
     y: Y,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
@@ -266,6 +297,7 @@ where
     if f.series.len() > 1 || f.series.iter().any(|s| !s.name.is_empty()) {
         chart
             .configure_series_labels()
+            .position(corner)
             .label_font(("sans-serif", 14))
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
@@ -284,6 +316,21 @@ mod tests {
 
     fn close(a: &[f64], b: &[f64]) -> bool {
         a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-12 * y.abs())
+    }
+
+    /// A front rising from lower left to upper right leaves the upper left free; a falling
+    /// curve the upper right; data everywhere leaves the preferred upper right.
+    #[test]
+    fn the_legend_goes_to_the_emptiest_corner() {
+        let rising = (0..20).map(|k| (k as f64 / 19.0, k as f64 / 19.0 + 0.02 * (k % 3) as f64));
+        assert!(matches!(legend_corner(rising), SeriesLabelPosition::UpperLeft));
+        let falling = (0..20).map(|k| (k as f64 / 19.0, 1.0 - k as f64 / 19.0));
+        assert!(matches!(legend_corner(falling.chain([(0.9, 0.9)])), SeriesLabelPosition::LowerLeft));
+        let rising_high = (0..20).map(|k| (k as f64 / 19.0, 0.6 + 0.4 * k as f64 / 19.0));
+        assert!(matches!(legend_corner(rising_high), SeriesLabelPosition::LowerRight));
+        let everywhere = [(0.2, 0.2), (0.8, 0.2), (0.2, 0.8), (0.8, 0.8)];
+        assert!(matches!(legend_corner(everywhere.into_iter()), SeriesLabelPosition::UpperRight));
+        assert!((across(100.0, &(10.0..1000.0), true) - 0.5).abs() < 1e-12);
     }
 
     #[test]
