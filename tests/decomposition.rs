@@ -106,6 +106,19 @@ fn splitting_a_periodic_axis_is_an_error() {
     }
 }
 
+/// A continuity density on several ranks is refused, saying why: the halo records carry no
+/// densities, so ghosts and migrants would arrive without theirs.
+#[test]
+fn density_diffusion_on_several_ranks_is_an_error() {
+    let mut s = dam_break(r#""slab""#);
+    s.effects.density_diffusion = Some(sph::scene::DensityDiffusion { delta: 0.1 });
+    let errors = threads::run(2, |comm| Distributed::new(comm, &s, BackendChoice::Cpu).err().map(|e| e.to_string()));
+    for e in errors {
+        let e = e.expect("2 ranks with density-diffusion must be refused");
+        assert!(e.contains("`density-diffusion` runs on one rank for now (2 asked)"), "{e}");
+    }
+}
+
 #[test]
 fn a_decomposed_run_writes_a_piece_per_rank_and_a_parallel_index_that_vtk_reads() {
     use vtkio::model::{Attribute, DataSet, Vtk};
