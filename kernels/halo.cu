@@ -13,8 +13,9 @@
 
 #include "common.cuh"
 
-// Floats per record: position, velocity, acceleration, id bits. Rust twin: backend::halo::Record.
-#define SPH_RECORD_FLOATS 10
+// A record is SPH_RECORD_FLOATS floats: position, velocity, acceleration, the id bits, then with
+// SPH_RECORD_DENSITY the density (generated per scene, Group::Records). Rust twin:
+// backend::halo::RecordLayout.
 // A rank that is not a partner. Rust twin: backend::halo::NO_SLOT.
 #define SPH_NO_SLOT 0xffffffffu
 // What a particle becomes here. Rust twin: backend::halo::Keep.
@@ -144,7 +145,8 @@ extern "C" __global__ void route_count(
 extern "C" __global__ void route_pack(
     const RouteParams r, const double* __restrict__ cuts, const unsigned int* __restrict__ slot,
     float4* __restrict__ pos, const float3* __restrict__ vel, const float3* __restrict__ acc,
-    const unsigned int* __restrict__ offsets, unsigned int* __restrict__ fill, float* __restrict__ outbox) {
+    const float* __restrict__ rho, const unsigned int* __restrict__ offsets, unsigned int* __restrict__ fill,
+    float* __restrict__ outbox) {
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     const unsigned int lane = threadIdx.x & 31u;
     const float4 x4 = i < r.n ? pos[i] : make_float4(0.0f, 0.0f, 0.0f, 0.0f);
@@ -172,6 +174,9 @@ extern "C" __global__ void route_pack(
             out[7] = a.y;
             out[8] = a.z;
             out[9] = __uint_as_float(id);
+#if SPH_RECORD_DENSITY
+            out[10] = rho[i];
+#endif
         }
     });
     if (i < r.n) {
@@ -183,11 +188,11 @@ extern "C" __global__ void route_pack(
     }
 }
 
-// Appends `count` records after the first `n` particles.
-// Rust twin: backend::cpu::CpuSolver::unpack (FluidState::append).
+// Appends `count` records after the first `n` particles (their densities with
+// SPH_RECORD_DENSITY). Rust twin: backend::cpu::CpuSolver::unpack (FluidState::append).
 extern "C" __global__ void unpack_records(
     unsigned int n, unsigned int count, const float* __restrict__ inbox, float4* __restrict__ pos,
-    float3* __restrict__ vel, float3* __restrict__ acc) {
+    float3* __restrict__ vel, float3* __restrict__ acc, float* __restrict__ rho) {
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= count) {
         return;
@@ -196,6 +201,9 @@ extern "C" __global__ void unpack_records(
     pos[n + i] = make_float4(in[0], in[1], in[2], in[9]);
     vel[n + i] = make_float3(in[3], in[4], in[5]);
     acc[n + i] = make_float3(in[6], in[7], in[8]);
+#if SPH_RECORD_DENSITY
+    rho[n + i] = in[10];
+#endif
 }
 
 // keys[0]: ordered key of the largest finite coordinate along `axis` of the owned particles;

@@ -27,7 +27,7 @@
 
 mod common;
 
-use common::decomposed::{collision, dam_break, matches_single_rank, with_wall_pressure};
+use common::decomposed::{collision, dam_break, matches_single_rank, with_density_diffusion, with_wall_pressure};
 use common::hard_cases::{self, Build};
 use common::{all_finite, diff, one_ulp, scene, scene_with, shipped, steps};
 use sph::backend::cuda::config::{EosChoice, Specialisation, Variant, ViscosityChoice, KERNELS};
@@ -376,6 +376,10 @@ fn ranks_sharing_the_gpu_match_one_cpu_rank() {
     assert!(o.migrated > 0, "nothing migrated between the colliding blocks");
     // Extrapolated wall pressures: the 3 r halo and the wall box of an overlapped step.
     matches_single_rank(&with_wall_pressure(dam_break(r#""slab" axis="x""#)), 3, 40, BackendChoice::Cuda);
+    // A continuity density: the records carry the densities (SPH_RECORD_DENSITY).
+    for (ranks, decomposition) in [(2, r#""slab" axis="x""#), (4, r#""grid" { ranks 2 1 2 }"#)] {
+        matches_single_rank(&with_density_diffusion(dam_break(decomposition)), ranks, 40, BackendChoice::Cuda);
+    }
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::decomposed::{collision, dam_break, with_wall_pressure, Outcome};
+use common::decomposed::{collision, dam_break, with_density_diffusion, with_wall_pressure, Outcome};
 use common::scene;
 use sph::backend::BackendChoice;
 use sph::comm::threads;
@@ -106,17 +106,22 @@ fn splitting_a_periodic_axis_is_an_error() {
     }
 }
 
-/// A continuity density on several ranks is refused, saying why: the halo records carry no
-/// densities, so ghosts and migrants would arrive without theirs.
+/// A continuity density travels with its particle: ghosts and migrants arrive with their
+/// owner's density, which the receiving rank advances like the owner (without it they would
+/// start from 0 and the run would fail the comparison at the first step). Slabs, a grid, the
+/// dynamic cuts, with extrapolated walls the 3 r halo, and the migrants of the colliding blocks.
 #[test]
-fn density_diffusion_on_several_ranks_is_an_error() {
-    let mut s = dam_break(r#""slab""#);
-    s.effects.density_diffusion = Some(sph::scene::DensityDiffusion { delta: 0.1 });
-    let errors = threads::run(2, |comm| Distributed::new(comm, &s, BackendChoice::Cpu).err().map(|e| e.to_string()));
-    for e in errors {
-        let e = e.expect("2 ranks with density-diffusion must be refused");
-        assert!(e.contains("`density-diffusion` runs on one rank for now (2 asked)"), "{e}");
+fn decompositions_match_one_rank_with_density_diffusion() {
+    for (ranks, decomposition) in [
+        (2, r#""slab" axis="x""#),
+        (4, r#""grid" { ranks 2 1 2 }"#),
+        (3, r#""dynamic" axis="x" interval=5 tolerance=0.01"#),
+    ] {
+        matches_single_rank(&with_density_diffusion(dam_break(decomposition)), ranks, STEPS);
     }
+    matches_single_rank(&with_density_diffusion(with_wall_pressure(dam_break(r#""slab" axis="x""#))), 3, STEPS);
+    let o = matches_single_rank(&with_density_diffusion(collision(r#""slab" axis="x""#)), 3, STEPS);
+    assert!(o.migrated > 0, "nothing migrated between the colliding blocks");
 }
 
 #[test]

@@ -15,8 +15,6 @@
 //! `decomp::Transport` moves them, and the backend appends what arrives after the particles it
 //! kept (`unpack`); the next step's sort puts everything in cell order.
 
-use bytemuck::{Pod, Zeroable};
-
 use crate::scene::geometry::Region;
 
 /// The partner index of a rank that is not a partner.
@@ -26,16 +24,85 @@ pub const NO_SLOT: u32 = u32::MAX;
 pub const MAX_PARTNERS: usize = 64;
 
 /// A particle in a halo or migration message: what the receiving rank needs to kick, drift,
-/// sum over and force-evaluate it like its owner does. 40 bytes, the wire format of every
-/// transport (CUDA twin: `SPH_RECORD_FLOATS` floats in kernels/halo.cu, the id as float bits).
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+/// sum over and force-evaluate it like its owner does.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Record {
     pub position: [f32; 3],
     pub velocity: [f32; 3],
     pub acceleration: [f32; 3],
     /// The particle id; `GHOST_BIT` set for a ghost copy.
     pub id: u32,
+    /// Its density, when the density is state (`physics::density::DensityModel::evolved`);
+    /// else not sent.
+    pub density: f32,
+}
+
+/// The wire format of the records of a run, the same on every transport: 32-bit words per
+/// record, the position, velocity and acceleration (3 each), the id, then the fields the scene's
+/// effects make state, so that an effect the scene omits adds no bytes: with a continuity
+/// density, the density (a ghost's density is its owner's; the receiving rank advances it like
+/// the owner does). CUDA twin: `SPH_RECORD_FLOATS` and `SPH_RECORD_DENSITY` in kernels/halo.cu,
+/// the id as float bits (`Group::Records` of backend::cuda::config).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RecordLayout {
+    /// The density travels (a continuity density).
+    pub density: bool,
+}
+
+impl RecordLayout {
+    /// The word of the id.
+    const ID: usize = 9;
+    /// The word of the density, when it travels.
+    const DENSITY: usize = 10;
+
+    /// Words per record.
+    pub fn words(self) -> usize {
+        Self::DENSITY + self.density as usize
+    }
+
+    /// Bytes per record.
+    pub fn bytes(self) -> usize {
+        self.words() * std::mem::size_of::<u32>()
+    }
+
+    /// Appends the words of `r` to `out`.
+    pub fn push(self, out: &mut Vec<u32>, r: &Record) {
+        let f = |v: [f32; 3]| v.map(f32::to_bits);
+        out.extend(f(r.position));
+        out.extend(f(r.velocity));
+        out.extend(f(r.acceleration));
+        out.push(r.id);
+        if self.density {
+            out.push(r.density.to_bits());
+        }
+    }
+
+    /// Record `i` of `records` (a density of 0 when it does not travel).
+    pub fn read(self, records: &[u32], i: usize) -> Record {
+        let w = &records[i * self.words()..(i + 1) * self.words()];
+        let v = |at: usize| std::array::from_fn(|c| f32::from_bits(w[at + c]));
+        Record {
+            position: v(0),
+            velocity: v(3),
+            acceleration: v(6),
+            id: w[Self::ID],
+            density: if self.density { f32::from_bits(w[Self::DENSITY]) } else { 0.0 },
+        }
+    }
+
+    /// The id of record `i` of `records`.
+    pub fn id(self, records: &[u32], i: usize) -> u32 {
+        records[i * self.words() + Self::ID]
+    }
+}
+
+/// A backend's host memory for one exchange (`LocalBackend::staging`): the records of the last
+/// route, partner after partner, and room for the records to receive, in `layout`.
+#[derive(Debug)]
+pub struct Staging<'a> {
+    pub layout: RecordLayout,
+    pub outbox: &'a [u32],
+    pub inbox: &'a mut [u32],
 }
 
 /// What becomes of a particle at this rank.
@@ -68,10 +135,13 @@ impl Destinations {
         self.owner == k || self.ghosts >> k & 1 == 1
     }
 
-    /// Its record for partner `k` (a ghost copy unless `k` is the new owner).
-    pub fn record(&self, k: u32, position: [f32; 3], velocity: [f32; 3], acceleration: [f32; 3], id: u32) -> Record {
-        let id = if self.owner == k { id } else { id | super::GHOST_BIT };
-        Record { position, velocity, acceleration, id }
+    /// The id its record for partner `k` carries: `GHOST_BIT` set unless `k` is the new owner.
+    pub fn id_for(&self, k: u32, id: u32) -> u32 {
+        if self.owner == k {
+            id
+        } else {
+            id | super::GHOST_BIT
+        }
     }
 }
 
@@ -305,8 +375,25 @@ mod tests {
     }
 
     #[test]
-    fn a_record_is_forty_bytes() {
-        assert_eq!(std::mem::size_of::<Record>(), 40);
+    fn a_record_carries_the_density_only_when_it_is_state() {
+        let r = Record {
+            position: [1.0, -2.0, 3.5],
+            velocity: [0.25, f32::MIN_POSITIVE, -0.0],
+            acceleration: [9.81, 1e-30, -7.0],
+            id: 12 | crate::backend::GHOST_BIT,
+            density: 1003.25,
+        };
+        for (layout, bytes) in [(RecordLayout { density: false }, 40), (RecordLayout { density: true }, 44)] {
+            let mut words = Vec::new();
+            layout.push(&mut words, &Record { id: 3, ..Record::default() });
+            layout.push(&mut words, &r);
+            assert_eq!((layout.bytes(), words.len()), (bytes, 2 * layout.words()));
+            assert_eq!(layout.id(&words, 1), r.id);
+            let back = layout.read(&words, 1);
+            let sent = Record { density: if layout.density { r.density } else { 0.0 }, ..r };
+            assert_eq!(back, sent, "{layout:?}");
+            assert_eq!(back.velocity[2].to_bits(), (-0.0f32).to_bits(), "bit for bit, signs of zeros too");
+        }
     }
 
     #[test]
@@ -320,7 +407,7 @@ mod tests {
         let d = slab3().destinations([0.95, 0.0, 0.0]);
         assert_eq!(d, Destinations { keep: Keep::Owned, owner: NO_SLOT, ghosts: 0b10 });
         assert!(d.sends_to(1) && !d.sends_to(0));
-        assert_eq!(d.record(1, [0.95, 0.0, 0.0], [0.0; 3], [0.0; 3], 7).id, 7 | crate::backend::GHOST_BIT);
+        assert_eq!(d.id_for(1, 7), 7 | crate::backend::GHOST_BIT);
     }
 
     #[test]
@@ -328,7 +415,7 @@ mod tests {
         let r = slab3();
         let near = r.destinations([1.05, 0.0, 0.0]);
         assert_eq!(near, Destinations { keep: Keep::Ghost, owner: 1, ghosts: 0 });
-        assert_eq!(near.record(1, [1.05, 0.0, 0.0], [0.0; 3], [0.0; 3], 7).id, 7, "owned at its new rank");
+        assert_eq!(near.id_for(1, 7), 7, "owned at its new rank");
         let far = r.destinations([1.5, 0.0, 0.0]);
         assert_eq!(far, Destinations { keep: Keep::Drop, owner: 1, ghosts: 0 });
     }

@@ -438,9 +438,8 @@ pub trait LocalBackend: Backend {
     fn end_step(&mut self) -> Result<StepReport, StepError>;
     /// The records of the last `route`, partner after partner, in host memory (the CUDA
     /// backend copies them to pinned memory: phase `d2h`), and host memory for `incoming`
-    /// records to receive.
-    #[allow(clippy::type_complexity)]
-    fn staging(&mut self, incoming: usize) -> Result<(&[halo::Record], &mut [halo::Record]), BackendError>;
+    /// records to receive, in the layout of the scene's effects.
+    fn staging(&mut self, incoming: usize) -> Result<halo::Staging<'_>, BackendError>;
     /// Appends the first `len` inbox records after the particles `route` kept: owned ones, and
     /// ghosts (`GHOST_BIT`). The next step starts with their accelerations; densities and
     /// neighbour counts are those of that step.

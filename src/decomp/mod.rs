@@ -226,13 +226,6 @@ impl<'c> Distributed<'c> {
         choice: BackendChoice,
         start: Start<'_>,
     ) -> Result<(Self, String), DecompError> {
-        if scene.effects.density_diffusion.is_some() && comm.size() > 1 {
-            return Err(DecompError::Layout(format!(
-                "`density-diffusion` runs on one rank for now ({} asked): the halo records carry no densities, \
-                 which a continuity density needs on the ghosts",
-                comm.size()
-            )));
-        }
         let me = comm.rank();
         let support = scene.fluid.kernel_radius;
         let depth = crate::physics::force_depth(scene);

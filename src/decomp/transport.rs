@@ -7,7 +7,7 @@
 
 use std::time::Instant;
 
-use crate::backend::halo::Record;
+use crate::backend::halo::Staging;
 use crate::backend::{is_ghost, BackendError, LocalBackend};
 use crate::comm::Communicator;
 
@@ -44,14 +44,15 @@ pub trait Transport {
 #[derive(Debug, Default)]
 pub struct HostStaging;
 
-/// Splits `records` into consecutive parts of `counts` records, as bytes.
-fn parts<'a>(records: &'a [Record], counts: &[usize]) -> Vec<&'a [u8]> {
+/// Splits `records` (of `words` words each) into consecutive parts of `counts` records, as
+/// bytes.
+fn parts<'a>(records: &'a [u32], words: usize, counts: &[usize]) -> Vec<&'a [u8]> {
     let mut at = 0;
     counts
         .iter()
         .map(|&c| {
-            let part = bytemuck::cast_slice(&records[at..at + c]);
-            at += c;
+            let part = bytemuck::cast_slice(&records[at..at + c * words]);
+            at += c * words;
             part
         })
         .collect()
@@ -70,26 +71,27 @@ impl Transport for HostStaging {
         let theirs: Vec<usize> = comm.exchange_counts(partners, &mine).into_iter().map(|c| c as usize).collect();
         let mut mpi = start.elapsed().as_secs_f64();
         let received = theirs.iter().sum();
-        let (outbox, inbox) = local.staging(received)?;
+        let Staging { layout, outbox, inbox } = local.staging(received)?;
         let sent: usize = counts.iter().sum();
-        let outgoing = parts(&outbox[..sent], counts);
+        let outgoing = parts(outbox, layout.words(), counts);
         let start = Instant::now();
         {
             let mut incoming: Vec<&mut [u8]> = Vec::with_capacity(partners.len());
-            let mut rest: &mut [u8] = bytemuck::cast_slice_mut(&mut inbox[..received]);
+            let mut rest: &mut [u8] = bytemuck::cast_slice_mut(&mut inbox[..received * layout.words()]);
             for &c in &theirs {
-                let (part, tail) = std::mem::take(&mut rest).split_at_mut(c * std::mem::size_of::<Record>());
+                let (part, tail) = std::mem::take(&mut rest).split_at_mut(c * layout.bytes());
                 incoming.push(part);
                 rest = tail;
             }
             comm.exchange_into(partners, &outgoing, &mut incoming);
         }
         mpi += start.elapsed().as_secs_f64();
+        let owned = |records: &[u32], n: usize| (0..n).filter(|&i| !is_ghost(layout.id(records, i))).count();
         Ok(Exchanged {
             received,
-            arrivals: inbox[..received].iter().filter(|r| !is_ghost(r.id)).count(),
-            departures: outbox[..sent].iter().filter(|r| !is_ghost(r.id)).count(),
-            bytes_sent: (sent * std::mem::size_of::<Record>()) as u64,
+            arrivals: owned(inbox, received),
+            departures: owned(outbox, sent),
+            bytes_sent: (sent * layout.bytes()) as u64,
             mpi,
         })
     }

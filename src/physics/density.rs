@@ -32,8 +32,9 @@
 //! A runtime choice on the CPU (one branch per density pass, outside the particle loops), as for
 //! the wall pressure (`physics::wall`): a type parameter would double the monomorphised CPU
 //! solvers; on the GPU a compile-time one (`SPH_CONTINUITY`; CUDA twins in
-//! kernels/effects/density_continuity.cuh). Decomposed runs refuse it for now: the halo
-//! records carry no densities.
+//! kernels/effects/density_continuity.cuh). In a decomposed run the halo records carry the
+//! densities (`backend::halo::RecordLayout`): a ghost arrives with its owner's density and is
+//! advanced like its owner advances it.
 
 use super::device::{DeviceTwin, Emitted};
 

@@ -29,6 +29,14 @@ pub fn with_wall_pressure(mut scene: Scene) -> Scene {
     scene
 }
 
+/// `scene` with a continuity density and delta-SPH diffusion (`physics::density`): the
+/// density is state, so the halo records carry it (`halo::RecordLayout`).
+pub fn with_density_diffusion(mut scene: Scene) -> Scene {
+    scene.name.push_str("-delta-sph");
+    scene.effects.density_diffusion = Some(sph::scene::DensityDiffusion { delta: 0.1 });
+    scene
+}
+
 pub fn collision(decomposition: &str) -> Scene {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/scenes/collision.kdl"))
         .expect("collision.kdl");

@@ -16,7 +16,7 @@
 
 use rayon::prelude::*;
 
-use super::halo::{Destinations, HaloTimes, Interior, Keep, Record, Route, Routed, NO_SLOT};
+use super::halo::{Destinations, HaloTimes, Interior, Keep, Record, RecordLayout, Route, Routed, Staging, NO_SLOT};
 use super::{
     is_ghost, probe_frame, timed, Backend, BackendError, GuardBounds, GuardViolation, LocalBackend, Particles,
     PhaseTimes, ProbeFrame, Quantity, Snapshot, StepError, StepReport, GHOST_BIT,
@@ -83,12 +83,17 @@ impl FluidState {
         self.resize_scalars();
     }
 
-    /// Appends the particles of `records`.
-    fn append(&mut self, records: &[Record]) {
-        self.pos.extend(records.iter().map(|r| r.position));
-        self.vel.extend(records.iter().map(|r| r.velocity));
-        self.acc.extend(records.iter().map(|r| r.acceleration));
-        self.id.extend(records.iter().map(|r| r.id));
+    /// Appends the `len` particles of `records` (in `layout`); their densities when they travel.
+    fn append(&mut self, layout: RecordLayout, records: &[u32], len: usize) {
+        for r in (0..len).map(|i| layout.read(records, i)) {
+            self.pos.push(r.position);
+            self.vel.push(r.velocity);
+            self.acc.push(r.acceleration);
+            self.id.push(r.id);
+            if layout.density {
+                self.rho.push(r.density);
+            }
+        }
         self.resize_scalars();
     }
 
@@ -154,9 +159,10 @@ pub struct CpuSolver<K, P, V, G> {
     report: StepReport,
     threads: usize,
     /// Decomposed runs: the records of the last `route`, partner after partner, and the
-    /// received ones.
-    outbox: Vec<Record>,
-    inbox: Vec<Record>,
+    /// received ones, in `records`.
+    records: RecordLayout,
+    outbox: Vec<u32>,
+    inbox: Vec<u32>,
     halo_times: HaloTimes,
     /// The dt of the step `begin_step` started (all of it runs in `end_step`: no overlap).
     next_dt: f64,
@@ -216,6 +222,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             neighbours: vec![0; n],
         };
         let mut solver = Self {
+            records: RecordLayout { density: model.density.evolved() },
             model,
             shifts: hash.shifts(),
             hash,
@@ -770,10 +777,17 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Lo
             for &i in &sending {
                 let (d, i) = (&dest[i as usize], i as usize);
                 if d.sends_to(k) {
-                    self.outbox.push(d.record(k, f.pos[i], f.vel[i], f.acc[i], f.id[i]));
+                    let record = Record {
+                        position: f.pos[i],
+                        velocity: f.vel[i],
+                        acceleration: f.acc[i],
+                        id: d.id_for(k, f.id[i]),
+                        density: f.rho[i],
+                    };
+                    self.records.push(&mut self.outbox, &record);
                 }
             }
-            counts.push(self.outbox.len() - before);
+            counts.push((self.outbox.len() - before) / self.records.words());
         }
         let keep: Vec<u32> =
             (0..dest.len() as u32).into_par_iter().filter(|&i| dest[i as usize].keep != Keep::Drop).collect();
@@ -797,14 +811,14 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Lo
         self.step(self.next_dt)
     }
 
-    fn staging(&mut self, incoming: usize) -> Result<(&[Record], &mut [Record]), BackendError> {
-        self.inbox.resize(incoming, Record::default());
-        Ok((&self.outbox, &mut self.inbox))
+    fn staging(&mut self, incoming: usize) -> Result<Staging<'_>, BackendError> {
+        self.inbox.resize(incoming * self.records.words(), 0);
+        Ok(Staging { layout: self.records, outbox: &self.outbox, inbox: &mut self.inbox })
     }
 
     fn unpack(&mut self, len: usize) -> Result<(), BackendError> {
         let start = std::time::Instant::now();
-        self.fluid.append(&self.inbox[..len]);
+        self.fluid.append(self.records, &self.inbox, len);
         self.halo_times.unpack += start.elapsed().as_secs_f64();
         Ok(())
     }

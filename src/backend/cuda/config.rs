@@ -36,6 +36,8 @@ pub enum Group {
     Boundary,
     /// The step guard bounds.
     Guard,
+    /// The wire layout of the halo records (`backend::halo::RecordLayout`).
+    Records,
 }
 
 impl Group {
@@ -46,6 +48,7 @@ impl Group {
             Group::Physics(slot) => slot.macro_name(),
             Group::Boundary => "BOUNDARY",
             Group::Guard => "GUARD",
+            Group::Records => "RECORDS",
         }
     }
 }
@@ -135,6 +138,11 @@ impl Specialisation {
         Self::from_scene(&variant.scene(), variant.boundary)
     }
 
+    /// The wire layout of the halo records: the density travels when it is state.
+    pub fn records(&self) -> crate::backend::halo::RecordLayout {
+        crate::backend::halo::RecordLayout { density: self.continuity }
+    }
+
     /// The edge of the GPU's cells \[m\] (CUDA twin: `SPH_CELL`).
     pub fn cell_size(&self) -> f32 {
         self.support / self.cell_span as f32
@@ -180,6 +188,11 @@ impl Specialisation {
                     effects.push_str(&emitted.code);
                 }
                 Group::Boundary => config.flag("SPH_BOUNDARY", self.boundary, "boundary particles exist"),
+                Group::Records => {
+                    let layout = self.records();
+                    config.int("SPH_RECORD_FLOATS", layout.words() as i64, "words per record (RecordLayout::words)");
+                    config.flag("SPH_RECORD_DENSITY", layout.density, "the density travels (RecordLayout::density)");
+                }
                 Group::Guard => {
                     config.float(
                         "SPH_MAX_DENSITY",

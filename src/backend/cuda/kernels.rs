@@ -84,7 +84,7 @@ impl KernelFile {
             ],
             KernelFile::Integrate => &[Group::Guard],
             KernelFile::Probes => &[Group::Hash, KERNEL, MATERIAL, PRESSURE],
-            KernelFile::Halo => &[],
+            KernelFile::Halo => &[Group::Records],
         }
     }
 

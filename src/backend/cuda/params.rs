@@ -205,12 +205,6 @@ device_struct! {
     }
 }
 
-// SAFETY: `halo::Record` is a `#[repr(C)]` struct of f32 and u32 fields, copied to and from the
-// device as bytes; the kernels (kernels/halo.cu) read and write it as SPH_RECORD_FLOATS floats.
-unsafe impl DeviceRepr for crate::backend::halo::Record {}
-// SAFETY: all-zero bits are a valid Record (floats 0.0, id 0).
-unsafe impl ValidAsZeroBits for crate::backend::halo::Record {}
-
 // SAFETY: `geometry::WallBox` is a `#[repr(C)]` struct of six f32 and a u32, read by the kernels
 // as the `WallBox` of kernels/probes.cu (the same fields in the same order).
 unsafe impl DeviceRepr for crate::scene::geometry::WallBox {}

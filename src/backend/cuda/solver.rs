@@ -36,7 +36,7 @@ use super::params::{
     SORT_KEPT,
 };
 use super::{nvrtc, CudaError};
-use crate::backend::halo::{HaloTimes, Interior, Overlap, Record, Route, Routed, MAX_PARTNERS};
+use crate::backend::halo::{HaloTimes, Interior, Overlap, Route, Routed, Staging, MAX_PARTNERS};
 use crate::backend::{
     is_ghost, probe_frame, Backend, BackendError, GuardViolation, LocalBackend, Particles, PhaseTimes, ProbeFrame,
     Snapshot, StepError, StepReport,
@@ -197,11 +197,12 @@ struct HaloBuffers {
     counts: CudaSlice<u32>,
     offsets: CudaSlice<u32>,
     fill: CudaSlice<u32>,
-    outbox: CudaSlice<Record>,
-    inbox: CudaSlice<Record>,
+    /// The records, in the words of `Specialisation::records`.
+    outbox: CudaSlice<u32>,
+    inbox: CudaSlice<u32>,
     /// Page-locked host copies (not write-combined: the host reads them).
-    host_out: PinnedHostSlice<Record>,
-    host_in: PinnedHostSlice<Record>,
+    host_out: PinnedHostSlice<u32>,
+    host_in: PinnedHostSlice<u32>,
     histogram: CudaSlice<u32>,
     /// Records in the outbox, and owned particles kept by the last route.
     sent: usize,
@@ -1067,12 +1068,12 @@ impl CudaSolver {
         })
     }
 
-    /// Page-locked host memory for `len` records (cacheable, not write-combined: the host reads
-    /// what the device writes).
-    fn pinned(&self, len: usize) -> Result<PinnedHostSlice<Record>, CudaError> {
+    /// Page-locked host memory for `len` record words (cacheable, not write-combined: the host
+    /// reads what the device writes).
+    fn pinned(ctx: &Arc<CudaContext>, len: usize) -> Result<PinnedHostSlice<u32>, CudaError> {
         // SAFETY: the memory is only read after a device copy has filled it (staging, unpack).
-        unsafe { self.ctx.alloc_pinned_with_flags::<Record>(len.max(1), 0) }
-            .map_err(driver(format!("allocating {len} records of page-locked host memory")))
+        unsafe { ctx.alloc_pinned_with_flags::<u32>(len.max(1), 0) }
+            .map_err(driver(format!("allocating {len} record words of page-locked host memory")))
     }
 
     /// The halo buffers, made at the first exchange.
@@ -1089,8 +1090,8 @@ impl CudaSolver {
                 fill: alloc.zeros("halo: fill", MAX_PARTNERS)?,
                 outbox: alloc.zeros("halo: outbox", 1)?,
                 inbox: alloc.zeros("halo: inbox", 1)?,
-                host_out: self.pinned(1)?,
-                host_in: self.pinned(1)?,
+                host_out: Self::pinned(&self.ctx, 1)?,
+                host_in: Self::pinned(&self.ctx, 1)?,
                 histogram: alloc.zeros("halo: histogram", 1)?,
                 sent: 0,
                 kept_owned: 0,
@@ -1234,6 +1235,7 @@ impl CudaSolver {
     pub fn try_route(&mut self, route: &Route) -> Result<Routed, CudaError> {
         let what = "routing the particles for the halo exchange";
         self.halo_buffers()?;
+        let words = self.spec.records().words();
         let CudaSolver { stream, memory, halo, state, active, functions, params, ctx, .. } = self;
         let h = halo.as_mut().expect("made above");
         let n = params.n;
@@ -1274,30 +1276,30 @@ impl CudaSolver {
             offsets.push(total as u32);
             total += c as usize;
         }
-        Self::ensure(stream, memory, &mut h.outbox, "halo: outbox", total)?;
+        Self::ensure(stream, memory, &mut h.outbox, "halo: outbox", total * words)?;
         if partners > 0 {
             stream.memcpy_htod(&offsets, &mut h.offsets.slice_mut(0..partners)).map_err(driver(what))?;
         }
         stream.memset_zeros(&mut h.fill).map_err(driver(what))?;
         let mut b = stream.launch_builder(&functions[Kernel::RoutePack as usize]);
-        b.arg(&route_params).arg(&h.cuts).arg(&h.slot).arg(&r.pos).arg(&r.vel).arg(&r.acc);
+        b.arg(&route_params).arg(&h.cuts).arg(&h.slot).arg(&r.pos).arg(&r.vel).arg(&r.acc).arg(&r.rho);
         b.arg(&h.offsets).arg(&h.fill).arg(&h.outbox);
         // SAFETY: route_pack(RouteParams, const double*, const unsigned*, float4*, const float3*,
-        // const float3*, const unsigned*, unsigned*, float*): as route_count, with n velocities
-        // and accelerations, the partners' offsets and fill counters, an outbox of `total` records.
+        // const float3*, const float*, const unsigned*, unsigned*, float*): as route_count, with n
+        // velocities and accelerations, n densities (read with SPH_RECORD_DENSITY only), the
+        // partners' offsets and fill counters, an outbox of `total` records.
         unsafe { b.launch(cfg) }.map_err(|source| CudaError::Launch { kernel: Kernel::RoutePack.name(), source })?;
         h.events[1].record(stream).map_err(driver("recording a timing event"))?;
         // The records go to pinned host memory on the copy stream, beside what the main stream
         // queues next (an overlapped step's interior).
-        if h.host_out.len() < total {
-            // SAFETY: filled by the copy below before the host reads it (staging).
-            h.host_out = unsafe { ctx.alloc_pinned_with_flags::<Record>(total + total / 4, 0) }
-                .map_err(driver(format!("allocating {total} records of page-locked host memory")))?;
+        let len = total * words;
+        if h.host_out.len() < len {
+            h.host_out = Self::pinned(ctx, len + len / 4)?;
         }
         h.copy.wait(&h.events[1]).map_err(driver(what))?;
         if total > 0 {
-            let host = &mut h.host_out.as_mut_slice().map_err(driver(what))?[..total];
-            h.copy.memcpy_dtoh(&h.outbox.slice(0..total), host).map_err(driver(what))?;
+            let host = &mut h.host_out.as_mut_slice().map_err(driver(what))?[..len];
+            h.copy.memcpy_dtoh(&h.outbox.slice(0..len), host).map_err(driver(what))?;
         }
         h.events[2].record(&h.copy).map_err(driver("recording a timing event"))?;
         h.sent = total;
@@ -1316,7 +1318,7 @@ impl CudaSolver {
     /// The outbox in pinned host memory once its copy is done, and pinned memory for `incoming`
     /// records. An overlapped step's first part is queued here, once the buffers are sized for
     /// what arrives.
-    pub fn try_staging(&mut self, incoming: usize) -> Result<(&[Record], &mut [Record]), CudaError> {
+    pub fn try_staging(&mut self, incoming: usize) -> Result<Staging<'_>, CudaError> {
         let what = "copying the halo records to the host";
         self.halo_buffers()?;
         if let Some((dt, Some(interior), false)) = self.pending {
@@ -1324,16 +1326,16 @@ impl CudaSolver {
             self.begin_overlapped(dt, &interior)?;
             self.pending = Some((dt, Some(interior), true));
         }
-        let grow_in = self.halo.as_ref().is_some_and(|h| h.host_in.len() < incoming);
-        let into = if grow_in { Some(self.pinned(incoming + incoming / 4)?) } else { None };
+        let layout = self.spec.records();
+        let len = incoming * layout.words();
         let h = self.halo.as_mut().expect("made above");
-        if let Some(fresh) = into {
-            h.host_in = fresh;
+        if h.host_in.len() < len {
+            h.host_in = Self::pinned(&self.ctx, len + len / 4)?;
         }
         h.events[2].synchronize().map_err(|source| CudaError::Execution { what, source })?;
-        let out = &h.host_out.as_slice().map_err(driver(what))?[..h.sent];
-        let into = &mut h.host_in.as_mut_slice().map_err(driver(what))?[..incoming];
-        Ok((out, into))
+        let outbox = &h.host_out.as_slice().map_err(driver(what))?[..h.sent * layout.words()];
+        let inbox = &mut h.host_in.as_mut_slice().map_err(driver(what))?[..len];
+        Ok(Staging { layout, outbox, inbox })
     }
 
     /// Appends the first `len` received records after the held particles (CPU twin:
@@ -1346,14 +1348,16 @@ impl CudaSolver {
             self.grow(need + need / 4)?;
         }
         self.halo_buffers()?;
+        let layout = self.spec.records();
+        let words = len * layout.words();
         let CudaSolver { stream, memory, halo, state, active, functions, .. } = self;
         let h = halo.as_mut().expect("made above");
-        Self::ensure(stream, memory, &mut h.inbox, "halo: inbox", len)?;
+        Self::ensure(stream, memory, &mut h.inbox, "halo: inbox", words)?;
         h.events[3].record(stream).map_err(driver("recording a timing event"))?;
-        let records = &h.host_in.as_slice().map_err(driver(what))?[..len];
-        let arrivals = records.iter().filter(|r| !is_ghost(r.id)).count();
+        let records = &h.host_in.as_slice().map_err(driver(what))?[..words];
+        let arrivals = (0..len).filter(|&i| !is_ghost(layout.id(records, i))).count();
         if len > 0 {
-            h.copy.memcpy_htod(records, &mut h.inbox.slice_mut(0..len)).map_err(driver(what))?;
+            h.copy.memcpy_htod(records, &mut h.inbox.slice_mut(0..words)).map_err(driver(what))?;
         }
         h.events[6].record(&h.copy).map_err(driver("recording a timing event"))?;
         stream.wait(&h.events[6]).map_err(driver(what))?;
@@ -1361,9 +1365,10 @@ impl CudaSolver {
         let a = &state[*active];
         let (held, count) = (self.input as u32, len as u32);
         let mut b = stream.launch_builder(&functions[Kernel::UnpackRecords as usize]);
-        b.arg(&held).arg(&count).arg(&h.inbox).arg(&a.pos).arg(&a.vel).arg(&a.acc);
-        // SAFETY: unpack_records(unsigned, unsigned, const float*, float4*, float3*, float3*): `len`
-        // records in the inbox; the active state has room for input + len (grown above).
+        b.arg(&held).arg(&count).arg(&h.inbox).arg(&a.pos).arg(&a.vel).arg(&a.acc).arg(&a.rho);
+        // SAFETY: unpack_records(unsigned, unsigned, const float*, float4*, float3*, float3*,
+        // float*): `len` records in the inbox; the active state has room for input + len (grown
+        // above), its densities too with SPH_RECORD_DENSITY (a continuity density).
         unsafe { b.launch(config(grid_for(len))) }
             .map_err(|source| CudaError::Launch { kernel: Kernel::UnpackRecords.name(), source })?;
         h.events[5].record(stream).map_err(driver("recording a timing event"))?;
@@ -1620,7 +1625,7 @@ impl LocalBackend for CudaSolver {
         }
     }
 
-    fn staging(&mut self, incoming: usize) -> Result<(&[Record], &mut [Record]), BackendError> {
+    fn staging(&mut self, incoming: usize) -> Result<Staging<'_>, BackendError> {
         Ok(self.try_staging(incoming)?)
     }
 
