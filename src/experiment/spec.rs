@@ -32,7 +32,7 @@ use miette::SourceSpan;
 
 use crate::scene::doc::{self, describe, name_span, value_span};
 use crate::scene::error::{ErrorKind, Problem, Sources};
-use crate::scene::schema::{closest, ticked_list, unknown_name_help};
+use crate::scene::schema::{self, closest, ticked_list, unknown_name_help};
 use crate::scene::Override;
 
 /// Sweep settings that are run parameters, not scene paths.
@@ -709,12 +709,15 @@ impl Parser {
                 _ => self.unknown_node(child, &["aspect"], "`box`"),
             }
         }
-        let kernel = self.text_prop(node, "kernel").unwrap_or_else(|| "muller2003".into());
+        // The scene language's defaults: a box is a scene (`experiment::generate`).
+        let kernel = self.text_prop(node, "kernel").unwrap_or_else(|| schema::node_at("kernel").default.word().into());
         Some(BoxScene {
             particles,
             aspect,
             spacing: self.positive(node, "spacing").unwrap_or(0.01),
-            radius: self.positive(node, "kernel-radius").unwrap_or(1.74),
+            radius: self
+                .positive(node, "kernel-radius")
+                .unwrap_or_else(|| schema::default_of("fluid", "kernel-spacings").real()),
             kernel,
         })
     }

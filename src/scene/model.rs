@@ -366,16 +366,23 @@ pub struct Camera {
 
 impl Render {
     /// The settings of a `render` node without properties or children.
+    /// The settings of a `render` node without properties or children: the schema's defaults
+    /// (`scene::schema`), threshold and voxel derived from the fluid.
     pub fn defaults(fluid: &Fluid) -> Render {
+        use super::schema::{default_of, node_at};
+        let size = node_at("render.size").default.ints();
         Render {
-            mode: RenderMode::Raytrace,
-            camera: Camera { eye: None, target: None, up: None, fov: 45.0 },
-            size: [1280, 720],
+            mode: match default_of("render", "mode").word() {
+                "diffuse" => RenderMode::Diffuse,
+                _ => RenderMode::Raytrace,
+            },
+            camera: Camera { eye: None, target: None, up: None, fov: default_of("render.camera", "fov").real() },
+            size: [size[0], size[1]].map(|n| n as u32),
             threshold: 0.5 * fluid.rest_density,
-            depth: 3,
+            depth: default_of("render", "depth").int() as u32,
             voxel: 0.5 * fluid.spacing,
-            refractive_index: 1.33,
-            colour: [0.3, 0.6, 0.9],
+            refractive_index: default_of("render", "refractive-index").real(),
+            colour: node_at("render.colour").default.vector(),
         }
     }
 }

@@ -9,6 +9,7 @@ use miette::SourceSpan;
 use super::doc::{self, find, find_all, name_span, num, value_span};
 use super::error::{ErrorKind, Problem};
 use super::model::*;
+use super::schema;
 
 /// Spans of a vector node's three arguments.
 #[derive(Debug, Clone, Copy)]
@@ -36,10 +37,6 @@ pub(crate) struct SceneSpans {
     pub periodic: [Option<SourceSpan>; 3],
 }
 
-/// Default kernel radius in spacings, `fluid kernel-spacings` (seed eq. 11).
-const DEFAULT_RADIUS_FACTOR: f64 = 1.74;
-/// Default `fluid lattice-factor`: spacing = factor (m / rho0)^(1/3) (seed eq. 10).
-const LATTICE_FACTOR: f64 = 0.9;
 /// The lattice density m / s^3 a scene may start with, as a fraction of rho0: the seed's factor
 /// 0.9 gives 1.37, a cubic lattice at rest density 1; beyond this range the first density pass
 /// is off by a factor of two and the run starts with an explosion or a collapse.
@@ -68,6 +65,34 @@ struct Builder {
 
 fn real(node: &KdlNode, name: &str) -> Option<f64> {
     doc::prop(node, name).and_then(|e| doc::number(e.value()))
+}
+
+/// Property `name` of `node`, the schema node at `path`, or the schema's default for it.
+fn real_or_default(node: Option<&KdlNode>, path: &str, name: &str) -> f64 {
+    node.and_then(|n| real(n, name)).unwrap_or_else(|| schema::default_of(path, name).real())
+}
+
+/// `real_or_default` for an integer property (saturated to u32).
+fn u32_or_default(node: Option<&KdlNode>, path: &str, name: &str) -> u32 {
+    let n = node.and_then(|n| int(n, name)).unwrap_or_else(|| schema::default_of(path, name).int());
+    u32::try_from(n).unwrap_or(u32::MAX)
+}
+
+/// `real_or_default` for a boolean property.
+fn bool_or_default(node: Option<&KdlNode>, path: &str, name: &str) -> bool {
+    node.and_then(|n| doc::prop(n, name))
+        .and_then(|e| e.value().as_bool())
+        .unwrap_or_else(|| schema::default_of(path, name).bool())
+}
+
+/// `real_or_default` for a word of a closed set.
+fn word_or_default<'a>(node: Option<&'a KdlNode>, path: &str, name: &str) -> &'a str {
+    node.and_then(|n| text(n, name)).unwrap_or_else(|| schema::default_of(path, name).word())
+}
+
+/// The first argument of `node` (the schema node at `path`) as a word, or the schema's default.
+fn arg_word_or_default<'a>(node: Option<&'a KdlNode>, path: &str) -> &'a str {
+    node.and_then(first_arg).and_then(|e| e.value().as_string()).unwrap_or_else(|| schema::node_at(path).default.word())
 }
 
 fn int(node: &KdlNode, name: &str) -> Option<u64> {
@@ -164,8 +189,7 @@ impl Builder {
         let name = self.name(find(root, "scene"), name_hint);
         let fluid_node = find(root, "fluid");
         let (fluid, resolution) = fluid_node.map_or_else(|| (default_fluid(), (0, 0).into()), |n| self.fluid(n));
-        let kernel = find(root, "kernel").and_then(first_arg).and_then(|e| e.value().as_string());
-        let kernel = kernel_kind(kernel.unwrap_or("muller2003"));
+        let kernel = kernel_kind(arg_word_or_default(find(root, "kernel"), "kernel"));
         let (blocks, block_spans): (Vec<_>, Vec<_>) = find_all(root, "block").map(block).unzip();
         let boundary_node = find(root, "boundary");
         let (boundary, tank, solids, periodic) = self.boundary(boundary_node);
@@ -195,14 +219,11 @@ impl Builder {
             effects,
             time,
             decomposition,
-            halo_overlap: find(root, "decomposition")
-                .and_then(|n| doc::prop(n, "overlap"))
-                .and_then(|e| e.value().as_bool())
-                .unwrap_or(true),
+            halo_overlap: bool_or_default(find(root, "decomposition"), "decomposition", "overlap"),
             output,
             probes,
             render,
-            guard: Guard { max_density_ratio: 2.0, max_speed: 0.0 },
+            guard: Guard { max_density_ratio: 0.0, max_speed: 0.0 },
             search: NeighbourSearch {
                 cells_per_radius: find(root, "neighbour-search")
                     .and_then(|n| int(n, "cells-per-radius"))
@@ -240,12 +261,12 @@ impl Builder {
     }
 
     fn fluid(&mut self, node: &KdlNode) -> (Fluid, SourceSpan) {
-        let rest_density = real(node, "rest-density").unwrap_or(1000.0);
+        let rest_density = real_or_default(Some(node), "fluid", "rest-density");
         let given_spacing = real(node, "spacing");
         let given_mass = real(node, "mass");
         let given_factor = real(node, "lattice-factor");
         let resolution = doc::prop(node, "spacing").or(doc::prop(node, "mass")).map_or(name_span(node), value_span);
-        let factor = given_factor.unwrap_or(LATTICE_FACTOR);
+        let factor = real_or_default(Some(node), "fluid", "lattice-factor");
         self.check_one_knob(node);
         let (spacing, mass) = match (given_spacing, given_mass) {
             (Some(s), Some(m)) => {
@@ -286,7 +307,7 @@ impl Builder {
                 "give one: `kernel-spacings` (in spacings) scales with the spacing, `kernel-radius` is in m".into(),
             );
         }
-        let radius_factor = real(node, "kernel-spacings").unwrap_or(DEFAULT_RADIUS_FACTOR);
+        let radius_factor = real_or_default(Some(node), "fluid", "kernel-spacings");
         let kernel_radius = real(node, "kernel-radius").unwrap_or(radius_factor * spacing);
         if kernel_radius <= spacing {
             let span = doc::prop(node, "kernel-radius")
@@ -302,10 +323,10 @@ impl Builder {
                     ),
                 )
                 .label(span, "no neighbour would be in reach")
-                .help(format!(
-                    "the default is {DEFAULT_RADIUS_FACTOR} spacing = {} m",
-                    num(DEFAULT_RADIUS_FACTOR * spacing)
-                )),
+                .help({
+                    let default = schema::default_of("fluid", "kernel-spacings").real();
+                    format!("the default is {default} spacing = {} m", num(default * spacing))
+                }),
             );
         }
         let fluid = Fluid {
@@ -313,8 +334,8 @@ impl Builder {
             mass,
             spacing,
             kernel_radius,
-            stiffness: real(node, "stiffness").unwrap_or(2.0),
-            viscosity: real(node, "viscosity").unwrap_or(0.35),
+            stiffness: real_or_default(Some(node), "fluid", "stiffness"),
+            viscosity: real_or_default(Some(node), "fluid", "viscosity"),
         };
         (fluid, resolution)
     }
@@ -330,7 +351,8 @@ impl Builder {
         let ratio = mass / spacing.powi(3) / rest_density;
         let (lo, hi) = LATTICE_DENSITY_RANGE;
         if ratio.is_finite() && !(lo..=hi).contains(&ratio) {
-            let suggested = rest_density * (spacing / LATTICE_FACTOR).powi(3);
+            let factor = schema::default_of("fluid", "lattice-factor").real();
+            let suggested = rest_density * (spacing / factor).powi(3);
             self.conflict(
                 node,
                 "mass",
@@ -341,7 +363,7 @@ impl Builder {
                 ),
                 format!(
                     "the lattice density mass / spacing^3 must be {lo} to {hi} times rest-density; drop `mass` (it \
-                     follows from `spacing` and `lattice-factor`, default {LATTICE_FACTOR}: {suggested:.4e} kg) or give \
+                     follows from `spacing` and `lattice-factor`, default {factor}: {suggested:.4e} kg) or give \
                      one that fits"
                 ),
             );
@@ -395,10 +417,10 @@ impl Builder {
             periodic[axis_index(axis)] = true;
             periodic_spans[axis_index(axis)] = Some(span);
         }
-        let layers = node.and_then(|n| int(n, "layers")).map_or(2, |l| u32::try_from(l).unwrap_or(u32::MAX));
-        let wall_friction = node.and_then(|n| real(n, "wall-friction")).unwrap_or(1.0);
-        let pressure = match node.and_then(|n| text(n, "pressure")) {
-            Some("adami2012") => BoundaryPressure::Adami2012,
+        let layers = u32_or_default(node, "boundary", "layers");
+        let wall_friction = real_or_default(node, "boundary", "wall-friction");
+        let pressure = match word_or_default(node, "boundary", "pressure") {
+            "adami2012" => BoundaryPressure::Adami2012,
             _ => BoundaryPressure::Mirror,
         };
         (Boundary { tank, solids, periodic, layers, wall_friction, pressure }, tank_spans, solid_spans, periodic_spans)
@@ -418,23 +440,23 @@ impl Builder {
                     "add `pressure` to `effects`, or remove `density-diffusion`".into(),
                 );
             }
-            DensityDiffusion { delta: real(n, "delta").unwrap_or(0.1) }
+            DensityDiffusion { delta: real_or_default(Some(n), "effects.density-diffusion", "delta") }
         });
         Effects { gravity, viscosity, pressure, density_diffusion }
     }
 
     fn viscosity(&mut self, node: &KdlNode, fluid: &Fluid) -> Viscosity {
         let path = "effects.viscosity";
-        if text(node, "model") == Some("artificial") {
+        let model = word_or_default(Some(node), path, "model");
+        if model == "artificial" {
             self.reject(node, path, &["mu"], "model=\"artificial\"");
-            Viscosity::Artificial { alpha: real(node, "alpha").unwrap_or(0.05) }
+            Viscosity::Artificial { alpha: real_or_default(Some(node), path, "alpha") }
         } else {
             let mu = real(node, "mu").unwrap_or(fluid.viscosity);
-            if text(node, "model") == Some("morris1997") {
-                self.reject(node, path, &["alpha"], "model=\"morris1997\"");
+            self.reject(node, path, &["alpha"], &format!("model=\"{model}\""));
+            if model == "morris1997" {
                 Viscosity::Morris1997 { mu }
             } else {
-                self.reject(node, path, &["alpha"], "model=\"muller2003\"");
                 Viscosity::Muller2003 { mu }
             }
         }
@@ -442,10 +464,10 @@ impl Builder {
 
     fn pressure(&mut self, node: &KdlNode, fluid: &Fluid, blocks: &[FluidBlock], gravity: Option<Vec3>) -> Pressure {
         let path = "effects.pressure";
-        let clamp_negative = doc::prop(node, "clamp-negative").and_then(|e| e.value().as_bool()).unwrap_or(false);
-        let eos = if text(node, "eos") == Some("tait") {
+        let clamp_negative = bool_or_default(Some(node), path, "clamp-negative");
+        let eos = if word_or_default(Some(node), path, "eos") == "tait" {
             self.reject(node, path, &["stiffness"], "eos=\"tait\"");
-            let gamma = real(node, "gamma").unwrap_or(7.0);
+            let gamma = real_or_default(Some(node), path, "gamma");
             let sound_speed = match real(node, "sound-speed") {
                 Some(c) => c,
                 None => self.auto_sound_speed(node, blocks, gravity),
@@ -455,8 +477,8 @@ impl Builder {
             self.reject(node, path, &["gamma", "sound-speed"], "eos=\"linear\"");
             EquationOfState::Linear { stiffness: real(node, "stiffness").unwrap_or(fluid.stiffness) }
         };
-        let form = match text(node, "form") {
-            Some("seed") => PressureForm::SeedSymmetric,
+        let form = match word_or_default(Some(node), path, "form") {
+            "seed" => PressureForm::SeedSymmetric,
             _ => PressureForm::Monaghan1992,
         };
         Pressure { eos, clamp_negative, form }
@@ -481,10 +503,10 @@ impl Builder {
     }
 
     fn decomposition(&mut self, node: Option<&KdlNode>) -> Decomposition {
-        let Some(node) = node else { return Decomposition::Slab { axis: 0 } };
         let path = "decomposition";
-        let kind = first_arg(node).and_then(|e| e.value().as_string()).unwrap_or("slab");
-        let axis = text(node, "axis").map_or(0, axis_index);
+        let kind = arg_word_or_default(node, path);
+        let axis = axis_index(word_or_default(node, path, "axis"));
+        let Some(node) = node else { return Decomposition::Slab { axis } };
         let ranks = find(node.children(), "ranks");
         match kind {
             "grid" => {
@@ -497,13 +519,14 @@ impl Builder {
                             .help("remove `dims` to use these ranks, or `ranks` to let the run choose the grid"),
                     );
                 }
-                Decomposition::Grid { ranks: ranks.map(|r| self.ranks(r)), dims: dims.unwrap_or(3) }
+                let dims = dims.unwrap_or_else(|| u32_or_default(None, path, "dims"));
+                Decomposition::Grid { ranks: ranks.map(|r| self.ranks(r)), dims }
             }
             "dynamic" => {
                 self.reject(node, path, &["dims"], "decomposition \"dynamic\"");
                 self.reject_ranks(ranks, "dynamic");
-                let interval = int(node, "interval").map_or(50, |i| u32::try_from(i).unwrap_or(u32::MAX));
-                Decomposition::Dynamic { axis, interval, tolerance: real(node, "tolerance").unwrap_or(0.1) }
+                let interval = u32_or_default(Some(node), path, "interval");
+                Decomposition::Dynamic { axis, interval, tolerance: real_or_default(Some(node), path, "tolerance") }
             }
             _ => {
                 self.reject(node, path, &["interval", "tolerance", "dims"], "decomposition \"slab\"");
@@ -541,7 +564,7 @@ impl Builder {
     fn output(&mut self, node: Option<&KdlNode>, has_render: bool) -> Output {
         let fields = match node.and_then(|n| find(n.children(), "fields")) {
             Some(f) => arg_texts(f).into_iter().filter_map(|(name, _)| field(name)).collect(),
-            None => vec![Field::Velocity, Field::Density, Field::Pressure],
+            None => schema::node_at("output.fields").default.words().iter().filter_map(|name| field(name)).collect(),
         };
         let interval = node.and_then(|n| real(n, "interval"));
         let given = node.and_then(|n| doc::prop(n, "render-interval"));
@@ -666,7 +689,10 @@ impl Builder {
     }
 
     fn probe(&mut self, n: &KdlNode, kind: &str, name: String, fluid: &Fluid, gravity: Option<Vec3>) -> Option<Probe> {
-        let axis = text(n, "axis").map_or(0, axis_index);
+        let axis = match kind {
+            "surge-front" | "water-height" => axis_index(word_or_default(Some(n), &format!("probes.{kind}"), "axis")),
+            _ => 0,
+        };
         Some(match kind {
             "surge-front" => Probe::SurgeFront { name, axis },
             "water-height" => {
@@ -701,8 +727,19 @@ fn up_axis(gravity: Option<Vec3>) -> usize {
     }
 }
 
+/// The fluid of a scene without a `fluid` node (an error already), from the schema's defaults at
+/// a spacing of 1 m.
 fn default_fluid() -> Fluid {
-    Fluid { rest_density: 1000.0, mass: 1000.0, spacing: 1.0, kernel_radius: 1.74, stiffness: 2.0, viscosity: 0.35 }
+    let d = |name| schema::default_of("fluid", name).real();
+    let (rest_density, spacing) = (d("rest-density"), 1.0);
+    Fluid {
+        rest_density,
+        mass: rest_density * (spacing / d("lattice-factor")).powi(3),
+        spacing,
+        kernel_radius: d("kernel-spacings") * spacing,
+        stiffness: d("stiffness"),
+        viscosity: d("viscosity"),
+    }
 }
 
 pub(crate) fn kernel_kind(name: &str) -> KernelKind {
@@ -737,7 +774,10 @@ fn time(node: Option<&KdlNode>) -> TimeStepping {
     } else {
         let cfl = find(children, "cfl");
         StepControl::Cfl {
-            cfl: cfl.and_then(first_arg).and_then(|e| doc::number(e.value())).unwrap_or(DEFAULT_CFL),
+            cfl: cfl
+                .and_then(first_arg)
+                .and_then(|e| doc::number(e.value()))
+                .unwrap_or_else(|| schema::node_at("time.cfl").default.real()),
             max_dt: cfl.and_then(|n| real(n, "max-dt")).unwrap_or(f64::INFINITY),
         }
     };
@@ -757,7 +797,7 @@ pub(crate) fn field(name: &str) -> Option<Field> {
 
 fn guard(node: Option<&KdlNode>, sound_speed: f64, reference: f64) -> Guard {
     Guard {
-        max_density_ratio: node.and_then(|n| real(n, "max-density-ratio")).unwrap_or(2.0),
+        max_density_ratio: real_or_default(node, "guard", "max-density-ratio"),
         max_speed: node.and_then(|n| real(n, "max-speed")).unwrap_or(50.0 * sound_speed.max(reference).max(1e-3)),
     }
 }

@@ -3,8 +3,10 @@
 //! This one table drives the structural check (`scene::check`), the resolution of `--set`
 //! paths (`scene::overrides`), the "did you mean" suggestions and the generated reference
 //! section of `docs/scenes.md` ([`reference_markdown`]), so none of them can drift apart.
-//! Meaning (which property applies to which variant, defaults derived from other values) is
-//! applied by `scene::parse`; the `default` texts here only document it.
+//! A default is typed here (`Omitted`) and `scene::parse` applies that value, so the documented
+//! default is the one a scene gets; meaning (which property applies to which variant, defaults
+//! derived from other values) is applied by `scene::parse`, and such a default is described
+//! here in words.
 
 use std::fmt::Write as _;
 
@@ -147,6 +149,97 @@ impl Args {
     }
 }
 
+/// What an omitted property or argument becomes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Omitted {
+    /// Nothing to say (a required value, or a node without arguments).
+    Nothing,
+    /// Not set: the option is off (the words say what that means).
+    Absent(&'static str),
+    /// Computed by the parser from other values (in words).
+    Derived(&'static str),
+    Real(f64),
+    Int(u64),
+    Bool(bool),
+    /// One word of the value's choices.
+    Word(&'static str),
+    /// Words of a list's choices.
+    Words(&'static [&'static str]),
+    Vector([f64; 3]),
+    Ints(&'static [u64]),
+}
+
+impl Omitted {
+    /// The default in words, as the reference documents it ("" for `Nothing`).
+    pub fn describe(&self) -> String {
+        let join = |items: Vec<String>| items.join(" ");
+        match *self {
+            Omitted::Nothing => String::new(),
+            Omitted::Absent(words) | Omitted::Derived(words) | Omitted::Word(words) => words.into(),
+            Omitted::Real(x) => x.to_string(),
+            Omitted::Int(n) => n.to_string(),
+            Omitted::Bool(b) => format!("#{b}"),
+            Omitted::Words(words) => words.join(" "),
+            Omitted::Vector(v) => join(v.iter().map(f64::to_string).collect()),
+            Omitted::Ints(v) => join(v.iter().map(u64::to_string).collect()),
+        }
+    }
+
+    fn wrong(&self, what: &str) -> ! {
+        panic!("the schema's default {self:?} is not {what} (scene::schema and scene::parse disagree)")
+    }
+
+    /// The number (the parser's use of a `Real` default).
+    pub fn real(&self) -> f64 {
+        match *self {
+            Omitted::Real(x) => x,
+            _ => self.wrong("a number"),
+        }
+    }
+
+    pub fn int(&self) -> u64 {
+        match *self {
+            Omitted::Int(n) => n,
+            _ => self.wrong("an integer"),
+        }
+    }
+
+    pub fn bool(&self) -> bool {
+        match *self {
+            Omitted::Bool(b) => b,
+            _ => self.wrong("a boolean"),
+        }
+    }
+
+    pub fn word(&self) -> &'static str {
+        match *self {
+            Omitted::Word(w) => w,
+            _ => self.wrong("a word"),
+        }
+    }
+
+    pub fn words(&self) -> &'static [&'static str] {
+        match *self {
+            Omitted::Words(w) => w,
+            _ => self.wrong("a list of words"),
+        }
+    }
+
+    pub fn vector(&self) -> [f64; 3] {
+        match *self {
+            Omitted::Vector(v) => v,
+            _ => self.wrong("a vector"),
+        }
+    }
+
+    pub fn ints(&self) -> &'static [u64] {
+        match *self {
+            Omitted::Ints(v) => v,
+            _ => self.wrong("a list of integers"),
+        }
+    }
+}
+
 /// A property `name=value` of a node.
 #[derive(Debug)]
 pub struct Prop {
@@ -155,8 +248,8 @@ pub struct Prop {
     /// SI unit of the value ("" when dimensionless or not a number).
     pub unit: &'static str,
     pub required: bool,
-    /// The default, in words, when the property is omitted.
-    pub default: &'static str,
+    /// What an omitted property becomes.
+    pub default: Omitted,
     pub doc: &'static str,
 }
 
@@ -167,8 +260,8 @@ pub struct Node {
     pub args: Args,
     /// SI unit of the arguments ("" when dimensionless or not numbers).
     pub unit: &'static str,
-    /// The default of the arguments, in words ("" when they are required or absent).
-    pub default: &'static str,
+    /// What omitted arguments become.
+    pub default: Omitted,
     pub props: &'static [Prop],
     pub children: &'static [Node],
     /// The node must appear (once) in its parent.
@@ -198,15 +291,15 @@ impl Node {
     }
 }
 
-const fn prop(name: &'static str, value: Value, unit: &'static str, default: &'static str, doc: &'static str) -> Prop {
+const fn prop(name: &'static str, value: Value, unit: &'static str, default: Omitted, doc: &'static str) -> Prop {
     Prop { name, value, unit, required: false, default, doc }
 }
 
 const fn required_prop(name: &'static str, value: Value, unit: &'static str, doc: &'static str) -> Prop {
-    Prop { name, value, unit, required: true, default: "", doc }
+    Prop { name, value, unit, required: true, default: Omitted::Nothing, doc }
 }
 
-const fn leaf(name: &'static str, args: Args, unit: &'static str, default: &'static str, doc: &'static str) -> Node {
+const fn leaf(name: &'static str, args: Args, unit: &'static str, default: Omitted, doc: &'static str) -> Node {
     Node { name, args, unit, default, props: &[], children: &[], required: false, repeated: false, exclusive: &[], doc }
 }
 
@@ -235,8 +328,8 @@ const NON_NEGATIVE: Value = Value::Real(Range::NonNegative);
 const COUNT: Value = Value::Int { min: 1, max: u32::MAX as u64 };
 const PROBE_NAME: Args = Args::Optional(Value::Text);
 
-const MIN: Node = required(leaf("min", Args::Vector, "m", "", "Lower corner."));
-const MAX: Node = required(leaf("max", Args::Vector, "m", "", "Upper corner."));
+const MIN: Node = required(leaf("min", Args::Vector, "m", Omitted::Nothing, "Lower corner."));
+const MAX: Node = required(leaf("max", Args::Vector, "m", Omitted::Nothing, "Upper corner."));
 const CORNERS: &[Node] = &[MIN, MAX];
 
 const FLUID: Node = with_props(
@@ -244,25 +337,25 @@ const FLUID: Node = with_props(
         "fluid",
         Args::None,
         "",
-        "",
+        Omitted::Nothing,
         "The fluid material and the resolution. Give `spacing` (with `lattice-factor` and \
          `kernel-spacings` the resolution is this one knob: `--set fluid.spacing=...` gives the same scene \
          at another resolution), `mass`, or both.",
     )),
     &[
-        prop("rest-density", POSITIVE, "kg/m^3", "1000", "Rest density rho0."),
+        prop("rest-density", POSITIVE, "kg/m^3", Omitted::Real(1000.0), "Rest density rho0."),
         prop(
             "spacing",
             POSITIVE,
             "m",
-            "lattice-factor (mass / rest-density)^(1/3)",
+            Omitted::Derived("lattice-factor (mass / rest-density)^(1/3)"),
             "Initial lattice spacing s. Required unless `mass` is given.",
         ),
         prop(
             "mass",
             POSITIVE,
             "kg",
-            "rest-density (spacing / lattice-factor)^3",
+            Omitted::Derived("rest-density (spacing / lattice-factor)^3"),
             "Particle mass m. Required unless `spacing` is given; with both, mass / spacing^3 must be 0.5 to 2 \
              times rest-density.",
         ),
@@ -270,7 +363,7 @@ const FLUID: Node = with_props(
             "lattice-factor",
             POSITIVE,
             "",
-            "0.9",
+            Omitted::Real(0.9),
             "s = lattice-factor (m / rest-density)^(1/3): 0.9 is the seed's (eq. 10; its lattice starts 1.37 times \
              denser than rest density), 1 a cubic lattice at rest density. Not with both `spacing` and `mass`.",
         ),
@@ -278,7 +371,7 @@ const FLUID: Node = with_props(
             "kernel-spacings",
             POSITIVE,
             "",
-            "1.74",
+            Omitted::Real(1.74),
             "Kernel support radius in spacings, r = kernel-spacings s (seed eq. 11); scales with the spacing. \
              Not with `kernel-radius`.",
         ),
@@ -286,11 +379,17 @@ const FLUID: Node = with_props(
             "kernel-radius",
             POSITIVE,
             "m",
-            "kernel-spacings spacing",
+            Omitted::Derived("kernel-spacings spacing"),
             "Kernel support radius r (W = 0 beyond it) in m; must exceed `spacing`. Not with `kernel-spacings`.",
         ),
-        prop("stiffness", POSITIVE, "m^2/s^2", "2", "Stiffness k of the linear equation of state."),
-        prop("viscosity", NON_NEGATIVE, "Pa s", "0.35", "Dynamic viscosity mu of the Müller 2003 viscosity."),
+        prop("stiffness", POSITIVE, "m^2/s^2", Omitted::Real(2.0), "Stiffness k of the linear equation of state."),
+        prop(
+            "viscosity",
+            NON_NEGATIVE,
+            "Pa s",
+            Omitted::Real(0.35),
+            "Dynamic viscosity mu of the Müller 2003 viscosity.",
+        ),
     ],
 );
 
@@ -298,7 +397,7 @@ const KERNEL: Node = leaf(
     "kernel",
     Args::One(Value::Choice(&KERNELS)),
     "",
-    "muller2003",
+    Omitted::Word("muller2003"),
     "Smoothing kernel family: `muller2003` (poly6 density, spiky gradient), `cubic-spline` (Monaghan 1992) \
      or `wendland-c2` (Wendland 1995); all use `fluid kernel-radius` as support radius.",
 );
@@ -308,12 +407,22 @@ const BLOCK: Node = repeated(required(with_children(
         "block",
         Args::None,
         "",
-        "",
+        Omitted::Nothing,
         "An axis-aligned box filled with fluid particles on a lattice of `spacing`, starting spacing/2 \
          inside `min`. At least one is required; blocks must lie inside the tank (if any), be at least one \
          spacing wide on every axis and not overlap each other or a solid.",
     ),
-    &[MIN, MAX, leaf("velocity", Args::Vector, "m/s", "0 0 0", "Initial velocity of the block's particles.")],
+    &[
+        MIN,
+        MAX,
+        leaf(
+            "velocity",
+            Args::Vector,
+            "m/s",
+            Omitted::Vector([0.0, 0.0, 0.0]),
+            "Initial velocity of the block's particles.",
+        ),
+    ],
 )));
 
 const TANK: Node = with_children(
@@ -321,40 +430,52 @@ const TANK: Node = with_children(
         "tank",
         Args::None,
         "",
-        "",
+        Omitted::Nothing,
         "A box of walls around the fluid: `min`/`max` bound the fluid region, wall particles sit outside it. \
          At most one.",
     ),
     &[
         MIN,
         MAX,
-        leaf("open", Args::List(Value::Choice(&FACES)), "", "none", "Faces without a wall, e.g. `open \"z+\"`."),
+        leaf(
+            "open",
+            Args::List(Value::Choice(&FACES)),
+            "",
+            Omitted::Absent("none"),
+            "Faces without a wall, e.g. `open \"z+\"`.",
+        ),
     ],
 );
 
 const BOUNDARY: Node = with_children(
     with_props(
-        leaf("boundary", Args::None, "", "", "Walls and solids (boundary particles, Akinci et al. 2012). Optional."),
+        leaf(
+            "boundary",
+            Args::None,
+            "",
+            Omitted::Nothing,
+            "Walls and solids (boundary particles, Akinci et al. 2012). Optional.",
+        ),
         &[
             prop(
                 "layers",
                 COUNT,
                 "",
-                "2",
+                Omitted::Int(2),
                 "Layers of boundary particles behind each wall face and under each solid surface.",
             ),
             prop(
                 "wall-friction",
                 Value::Real(Range::Fraction),
                 "",
-                "1",
+                Omitted::Real(1.0),
                 "Scale of viscous friction against walls: 0 = free slip, 1 = no slip.",
             ),
             prop(
                 "pressure",
                 Value::Choice(&BOUNDARY_PRESSURES),
                 "",
-                "mirror",
+                Omitted::Word("mirror"),
                 "Pressure of the wall particles in the pressure force: `mirror`: that of the fluid particle they push \
                  (Akinci et al. 2012); `adami2012`: extrapolated from the fluid around each wall particle with the \
                  hydrostatic head (Adami et al. 2012), so walls press with rho g h and pressure sensors read it; \
@@ -369,7 +490,7 @@ const BOUNDARY: Node = with_children(
                 "solid",
                 Args::None,
                 "",
-                "",
+                Omitted::Nothing,
                 "A solid box obstacle (zero or more); inside the tank, at least one spacing wide on every axis.",
             ),
             CORNERS,
@@ -378,7 +499,7 @@ const BOUNDARY: Node = with_children(
             "periodic",
             Args::List(Value::Choice(&AXES)),
             "",
-            "none",
+            Omitted::Absent("none"),
             "Periodic axes. Each needs the tank's two faces on that axis open; the period (tank extent) must be \
              at least 3 kernel radii and a whole number of spacings.",
         ),
@@ -386,31 +507,37 @@ const BOUNDARY: Node = with_children(
 );
 
 const PRESSURE: Node = with_props(
-    leaf("pressure", Args::None, "", "", "Pressure forces from an equation of state."),
+    leaf("pressure", Args::None, "", Omitted::Nothing, "Pressure forces from an equation of state."),
     &[
         prop(
             "eos",
             Value::Choice(&EOS),
             "",
-            "linear",
+            Omitted::Word("linear"),
             "`linear`: p = k (rho - rho0); `tait`: p = B ((rho/rho0)^gamma - 1).",
         ),
-        prop("stiffness", POSITIVE, "m^2/s^2", "`fluid stiffness`", "Stiffness k (`eos=\"linear\"` only)."),
-        prop("gamma", POSITIVE, "", "7", "Tait exponent (`eos=\"tait\"` only)."),
+        prop(
+            "stiffness",
+            POSITIVE,
+            "m^2/s^2",
+            Omitted::Derived("`fluid stiffness`"),
+            "Stiffness k (`eos=\"linear\"` only).",
+        ),
+        prop("gamma", POSITIVE, "", Omitted::Real(7.0), "Tait exponent (`eos=\"tait\"` only)."),
         prop(
             "sound-speed",
             Value::RealOrAuto(Range::Positive),
             "m/s",
-            "auto",
+            Omitted::Word("auto"),
             "Tait sound speed c0 (`eos=\"tait\"` only). `auto` = 10 v_max, v_max = max(sqrt(2 |g| H), fastest \
              block speed), H = height of the fluid along gravity.",
         ),
-        prop("clamp-negative", Value::Bool, "", "#false", "Clamp negative pressure to zero."),
+        prop("clamp-negative", Value::Bool, "", Omitted::Bool(false), "Clamp negative pressure to zero."),
         prop(
             "form",
             Value::Choice(&PRESSURE_FORMS),
             "",
-            "monaghan1992",
+            Omitted::Word("monaghan1992"),
             "Pressure force: `monaghan1992`: -sum m (p_i/rho_i^2 + p_j/rho_j^2) grad W (bulk limit grad p / rho); \
              `seed`: the seed report's eq. 6, -sum m (p_i + p_j)/(2 rho_i rho_j) grad W (bulk limit half of it).",
         ),
@@ -418,13 +545,13 @@ const PRESSURE: Node = with_props(
 );
 
 const VISCOSITY: Node = with_props(
-    leaf("viscosity", Args::None, "", "", "Viscous forces."),
+    leaf("viscosity", Args::None, "", Omitted::Nothing, "Viscous forces."),
     &[
         prop(
             "model",
             Value::Choice(&VISCOSITY_MODELS),
             "",
-            "muller2003",
+            Omitted::Word("muller2003"),
             "`muller2003` (Müller et al. 2003, the seed's), `morris1997` (Morris et al. 1997, laminar) or \
              `artificial` (Monaghan 1992, approaching pairs only).",
         ),
@@ -432,10 +559,16 @@ const VISCOSITY: Node = with_props(
             "mu",
             NON_NEGATIVE,
             "Pa s",
-            "`fluid viscosity`",
+            Omitted::Derived("`fluid viscosity`"),
             "Dynamic viscosity (`model=\"muller2003\"` or `\"morris1997\"`).",
         ),
-        prop("alpha", POSITIVE, "", "0.05", "Artificial viscosity coefficient (`model=\"artificial\"` only)."),
+        prop(
+            "alpha",
+            POSITIVE,
+            "",
+            Omitted::Real(0.05),
+            "Artificial viscosity coefficient (`model=\"artificial\"` only).",
+        ),
     ],
 );
 
@@ -444,7 +577,7 @@ const DENSITY_DIFFUSION: Node = with_props(
         "density-diffusion",
         Args::None,
         "",
-        "",
+        Omitted::Nothing,
         "The density from the continuity equation with delta-SPH diffusion (Molteni & Colagrossi 2009) and the \
          hydrostatic correction of Fourtakas et al. 2019, instead of the neighbour sum. Needs `pressure`; one rank.",
     ),
@@ -452,15 +585,21 @@ const DENSITY_DIFFUSION: Node = with_props(
         "delta",
         NON_NEGATIVE,
         "",
-        "0.1",
+        Omitted::Real(0.1),
         "Diffusion coefficient delta of 2 delta h c0 (h = kernel radius / 2); 0: the continuity equation alone.",
     )],
 );
 
 const EFFECTS: Node = with_children(
-    leaf("effects", Args::None, "", "", "The forces to simulate; an absent child is not simulated and costs nothing."),
+    leaf(
+        "effects",
+        Args::None,
+        "",
+        Omitted::Nothing,
+        "The forces to simulate; an absent child is not simulated and costs nothing.",
+    ),
     &[
-        leaf("gravity", Args::Vector, "m/s^2", "none", "Gravitational acceleration."),
+        leaf("gravity", Args::Vector, "m/s^2", Omitted::Absent("none"), "Gravitational acceleration."),
         PRESSURE,
         VISCOSITY,
         DENSITY_DIFFUSION,
@@ -475,24 +614,30 @@ const TIME: Node = Node {
                 "time",
                 Args::None,
                 "",
-                "",
+                Omitted::Nothing,
                 "Time stepping (leapfrog, kick-drift-kick). Without `end` and `steps` the command line must give \
                  `--until` or `--steps`.",
             ),
             &[
-                prop("end", POSITIVE, "s", "none", "Simulated time at which the run stops (`--until` overrides)."),
+                prop(
+                    "end",
+                    POSITIVE,
+                    "s",
+                    Omitted::Absent("none"),
+                    "Simulated time at which the run stops (`--until` overrides).",
+                ),
                 prop(
                     "steps",
                     Value::Int { min: 1, max: u64::MAX },
                     "",
-                    "none",
+                    Omitted::Absent("none"),
                     "Number of steps (`--steps` overrides).",
                 ),
             ],
         ),
         &[
             with_props(
-                leaf("fixed", Args::None, "", "", "A fixed time step. Excludes `cfl`."),
+                leaf("fixed", Args::None, "", Omitted::Nothing, "A fixed time step. Excludes `cfl`."),
                 &[required_prop("dt", POSITIVE, "s", "The time step.")],
             ),
             with_props(
@@ -500,11 +645,11 @@ const TIME: Node = Node {
                     "cfl",
                     Args::Optional(Value::Real(Range::UnitOpen)),
                     "",
-                    "0.25",
+                    Omitted::Real(super::model::DEFAULT_CFL),
                     "Adaptive step dt = min(cfl r / (c + v_max), 0.125 r^2 / nu, 0.25 sqrt(r / a_max)), the argument \
                      being the CFL factor. The default when `time` has neither `fixed` nor `cfl`. Excludes `fixed`.",
                 ),
-                &[prop("max-dt", POSITIVE, "s", "unlimited", "Upper bound of the adaptive step.")],
+                &[prop("max-dt", POSITIVE, "s", Omitted::Absent("unlimited"), "Upper bound of the adaptive step.")],
             ),
         ],
     )
@@ -516,25 +661,25 @@ const DECOMPOSITION: Node = with_children(
             "decomposition",
             Args::Optional(Value::Choice(&DECOMPOSITIONS)),
             "",
-            "slab",
+            Omitted::Word("slab"),
             "How the domain is split across MPI ranks: `slab` (slabs along `axis`), `grid` (a grid of `ranks`, \
              or chosen for the run's rank count) or `dynamic` (slabs whose boundaries move to balance cost).",
         ),
         &[
-            prop("axis", Value::Choice(&AXES), "", "x", "Slab axis (`slab` and `dynamic` only)."),
-            prop("interval", COUNT, "", "50", "Steps between rebalancing (`dynamic` only)."),
+            prop("axis", Value::Choice(&AXES), "", Omitted::Word("x"), "Slab axis (`slab` and `dynamic` only)."),
+            prop("interval", COUNT, "", Omitted::Int(50), "Steps between rebalancing (`dynamic` only)."),
             prop(
                 "tolerance",
                 POSITIVE,
                 "",
-                "0.1",
+                Omitted::Real(0.1),
                 "Imbalance max/mean - 1 above which boundaries move (`dynamic` only).",
             ),
             prop(
                 "dims",
                 Value::Int { min: 1, max: 3 },
                 "",
-                "3",
+                Omitted::Int(3),
                 "`grid` without `ranks`: split the `dims` longest open axes of the fluid, with the rank count \
                  factorised for the least cut area.",
             ),
@@ -542,33 +687,45 @@ const DECOMPOSITION: Node = with_children(
                 "overlap",
                 Value::Bool,
                 "",
-                "#true",
+                Omitted::Bool(true),
                 "Compute the particles no halo record reaches while the records travel (GPU; steps that move \
                  the cuts do not overlap).",
             ),
         ],
     ),
-    &[leaf("ranks", Args::Ranks, "", "chosen by rank count", "Ranks per axis (`grid` only); two values mean z = 1.")],
+    &[leaf(
+        "ranks",
+        Args::Ranks,
+        "",
+        Omitted::Derived("chosen by rank count"),
+        "Ranks per axis (`grid` only); two values mean z = 1.",
+    )],
 );
 
 const OUTPUT: Node = with_children(
     with_props(
-        leaf("output", Args::None, "", "", "Frames (VTU, for ParaView) and probe sampling."),
+        leaf("output", Args::None, "", Omitted::Nothing, "Frames (VTU, for ParaView) and probe sampling."),
         &[
-            prop("interval", POSITIVE, "s", "none (no frames)", "Simulated time between frames."),
-            prop("probe-interval", POSITIVE, "s", "every step", "Simulated time between probe samples."),
+            prop("interval", POSITIVE, "s", Omitted::Absent("none (no frames)"), "Simulated time between frames."),
+            prop(
+                "probe-interval",
+                POSITIVE,
+                "s",
+                Omitted::Absent("every step"),
+                "Simulated time between probe samples.",
+            ),
             prop(
                 "render-interval",
                 POSITIVE,
                 "s",
-                "`interval` when there is a `render` node",
+                Omitted::Derived("`interval` when there is a `render` node"),
                 "Simulated time between images `render_NNNNN.png` (needs a `render` node).",
             ),
             prop(
                 "checkpoint-interval",
                 POSITIVE,
                 "s",
-                "none (a checkpoint only on SIGINT / SIGTERM)",
+                Omitted::Absent("none (a checkpoint only on SIGINT / SIGTERM)"),
                 "Simulated time between checkpoints `checkpoints/step-N/`, which `sph run --resume` goes on from.",
             ),
         ],
@@ -577,7 +734,7 @@ const OUTPUT: Node = with_children(
         "fields",
         Args::List(Value::Choice(&FIELDS)),
         "",
-        "velocity density pressure",
+        Omitted::Words(&["velocity", "density", "pressure"]),
         "Point fields written besides positions; `fields` with no argument writes positions only.",
     )],
 );
@@ -587,7 +744,7 @@ const PROBES: Node = with_children(
         "probes",
         Args::None,
         "",
-        "",
+        Omitted::Nothing,
         "Quantities sampled into `probes.csv`, one column each. Every probe takes an optional name (the column \
          name, default: the probe kind); names must be unique.",
     ),
@@ -597,24 +754,30 @@ const PROBES: Node = with_children(
                 "surge-front",
                 PROBE_NAME,
                 "",
-                "",
+                Omitted::Nothing,
                 "Largest coordinate along `axis` of fluid particles with a fluid neighbour, plus half a spacing [m].",
             ),
-            &[prop("axis", Value::Choice(&AXES), "", "x", "Axis of the front.")],
+            &[prop("axis", Value::Choice(&AXES), "", Omitted::Word("x"), "Axis of the front.")],
         )),
         repeated(with_props(
             leaf(
                 "water-height",
                 PROBE_NAME,
                 "",
-                "",
+                Omitted::Nothing,
                 "Height of the free surface along the up axis (opposite gravity, z without gravity), in a column \
                  around `at` on `axis` [m].",
             ),
             &[
-                prop("axis", Value::Choice(&AXES), "", "x", "Horizontal axis on which `at` lies; not the up axis."),
+                prop(
+                    "axis",
+                    Value::Choice(&AXES),
+                    "",
+                    Omitted::Word("x"),
+                    "Horizontal axis on which `at` lies; not the up axis.",
+                ),
                 required_prop("at", Value::Real(Range::Any), "m", "Position of the column on `axis`."),
-                prop("width", POSITIVE, "m", "2 spacing", "Width of the column."),
+                prop("width", POSITIVE, "m", Omitted::Derived("2 spacing"), "Width of the column."),
             ],
         )),
         repeated(with_children(
@@ -622,18 +785,18 @@ const PROBES: Node = with_children(
                 "pressure",
                 PROBE_NAME,
                 "",
-                "",
+                Omitted::Nothing,
                 "SPH-interpolated pressure at a point [Pa] (Shepard); with `boundary pressure=\"adami2012\"` the wall \
                  particles' pressures count too, so a point on a wall face is a pressure sensor.",
             ),
-            &[required(leaf("at", Args::Vector, "m", "", "The point."))],
+            &[required(leaf("at", Args::Vector, "m", Omitted::Nothing, "The point."))],
         )),
-        repeated(leaf("kinetic-energy", PROBE_NAME, "", "", "Total kinetic energy of the fluid [J].")),
+        repeated(leaf("kinetic-energy", PROBE_NAME, "", Omitted::Nothing, "Total kinetic energy of the fluid [J].")),
         repeated(leaf(
             "density-error",
             PROBE_NAME,
             "",
-            "",
+            Omitted::Nothing,
             "max (rho - rho0) / rho0 over fluid particles: compression only, free-surface particles are \
              under-dense by construction [-].",
         )),
@@ -641,7 +804,7 @@ const PROBES: Node = with_children(
             "leaked-particles",
             PROBE_NAME,
             "",
-            "",
+            Omitted::Nothing,
             "Fluid particles more than half a spacing deep in a wall (behind a closed tank face, as wide as \
              the tank and its walls) or in a solid: past the first wall layer [-]. summary.json always has it \
              at the end (`leaked_particles`).",
@@ -650,7 +813,7 @@ const PROBES: Node = with_children(
             "wall-penetration",
             PROBE_NAME,
             "",
-            "",
+            Omitted::Nothing,
             "How deep the deepest fluid particle is in a wall or solid, in spacings; 0 when none is in one \
              [-]. summary.json always has it at the end (`wall_penetration`).",
         )),
@@ -662,16 +825,16 @@ const GUARD: Node = with_props(
         "guard",
         Args::None,
         "",
-        "",
+        Omitted::Nothing,
         "The step guard: the run stops with an error when a value is non-finite or beyond these bounds.",
     ),
     &[
-        prop("max-density-ratio", Value::Real(Range::AboveOne), "", "2", "Largest allowed rho / rho0."),
+        prop("max-density-ratio", Value::Real(Range::AboveOne), "", Omitted::Real(2.0), "Largest allowed rho / rho0."),
         prop(
             "max-speed",
             POSITIVE,
             "m/s",
-            "50 max(sound speed, v_max, 0.001)",
+            Omitted::Derived("50 max(sound speed, v_max, 0.001)"),
             "Largest allowed particle speed (v_max as for `sound-speed=\"auto\"`).",
         ),
     ],
@@ -685,7 +848,7 @@ const NEIGHBOUR_SEARCH: Node = with_props(
         "neighbour-search",
         Args::None,
         "",
-        "",
+        Omitted::Nothing,
         "How the GPU finds neighbours; results change only in float32 summation order. The CPU backend \
          always uses blocks of one kernel radius.",
     ),
@@ -693,7 +856,7 @@ const NEIGHBOUR_SEARCH: Node = with_props(
         "cells-per-radius",
         Value::Int { min: 1, max: MAX_CELLS_PER_RADIUS },
         "",
-        "2 from a kernel radius of 1.87 spacings, else 1 (backend::cuda::config::default_cell_span, measured in reports/cell-size)",
+        Omitted::Derived("2 from a kernel radius of 1.87 spacings, else 1 (backend::cuda::config::default_cell_span, measured in reports/cell-size)"),
         "The GPU's hash cells are kernel-radius / N wide; each particle visits only the columns of cells \
          and the cells in them that its support sphere reaches (smaller cells: fewer candidates, more \
          cell bounds to read).",
@@ -706,7 +869,7 @@ const RENDER: Node = with_children(
             "render",
             Args::None,
             "",
-            "",
+            Omitted::Nothing,
             "Images of the fluid: the iso-surface of the SPH density (seed eq. 9) on a grid, found by ray \
              marching. `sph run` writes `render_NNNNN.png` every `output render-interval`; `sph render RUN_DIR` \
              renders the saved frames of a run. A scene without it renders nothing.",
@@ -716,24 +879,24 @@ const RENDER: Node = with_children(
                 "mode",
                 Value::Choice(&RENDER_MODES),
                 "",
-                "raytrace",
+                Omitted::Word("raytrace"),
                 "`raytrace`: reflection and refraction weighted by Fresnel (Schlick 1994), traced `depth` \
                  generations; `diffuse`: one bounce, the surface shaded by its normal.",
             ),
-            prop("threshold", POSITIVE, "kg/m^3", "rest-density / 2", "Density of the iso-surface."),
+            prop("threshold", POSITIVE, "kg/m^3", Omitted::Derived("rest-density / 2"), "Density of the iso-surface."),
             prop(
                 "depth",
                 Value::Int { min: 0, max: 8 },
                 "",
-                "3",
+                Omitted::Int(3),
                 "Generations of reflected and refracted rays after the primary ray (`raytrace`).",
             ),
-            prop("voxel", POSITIVE, "m", "spacing / 2", "Spacing of the density grid."),
+            prop("voxel", POSITIVE, "m", Omitted::Derived("spacing / 2"), "Spacing of the density grid."),
             prop(
                 "refractive-index",
                 Value::Real(Range::AboveOne),
                 "",
-                "1.33",
+                Omitted::Real(1.33),
                 "Refractive index of the fluid (`raytrace`).",
             ),
         ],
@@ -745,26 +908,26 @@ const RENDER: Node = with_children(
                     "camera",
                     Args::None,
                     "",
-                    "",
+                    Omitted::Nothing,
                     "A pinhole camera. What is not given is placed from the tank (else the fluid blocks): \
                      looking at its centre from the front, above, with all of it in view.",
                 ),
-                &[prop("fov", POSITIVE, "degrees", "45", "Vertical field of view, below 180.")],
+                &[prop("fov", POSITIVE, "degrees", Omitted::Real(45.0), "Vertical field of view, below 180.")],
             ),
             &[
-                leaf("eye", Args::Vector, "m", "in front of the tank, above", "Eye position."),
+                leaf("eye", Args::Vector, "m", Omitted::Derived("in front of the tank, above"), "Eye position."),
                 leaf(
                     "target",
                     Args::Vector,
                     "m",
-                    "the centre of the tank (else of the blocks)",
+                    Omitted::Derived("the centre of the tank (else of the blocks)"),
                     "The point looked at.",
                 ),
                 leaf(
                     "up",
                     Args::Vector,
                     "",
-                    "opposite gravity (z without it); the next axis when looking along it",
+                    Omitted::Derived("opposite gravity (z without it); the next axis when looking along it"),
                     "Up direction of the image.",
                 ),
             ],
@@ -773,14 +936,14 @@ const RENDER: Node = with_children(
             "size",
             Args::Pair(Value::Int { min: 1, max: MAX_IMAGE_SIDE }),
             "pixels",
-            "1280 720",
+            Omitted::Ints(&[1280, 720]),
             "Image width and height.",
         ),
         leaf(
             "colour",
             Args::Vector,
             "",
-            "0.3 0.6 0.9",
+            Omitted::Vector([0.3, 0.6, 0.9]),
             "Fluid colour, RGB each in [0, 1]: the diffuse colour, and what white light becomes after crossing 8 \
              kernel radii of fluid (`raytrace`).",
         ),
@@ -789,9 +952,15 @@ const RENDER: Node = with_children(
 
 /// The document itself: its children are the top-level nodes.
 pub const ROOT: Node = with_children(
-    leaf("", Args::None, "", "", "A scene file."),
+    leaf("", Args::None, "", Omitted::Nothing, "A scene file."),
     &[
-        leaf("scene", Args::One(Value::Text), "", "the file stem", "Scene name; names the default output folder."),
+        leaf(
+            "scene",
+            Args::One(Value::Text),
+            "",
+            Omitted::Derived("the file stem"),
+            "Scene name; names the default output folder.",
+        ),
         FLUID,
         KERNEL,
         BLOCK,
@@ -888,6 +1057,18 @@ pub fn all_nodes() -> Vec<(String, &'static Node)> {
 
 /// The reference section of `docs/scenes.md`: one entry per node, with its arguments and a
 /// table of its properties. A test keeps the document equal to this text.
+/// The node at a dotted `path` from the root (`"effects.pressure"`), for the parser's defaults.
+pub fn node_at(path: &str) -> &'static Node {
+    path.split('.').fold(&ROOT, |node: &'static Node, name| {
+        node.child(name).unwrap_or_else(|| panic!("scene::schema has no node `{path}`"))
+    })
+}
+
+/// What omitting property `prop` of the node at `path` gives (`Omitted::real` etc. say its value).
+pub fn default_of(path: &str, prop: &str) -> Omitted {
+    node_at(path).prop(prop).unwrap_or_else(|| panic!("scene::schema has no property `{path} {prop}`")).default
+}
+
 pub fn reference_markdown() -> String {
     let mut out = String::new();
     for (path, node) in all_nodes() {
@@ -906,7 +1087,10 @@ fn write_node_reference(out: &mut String, path: &str, node: &Node) {
     let mut facts = Vec::new();
     if !matches!(node.args, Args::None) {
         let unit = if node.unit.is_empty() { String::new() } else { format!(" [{}]", node.unit) };
-        let default = if node.default.is_empty() { String::new() } else { format!("; default: {}", node.default) };
+        let default = match node.default.describe() {
+            d if d.is_empty() => d,
+            d => format!("; default: {d}"),
+        };
         facts.push(format!("- arguments: {}{unit}{default}", node.args.describe()));
     }
     if !node.children.is_empty() {
@@ -921,8 +1105,8 @@ fn write_node_reference(out: &mut String, path: &str, node: &Node) {
     if !node.props.is_empty() {
         let _ = writeln!(out, "| property | value | unit | default | meaning |\n|---|---|---|---|---|");
         for p in node.props {
-            let default = if p.required { "**required**" } else { p.default };
-            let cells = [format!("`{}`", p.name), p.value.describe(), p.unit.into(), default.into(), p.doc.into()];
+            let default = if p.required { "**required**".into() } else { p.default.describe() };
+            let cells = [format!("`{}`", p.name), p.value.describe(), p.unit.into(), default, p.doc.into()];
             let cells: Vec<String> = cells.iter().map(|c| c.replace('|', "\\|")).collect();
             let _ = writeln!(out, "| {} |", cells.join(" | "));
         }
@@ -962,6 +1146,62 @@ mod tests {
                 assert!(node.child(name).is_some(), "`{path}` lists unknown exclusive child `{name}`");
             }
         }
+    }
+
+    /// A typed default is what the parser applies, so it must be a value the scene could give:
+    /// a number in the property's range, an integer within its bounds, one of its choices.
+    fn default_fits(default: Omitted, value: Value) -> bool {
+        match (default, value) {
+            (Omitted::Nothing | Omitted::Absent(_) | Omitted::Derived(_), _) => true,
+            (Omitted::Real(x), Value::Real(r) | Value::RealOrAuto(r)) => r.contains(x),
+            (Omitted::Int(n), Value::Int { min, max }) => (min..=max).contains(&n),
+            (Omitted::Bool(_), Value::Bool) => true,
+            (Omitted::Word("auto"), Value::RealOrAuto(_)) => true,
+            (Omitted::Word(w), Value::Choice(c)) => c.options.contains(&w),
+            _ => false,
+        }
+    }
+
+    #[test]
+    fn every_typed_default_is_a_value_the_scene_could_give() {
+        let mut typed = 0;
+        for (path, node) in all_nodes() {
+            for p in node.props {
+                assert!(default_fits(p.default, p.value), "`{path} {}`: {:?} for {:?}", p.name, p.default, p.value);
+                assert!(!p.required || p.default == Omitted::Nothing, "`{path} {}` is required", p.name);
+                typed += !matches!(p.default, Omitted::Nothing | Omitted::Absent(_) | Omitted::Derived(_)) as usize;
+            }
+            let fits = match (node.default, node.args) {
+                (Omitted::Nothing | Omitted::Absent(_) | Omitted::Derived(_), _) => true,
+                (Omitted::Vector(_), Args::Vector) => true,
+                (d, Args::One(v) | Args::Optional(v)) => default_fits(d, v),
+                (Omitted::Words(words), Args::List(Value::Choice(c))) => words.iter().all(|w| c.options.contains(w)),
+                (Omitted::Ints(v), Args::Pair(Value::Int { min, max })) => {
+                    v.len() == 2 && v.iter().all(|n| (min..=max).contains(n))
+                }
+                _ => false,
+            };
+            assert!(fits, "`{path}`: {:?} for {:?}", node.default, node.args);
+        }
+        assert!(typed >= 20, "only {typed} typed property defaults");
+    }
+
+    #[test]
+    fn a_default_outside_its_range_or_choices_is_caught() {
+        assert!(!default_fits(Omitted::Real(0.0), POSITIVE));
+        assert!(!default_fits(Omitted::Word("cubic"), Value::Choice(&KERNELS)));
+        assert!(!default_fits(Omitted::Int(0), COUNT));
+        assert!(!default_fits(Omitted::Real(1.0), Value::Bool));
+    }
+
+    #[test]
+    fn defaults_are_found_by_path_and_documented_as_before() {
+        assert_eq!(default_of("effects.density-diffusion", "delta"), Omitted::Real(0.1));
+        assert_eq!(node_at("time.cfl").default.real(), 0.25);
+        assert_eq!(Omitted::Real(1000.0).describe(), "1000");
+        assert_eq!(Omitted::Bool(false).describe(), "#false");
+        assert_eq!(Omitted::Vector([0.3, 0.6, 0.9]).describe(), "0.3 0.6 0.9");
+        assert_eq!(Omitted::Ints(&[1280, 720]).describe(), "1280 720");
     }
 
     #[test]
