@@ -234,30 +234,48 @@ mod unix {
     /// 4 ranks' (16 times that measured float32 chaos, plus 1e-6 relative).
     #[test]
     fn checkpoints_of_several_ranks_resume_on_as_many_exactly_and_on_others_within_the_chaos() {
+        several_ranks_resume(&decomposed_dam_break(""));
+    }
+
+    /// The same with a continuity density (delta-SPH): the ranks' parts carry the densities, and
+    /// a resume on another rank count spreads them with their particles.
+    #[test]
+    fn continuity_densities_of_several_ranks_resume_like_the_summed_ones() {
+        let scene = decomposed_dam_break("density-diffusion delta=0.1");
+        assert!(scene.effects.density_diffusion.is_some());
+        several_ranks_resume(&scene);
+    }
+
+    /// The dam break in x slabs, checkpointing every 0.003 s, with `effects` lines added.
+    fn decomposed_dam_break(effects: &str) -> Scene {
         let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/scenes/dam-break.kdl"))
             .unwrap()
-            .replace("output interval=0.01", "output interval=0.005 checkpoint-interval=0.003");
-        let scene = super::common::scene(&format!("{text}\ndecomposition \"slab\" axis=\"x\"\n"));
+            .replace("output interval=0.01", "output interval=0.005 checkpoint-interval=0.003")
+            .replace("effects {", &format!("effects {{\n{effects}"));
+        super::common::scene(&format!("{text}\ndecomposition \"slab\" axis=\"x\"\n"))
+    }
+
+    fn several_ranks_resume(scene: &Scene) {
         let (steps, stop_at) = (110, 60);
         let tmp = tempfile::tempdir().unwrap();
         let dir = |name: &str| tmp.path().join(name);
         for ranks in [1, 2, 4] {
-            on_ranks(ranks, &scene, &options(&dir(&format!("want{ranks}")), steps));
+            on_ranks(ranks, scene, &options(&dir(&format!("want{ranks}")), steps));
         }
         for ranks in [2, 4] {
             let got = dir(&format!("got{ranks}"));
-            on_ranks(ranks, &scene, &options(&got, stop_at));
+            on_ranks(ranks, scene, &options(&got, stop_at));
             assert!(newest_step(&got) > 0 && newest_step(&got) < stop_at, "a checkpoint before step {stop_at}");
             if ranks == 4 {
                 copy_dir(&got, &dir("got4on2"));
                 copy_dir(&got, &dir("got4on1"));
             }
-            on_ranks(ranks, &scene, &resumed(&got, steps));
+            on_ranks(ranks, scene, &resumed(&got, steps));
             same_run(&got, &dir(&format!("want{ranks}")));
         }
         let (one, four) = (last_probes(&dir("want1")), last_probes(&dir("want4")));
         for (ranks, name) in [(2, "got4on2"), (1, "got4on1")] {
-            on_ranks(ranks, &scene, &resumed(&dir(name), steps));
+            on_ranks(ranks, scene, &resumed(&dir(name), steps));
             let got = last_probes(&dir(name));
             assert_eq!(summary(&dir(name))["steps"], steps);
             assert_eq!(summary(&dir(name))["lost_particles"], 0);
