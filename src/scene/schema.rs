@@ -579,7 +579,8 @@ const DENSITY_DIFFUSION: Node = with_props(
         "",
         Omitted::Nothing,
         "The density from the continuity equation with delta-SPH diffusion (Molteni & Colagrossi 2009) and the \
-         hydrostatic correction of Fourtakas et al. 2019, instead of the neighbour sum. Needs `pressure`; one rank.",
+         hydrostatic correction of Fourtakas et al. 2019, instead of the neighbour sum. Needs `pressure`; on several \
+         ranks the halo records carry the densities.",
     ),
     &[prop(
         "delta",
