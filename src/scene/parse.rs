@@ -266,7 +266,7 @@ impl Builder {
         let given_mass = real(node, "mass");
         let given_factor = real(node, "lattice-factor");
         let resolution = doc::prop(node, "spacing").or(doc::prop(node, "mass")).map_or(name_span(node), value_span);
-        let factor = real_or_default(Some(node), "fluid", "lattice-factor");
+        let factor = given_factor.unwrap_or_else(|| schema::default_of("fluid", "lattice-factor").real());
         self.check_one_knob(node);
         let (spacing, mass) = match (given_spacing, given_mass) {
             (Some(s), Some(m)) => {
