@@ -1,6 +1,6 @@
 // Probes and derived fields: the pressure field (for snapshots), the surge front and water height
-// (maxima over particles with neighbours), the kinetic energy and the SPH-interpolated pressure
-// at a point. Each reduces into Scalars::probe_* (reset by integrate.cu's reset_scalars).
+// (maxima over particles with neighbours), the kinetic energy, the SPH-interpolated pressure at a
+// point and the summed density along a wave gauge's line. Each reduces into Scalars::probe_* (reset by integrate.cu's reset_scalars).
 
 #include "common.cuh"
 
@@ -109,6 +109,48 @@ extern "C" __global__ void pressure_at(
     if ((threadIdx.x & 31u) == 0) {
         atomicAdd(&out->probe_sum, num);
         atomicAdd(&out->probe_weight, den);
+    }
+}
+
+// The summed density at the points of a wave gauge's line, one block per point: point k is
+// (x, y, z) + k step along axis `up`; fluid m W and, with `with_boundary`, boundary Psi_b W, as
+// density.cu's summation. `out` holds one double per point, zeroed before.
+// Rust twin: backend::cpu::CpuSolver::density_at
+extern "C" __global__ void density_along(
+    const StepParams p, float x, float y, float z, int up, float step, const float4* __restrict__ pos,
+    const unsigned int* __restrict__ start, const unsigned int* __restrict__ second,
+    const float4* __restrict__ boundary, const unsigned int* __restrict__ boundary_start, unsigned int with_boundary,
+    double* __restrict__ out) {
+    float point[3] = {x, y, z};
+    point[up] += (float)blockIdx.x * step;
+    const float3 at = make_float3(point[0], point[1], point[2]);
+    const CellPos cell = locate(at, p);
+    double rho = 0.0;
+    for_each_fluid_range(at, cell, start, second, p, [&](float3 q, unsigned int begin, unsigned int end) {
+        for (unsigned int j = begin + threadIdx.x; j < end; j += blockDim.x) {
+            const float3 d = sub3(q, xyz(pos[j]));
+            const float r2 = dot3(d, d);
+            if (r2 < SPH_SUPPORT2) {
+                rho += (double)(SPH_MASS * kernel_w(r2));
+            }
+        }
+    });
+    if (with_boundary) {
+        for_each_range(at, cell, boundary_start, p.boundary_cell_mask, p,
+                       [&](float3 q, unsigned int begin, unsigned int end) {
+                           for (unsigned int j = begin + threadIdx.x; j < end; j += blockDim.x) {
+                               const float4 b = boundary[j];
+                               const float3 d = sub3(q, xyz(b));
+                               const float r2 = dot3(d, d);
+                               if (r2 < SPH_SUPPORT2) {
+                                   rho += (double)(b.w * kernel_w(r2));
+                               }
+                           }
+                       });
+    }
+    rho = warp_sum(rho);
+    if ((threadIdx.x & 31u) == 0) {
+        atomicAdd(&out[blockIdx.x], rho);
     }
 }
 

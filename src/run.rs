@@ -232,6 +232,7 @@ fn probe_names(probes: &[Probe]) -> Vec<String> {
     header.extend(probes.iter().map(|p| match p {
         Probe::SurgeFront { name, .. }
         | Probe::WaterHeight { name, .. }
+        | Probe::WaveGauge { name, .. }
         | Probe::PressureAt { name, .. }
         | Probe::KineticEnergy { name }
         | Probe::DensityError { name }

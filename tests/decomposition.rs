@@ -184,3 +184,41 @@ fn ten_thousand_dynamic_steps_on_four_ranks_lose_no_particle() {
         outcome.migrated, outcome.empty_rank_steps
     );
 }
+
+/// A wave gauge takes each point of its line from the rank that owns the point: on slabs across
+/// the line (z, the line crosses the cut), along the channel (x) and on a 2 x 2 grid it reads
+/// what one rank reads, before and after 20 steps. Tolerance: the same sums in another order
+/// (1e-9 m at the start); after the steps, the decomposed run's own float32 drift, bounded by a
+/// hundredth of a spacing.
+#[test]
+fn a_wave_gauge_reads_the_same_on_any_decomposition() {
+    use sph::backend::{cpu, Backend};
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/scenes/good/spray-over-water.kdl");
+    let base = sph::scene::load(std::path::Path::new(path), &[]).unwrap_or_else(|e| panic!("{e:?}"));
+    let run = |scene: &Scene, ranks: usize, n: usize| -> Vec<Vec<f64>> {
+        threads::run(ranks, |comm| {
+            let (mut d, _) = Distributed::new(comm, scene, BackendChoice::Cpu).expect("decomposed");
+            common::steps(scene, &mut d, n);
+            d.probe(&scene.probes)
+        })
+    };
+    let single = |n: usize| {
+        let mut b = cpu::build_from(&base, sph::backend::Particles::of_scene(&base));
+        common::steps(&base, b.as_mut(), n);
+        b.probe(&base.probes)
+    };
+    for (n, tolerance) in [(0, 1e-9), (20, 0.01 * base.fluid.spacing)] {
+        let one = single(n);
+        for (ranks, decomposition) in
+            [(2, r#""slab" axis="z""#), (2, r#""slab" axis="x""#), (4, r#""grid" { ranks 2 1 2 }"#)]
+        {
+            let text = std::fs::read_to_string(path).expect("readable");
+            let scene = common::scene(&format!("{text}\ndecomposition {decomposition}\n"));
+            for got in run(&scene, ranks, n) {
+                for (k, (a, b)) in got.iter().zip(&one).enumerate() {
+                    assert!((a - b).abs() <= tolerance, "{decomposition}, {n} steps, probe {k}: {a} vs one rank's {b}");
+                }
+            }
+        }
+    }
+}

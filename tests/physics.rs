@@ -1,6 +1,6 @@
 //! Physics invariants of the CPU solver: pairwise forces equal and opposite, momentum and
 //! particle count conserved for an isolated block, absent effects contributing nothing, density
-//! diffusion smoothing density noise.
+//! diffusion smoothing density noise; a wave gauge blind to spray.
 
 mod common;
 
@@ -308,4 +308,23 @@ fn density_diffusion_smooths_density_noise() {
     assert!(diffused < 0.15 * plain, "delta 0.1 spread {diffused}, delta 0 spread {plain}");
     assert!(moved_diffused.abs() < 0.2, "delta 0.1: the mean density moved by {moved_diffused} kg/m^3");
     assert!(moved_plain.abs() < 2.0, "delta 0: the mean density moved by {moved_plain} kg/m^3");
+}
+
+/// tests/scenes/good/spray-over-water.kdl, as built: a wave gauge (`Probe::WaveGauge`) reads
+/// the water's depth, 0.06 m (its top particles at 0.0575 m and half a spacing more), though a
+/// sheet of spray crosses its line 6 cm higher, which the highest-particle `water-height` reads
+/// (0.13 m). The tolerance is a tenth of a spacing: on this lattice the density's half-rest
+/// crossing lies 0.02 spacings below 0.06 m (measured). A gauge whose foot is in the air between
+/// water and spray reads 0: the sheet, two particles thick, stays below half the rest density.
+#[test]
+fn a_wave_gauge_reads_the_water_under_the_spray() {
+    use sph::backend::Particles;
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/scenes/good/spray-over-water.kdl");
+    let scene = sph::scene::load(std::path::Path::new(path), &[]).unwrap_or_else(|e| panic!("{e:?}"));
+    let mut backend = cpu::build_from(&scene, Particles::of_scene(&scene));
+    let [highest, gauge, above] = backend.probe(&scene.probes)[..] else { panic!("three probes") };
+    let spacing = scene.fluid.spacing;
+    assert!((highest - 0.13).abs() < 1e-6, "the highest particle reads the spray: {highest}");
+    assert!((gauge - 0.06).abs() < 0.1 * spacing, "the gauge reads {gauge} m over 0.06 m of water");
+    assert_eq!(above, 0.0, "a gauge with its foot in the air reads dry");
 }

@@ -147,12 +147,58 @@ pub(crate) struct ProbeFrame {
     pub up_sign: f32,
     /// The floor along the up axis (the tank bottom, else 0) \[m\].
     pub floor: f32,
+    /// rho0 \[kg/m^3\].
+    pub rest_density: f64,
+}
+
+/// The points where a wave gauge (`Probe::WaveGauge`) samples the density: `count` points
+/// `step` apart along axis `up` from `from`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GaugeLine {
+    pub from: [f32; 3],
+    pub up: usize,
+    /// Signed distance between points along `up` (half a spacing, up) \[m\].
+    pub step: f32,
+    pub count: usize,
+}
+
+impl GaugeLine {
+    pub fn point(&self, k: usize) -> [f32; 3] {
+        let mut x = self.from;
+        x[self.up] += k as f32 * self.step;
+        x
+    }
 }
 
 impl ProbeFrame {
     /// A wall depth \[m\] in spacings (`Probe::WallPenetration`).
     pub fn in_spacings(&self, depth: f32) -> f64 {
         (depth.max(0.0) / (2.0 * self.half_spacing)) as f64
+    }
+
+    /// The points of the wave gauge from `at` up `length` (`Probe::WaveGauge`), half a spacing
+    /// apart.
+    pub fn gauge_line(&self, at: [f64; 3], length: f64) -> GaugeLine {
+        let count = (length / self.half_spacing as f64).floor() as usize + 1;
+        GaugeLine { from: at.map(|c| c as f32), up: self.up, step: self.up_sign * self.half_spacing, count }
+    }
+
+    /// The water level of a wave gauge from the density at its points
+    /// (`Backend::density_along`): the height above the floor where the density first falls
+    /// below `threshold` rho0 (linear between the two points around it; NaN counts as below), 0
+    /// when it already is at the line's foot, the line's top when it never is \[m\].
+    pub fn gauge_level(&self, line: &GaugeLine, density: &[f64], threshold: f64) -> f64 {
+        let surface = threshold * self.rest_density;
+        let height = |k: f64| (self.up_sign * line.from[self.up] - self.floor) as f64 + k * self.half_spacing as f64;
+        match density.iter().position(|&d| !(d >= surface)) {
+            Some(0) => 0.0,
+            Some(k) => {
+                let (a, b) = (density[k - 1], density[k]);
+                let t = if b.is_nan() { 0.0 } else { (a - surface) / (a - b) };
+                height((k - 1) as f64 + t)
+            }
+            None => height(density.len().saturating_sub(1) as f64),
+        }
     }
 }
 
@@ -165,7 +211,13 @@ pub(crate) fn probe_frame(scene: &crate::scene::Scene) -> ProbeFrame {
         Some(t) => -t.max[up],
         None => 0.0,
     };
-    ProbeFrame { half_spacing: 0.5 * scene.fluid.spacing as f32, up, up_sign, floor: floor as f32 }
+    ProbeFrame {
+        half_spacing: 0.5 * scene.fluid.spacing as f32,
+        up,
+        up_sign,
+        floor: floor as f32,
+        rest_density: scene.fluid.rest_density,
+    }
 }
 
 /// A quantity the step guard watches.
@@ -401,6 +453,9 @@ pub trait Backend {
     fn check_state(&mut self) -> Result<Option<GuardViolation>, BackendError>;
     /// Samples the probes, in order.
     fn probe(&mut self, probes: &[Probe]) -> Vec<f64>;
+    /// The SPH density at each point of `line` as the summation density pass computes it: the
+    /// fluid particles (m W) and the boundary particles (Psi_b W) around it \[kg/m^3\].
+    fn density_along(&mut self, line: &GaugeLine) -> Vec<f64>;
     /// Host copy of the fluid state.
     fn snapshot(&mut self) -> Snapshot;
     /// Device bytes per fluid particle, every buffer counted (GPU backends).

@@ -35,8 +35,8 @@ pub use transport::{HostStaging, Transport};
 
 use crate::backend::halo::{Interior, MAX_PARTNERS};
 use crate::backend::{
-    self, timed, Backend, BackendChoice, BackendError, GuardViolation, LocalBackend, Particles, PhaseTimes, Quantity,
-    RankStep, Snapshot, StepError, StepReport, GHOST_BIT,
+    self, timed, Backend, BackendChoice, BackendError, GaugeLine, GuardViolation, LocalBackend, Particles, PhaseTimes,
+    Quantity, RankStep, Snapshot, StepError, StepReport, GHOST_BIT,
 };
 use crate::comm::Communicator;
 use crate::scene::geometry::{self, Region};
@@ -609,22 +609,49 @@ impl Backend for Distributed<'_> {
         Ok(rows.iter().find(|r| r.violation > 0.0).map(StepRow::violation))
     }
 
+    /// The probes of one number per rank combine here; a wave gauge combines its points
+    /// (`density_along`).
     fn probe(&mut self, probes: &[Probe]) -> Vec<f64> {
-        let local = self.local.probe(probes);
+        let scalars: Vec<Probe> = probes.iter().filter(|p| !matches!(p, Probe::WaveGauge { .. })).cloned().collect();
+        let local = self.local.probe(&scalars);
         let all = self.comm.all_gather(&local);
-        let per_rank = |k: usize| all.iter().skip(k).step_by(probes.len().max(1)).copied();
-        probes
+        let n = scalars.len();
+        let combined: Vec<f64> = scalars
             .iter()
             .enumerate()
-            .map(|(k, p)| match p {
-                Probe::KineticEnergy { .. } | Probe::LeakedParticles { .. } => per_rank(k).sum(),
-                Probe::PressureAt { at, .. } => all[self.layout.owner(at.map(|c| c as f32)) * probes.len() + k],
-                Probe::SurgeFront { .. }
-                | Probe::WaterHeight { .. }
-                | Probe::DensityError { .. }
-                | Probe::WallPenetration { .. } => per_rank(k).fold(f64::NEG_INFINITY, f64::max),
+            .map(|(k, p)| {
+                let per_rank = all.iter().skip(k).step_by(n).copied();
+                match p {
+                    Probe::KineticEnergy { .. } | Probe::LeakedParticles { .. } => per_rank.sum(),
+                    Probe::PressureAt { at, .. } => all[self.layout.owner(at.map(|c| c as f32)) * n + k],
+                    Probe::SurgeFront { .. }
+                    | Probe::WaterHeight { .. }
+                    | Probe::DensityError { .. }
+                    | Probe::WallPenetration { .. } => per_rank.fold(f64::NEG_INFINITY, f64::max),
+                    Probe::WaveGauge { .. } => unreachable!("filtered out above"),
+                }
+            })
+            .collect();
+        let mut combined = combined.into_iter();
+        let frame = backend::probe_frame(&self.scene);
+        probes
+            .iter()
+            .map(|p| match *p {
+                Probe::WaveGauge { at, length, threshold, .. } => {
+                    let line = frame.gauge_line(at, length);
+                    frame.gauge_level(&line, &self.density_along(&line), threshold)
+                }
+                _ => combined.next().expect("one value per probe"),
             })
             .collect()
+    }
+
+    /// Each point's density from the rank that owns it (its particles and ghosts cover the
+    /// point's support).
+    fn density_along(&mut self, line: &GaugeLine) -> Vec<f64> {
+        let local = self.local.density_along(line);
+        let all = self.comm.all_gather(&local);
+        (0..line.count).map(|k| all[self.layout.owner(line.point(k)) * line.count + k]).collect()
     }
 
     /// This rank's particles (the frames are written rank by rank).

@@ -278,6 +278,11 @@ pub enum Probe {
     /// Height of the free surface above `floor` along the up axis (opposite gravity, default z),
     /// measured in a column of width `width` around position `at` on `axis` \[m\].
     WaterHeight { name: String, axis: usize, at: f64, width: f64 },
+    /// A wave gauge: the height above `floor` of the free surface on the vertical line that
+    /// starts at `at` and runs `length` up. The surface is where the SPH density along the line,
+    /// going up, first falls below `threshold` rho0, so spray above the water does not count;
+    /// 0 when the line is dry at `at` \[m\].
+    WaveGauge { name: String, at: Vec3, length: f64, threshold: f64 },
     /// SPH-interpolated pressure at a point \[Pa\].
     PressureAt { name: String, at: Vec3 },
     /// Total kinetic energy of the fluid \[J\].

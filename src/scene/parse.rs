@@ -209,7 +209,7 @@ impl Builder {
         let decomposition = self.decomposition(find(root, "decomposition"));
         let render = find(root, "render").map(|n| self.render(n, &fluid));
         let output = self.output(find(root, "output"), render.is_some());
-        let probes = self.probes(find(root, "probes"), &fluid, effects.gravity);
+        let probes = self.probes(find(root, "probes"), &fluid, effects.gravity, boundary.tank.as_ref());
         let mut scene = Scene {
             name,
             fluid,
@@ -666,7 +666,13 @@ impl Builder {
         }
     }
 
-    fn probes(&mut self, node: Option<&KdlNode>, fluid: &Fluid, gravity: Option<Vec3>) -> Vec<Probe> {
+    fn probes(
+        &mut self,
+        node: Option<&KdlNode>,
+        fluid: &Fluid,
+        gravity: Option<Vec3>,
+        tank: Option<&Tank>,
+    ) -> Vec<Probe> {
         let mut probes = Vec::new();
         let mut names: Vec<(String, SourceSpan)> = Vec::new();
         for n in doc::nodes(node.and_then(|n| n.children())) {
@@ -683,12 +689,20 @@ impl Builder {
                 );
             }
             names.push((name.clone(), span));
-            probes.extend(self.probe(n, kind, name, fluid, gravity));
+            probes.extend(self.probe(n, kind, name, fluid, gravity, tank));
         }
         probes
     }
 
-    fn probe(&mut self, n: &KdlNode, kind: &str, name: String, fluid: &Fluid, gravity: Option<Vec3>) -> Option<Probe> {
+    fn probe(
+        &mut self,
+        n: &KdlNode,
+        kind: &str,
+        name: String,
+        fluid: &Fluid,
+        gravity: Option<Vec3>,
+        tank: Option<&Tank>,
+    ) -> Option<Probe> {
         let axis = match kind {
             "surge-front" | "water-height" => axis_index(word_or_default(Some(n), &format!("probes.{kind}"), "axis")),
             _ => 0,
@@ -709,6 +723,12 @@ impl Builder {
                 let width = real(n, "width").unwrap_or(2.0 * fluid.spacing);
                 Probe::WaterHeight { name, axis, at, width }
             }
+            "wave-gauge" => {
+                let (at, _) = vector(find(n.children(), "at"));
+                let threshold = real_or_default(Some(n), "probes.wave-gauge", "threshold");
+                let length = real(n, "length").or_else(|| self.gauge_length(n, at, gravity, tank)).unwrap_or(0.0);
+                Probe::WaveGauge { name, at, length, threshold }
+            }
             "pressure" => Probe::PressureAt { name, at: vector(find(n.children(), "at")).0 },
             "kinetic-energy" => Probe::KineticEnergy { name },
             "density-error" => Probe::DensityError { name },
@@ -716,6 +736,29 @@ impl Builder {
             "wall-penetration" => Probe::WallPenetration { name },
             _ => return None,
         })
+    }
+
+    /// A wave gauge's default length: from `at` up to the tank's top, or an error.
+    fn gauge_length(&mut self, n: &KdlNode, at: Vec3, gravity: Option<Vec3>, tank: Option<&Tank>) -> Option<f64> {
+        let up = up_axis(gravity);
+        let Some(tank) = tank else {
+            self.push(
+                Problem::new(ErrorKind::Missing, "a `wave-gauge` without a tank needs a `length`")
+                    .label(name_span(n), "how far up does this line reach?")
+                    .help("give `length=` (m), the line's extent above `at`"),
+            );
+            return None;
+        };
+        let length = if gravity.is_some_and(|g| g[up] > 0.0) { at[up] - tank.min[up] } else { tank.max[up] - at[up] };
+        if length <= 0.0 {
+            let span = find(n.children(), "at").map_or(name_span(n), name_span);
+            self.push(
+                Problem::new(ErrorKind::OutOfRange, "the `wave-gauge` starts above the tank's top")
+                    .label(span, "the line would have no length")
+                    .help("put `at` on the bed, inside the tank"),
+            );
+        }
+        Some(length)
     }
 }
 

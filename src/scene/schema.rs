@@ -782,6 +782,39 @@ const PROBES: Node = with_children(
             ],
         )),
         repeated(with_children(
+            with_props(
+                leaf(
+                    "wave-gauge",
+                    PROBE_NAME,
+                    "",
+                    Omitted::Nothing,
+                    "Water level on a vertical line (a wave gauge), as height above the floor [m]: going up from \
+                     `at`, the first point where the SPH density (fluid and wall particles, the summation of the \
+                     density pass) falls below `threshold` rest densities, between samples half a spacing apart. \
+                     Detached spray above the water does not count; a dry line reads 0, one filled to its top \
+                     reads the top.",
+                ),
+                &[
+                    prop(
+                        "length",
+                        POSITIVE,
+                        "m",
+                        Omitted::Derived("up to the tank's top"),
+                        "Length of the line; needed without a tank.",
+                    ),
+                    prop(
+                        "threshold",
+                        Value::Real(Range::UnitOpen),
+                        "",
+                        Omitted::Real(0.5),
+                        "The surface's density as a fraction of the rest density: a flat surface half a spacing \
+                         above the top particles has half the rest density in SPH.",
+                    ),
+                ],
+            ),
+            &[required(leaf("at", Args::Vector, "m", Omitted::Nothing, "The line's lower end (on the bed)."))],
+        )),
+        repeated(with_children(
             leaf(
                 "pressure",
                 PROBE_NAME,

@@ -227,6 +227,9 @@ fn probes(probes: &[Probe]) -> String {
             Probe::WaterHeight { name, axis, at, width } => {
                 format!("{name} (water height at {} = {at} m, width {width} m)", AXIS[*axis])
             }
+            Probe::WaveGauge { name, at, length, .. } => {
+                format!("{name} (wave gauge up from {} {} {}, {length} m)", at[0], at[1], at[2])
+            }
             Probe::PressureAt { name, at } => format!("{name} (pressure at {} {} {})", at[0], at[1], at[2]),
             Probe::KineticEnergy { name } => format!("{name} (kinetic energy)"),
             Probe::DensityError { name } => format!("{name} (density error)"),

@@ -18,8 +18,8 @@ use rayon::prelude::*;
 
 use super::halo::{Destinations, HaloTimes, Interior, Keep, Record, RecordLayout, Route, Routed, Staging, NO_SLOT};
 use super::{
-    is_ghost, probe_frame, timed, Backend, BackendError, GuardBounds, GuardViolation, LocalBackend, Particles,
-    PhaseTimes, ProbeFrame, Quantity, Snapshot, StepError, StepReport, GHOST_BIT,
+    is_ghost, probe_frame, timed, Backend, BackendError, GaugeLine, GuardBounds, GuardViolation, LocalBackend,
+    Particles, PhaseTimes, ProbeFrame, Quantity, Snapshot, StepError, StepReport, GHOST_BIT,
 };
 use crate::neighbour::{self, BlockHash, BlockList, NeighbourTable};
 use crate::physics::body_force::BodyForce;
@@ -614,6 +614,39 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)))
     }
 
+    /// The summed density at a point: fluid m W and boundary Psi_b W, as `density` sums them.
+    fn density_at(&self, x: [f32; 3]) -> f64 {
+        let (f, b) = (&self.fluid, &self.boundary);
+        let Model { kernel, mass, .. } = self.model;
+        let mut rho = 0.0f64;
+        for r in neighbour::point_ranges(&self.hash, x, &self.work.blocks) {
+            let q = sub(x, self.shifts[r.shift as usize]);
+            for j in r.start as usize..r.end as usize {
+                let d = sub(q, f.pos[j]);
+                let r2 = dot(d, d);
+                if r2 < self.support2 {
+                    rho += (mass * kernel.w(r2)) as f64;
+                }
+            }
+        }
+        for r in neighbour::point_ranges(&self.hash, x, &b.blocks) {
+            let q = sub(x, self.shifts[r.shift as usize]);
+            for j in r.start as usize..r.end as usize {
+                let d = sub(q, b.pos[j]);
+                let r2 = dot(d, d);
+                if r2 < self.support2 {
+                    rho += (b.psi[j] * kernel.w(r2)) as f64;
+                }
+            }
+        }
+        rho
+    }
+
+    /// `Backend::density_along`.
+    fn densities_on(&self, line: &GaugeLine) -> Vec<f64> {
+        (0..line.count).into_par_iter().map(|k| self.density_at(line.point(k))).collect()
+    }
+
     /// Shepard-normalised SPH interpolation of pressure at a point: the fluid particles (volume
     /// m / rho_j) and, with extrapolated walls, the boundary particles (volume Psi_b / rho0,
     /// pressure p_b), so a point on a wall face reads both.
@@ -714,6 +747,10 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
             .map(|p| match *p {
                 Probe::SurgeFront { axis, .. } => self.surge_front(axis),
                 Probe::WaterHeight { axis, at, width, .. } => self.water_height(axis, at, width),
+                Probe::WaveGauge { at, length, threshold, .. } => {
+                    let line = self.frame.gauge_line(at, length);
+                    self.frame.gauge_level(&line, &self.densities_on(&line), threshold)
+                }
                 Probe::PressureAt { at, .. } => self.pressure_at(at),
                 Probe::KineticEnergy { .. } => {
                     let m = self.model.mass as f64;
@@ -739,6 +776,10 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
                 Probe::WallPenetration { .. } => self.frame.in_spacings(deepest),
             })
             .collect()
+    }
+
+    fn density_along(&mut self, line: &GaugeLine) -> Vec<f64> {
+        self.densities_on(line)
     }
 
     fn snapshot(&mut self) -> Snapshot {

@@ -113,6 +113,7 @@ pub enum Kernel {
     MaxCoordinate,
     KineticEnergy,
     PressureAt,
+    DensityAlong,
     WallDepths,
     RouteCount,
     RoutePack,
@@ -122,7 +123,7 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 22] = [
+    pub const ALL: [Kernel; 23] = [
         Kernel::CountFluid,
         Kernel::ScatterFluid,
         Kernel::CountBoundary,
@@ -139,6 +140,7 @@ impl Kernel {
         Kernel::MaxCoordinate,
         Kernel::KineticEnergy,
         Kernel::PressureAt,
+        Kernel::DensityAlong,
         Kernel::WallDepths,
         Kernel::RouteCount,
         Kernel::RoutePack,
@@ -166,6 +168,7 @@ impl Kernel {
             Kernel::MaxCoordinate => "max_coordinate",
             Kernel::KineticEnergy => "kinetic_energy",
             Kernel::PressureAt => "pressure_at",
+            Kernel::DensityAlong => "density_along",
             Kernel::WallDepths => "wall_depths",
             Kernel::RouteCount => "route_count",
             Kernel::RoutePack => "route_pack",
@@ -189,6 +192,7 @@ impl Kernel {
             | Kernel::MaxCoordinate
             | Kernel::KineticEnergy
             | Kernel::PressureAt
+            | Kernel::DensityAlong
             | Kernel::WallDepths => KernelFile::Probes,
             Kernel::RouteCount
             | Kernel::RoutePack

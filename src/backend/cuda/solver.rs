@@ -38,8 +38,8 @@ use super::params::{
 use super::{nvrtc, CudaError};
 use crate::backend::halo::{HaloTimes, Interior, Overlap, Route, Routed, Staging, MAX_PARTNERS};
 use crate::backend::{
-    is_ghost, probe_frame, Backend, BackendError, GuardViolation, LocalBackend, Particles, PhaseTimes, ProbeFrame,
-    Snapshot, StepError, StepReport,
+    is_ghost, probe_frame, Backend, BackendError, GaugeLine, GuardViolation, LocalBackend, Particles, PhaseTimes,
+    ProbeFrame, Snapshot, StepError, StepReport,
 };
 use crate::neighbour::BlockHash;
 use crate::scene::geometry::{self, Region, WallBox};
@@ -977,6 +977,10 @@ impl CudaSolver {
         let s = &self.state[self.active];
         match *probe {
             Probe::DensityError { .. } => return Ok(self.report.max_density_error),
+            Probe::WaveGauge { at, length, threshold, .. } => {
+                let line = fr.gauge_line(at, length);
+                return Ok(fr.gauge_level(&line, &self.try_density_along(&line)?, threshold));
+            }
             Probe::LeakedParticles { .. } | Probe::WallPenetration { .. } => {
                 let (leaked, deepest) = walls.expect("try_probe samples the walls when a leak probe is asked");
                 return Ok(if matches!(probe, Probe::LeakedParticles { .. }) { leaked } else { deepest });
@@ -1010,7 +1014,6 @@ impl CudaSolver {
             Probe::KineticEnergy { .. } => {
                 // SAFETY: reset_scalars(Scalars*): one Scalars struct.
                 launch!(self, Kernel::ResetScalars, one, &self.scalars);
-                // SAFETY: kinetic_energy(StepParams, const float3*, Scalars*): n velocities.
                 // SAFETY: kinetic_energy(StepParams, const float4*, const float3*, Scalars*): n
                 // positions (for the ghost bit) and velocities.
                 launch!(self, Kernel::KineticEnergy, config(grid), &self.params, &s.pos, &s.vel, &self.scalars);
@@ -1064,8 +1067,48 @@ impl CudaSolver {
                 }
             }
             Probe::DensityError { .. } => self.report.max_density_error,
-            Probe::LeakedParticles { .. } | Probe::WallPenetration { .. } => unreachable!("answered above"),
+            Probe::LeakedParticles { .. } | Probe::WallPenetration { .. } | Probe::WaveGauge { .. } => {
+                unreachable!("answered above")
+            }
         })
+    }
+
+    /// `Backend::density_along` (CPU twin: `cpu::CpuSolver::density_at` for each point).
+    pub fn try_density_along(&mut self, line: &GaugeLine) -> Result<Vec<f64>, CudaError> {
+        let what = "sampling a wave gauge";
+        let mut out = self.stream.alloc_zeros::<f64>(line.count.max(1)).map_err(driver(what))?;
+        let s = &self.state[self.active];
+        let [x, y, z] = line.from;
+        let up = line.up as i32;
+        let with_boundary = u32::from(self.params.n_boundary > 0);
+        // SAFETY: density_along(StepParams, float, float, float, int, float, const float4*,
+        // const unsigned*, const unsigned*, const float4*, const unsigned*, unsigned, double*): n
+        // positions, both fluid tables' cell starts, the boundary and its table, one double per
+        // block (count blocks); up < 3.
+        launch!(
+            self,
+            Kernel::DensityAlong,
+            config(line.count as u32),
+            &self.params,
+            &x,
+            &y,
+            &z,
+            &up,
+            &line.step,
+            &s.pos,
+            &self.cells,
+            &self.second,
+            &self.boundary,
+            &self.boundary_cells,
+            &with_boundary,
+            &mut out
+        );
+        let mut density = vec![0.0f64; line.count.max(1)];
+        let failed = |source| CudaError::Execution { what, source };
+        self.stream.memcpy_dtoh(&out, &mut density).map_err(failed)?;
+        self.stream.synchronize().map_err(failed)?;
+        density.truncate(line.count);
+        Ok(density)
     }
 
     /// Page-locked host memory for `len` record words (cacheable, not write-combined: the host
@@ -1591,6 +1634,12 @@ impl Backend for CudaSolver {
     /// Panics with the `CudaError` when the device fails (`try_probe` returns it).
     fn probe(&mut self, probes: &[Probe]) -> Vec<f64> {
         self.try_probe(probes).unwrap_or_else(|e| panic!("sph: CUDA backend failed while sampling probes: {e}"))
+    }
+
+    /// Panics with the `CudaError` when the device fails (`try_density_along` returns it).
+    fn density_along(&mut self, line: &GaugeLine) -> Vec<f64> {
+        self.try_density_along(line)
+            .unwrap_or_else(|e| panic!("sph: CUDA backend failed while sampling a wave gauge: {e}"))
     }
 
     /// Panics with the `CudaError` when the device fails (`try_snapshot` returns it).
