@@ -407,4 +407,19 @@ fn quick_profiles_run_end_to_end_on_the_cpu() {
     }
     let figure = std::fs::read_to_string(validation.join("surge-front-vs-measured.svg")).unwrap();
     assert!(figure.contains("Moyce (1952)") && figure.contains("adami2012"), "the legend names the data and the runs");
+    // Named water-level metrics: H1, in the reservoir, is scored (its level falls from 1 to 0.9 H
+    // by t* = 0.29; the run follows it within 10 %); H2-H4 are still dry, so no measured level
+    // above 0 scores them and their columns stay empty.
+    let lobovsky = out.join("lobovsky-quick");
+    for r in records(&lobovsky) {
+        let score = |c: &str| match r.named.get(c) {
+            Some(sph::experiment::record::Cell::Number(v)) => Some(*v),
+            _ => None,
+        };
+        assert!(score("H1").is_some_and(|e| e > 0.0 && e < 0.1), "{r:#?}");
+        assert!(score("H2_s1").is_none() && score("H4_s2").is_none(), "{r:#?}");
+        assert!(lobovsky.join(format!("curves/{}-{}-H1.csv", r.point_index, r.repeat)).exists());
+    }
+    let report = std::fs::read_to_string(lobovsky.join("report.md")).unwrap();
+    assert!(report.contains("H1-vs-measured.svg") && report.contains("| H1 |"), "{report}");
 }

@@ -1,24 +1,26 @@
 //! Error metrics of a run against measured data: the surge front and the column height of a dam
 //! break against Martin & Moyce (1952), in their normalised units Z = x / a, H = eta / a,
-//! T = t sqrt(g / a) (a the initial column width). One implementation for the validation test and
-//! the experiments. The runner keeps each run's normalised curve (`curves/`), so a report can draw
-//! it over the measured points.
+//! T = t sqrt(g / a) (a the initial column width), and water levels at gauges against
+//! Lobovsky et al. (2014), h / H at T = t sqrt(g / H) (H the initial water height). One
+//! implementation for the validation test and the experiments. The runner keeps each run's
+//! normalised curve (`curves/`), so a report can draw it over the measured points.
 
 use std::path::{Path, PathBuf};
 
-use super::spec::Curve;
+use super::spec::Statistic;
 
 /// The most samples a kept curve has: enough for a smooth line in a figure.
 const CURVE_SAMPLES: usize = 400;
 
-/// Where the runner keeps the normalised curve of a point's repeat, in the report folder `dir`.
-pub fn curve_path(dir: &Path, curve: Curve, point_index: usize, repeat: u64) -> PathBuf {
-    dir.join("curves").join(format!("{point_index}-{repeat}-{}.csv", curve.node()))
+/// Where the runner keeps the normalised curve of a point's repeat for the metric `key`
+/// (`spec::Metric::key`), in the report folder `dir`.
+pub fn curve_path(dir: &Path, key: &str, point_index: usize, repeat: u64) -> PathBuf {
+    dir.join("curves").join(format!("{point_index}-{repeat}-{key}.csv"))
 }
 
 /// Where the runner keeps a copy of a metric's measured curve, so a report folder stands alone.
-pub fn reference_path(dir: &Path, curve: Curve) -> PathBuf {
-    dir.join("curves").join(format!("{}-reference.csv", curve.node()))
+pub fn reference_path(dir: &Path, key: &str) -> PathBuf {
+    dir.join("curves").join(format!("{key}-reference.csv"))
 }
 
 /// Whom a reference file cites: its first comment line up to the first `)` (the authors and the
@@ -37,7 +39,7 @@ pub fn describe_reference(path: &Path) -> String {
 pub fn write_curve(path: &Path, curve: &[(f64, f64)], t_max: f64) -> Result<(), String> {
     let end = curve.partition_point(|(t, _)| *t <= t_max).saturating_add(1).min(curve.len());
     let stride = end.div_ceil(CURVE_SAMPLES).max(1);
-    let mut text = String::from("# T = t sqrt(g / a), value / a\n");
+    let mut text = String::from("# T = t sqrt(g / L), value / L\n");
     for (t, v) in curve[..end].iter().step_by(stride) {
         text.push_str(&format!("{t},{v}\n"));
     }
@@ -98,6 +100,24 @@ pub fn rms(pairs: &[(f64, f64, f64)]) -> Option<f64> {
     Some((pairs.iter().map(|(_, z, zi)| (zi - z).powi(2)).sum::<f64>() / pairs.len() as f64).sqrt())
 }
 
+/// Mean |simulated - measured| over the compared points divided by the largest measured value
+/// (`None` for none, or when no measured value is above 0).
+pub fn relative_mae(pairs: &[(f64, f64, f64)]) -> Option<f64> {
+    let peak = pairs.iter().map(|p| p.1).fold(0.0, f64::max);
+    if pairs.is_empty() || peak <= 0.0 {
+        return None;
+    }
+    Some(pairs.iter().map(|(_, z, zi)| (zi - z).abs()).sum::<f64>() / pairs.len() as f64 / peak)
+}
+
+/// The score of the compared points.
+pub fn score(statistic: Statistic, pairs: &[(f64, f64, f64)]) -> Option<f64> {
+    match statistic {
+        Statistic::Rms => rms(pairs),
+        Statistic::RelativeMae => relative_mae(pairs),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -112,10 +132,20 @@ mod tests {
         assert_eq!(rms(&[]), None);
     }
 
+    /// |error| 0.1 at every point, largest measured level 0.5: 0.2; a dry reference scores none.
+    #[test]
+    fn relative_mae_is_the_mean_error_over_the_largest_measured_value() {
+        let pairs: Vec<(f64, f64, f64)> = [(0.0, 0.5, 0.4), (1.0, 0.2, 0.3), (2.0, 0.0, 0.1)].into();
+        assert!((relative_mae(&pairs).unwrap() - 0.2).abs() < 1e-12);
+        assert_eq!(score(Statistic::Rms, &pairs), rms(&pairs));
+        assert_eq!(relative_mae(&[(0.0, 0.0, 0.1)]), None);
+        assert_eq!(relative_mae(&[]), None);
+    }
+
     #[test]
     fn a_kept_curve_is_thinned_to_its_samples_and_read_back_up_to_t_max() {
         let dir = std::env::temp_dir().join(format!("sph-curve-{}", std::process::id()));
-        let path = curve_path(&dir, Curve::ColumnHeight, 3, 1);
+        let path = curve_path(&dir, "column-height", 3, 1);
         let curve: Vec<(f64, f64)> = (0..2000).map(|i| (i as f64 * 0.002, 1.0 - i as f64 * 1e-4)).collect();
         write_curve(&path, &curve, 2.0).unwrap();
         let back = read_curve(&path).unwrap();

@@ -87,9 +87,18 @@ pub struct RunRecord {
     /// "ok" or "failed".
     pub status: String,
     pub error: Option<String>,
-    /// The point's label on each sweep, as columns `sweep.NAME`.
+    /// The point's label on each sweep (columns `sweep.NAME`) and the score of each named
+    /// metric (`metrics water-level`; absent when no measured point was compared).
     #[serde(flatten)]
-    pub params: BTreeMap<String, String>,
+    pub named: BTreeMap<String, Cell>,
+}
+
+/// A cell of a named column: a sweep label or a metric's score.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Cell {
+    Number(f64),
+    Text(String),
 }
 
 /// The column names of a record (sweep columns excluded), in schema order.

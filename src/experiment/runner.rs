@@ -18,7 +18,7 @@ use crate::run::INTERRUPTED;
 
 use super::generate;
 use super::metrics;
-use super::record::{self, RunRecord};
+use super::record::{self, Cell, RunRecord};
 use super::results as frame;
 use super::spec::{Curve, Experiment, SceneSource, FULL};
 use super::sweep::{self, Point};
@@ -215,7 +215,7 @@ fn run_one(exp: &Experiment, opts: &RunnerOptions, dir: &Path, point: &Point, re
         ranks: u64::from(point.run.ranks),
         warmup: point.run.warmup,
         status: "failed".into(),
-        params: point.params.iter().map(|(k, v)| (format!("sweep.{k}"), v.clone())).collect(),
+        named: point.params.iter().map(|(k, v)| (format!("sweep.{k}"), Cell::Text(v.clone()))).collect(),
         ..RunRecord::default()
     };
     match launch(exp, opts, (dir, repeat), point, &mut row) {
@@ -359,24 +359,31 @@ fn launch(
         let text = std::fs::read_to_string(&source).map_err(|e| format!("cannot read {}: {e}", source.display()))?;
         let reference = metrics::parse_curve(&text, &source)?;
         let simulated = metrics::normalise(&samples, m.length, m.gravity);
-        let rms = metrics::rms(&metrics::compare(&simulated, &reference, m.t_max));
-        if rms.is_none() {
+        let pairs = metrics::compare(&simulated, &reference, m.t_max);
+        let score = metrics::score(m.curve.statistic(), &pairs);
+        if score.is_none() {
             let end = simulated.last().map_or(0.0, |s| s.0);
-            eprintln!(
-                "sph exp: warning: {} {}: no measured point of {} lies within the run and t-max (the run ends at T = {end:.3}, the first point is at T = {:.3}): its {} is empty",
-                exp.name,
-                point.label,
-                m.reference.display(),
-                reference.first().map_or(f64::NAN, |r| r.0),
-                m.curve.column()
-            );
+            let why = if pairs.is_empty() {
+                format!(
+                    "no measured point of {} lies within the run and t-max (the run ends at T = {end:.3}, the first point is at T = {:.3})",
+                    m.reference.display(),
+                    reference.first().map_or(f64::NAN, |r| r.0)
+                )
+            } else {
+                format!("the measured values of {} up to T = {end:.3} are all 0", m.reference.display())
+            };
+            eprintln!("sph exp: warning: {} {}: {why}: its {} is empty", exp.name, point.label, m.column);
         }
-        match m.curve {
-            Curve::SurgeFront => row.front_rms = rms,
-            Curve::ColumnHeight => row.height_rms = rms,
+        match (m.curve, score) {
+            (Curve::SurgeFront, _) => row.front_rms = score,
+            (Curve::ColumnHeight, _) => row.height_rms = score,
+            (Curve::WaterLevel, Some(v)) => {
+                row.named.insert(m.column.clone(), Cell::Number(v));
+            }
+            (Curve::WaterLevel, None) => {}
         }
-        metrics::write_curve(&metrics::curve_path(dir, m.curve, point.index, repeat), &simulated, m.t_max)?;
-        let copy = metrics::reference_path(dir, m.curve);
+        metrics::write_curve(&metrics::curve_path(dir, m.key(), point.index, repeat), &simulated, m.t_max)?;
+        let copy = metrics::reference_path(dir, m.key());
         atomic::write(&copy, &text).map_err(|e| format!("cannot write {}: {e}", copy.display()))?;
     }
     Ok(())

@@ -15,6 +15,7 @@
 //! metrics {                                  // RMS against measured curves (T = t sqrt(g/a))
 //!     surge-front probe="front" reference="../tests/data/front.csv" length=0.05715
 //!     column-height probe="height_back" reference="../tests/data/height.csv" length=0.05715
+//!     water-level probe="H2" reference="../tests/data/h2.csv" length=0.3 name="h2"  // MAE / max
 //! }
 //! table "cost" columns="wall_seconds front_rms"
 //! plot "pareto" x="wall_seconds" y="front_rms" series="sweep.form" log-x=#true
@@ -142,32 +143,54 @@ pub enum SettingKind {
     Scene(Override),
 }
 
-/// A curve of a dam break that a metric compares with measured data, both in Martin & Moyce's
-/// (1952) normalised units: lengths over the column width a, time T = t sqrt(g / a).
+/// A curve of a dam break that a metric compares with measured data, in normalised units:
+/// lengths over a length L of the scene, time T = t sqrt(g / L). Martin & Moyce (1952) take the
+/// column width a for L; Lobovsky et al. (2014) the column height H.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Curve {
     /// The surge front Z = x / a.
     SurgeFront,
     /// The residual column height at the back wall H = eta / a.
     ColumnHeight,
+    /// The water level at a gauge h / H (a `wave-gauge` or `water-height` probe).
+    WaterLevel,
+}
+
+/// How a metric scores a simulated curve against the measured one (`experiment::metrics`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Statistic {
+    /// Root mean square of the difference.
+    Rms,
+    /// Mean absolute difference over the largest measured value (the water-level check of
+    /// ../shared/validation/README.md).
+    RelativeMae,
 }
 
 impl Curve {
-    pub const ALL: [Curve; 2] = [Curve::SurgeFront, Curve::ColumnHeight];
+    pub const ALL: [Curve; 3] = [Curve::SurgeFront, Curve::ColumnHeight, Curve::WaterLevel];
 
     /// The node in `metrics`.
     pub fn node(self) -> &'static str {
         match self {
             Curve::SurgeFront => "surge-front",
             Curve::ColumnHeight => "column-height",
+            Curve::WaterLevel => "water-level",
         }
     }
 
-    /// The result column of its RMS error.
-    pub fn column(self) -> &'static str {
+    /// The result column of a metric that gives no `name` (a record field for the first two).
+    fn default_column(self, probe: &str) -> String {
         match self {
-            Curve::SurgeFront => "front_rms",
-            Curve::ColumnHeight => "height_rms",
+            Curve::SurgeFront => "front_rms".into(),
+            Curve::ColumnHeight => "height_rms".into(),
+            Curve::WaterLevel => format!("level_error_{probe}"),
+        }
+    }
+
+    pub fn statistic(self) -> Statistic {
+        match self {
+            Curve::SurgeFront | Curve::ColumnHeight => Statistic::Rms,
+            Curve::WaterLevel => Statistic::RelativeMae,
         }
     }
 
@@ -176,24 +199,57 @@ impl Curve {
         match self {
             Curve::SurgeFront => "surge front Z = x / a",
             Curve::ColumnHeight => "column height H = eta / a",
+            Curve::WaterLevel => "water level h / H",
+        }
+    }
+
+    /// The axis label of normalised time.
+    pub fn time_label(self) -> &'static str {
+        match self {
+            Curve::SurgeFront | Curve::ColumnHeight => "T = t sqrt(g / a)",
+            Curve::WaterLevel => "T = t sqrt(g / H)",
         }
     }
 }
 
-/// An error metric computed from each run's outputs: the RMS of a probe's curve against measured
-/// data (see `experiment::metrics`).
+impl Statistic {
+    /// Its name in a figure's legend.
+    pub fn short(self) -> &'static str {
+        match self {
+            Statistic::Rms => "RMS",
+            Statistic::RelativeMae => "MAE / max",
+        }
+    }
+}
+
+/// An error metric computed from each run's outputs: a probe's curve against measured data
+/// scored by the curve's statistic (see `experiment::metrics`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Metric {
     pub curve: Curve,
     pub probe: String,
+    /// The result column of its score: `front_rms`, `height_rms`, or the `name` of a
+    /// `water-level` metric (default `level_error_PROBE`).
+    pub column: String,
     /// CSV of (T, value) in normalised units, relative to the experiment file.
     pub reference: PathBuf,
-    /// The column width a \[m\].
+    /// The normalising length L \[m\].
     pub length: f64,
     /// |g| \[m/s^2\].
     pub gravity: f64,
     /// Compare up to this T.
     pub t_max: f64,
+}
+
+impl Metric {
+    /// What names its kept curves (`metrics::curve_path`): the kind for the two dam-break
+    /// curves, which an experiment has once, the column for water levels.
+    pub fn key(&self) -> &str {
+        match self.curve {
+            Curve::SurgeFront | Curve::ColumnHeight => self.curve.node(),
+            Curve::WaterLevel => &self.column,
+        }
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -541,7 +597,10 @@ impl Parser {
                     for child in doc::nodes(node.children()) {
                         let name = child.name().value();
                         match Curve::ALL.into_iter().find(|c| c.node() == name) {
-                            Some(curve) => metrics.extend(self.curve_metric(child, curve)),
+                            Some(curve) => {
+                                let metric = self.curve_metric(child, curve, &metrics);
+                                metrics.extend(metric);
+                            }
                             None => self.unknown_node(child, &Curve::ALL.map(Curve::node), "`metrics`"),
                         }
                     }
@@ -961,21 +1020,54 @@ impl Parser {
         Some(Setting { what, span })
     }
 
-    fn curve_metric(&mut self, node: &KdlNode, curve: Curve) -> Option<Metric> {
-        self.shape(node, &["probe", "reference", "length", "gravity", "t-max"], 0);
+    fn curve_metric(&mut self, node: &KdlNode, curve: Curve, earlier: &[Metric]) -> Option<Metric> {
+        let props: &[&str] = match curve {
+            Curve::WaterLevel => &["probe", "reference", "length", "gravity", "t-max", "name"],
+            Curve::SurgeFront | Curve::ColumnHeight => &["probe", "reference", "length", "gravity", "t-max"],
+        };
+        self.shape(node, props, 0);
         let probe = self.required_text(node, "probe");
         let reference = self.required_text(node, "reference");
         if doc::prop(node, "length").is_none() {
+            let what = match curve {
+                Curve::WaterLevel => {
+                    "the initial water height H [m] that normalises levels and time (h / H, T = t sqrt(g / H))"
+                }
+                Curve::SurgeFront | Curve::ColumnHeight => {
+                    "the column width a [m] that normalises lengths and time (x / a, T = t sqrt(g / a))"
+                }
+            };
             self.push(
                 Problem::new(ErrorKind::Missing, format!("`{}` needs the property `length`", curve.node()))
                     .label(name_span(node), "no `length` here")
-                    .help("the column width a [m] that normalises lengths and time (x / a, T = t sqrt(g / a))"),
+                    .help(what),
             );
         }
         let length = self.positive(node, "length");
+        let probe = probe?;
+        let named = self.text_prop(node, "name");
+        let span = doc::prop(node, "name").map_or(name_span(node), value_span);
+        let column = named.unwrap_or_else(|| curve.default_column(&probe));
+        if column.is_empty() || !column.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c)) {
+            self.push(
+                Problem::new(ErrorKind::OutOfRange, format!("`{column}` cannot name a result column"))
+                    .label(span, "letters, digits, `_`, `-` and `.` only")
+                    .help("give the metric a `name=` of those characters: it names a column and its curve files"),
+            );
+            return None;
+        }
+        if earlier.iter().any(|m| m.column == column || m.key() == column) {
+            self.push(
+                Problem::new(ErrorKind::Duplicate, format!("two metrics score into the column `{column}`"))
+                    .label(span, "the second one")
+                    .help("give each `water-level` metric its own `name=`; `surge-front` and `column-height` may appear once"),
+            );
+            return None;
+        }
         Some(Metric {
             curve,
-            probe: probe?,
+            probe,
+            column,
             reference: PathBuf::from(reference?),
             length: length?,
             gravity: self.positive(node, "gravity").unwrap_or(9.81),
@@ -1066,6 +1158,7 @@ pub(crate) fn check_columns(exp: &Experiment, document: &KdlDocument, columns: &
     axis_columns.push("sweep.group".into());
     let mut known: Vec<&str> = columns.to_vec();
     known.extend(axis_columns.iter().map(String::as_str));
+    known.extend(exp.metrics.iter().map(|m| m.column.as_str()));
     let mut problems = Vec::new();
     for node in document.nodes().iter().filter(|n| matches!(n.name().value(), "table" | "plot" | "pareto" | "seed")) {
         for e in node

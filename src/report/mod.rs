@@ -292,15 +292,16 @@ const MOST_CURVES: usize = 8;
 /// The figure of a curve metric: the measured points and the normalised curve of each point's
 /// first successful repeat, as the runner kept them in `curves/` (with a copy of the reference).
 fn curve_section(dir: &Path, m: &Metric, records: &[RunRecord], stats: &[PointStats]) -> Result<String, ReportError> {
-    let name = format!("{}-vs-measured", m.curve.node());
-    let reference_path = metrics::reference_path(dir, m.curve);
+    let name = format!("{}-vs-measured", m.key());
+    let reference_path = metrics::reference_path(dir, m.key());
     let Ok(reference) = metrics::read_curve(&reference_path) else {
         return Ok(format!(
             "\n### {name}\n\nThe runs of this report kept no curves (they predate `curves/`): rerun them to draw this figure.\n"
         ));
     };
     let source = metrics::describe_reference(&reference_path);
-    let column = m.curve.column();
+    let column = m.column.as_str();
+    let statistic = m.curve.statistic().short();
     let mut shown: Vec<&PointStats> = stats.iter().filter(|s| s.median(column).is_some()).collect();
     let chosen = if shown.len() > MOST_CURVES {
         let front = pareto_front(stats, "wall_seconds", column);
@@ -313,12 +314,12 @@ fn curve_section(dir: &Path, m: &Metric, records: &[RunRecord], stats: &[PointSt
     for (i, s) in shown.iter().enumerate() {
         let first = records.iter().filter(|r| r.point_index == s.index && r.status == "ok").map(|r| r.repeat).min();
         let Some(repeat) = first else { continue };
-        let Ok(curve) = metrics::read_curve(&metrics::curve_path(dir, m.curve, s.index as usize, repeat)) else {
+        let Ok(curve) = metrics::read_curve(&metrics::curve_path(dir, m.key(), s.index as usize, repeat)) else {
             continue;
         };
-        let rms = s.median(column).map(table::fmt_num).unwrap_or_default();
+        let score = s.median(column).map(table::fmt_num).unwrap_or_default();
         series.push(Series {
-            name: format!("{} (RMS {rms})", s.point),
+            name: format!("{} ({statistic} {score})", s.point),
             points: curve.iter().map(|&(t, v)| (t, v, v, v)).collect(),
             mark: Mark::Curve,
             colour: Some(i),
@@ -332,15 +333,15 @@ fn curve_section(dir: &Path, m: &Metric, records: &[RunRecord], stats: &[PointSt
         colour: None,
     });
     let figure = Figure {
-        title: format!("{} against the measurement", m.curve.label()),
-        x_label: "T = t sqrt(g / a)".into(),
+        title: format!("{} ({}) against the measurement", m.curve.label(), m.probe),
+        x_label: m.curve.time_label().into(),
         y_label: m.curve.label().into(),
         log_x: false,
         log_y: false,
         series,
     };
     let caption = format!(
-        "Simulated curves of {chosen} (first repeat; RMS against the measured points up to T = {}), measured points in black.",
+        "Simulated curves of {chosen} (first repeat; {statistic} against the measured points up to T = {}), measured points in black.",
         table::fmt_num(m.t_max)
     );
     figure_section(dir, &name, &figure, &caption)
