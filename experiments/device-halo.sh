@@ -6,8 +6,10 @@
 #   devices.txt, parity.log                the GPU test suite (ranks sharing the GPU included)
 #   <experiment>-<profile>.tgz             reports/<experiment>-<profile>/ from the runner
 # Usage: SPH_GIT_COMMIT=<commit> experiments/device-halo.sh EXPERIMENT:PROFILE[:SECONDS]...
-#   (e.g. strong-scaling:one-gpu weak-scaling:cpu:240); each experiment runs under its own timeout
-#   (SECONDS, else TIMEOUT, default 300), so one that overruns still leaves the others' reports.
+#   (e.g. strong-scaling:one-gpu weak-scaling:cpu:240 lobovsky:full); PROFILE `full` runs the
+#   experiment without a profile (into reports/EXPERIMENT); each experiment runs under its own
+#   timeout (SECONDS, else TIMEOUT, default 300), so one that overruns still leaves the others'
+#   reports.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT="${OUT:-/tmp/out}"
@@ -25,11 +27,16 @@ for job in "$@"; do
   profile="${rest%%:*}"
   limit="$TIMEOUT"
   [ "$rest" != "$profile" ] && limit="${rest#*:}"
-  timeout "$limit" sph exp run "experiments/$exp.kdl" --profile "$profile" --force --mpiexec .device/mpirun \
+  if [ "$profile" = full ]; then
+    selected=() report="reports/$exp"
+  else
+    selected=(--profile "$profile") report="reports/$exp-$profile"
+  fi
+  timeout "$limit" sph exp run "experiments/$exp.kdl" "${selected[@]}" --force --mpiexec .device/mpirun \
     >"$OUT/$exp-$profile.log" 2>&1
-  echo "$exp --profile $profile: exit $?"
+  echo "$exp $profile: exit $?"
   tail -3 "$OUT/$exp-$profile.log"
   # Cut short by the timeout: the report of the runs that finished.
-  [ -f "reports/$exp-$profile/results.parquet" ] && sph report "reports/$exp-$profile" >/dev/null 2>&1
-  tar czf "$OUT/$exp-$profile.tgz" --exclude "*.vtu" "reports/$exp-$profile" "$OUT/$exp-$profile.log" 2>/dev/null
+  [ -f "$report/results.parquet" ] && sph report "$report" >/dev/null 2>&1
+  tar czf "$OUT/$exp-$profile.tgz" --exclude "*.vtu" "$report" "$OUT/$exp-$profile.log" 2>/dev/null
 done

@@ -118,7 +118,7 @@ fn dam_break_front_follows_martin_and_moyce() {
     advance(&scene, backend.as_mut(), t_end, |t, b| front_x.push((t, b.probe(&probes)[front])));
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mm1952_n2-1_a2.25in_front.csv");
     let reference = metrics::read_curve(&path).expect("validation data");
-    let pairs = metrics::compare(&metrics::normalise(&front_x, a, g), &reference, 2.5);
+    let pairs = metrics::compare(&metrics::normalise(&front_x, a, g, a), &reference, 2.5);
     for &(t, _, zi) in &pairs {
         // The shallow-water limit dZ/dT = 2 bounds any physical front.
         assert!(zi <= 1.0 + 2.0 * t + 0.05, "front Z = {zi} at T = {t} beyond the shallow-water bound");

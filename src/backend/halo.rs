@@ -15,6 +15,7 @@
 //! `decomp::Transport` moves them, and the backend appends what arrives after the particles it
 //! kept (`unpack`); the next step's sort puts everything in cell order.
 
+use crate::physics::Model;
 use crate::scene::geometry::Region;
 
 /// The partner index of a rank that is not a partner.
@@ -50,6 +51,11 @@ pub struct RecordLayout {
 }
 
 impl RecordLayout {
+    /// The layout of `model`: each field its effects make particle state travels.
+    pub fn of<K, P, V, G>(model: &Model<K, P, V, G>) -> Self {
+        RecordLayout { density: model.density.evolved() }
+    }
+
     /// The word of the id.
     const ID: usize = 9;
     /// The word of the density, when it travels.

@@ -68,11 +68,11 @@ pub fn parse_curve(text: &str, path: &Path) -> Result<Vec<(f64, f64)>, String> {
         .collect()
 }
 
-/// A simulated front (t \[s\], x \[m\]) in normalised units (T, Z) for column width `a` \[m\]
-/// and gravity `g` \[m/s^2\].
-pub fn normalise(samples: &[(f64, f64)], a: f64, g: f64) -> Vec<(f64, f64)> {
+/// Simulated samples (t \[s\], value) in normalised units (T = t sqrt(g / a), value / scale)
+/// for length `a` \[m\] and gravity `g` \[m/s^2\] (`scale` is a for a length).
+pub fn normalise(samples: &[(f64, f64)], a: f64, g: f64, scale: f64) -> Vec<(f64, f64)> {
     let rate = (g / a).sqrt();
-    samples.iter().map(|&(t, x)| (t * rate, x / a)).collect()
+    samples.iter().map(|&(t, x)| (t * rate, x / scale)).collect()
 }
 
 /// The simulated curve linearly interpolated at each reference T up to `t_max`:
@@ -110,11 +110,31 @@ pub fn relative_mae(pairs: &[(f64, f64, f64)]) -> Option<f64> {
     Some(pairs.iter().map(|(_, z, zi)| (zi - z).abs()).sum::<f64>() / pairs.len() as f64 / peak)
 }
 
+/// |T sim - T measured| of the first compared T at which each exceeds `threshold` (`None` when
+/// either never does).
+pub fn onset_error(pairs: &[(f64, f64, f64)], threshold: f64) -> Option<f64> {
+    let measured = pairs.iter().find(|p| p.1 > threshold)?.0;
+    let simulated = pairs.iter().find(|p| p.2 > threshold)?.0;
+    Some((simulated - measured).abs())
+}
+
+/// |mean sim - mean measured| / |mean measured| over the compared points at T >= `from`
+/// (`None` for none, or a measured mean of 0).
+pub fn window_mean_error(pairs: &[(f64, f64, f64)], from: f64) -> Option<f64> {
+    let window: Vec<&(f64, f64, f64)> = pairs.iter().filter(|p| p.0 >= from).collect();
+    let n = window.len() as f64;
+    let measured = window.iter().map(|p| p.1).sum::<f64>() / n;
+    let simulated = window.iter().map(|p| p.2).sum::<f64>() / n;
+    (!window.is_empty() && measured != 0.0).then(|| ((simulated - measured) / measured).abs())
+}
+
 /// The score of the compared points.
 pub fn score(statistic: Statistic, pairs: &[(f64, f64, f64)]) -> Option<f64> {
     match statistic {
         Statistic::Rms => rms(pairs),
         Statistic::RelativeMae => relative_mae(pairs),
+        Statistic::Onset { threshold } => onset_error(pairs, threshold),
+        Statistic::WindowMean { from } => window_mean_error(pairs, from),
     }
 }
 
@@ -142,6 +162,21 @@ mod tests {
         assert_eq!(relative_mae(&[]), None);
     }
 
+    /// The measured value crosses 0.5 at T = 2, the simulated at T = 2.5; over T >= 3 the
+    /// simulated mean 0.6 against the measured 0.5 is 20 % off.
+    #[test]
+    fn onset_and_window_mean_errors() {
+        let pairs: Vec<(f64, f64, f64)> = (0..50)
+            .map(|i| i as f64 * 0.1)
+            .map(|t| (t, if t >= 2.0 { 0.5 + 0.01 } else { 0.0 }, if t >= 2.5 { 0.61 } else { 0.1 }))
+            .collect();
+        assert!((onset_error(&pairs, 0.5).unwrap() - 0.5).abs() < 1e-9);
+        assert_eq!(onset_error(&pairs, 0.7), None);
+        let mean = window_mean_error(&pairs, 3.0).unwrap();
+        assert!((mean - 0.1 / 0.51).abs() < 1e-9, "{mean}");
+        assert_eq!(window_mean_error(&pairs, 10.0), None);
+    }
+
     #[test]
     fn a_kept_curve_is_thinned_to_its_samples_and_read_back_up_to_t_max() {
         let dir = std::env::temp_dir().join(format!("sph-curve-{}", std::process::id()));
@@ -160,7 +195,9 @@ mod tests {
 
     #[test]
     fn normalised_units() {
-        let n = normalise(&[(1.0, 0.5)], 0.5, 2.0);
+        let n = normalise(&[(1.0, 0.5)], 0.5, 2.0, 0.5);
         assert_eq!(n, vec![(2.0, 1.0)]);
+        let p = normalise(&[(1.0, 2943.0)], 0.3, 9.81, 1000.0 * 9.81 * 0.3);
+        assert!((p[0].1 - 1.0).abs() < 1e-12);
     }
 }

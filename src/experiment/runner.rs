@@ -358,9 +358,9 @@ fn launch(
         let source = scene_path(exp, &m.reference);
         let text = std::fs::read_to_string(&source).map_err(|e| format!("cannot read {}: {e}", source.display()))?;
         let reference = metrics::parse_curve(&text, &source)?;
-        let simulated = metrics::normalise(&samples, m.length, m.gravity);
+        let simulated = metrics::normalise(&samples, m.length, m.gravity, m.value_scale());
         let pairs = metrics::compare(&simulated, &reference, m.t_max);
-        let score = metrics::score(m.curve.statistic(), &pairs);
+        let score = metrics::score(m.statistic, &pairs);
         if score.is_none() {
             let end = simulated.last().map_or(0.0, |s| s.0);
             let why = if pairs.is_empty() {
@@ -370,17 +370,21 @@ fn launch(
                     reference.first().map_or(f64::NAN, |r| r.0)
                 )
             } else {
-                format!("the measured values of {} up to T = {end:.3} are all 0", m.reference.display())
+                format!(
+                    "{} scores nothing against {} up to T = {end:.3} (no measured value above 0, no crossing, or an empty window)",
+                    m.statistic.short(),
+                    m.reference.display()
+                )
             };
             eprintln!("sph exp: warning: {} {}: {why}: its {} is empty", exp.name, point.label, m.column);
         }
         match (m.curve, score) {
             (Curve::SurgeFront, _) => row.front_rms = score,
             (Curve::ColumnHeight, _) => row.height_rms = score,
-            (Curve::WaterLevel, Some(v)) => {
+            (_, Some(v)) => {
                 row.named.insert(m.column.clone(), Cell::Number(v));
             }
-            (Curve::WaterLevel, None) => {}
+            (_, None) => {}
         }
         metrics::write_curve(&metrics::curve_path(dir, m.key(), point.index, repeat), &simulated, m.t_max)?;
         let copy = metrics::reference_path(dir, m.key());

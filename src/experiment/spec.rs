@@ -16,6 +16,8 @@
 //!     surge-front probe="front" reference="../tests/data/front.csv" length=0.05715
 //!     column-height probe="height_back" reference="../tests/data/height.csv" length=0.05715
 //!     water-level probe="H2" reference="../tests/data/h2.csv" length=0.3 name="h2"  // MAE / max
+//!     impact-onset probe="p2" reference="../tests/data/p2.csv" length=0.3 threshold=0.5
+//!     pressure-mean probe="p2" reference="../tests/data/p2.csv" length=0.3 t-min=3 t-max=5
 //! }
 //! table "cost" columns="wall_seconds front_rms"
 //! plot "pareto" x="wall_seconds" y="front_rms" series="sweep.form" log-x=#true
@@ -144,8 +146,9 @@ pub enum SettingKind {
 }
 
 /// A curve of a dam break that a metric compares with measured data, in normalised units:
-/// lengths over a length L of the scene, time T = t sqrt(g / L). Martin & Moyce (1952) take the
-/// column width a for L; Lobovsky et al. (2014) the column height H.
+/// lengths over a length L of the scene, pressures over rho0 g L, time T = t sqrt(g / L).
+/// Martin & Moyce (1952) take the column width a for L; Lobovsky et al. (2014) the column
+/// height H.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Curve {
     /// The surge front Z = x / a.
@@ -154,20 +157,31 @@ pub enum Curve {
     ColumnHeight,
     /// The water level at a gauge h / H (a `wave-gauge` or `water-height` probe).
     WaterLevel,
+    /// A wall pressure sensor p / (rho0 g H) (a `pressure` probe), scored by when the impact
+    /// comes.
+    ImpactOnset,
+    /// A wall pressure sensor p / (rho0 g H), scored by its mean over a window.
+    PressureMean,
 }
 
-/// How a metric scores a simulated curve against the measured one (`experiment::metrics`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// How a metric scores a simulated curve against the measured one, both sampled at the
+/// measured times (`experiment::metrics`).
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Statistic {
     /// Root mean square of the difference.
     Rms,
     /// Mean absolute difference over the largest measured value (the water-level check of
     /// ../shared/validation/README.md).
     RelativeMae,
+    /// |T sim - T measured| of the first T at which the value exceeds `threshold`.
+    Onset { threshold: f64 },
+    /// |mean sim - mean measured| / |mean measured| over T in [`from`, t-max].
+    WindowMean { from: f64 },
 }
 
 impl Curve {
-    pub const ALL: [Curve; 3] = [Curve::SurgeFront, Curve::ColumnHeight, Curve::WaterLevel];
+    pub const ALL: [Curve; 5] =
+        [Curve::SurgeFront, Curve::ColumnHeight, Curve::WaterLevel, Curve::ImpactOnset, Curve::PressureMean];
 
     /// The node in `metrics`.
     pub fn node(self) -> &'static str {
@@ -175,6 +189,8 @@ impl Curve {
             Curve::SurgeFront => "surge-front",
             Curve::ColumnHeight => "column-height",
             Curve::WaterLevel => "water-level",
+            Curve::ImpactOnset => "impact-onset",
+            Curve::PressureMean => "pressure-mean",
         }
     }
 
@@ -184,14 +200,14 @@ impl Curve {
             Curve::SurgeFront => "front_rms".into(),
             Curve::ColumnHeight => "height_rms".into(),
             Curve::WaterLevel => format!("level_error_{probe}"),
+            Curve::ImpactOnset => format!("onset_error_{probe}"),
+            Curve::PressureMean => format!("mean_error_{probe}"),
         }
     }
 
-    pub fn statistic(self) -> Statistic {
-        match self {
-            Curve::SurgeFront | Curve::ColumnHeight => Statistic::Rms,
-            Curve::WaterLevel => Statistic::RelativeMae,
-        }
+    /// A pressure, normalised by rho0 g L (else a length, by L).
+    pub fn is_pressure(self) -> bool {
+        matches!(self, Curve::ImpactOnset | Curve::PressureMean)
     }
 
     /// The axis label of the normalised curve.
@@ -200,6 +216,7 @@ impl Curve {
             Curve::SurgeFront => "surge front Z = x / a",
             Curve::ColumnHeight => "column height H = eta / a",
             Curve::WaterLevel => "water level h / H",
+            Curve::ImpactOnset | Curve::PressureMean => "wall pressure p / (rho0 g H)",
         }
     }
 
@@ -207,7 +224,7 @@ impl Curve {
     pub fn time_label(self) -> &'static str {
         match self {
             Curve::SurgeFront | Curve::ColumnHeight => "T = t sqrt(g / a)",
-            Curve::WaterLevel => "T = t sqrt(g / H)",
+            Curve::WaterLevel | Curve::ImpactOnset | Curve::PressureMean => "T = t sqrt(g / H)",
         }
     }
 }
@@ -218,18 +235,21 @@ impl Statistic {
         match self {
             Statistic::Rms => "RMS",
             Statistic::RelativeMae => "MAE / max",
+            Statistic::Onset { .. } => "onset error",
+            Statistic::WindowMean { .. } => "mean error",
         }
     }
 }
 
 /// An error metric computed from each run's outputs: a probe's curve against measured data
-/// scored by the curve's statistic (see `experiment::metrics`).
+/// scored by a statistic (see `experiment::metrics`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Metric {
     pub curve: Curve,
+    pub statistic: Statistic,
     pub probe: String,
-    /// The result column of its score: `front_rms`, `height_rms`, or the `name` of a
-    /// `water-level` metric (default `level_error_PROBE`).
+    /// The result column of its score: `front_rms`, `height_rms`, or the `name` of the other
+    /// kinds (default `level_error_PROBE`, `onset_error_PROBE`, `mean_error_PROBE`).
     pub column: String,
     /// CSV of (T, value) in normalised units, relative to the experiment file.
     pub reference: PathBuf,
@@ -237,17 +257,28 @@ pub struct Metric {
     pub length: f64,
     /// |g| \[m/s^2\].
     pub gravity: f64,
+    /// rho0 of pressures \[kg/m^3\] (`rest-density`, default 1000).
+    pub rest_density: f64,
     /// Compare up to this T.
     pub t_max: f64,
 }
 
 impl Metric {
     /// What names its kept curves (`metrics::curve_path`): the kind for the two dam-break
-    /// curves, which an experiment has once, the column for water levels.
+    /// curves, which an experiment has once, the column for the others.
     pub fn key(&self) -> &str {
         match self.curve {
             Curve::SurgeFront | Curve::ColumnHeight => self.curve.node(),
-            Curve::WaterLevel => &self.column,
+            Curve::WaterLevel | Curve::ImpactOnset | Curve::PressureMean => &self.column,
+        }
+    }
+
+    /// What the probe's values are divided by: L, or rho0 g L for a pressure.
+    pub fn value_scale(&self) -> f64 {
+        if self.curve.is_pressure() {
+            self.rest_density * self.gravity * self.length
+        } else {
+            self.length
         }
     }
 }
@@ -1021,20 +1052,24 @@ impl Parser {
     }
 
     fn curve_metric(&mut self, node: &KdlNode, curve: Curve, earlier: &[Metric]) -> Option<Metric> {
-        let props: &[&str] = match curve {
-            Curve::WaterLevel => &["probe", "reference", "length", "gravity", "t-max", "name"],
-            Curve::SurgeFront | Curve::ColumnHeight => &["probe", "reference", "length", "gravity", "t-max"],
+        const COMMON: [&str; 5] = ["probe", "reference", "length", "gravity", "t-max"];
+        let extra: &[&str] = match curve {
+            Curve::SurgeFront | Curve::ColumnHeight => &[],
+            Curve::WaterLevel => &["name"],
+            Curve::ImpactOnset => &["name", "rest-density", "threshold"],
+            Curve::PressureMean => &["name", "rest-density", "t-min"],
         };
-        self.shape(node, props, 0);
+        let props: Vec<&str> = COMMON.iter().chain(extra).copied().collect();
+        self.shape(node, &props, 0);
         let probe = self.required_text(node, "probe");
         let reference = self.required_text(node, "reference");
         if doc::prop(node, "length").is_none() {
             let what = match curve {
-                Curve::WaterLevel => {
-                    "the initial water height H [m] that normalises levels and time (h / H, T = t sqrt(g / H))"
-                }
                 Curve::SurgeFront | Curve::ColumnHeight => {
                     "the column width a [m] that normalises lengths and time (x / a, T = t sqrt(g / a))"
+                }
+                Curve::WaterLevel | Curve::ImpactOnset | Curve::PressureMean => {
+                    "the initial water height H [m] that normalises levels, pressures and time (h / H, p / (rho0 g H), T = t sqrt(g / H))"
                 }
             };
             self.push(
@@ -1044,6 +1079,21 @@ impl Parser {
             );
         }
         let length = self.positive(node, "length");
+        let statistic = match curve {
+            Curve::SurgeFront | Curve::ColumnHeight => Statistic::Rms,
+            Curve::WaterLevel => Statistic::RelativeMae,
+            Curve::ImpactOnset => Statistic::Onset { threshold: self.positive(node, "threshold").unwrap_or(0.5) },
+            Curve::PressureMean => {
+                if doc::prop(node, "t-min").is_none() {
+                    self.push(
+                        Problem::new(ErrorKind::Missing, "`pressure-mean` needs the property `t-min`")
+                            .label(name_span(node), "no `t-min` here")
+                            .help("the window [t-min, t-max] (in T) over which the means are compared"),
+                    );
+                }
+                Statistic::WindowMean { from: self.positive(node, "t-min")? }
+            }
+        };
         let probe = probe?;
         let named = self.text_prop(node, "name");
         let span = doc::prop(node, "name").map_or(name_span(node), value_span);
@@ -1060,17 +1110,19 @@ impl Parser {
             self.push(
                 Problem::new(ErrorKind::Duplicate, format!("two metrics score into the column `{column}`"))
                     .label(span, "the second one")
-                    .help("give each `water-level` metric its own `name=`; `surge-front` and `column-height` may appear once"),
+                    .help("give each metric its own `name=`; `surge-front` and `column-height` may appear once"),
             );
             return None;
         }
         Some(Metric {
             curve,
+            statistic,
             probe,
             column,
             reference: PathBuf::from(reference?),
             length: length?,
             gravity: self.positive(node, "gravity").unwrap_or(9.81),
+            rest_density: self.positive(node, "rest-density").unwrap_or(1000.0),
             t_max: self.positive(node, "t-max").unwrap_or(f64::INFINITY),
         })
     }

@@ -301,7 +301,7 @@ fn curve_section(dir: &Path, m: &Metric, records: &[RunRecord], stats: &[PointSt
     };
     let source = metrics::describe_reference(&reference_path);
     let column = m.column.as_str();
-    let statistic = m.curve.statistic().short();
+    let statistic = m.statistic.short();
     let mut shown: Vec<&PointStats> = stats.iter().filter(|s| s.median(column).is_some()).collect();
     let chosen = if shown.len() > MOST_CURVES {
         let front = pareto_front(stats, "wall_seconds", column);

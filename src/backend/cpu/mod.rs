@@ -222,7 +222,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             neighbours: vec![0; n],
         };
         let mut solver = Self {
-            records: RecordLayout { density: model.density.evolved() },
+            records: RecordLayout::of(&model),
             model,
             shifts: hash.shifts(),
             hash,

@@ -13,6 +13,7 @@
 
 use std::fmt::Write as _;
 
+use crate::backend::halo::RecordLayout;
 use crate::backend::GuardBounds;
 use crate::physics::body_force::BodyForce;
 use crate::physics::device::{Emitted, Slot};
@@ -89,6 +90,8 @@ pub struct Specialisation {
     pub wall_pressure: bool,
     /// The density is state (`physics::density`): sorted with the particles, not summed.
     pub continuity: bool,
+    /// The wire layout of the halo records (`RecordLayout::of` the model).
+    pub records: RecordLayout,
     /// Rest density \[kg/m^3\] (the host's density-error reductions).
     pub rest_density: f32,
     pub guard: GuardBounds,
@@ -119,6 +122,7 @@ impl ModelVisitor for Builder<'_> {
             boundary: self.has_boundary,
             wall_pressure: self.has_boundary && model.wall.extrapolated(),
             continuity: model.density.evolved(),
+            records: RecordLayout::of(&model),
             rest_density: model.rest_density,
             guard: GuardBounds::of(scene),
             physics: Slot::ALL.map(|slot| model.emit(slot)),
@@ -136,11 +140,6 @@ impl Specialisation {
     /// `variant`, for compiling every variant.
     pub fn example(variant: Variant) -> Self {
         Self::from_scene(&variant.scene(), variant.boundary)
-    }
-
-    /// The wire layout of the halo records: the density travels when it is state.
-    pub fn records(&self) -> crate::backend::halo::RecordLayout {
-        crate::backend::halo::RecordLayout { density: self.continuity }
     }
 
     /// The edge of the GPU's cells \[m\] (CUDA twin: `SPH_CELL`).
@@ -189,7 +188,7 @@ impl Specialisation {
                 }
                 Group::Boundary => config.flag("SPH_BOUNDARY", self.boundary, "boundary particles exist"),
                 Group::Records => {
-                    let layout = self.records();
+                    let layout = self.records;
                     config.int("SPH_RECORD_FLOATS", layout.words() as i64, "words per record (RecordLayout::words)");
                     config.flag("SPH_RECORD_DENSITY", layout.density, "the density travels (RecordLayout::density)");
                 }

@@ -1278,7 +1278,7 @@ impl CudaSolver {
     pub fn try_route(&mut self, route: &Route) -> Result<Routed, CudaError> {
         let what = "routing the particles for the halo exchange";
         self.halo_buffers()?;
-        let words = self.spec.records().words();
+        let words = self.spec.records.words();
         let CudaSolver { stream, memory, halo, state, active, functions, params, ctx, .. } = self;
         let h = halo.as_mut().expect("made above");
         let n = params.n;
@@ -1369,7 +1369,7 @@ impl CudaSolver {
             self.begin_overlapped(dt, &interior)?;
             self.pending = Some((dt, Some(interior), true));
         }
-        let layout = self.spec.records();
+        let layout = self.spec.records;
         let len = incoming * layout.words();
         let h = self.halo.as_mut().expect("made above");
         if h.host_in.len() < len {
@@ -1391,7 +1391,7 @@ impl CudaSolver {
             self.grow(need + need / 4)?;
         }
         self.halo_buffers()?;
-        let layout = self.spec.records();
+        let layout = self.spec.records;
         let words = len * layout.words();
         let CudaSolver { stream, memory, halo, state, active, functions, .. } = self;
         let h = halo.as_mut().expect("made above");
