@@ -65,6 +65,21 @@ extern "C" __global__ void kinetic_energy(
     }
 }
 
+// Calls f(j, r2) for each point j of `points` in [begin, end) within the support of q, the
+// block's threads striding over the range: the loop of the probes that give one point a block.
+// Rust twin: backend::cpu::CpuSolver::near_point
+template <typename F>
+SPH_DEVICE void for_each_within(float3 q, unsigned int begin, unsigned int end, const float4* __restrict__ points,
+                                F f) {
+    for (unsigned int j = begin + threadIdx.x; j < end; j += blockDim.x) {
+        const float3 d = sub3(q, xyz(points[j]));
+        const float r2 = dot3(d, d);
+        if (r2 < SPH_SUPPORT2) {
+            f(j, r2);
+        }
+    }
+}
+
 // Shepard-normalised interpolation of pressure at a point: numerator and denominator, one block.
 // The fluid particles (volume m / rho_j), and with `with_walls` (extrapolated wall pressures) the
 // boundary particles (volume Psi_b / rho0, pressure p_b), so a point on a wall face reads both.
@@ -79,29 +94,20 @@ extern "C" __global__ void pressure_at(
     double num = 0.0;
     double den = 0.0;
     for_each_fluid_range(at, cell, start, second, p, [&](float3 q, unsigned int begin, unsigned int end) {
-        for (unsigned int j = begin + threadIdx.x; j < end; j += blockDim.x) {
-            const float3 d = sub3(q, xyz(pos[j]));
-            const float r2 = dot3(d, d);
-            if (r2 < SPH_SUPPORT2) {
-                const double wv = (double)(SPH_MASS * kernel_w(r2) / rho[j]);
-                num += wv * (double)eos_pressure(rho[j]);
-                den += wv;
-            }
-        }
+        for_each_within(q, begin, end, pos, [&](unsigned int j, float r2) {
+            const double wv = (double)(SPH_MASS * kernel_w(r2) / rho[j]);
+            num += wv * (double)eos_pressure(rho[j]);
+            den += wv;
+        });
     });
     if (with_walls) {
         for_each_range(at, cell, boundary_start, p.boundary_cell_mask, p,
                        [&](float3 q, unsigned int begin, unsigned int end) {
-                           for (unsigned int j = begin + threadIdx.x; j < end; j += blockDim.x) {
-                               const float4 b = boundary[j];
-                               const float3 d = sub3(q, xyz(b));
-                               const float r2 = dot3(d, d);
-                               if (r2 < SPH_SUPPORT2) {
-                                   const double wv = (double)(b.w * kernel_w(r2) / SPH_REST_DENSITY);
-                                   num += wv * (double)wall[j].x;
-                                   den += wv;
-                               }
-                           }
+                           for_each_within(q, begin, end, boundary, [&](unsigned int j, float r2) {
+                               const double wv = (double)(boundary[j].w * kernel_w(r2) / SPH_REST_DENSITY);
+                               num += wv * (double)wall[j].x;
+                               den += wv;
+                           });
                        });
     }
     num = warp_sum(num);
@@ -127,25 +133,14 @@ extern "C" __global__ void density_along(
     const CellPos cell = locate(at, p);
     double rho = 0.0;
     for_each_fluid_range(at, cell, start, second, p, [&](float3 q, unsigned int begin, unsigned int end) {
-        for (unsigned int j = begin + threadIdx.x; j < end; j += blockDim.x) {
-            const float3 d = sub3(q, xyz(pos[j]));
-            const float r2 = dot3(d, d);
-            if (r2 < SPH_SUPPORT2) {
-                rho += (double)(SPH_MASS * kernel_w(r2));
-            }
-        }
+        for_each_within(q, begin, end, pos, [&](unsigned int, float r2) { rho += (double)(SPH_MASS * kernel_w(r2)); });
     });
     if (with_boundary) {
         for_each_range(at, cell, boundary_start, p.boundary_cell_mask, p,
                        [&](float3 q, unsigned int begin, unsigned int end) {
-                           for (unsigned int j = begin + threadIdx.x; j < end; j += blockDim.x) {
-                               const float4 b = boundary[j];
-                               const float3 d = sub3(q, xyz(b));
-                               const float r2 = dot3(d, d);
-                               if (r2 < SPH_SUPPORT2) {
-                                   rho += (double)(b.w * kernel_w(r2));
-                               }
-                           }
+                           for_each_within(q, begin, end, boundary, [&](unsigned int j, float r2) {
+                               rho += (double)(boundary[j].w * kernel_w(r2));
+                           });
                        });
     }
     rho = warp_sum(rho);

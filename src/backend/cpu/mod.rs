@@ -614,31 +614,28 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)))
     }
 
+    /// Calls `f(j, r2)` for each particle `j` of `pos` (held in `blocks`) within the support of
+    /// the point `x`, periodic images included (for probes).
+    fn near_point(&self, x: [f32; 3], pos: &[[f32; 3]], blocks: &BlockList, mut f: impl FnMut(usize, f32)) {
+        for r in neighbour::point_ranges(&self.hash, x, blocks) {
+            let q = sub(x, self.shifts[r.shift as usize]);
+            for j in r.start as usize..r.end as usize {
+                let d = sub(q, pos[j]);
+                let r2 = dot(d, d);
+                if r2 < self.support2 {
+                    f(j, r2);
+                }
+            }
+        }
+    }
+
     /// The summed density at a point: fluid m W and boundary Psi_b W, as `density` sums them.
     fn density_at(&self, x: [f32; 3]) -> f64 {
         let (f, b) = (&self.fluid, &self.boundary);
         let Model { kernel, mass, .. } = self.model;
         let mut rho = 0.0f64;
-        for r in neighbour::point_ranges(&self.hash, x, &self.work.blocks) {
-            let q = sub(x, self.shifts[r.shift as usize]);
-            for j in r.start as usize..r.end as usize {
-                let d = sub(q, f.pos[j]);
-                let r2 = dot(d, d);
-                if r2 < self.support2 {
-                    rho += (mass * kernel.w(r2)) as f64;
-                }
-            }
-        }
-        for r in neighbour::point_ranges(&self.hash, x, &b.blocks) {
-            let q = sub(x, self.shifts[r.shift as usize]);
-            for j in r.start as usize..r.end as usize {
-                let d = sub(q, b.pos[j]);
-                let r2 = dot(d, d);
-                if r2 < self.support2 {
-                    rho += (b.psi[j] * kernel.w(r2)) as f64;
-                }
-            }
-        }
+        self.near_point(x, &f.pos, &self.work.blocks, |_, r2| rho += (mass * kernel.w(r2)) as f64);
+        self.near_point(x, &b.pos, &b.blocks, |j, r2| rho += (b.psi[j] * kernel.w(r2)) as f64);
         rho
     }
 
@@ -651,36 +648,21 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
     /// m / rho_j) and, with extrapolated walls, the boundary particles (volume Psi_b / rho0,
     /// pressure p_b), so a point on a wall face reads both.
     fn pressure_at(&self, at: [f64; 3]) -> f64 {
-        let f = &self.fluid;
-        let b = &self.boundary;
+        let (f, b) = (&self.fluid, &self.boundary);
         let x = at.map(|c| c as f32);
         let Model { kernel, mass, rest_density, wall, .. } = self.model;
         let (mut num, mut den) = (0.0f64, 0.0f64);
-        for r in neighbour::point_ranges(&self.hash, x, &self.work.blocks) {
-            let q = sub(x, self.shifts[r.shift as usize]);
-            for j in r.start as usize..r.end as usize {
-                let d = sub(q, f.pos[j]);
-                let r2 = dot(d, d);
-                if r2 < self.support2 {
-                    let wv = (mass * kernel.w(r2) / f.rho[j]) as f64;
-                    num += wv * f.pressure[j] as f64;
-                    den += wv;
-                }
-            }
-        }
+        self.near_point(x, &f.pos, &self.work.blocks, |j, r2| {
+            let wv = (mass * kernel.w(r2) / f.rho[j]) as f64;
+            num += wv * f.pressure[j] as f64;
+            den += wv;
+        });
         if wall.extrapolated() {
-            for r in neighbour::point_ranges(&self.hash, x, &b.blocks) {
-                let q = sub(x, self.shifts[r.shift as usize]);
-                for j in r.start as usize..r.end as usize {
-                    let d = sub(q, b.pos[j]);
-                    let r2 = dot(d, d);
-                    if r2 < self.support2 {
-                        let wv = (b.psi[j] * kernel.w(r2) / rest_density) as f64;
-                        num += wv * b.state[j].0 as f64;
-                        den += wv;
-                    }
-                }
-            }
+            self.near_point(x, &b.pos, &b.blocks, |j, r2| {
+                let wv = (b.psi[j] * kernel.w(r2) / rest_density) as f64;
+                num += wv * b.state[j].0 as f64;
+                den += wv;
+            });
         }
         if den > 0.0 {
             num / den
