@@ -314,7 +314,7 @@ fn density_diffusion_smooths_density_noise() {
 /// the water's depth, 0.06 m (its top particles at 0.0575 m and half a spacing more), though a
 /// sheet of spray crosses its line 6 cm higher, which the highest-particle `water-height` reads
 /// (0.13 m). The tolerance is a tenth of a spacing: on this lattice the density's half-rest
-/// crossing lies 0.02 spacings below 0.06 m (measured). A gauge whose foot is in the air between
+/// crossing lies 0.005 spacings below 0.06 m (0.059976 m measured). A gauge whose foot is in the air between
 /// water and spray reads 0: the sheet, two particles thick, stays below half the rest density.
 #[test]
 fn a_wave_gauge_reads_the_water_under_the_spray() {

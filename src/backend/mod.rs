@@ -642,6 +642,28 @@ pub fn create_from(
 mod tests {
     use super::*;
 
+    /// A gauge from a floor at 0.1 m, spacing 0.02 (points 0.01 m apart), rho0 1000: the level
+    /// lies between the last point at or above rho0 / 2 and the first below, linearly; a dry foot
+    /// reads 0, a line never below reads its top, a NaN counts as below; gravity along +x puts
+    /// the floor at the tank's upper x face and the line runs down.
+    #[test]
+    fn a_gauge_level_is_the_first_crossing_of_half_the_rest_density() {
+        let frame = ProbeFrame { half_spacing: 0.01, up: 2, up_sign: 1.0, floor: 0.1, rest_density: 1000.0 };
+        let line = frame.gauge_line([0.5, 0.5, 0.1], 0.05);
+        assert_eq!((line.count, line.step), (6, 0.01));
+        assert!((line.point(5)[2] - 0.15).abs() < 1e-6);
+        let level = |d: &[f64]| frame.gauge_level(&line, d, 0.5);
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-7;
+        assert!(close(level(&[1000.0, 900.0, 600.0, 400.0, 0.0, 700.0]), 0.025), "crossing at 2.5 points");
+        assert_eq!(level(&[100.0, 900.0, 900.0, 900.0, 0.0, 0.0]), 0.0, "dry at the foot");
+        assert!(close(level(&[1000.0; 6]), 0.05), "full to the top");
+        assert!(close(level(&[1000.0, f64::NAN, 0.0, 0.0, 0.0, 0.0]), 0.0), "NaN is below: the crossing at the first point");
+        let down = ProbeFrame { up: 0, up_sign: -1.0, floor: -1.0, ..frame };
+        let line = down.gauge_line([1.0, 0.5, 0.5], 0.05);
+        assert_eq!(line.step, -0.01);
+        assert!(close(down.gauge_level(&line, &[1000.0, 1000.0, 0.0, 0.0, 0.0, 0.0], 0.5), 0.015));
+    }
+
     #[test]
     fn the_cpu_backend_refuses_what_the_host_cannot_hold() {
         let per = crate::scene::BYTES_PER_PARTICLE;
