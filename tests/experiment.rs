@@ -348,7 +348,7 @@ fn quick_profiles_run_end_to_end_on_the_cpu() {
         assert!(report.contains(&format!("sph exp run {f} --quick")), "{report}");
         let figures = exp.plots.iter().map(|p| p.name.clone()).chain(exp.pareto.iter().map(|p| p.name.clone()));
         let efficiency = exp.plots.iter().filter(|p| p.ideal.is_some()).map(|p| format!("{}-efficiency", p.name));
-        let curves = exp.metrics.iter().map(|m| format!("{}-vs-measured", m.curve.node()));
+        let curves = exp.metrics.iter().map(|m| format!("{}-vs-measured", m.key()));
         for p in figures.chain(efficiency).chain(curves) {
             for ext in ["svg", "png"] {
                 let fig = dir.join(format!("{p}.{ext}"));

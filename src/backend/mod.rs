@@ -657,7 +657,10 @@ mod tests {
         assert!(close(level(&[1000.0, 900.0, 600.0, 400.0, 0.0, 700.0]), 0.025), "crossing at 2.5 points");
         assert_eq!(level(&[100.0, 900.0, 900.0, 900.0, 0.0, 0.0]), 0.0, "dry at the foot");
         assert!(close(level(&[1000.0; 6]), 0.05), "full to the top");
-        assert!(close(level(&[1000.0, f64::NAN, 0.0, 0.0, 0.0, 0.0]), 0.0), "NaN is below: the crossing at the first point");
+        assert!(
+            close(level(&[1000.0, f64::NAN, 0.0, 0.0, 0.0, 0.0]), 0.0),
+            "NaN is below: the crossing at the first point"
+        );
         let down = ProbeFrame { up: 0, up_sign: -1.0, floor: -1.0, ..frame };
         let line = down.gauge_line([1.0, 0.5, 0.5], 0.05);
         assert_eq!(line.step, -0.01);
