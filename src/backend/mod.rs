@@ -190,7 +190,7 @@ impl ProbeFrame {
     pub fn gauge_level(&self, line: &GaugeLine, density: &[f64], threshold: f64) -> f64 {
         let surface = threshold * self.rest_density;
         let height = |k: f64| (self.up_sign * line.from[self.up] - self.floor) as f64 + k * self.half_spacing as f64;
-        match density.iter().position(|&d| !(d >= surface)) {
+        match density.iter().position(|&d| d < surface || d.is_nan()) {
             Some(0) => 0.0,
             Some(k) => {
                 let (a, b) = (density[k - 1], density[k]);

@@ -619,8 +619,8 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
     fn near_point(&self, x: [f32; 3], pos: &[[f32; 3]], blocks: &BlockList, mut f: impl FnMut(usize, f32)) {
         for r in neighbour::point_ranges(&self.hash, x, blocks) {
             let q = sub(x, self.shifts[r.shift as usize]);
-            for j in r.start as usize..r.end as usize {
-                let d = sub(q, pos[j]);
+            for (j, &p) in pos.iter().enumerate().take(r.end as usize).skip(r.start as usize) {
+                let d = sub(q, p);
                 let r2 = dot(d, d);
                 if r2 < self.support2 {
                     f(j, r2);
