@@ -88,7 +88,7 @@ pub struct RunRecord {
     pub status: String,
     pub error: Option<String>,
     /// The point's label on each sweep (columns `sweep.NAME`) and the score of each named
-    /// metric (`metrics water-level`; absent when no measured point was compared).
+    /// metric (`water-level`, `impact-onset`, `pressure-mean`; absent when it scored nothing).
     #[serde(flatten)]
     pub named: BTreeMap<String, Cell>,
 }
