@@ -13,12 +13,11 @@ use sph::decomp::Distributed;
 use sph::physics::timestep::StepRule;
 use sph::scene::Scene;
 
-use super::{diff, one_ulp, scene};
+use super::{diff, one_ulp, repo_text, scene};
 
 /// The dam break with a decomposition node.
 pub fn dam_break(decomposition: &str) -> Scene {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/scenes/dam-break.kdl"))
-        .expect("dam-break.kdl");
+    let text = repo_text("experiments/scenes/dam-break.kdl");
     scene(&format!("{text}\ndecomposition {decomposition}\n"))
 }
 
@@ -38,8 +37,7 @@ pub fn with_density_diffusion(mut scene: Scene) -> Scene {
 }
 
 pub fn collision(decomposition: &str) -> Scene {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/scenes/collision.kdl"))
-        .expect("collision.kdl");
+    let text = repo_text("experiments/scenes/collision.kdl");
     scene(&format!("{text}\ndecomposition {decomposition}\n"))
 }
 

@@ -5,7 +5,7 @@
 use sph::backend::{LocalBackend, Particles, Snapshot};
 use sph::scene::{Probe, Scene};
 
-use super::{advance, all_finite, scene, shipped, steps, velocity_sum};
+use super::{advance, all_finite, repo_text, scene, shipped, steps, velocity_sum};
 
 /// Builds a backend for a scene from given particles.
 pub type Build<'a> = &'a dyn Fn(&Scene, Particles) -> Box<dyn LocalBackend>;
@@ -120,8 +120,7 @@ pub fn zero_viscosity_dam_break(build: Build) -> f64 {
 }
 
 pub fn inviscid_dam_break() -> Scene {
-    let text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/scenes/dam-break.kdl")).unwrap();
+    let text = repo_text("experiments/scenes/dam-break.kdl");
     let text = text.lines().filter(|l| !l.trim_start().starts_with("viscosity")).collect::<Vec<_>>().join("\n");
     scene(&text)
 }

@@ -16,11 +16,28 @@ pub fn scene_with(text: &str, overrides: &[&str]) -> Scene {
     scene::parse_str("test", "test.kdl", text, &overrides).unwrap_or_else(|e| panic!("{e:?}"))
 }
 
+/// A file of the repository: under the checkout the test was built in, or, where that is absent
+/// (a test binary carried to the GPU machine, run from the repository root of a copy), under the
+/// working directory.
+pub fn repo_file(path: &str) -> std::path::PathBuf {
+    let built_in = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    if built_in.is_dir() {
+        built_in.join(path)
+    } else {
+        std::path::PathBuf::from(path)
+    }
+}
+
+/// The text of a repository file (`repo_file`).
+pub fn repo_text(path: &str) -> String {
+    let full = repo_file(path);
+    std::fs::read_to_string(&full).unwrap_or_else(|e| panic!("{}: {e}", full.display()))
+}
+
 /// Loads a shipped scene file with overrides.
 pub fn shipped(path: &str, overrides: &[&str]) -> Scene {
     let overrides: Vec<Override> = overrides.iter().map(|o| o.parse().expect("override syntax")).collect();
-    let full = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
-    scene::load(&full, &overrides).unwrap_or_else(|e| panic!("{e:?}"))
+    scene::load(&repo_file(path), &overrides).unwrap_or_else(|e| panic!("{e:?}"))
 }
 
 /// Advances until `t_end` with the scene's step rule, calling `each` after every step with the

@@ -264,7 +264,9 @@ impl CudaSolver {
     pub fn in_region(scene: &Scene, particles: Particles, region: Region, ordinal: usize) -> Result<Self, CudaError> {
         super::require_libraries()?;
         let ctx = CudaContext::new(ordinal).map_err(|e| super::context_error(ordinal, e))?;
-        // SAFETY: the solver uses one stream only, so no cross-stream synchronisation is needed.
+        // SAFETY: the solver orders its two streams itself: the main stream computes, the copy
+        // stream of the halo exchange (`halo_buffers`) waits for recorded events, and a buffer it
+        // writes is complete before it does (`try_staging`).
         unsafe { ctx.disable_event_tracking() };
         let stream = ctx.default_stream();
         let name = ctx.name().map_err(driver("reading the device name"))?;
@@ -1152,23 +1154,23 @@ impl CudaSolver {
     }
 
     /// A device buffer of at least `len` elements in `slot` (regrown by a quarter, recorded as
-    /// `name`).
+    /// `name`, allocated and zeroed in the order of `stream`); whether it was made anew.
     fn ensure<T: DeviceRepr + ValidAsZeroBits>(
         stream: &Arc<CudaStream>,
         memory: &mut Vec<Allocation>,
         slot: &mut CudaSlice<T>,
         name: &'static str,
         len: usize,
-    ) -> Result<(), CudaError> {
+    ) -> Result<bool, CudaError> {
         if slot.len() >= len {
-            return Ok(());
+            return Ok(false);
         }
         let mut alloc = Allocator { stream: stream.clone(), list: std::mem::take(memory) };
         alloc.release(name);
         let fresh = alloc.zeros(name, len + len / 4);
         *memory = alloc.list;
         *slot = fresh?;
-        Ok(())
+        Ok(true)
     }
 
     /// Grows the particle buffers to `capacity`, keeping the active state's `input` entries.
@@ -1364,17 +1366,26 @@ impl CudaSolver {
     pub fn try_staging(&mut self, incoming: usize) -> Result<Staging<'_>, CudaError> {
         let what = "copying the halo records to the host";
         self.halo_buffers()?;
+        let layout = self.spec.records;
+        let len = incoming * layout.words();
+        let CudaSolver { stream, memory, halo, ctx, .. } = self;
+        let h = halo.as_mut().expect("made above");
+        // The copy stream writes the device inbox (unpack) ordered by events only, and the
+        // solver does not let cudarc track its buffers: a new inbox, allocated and zeroed on the
+        // main stream, must be there before the copy stream may write it. Sized here, before an
+        // overlapped step queues its interior on the main stream, so that waiting costs nothing.
+        if Self::ensure(stream, memory, &mut h.inbox, "halo: inbox", len)? {
+            stream.synchronize().map_err(|source| CudaError::Execution { what, source })?;
+        }
+        if h.host_in.len() < len {
+            h.host_in = Self::pinned(ctx, len + len / 4)?;
+        }
         if let Some((dt, Some(interior), false)) = self.pending {
             self.size_for(incoming)?;
             self.begin_overlapped(dt, &interior)?;
             self.pending = Some((dt, Some(interior), true));
         }
-        let layout = self.spec.records;
-        let len = incoming * layout.words();
         let h = self.halo.as_mut().expect("made above");
-        if h.host_in.len() < len {
-            h.host_in = Self::pinned(&self.ctx, len + len / 4)?;
-        }
         h.events[2].synchronize().map_err(|source| CudaError::Execution { what, source })?;
         let outbox = &h.host_out.as_slice().map_err(driver(what))?[..h.sent * layout.words()];
         let inbox = &mut h.host_in.as_mut_slice().map_err(driver(what))?[..len];
@@ -1395,7 +1406,7 @@ impl CudaSolver {
         let words = len * layout.words();
         let CudaSolver { stream, memory, halo, state, active, functions, .. } = self;
         let h = halo.as_mut().expect("made above");
-        Self::ensure(stream, memory, &mut h.inbox, "halo: inbox", words)?;
+        assert!(h.inbox.len() >= words, "unpack of {len} records after staging for fewer");
         h.events[3].record(stream).map_err(driver("recording a timing event"))?;
         let records = &h.host_in.as_slice().map_err(driver(what))?[..words];
         let arrivals = (0..len).filter(|&i| !is_ghost(layout.id(records, i))).count();
