@@ -151,6 +151,11 @@ pub struct CudaSolver {
     cells: CudaSlice<u32>,
     /// The second cell table of an overlapped step (ghosts and arrivals).
     second: CudaSlice<u32>,
+    /// The cell and slot scratch of an overlapped step's second sort, which runs after the
+    /// interior's densities and neighbour counts are in `rho` and `neighbours` (the first sort's
+    /// scratch) and must not overwrite them.
+    second_cell_of: CudaSlice<f32>,
+    second_slot_of: CudaSlice<u32>,
     scan: Scan,
     boundary: CudaSlice<[f32; 4]>,
     boundary_cells: CudaSlice<u32>,
@@ -381,6 +386,8 @@ impl CudaSolver {
         let neighbours = alloc.zeros("neighbour counts (slot scratch while sorting)", capacity)?;
         let cells = alloc.zeros("fluid cell table", cell_mask as usize + 2)?;
         let second = alloc.zeros("second cell table (ghosts and arrivals)", 2)?;
+        let second_cell_of = alloc.zeros(SECOND_CELL_OF, 1)?;
+        let second_slot_of = alloc.zeros(SECOND_SLOT_OF, 1)?;
         let scan = Scan::new(&mut alloc, (cell_mask as usize + 2).max(boundary_cell_mask as usize + 2))?;
         let boundary = alloc.zeros("boundary particles (float4, Psi in w)", nb)?;
         let boundary_cells = alloc.zeros("boundary cell table", boundary_cell_mask as usize + 2)?;
@@ -406,6 +413,8 @@ impl CudaSolver {
             neighbours,
             cells,
             second,
+            second_cell_of,
+            second_slot_of,
             scan,
             boundary,
             boundary_cells,
@@ -530,13 +539,14 @@ impl CudaSolver {
             Table::Boundary => unreachable!("the boundary is sorted by init_boundary"),
         };
         self.stream.memset_zeros(&mut cells.slice_mut(0..len)).map_err(driver("clearing a cell table"))?;
-        let cells = match table {
-            Table::Second => &self.second,
-            _ => &self.cells,
+        let (cells, cell_of, slot_of) = match table {
+            Table::Second => (&self.second, &self.second_cell_of, &self.second_slot_of),
+            _ => (&self.cells, &self.rho, &self.neighbours),
         };
         // SAFETY: count_fluid(StepParams, const float4*, const float3*, const float3*, unsigned*,
         // unsigned*, unsigned*): state `from` has n = input entries, the table its mask + 2
-        // counters, the density and neighbour buffers n entries of 4 bytes for cells and slots.
+        // counters, the cell and slot scratch n entries of 4 bytes (the density and neighbour
+        // buffers, or the second sort's, sized by size_for).
         launch!(
             self,
             Kernel::CountFluid,
@@ -546,8 +556,8 @@ impl CudaSolver {
             &self.state[from].vel,
             &self.state[from].acc,
             cells,
-            &self.rho,
-            &self.neighbours
+            cell_of,
+            slot_of
         );
         self.record(ev[1])?;
         self.run_scan(table, len)?;
@@ -567,8 +577,8 @@ impl CudaSolver {
             &self.state[from].acc,
             &self.state[from].rho,
             cells,
-            &self.rho,
-            &self.neighbours,
+            cell_of,
+            slot_of,
             &self.state[to].pos,
             &self.state[to].vel,
             &self.state[to].acc,
@@ -855,13 +865,16 @@ impl CudaSolver {
     }
 
     /// Sizes the buffers of an overlapped step for `incoming` records before its first part
-    /// writes B: the particle buffers for the held ones and the arrivals, the second table for
-    /// the ghosts and arrivals.
+    /// writes B: the particle buffers for the held ones and the arrivals, the second sort's
+    /// scratch, the second table for the ghosts and arrivals.
     fn size_for(&mut self, incoming: usize) -> Result<(), CudaError> {
         let need = self.input + incoming;
         if need > self.capacity {
             self.grow(need + need / 4)?;
         }
+        let CudaSolver { stream, memory, second_cell_of, second_slot_of, .. } = self;
+        Self::ensure(stream, memory, second_cell_of, SECOND_CELL_OF, need)?;
+        Self::ensure(stream, memory, second_slot_of, SECOND_SLOT_OF, need)?;
         let second = self.sorted - self.halo.as_ref().map_or(0, |h| h.kept_owned) + incoming;
         let mask = self.grid.table_mask(second + second / 4);
         if mask > self.params.second_cell_mask {
@@ -1404,7 +1417,7 @@ impl CudaSolver {
         self.halo_buffers()?;
         let layout = self.spec.records;
         let words = len * layout.words();
-        let CudaSolver { stream, memory, halo, state, active, functions, .. } = self;
+        let CudaSolver { stream, halo, state, active, functions, .. } = self;
         let h = halo.as_mut().expect("made above");
         assert!(h.inbox.len() >= words, "unpack of {len} records after staging for fewer");
         h.events[3].record(stream).map_err(driver("recording a timing event"))?;
@@ -1554,6 +1567,10 @@ impl Scan {
         }
     }
 }
+
+/// The names of the second sort's scratch allocations.
+const SECOND_CELL_OF: &str = "second sort: cells (scratch)";
+const SECOND_SLOT_OF: &str = "second sort: slots (scratch)";
 
 /// The name of the boundary pressures' allocation.
 const WALL_STATE: &str = "boundary pressures and densities (float2)";
