@@ -36,7 +36,10 @@ extern "C" __global__ void count_fluid(
         kick_drift(x, v, acc[i], p);
     }
     const int3 c = block_coords(x, p);
-    const unsigned int cell = cell_index((unsigned int)c.x, (unsigned int)c.y, (unsigned int)c.z, p, p.cell_mask);
+    // The table's own size: the second table of an overlapped step is hashed with its mask, as
+    // for_each_fluid_range reads it.
+    const unsigned int mask = p.sort_set == SPH_SORT_ARRIVED ? p.second_cell_mask : p.cell_mask;
+    const unsigned int cell = cell_index((unsigned int)c.x, (unsigned int)c.y, (unsigned int)c.z, p, mask);
     cell_of[i] = cell;
     slot_of[i] = atomicAdd(&counts[cell], 1u);
 }
