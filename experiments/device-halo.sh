@@ -18,8 +18,14 @@ mkdir -p "$OUT"
 . .device/device-env.sh
 sph devices 2>&1 | tee "$OUT/devices.txt"
 if [ "${PARITY:-1}" = 1 ]; then
-  SPH_REQUIRE_GPU=1 timeout 300 cuda_parity --test-threads 1 --nocapture >"$OUT/parity.log" 2>&1
-  echo "parity: exit $? ($(grep -E '^test result' "$OUT/parity.log"))"
+  # One process per test: a kernel fault is sticky for its CUDA context and would fail every
+  # test after it in the same process.
+  : >"$OUT/parity.log"
+  for t in $(cuda_parity --list 2>/dev/null | sed -n 's/: test$//p'); do
+    SPH_REQUIRE_GPU=1 timeout "${PARITY_TIMEOUT:-200}" cuda_parity --exact "$t" --nocapture >>"$OUT/parity.log" 2>&1
+    echo "parity $t: exit $?"
+  done
+  echo "parity: $(grep -c '^test result: ok' "$OUT/parity.log") passed, $(grep -c '^test result: FAILED' "$OUT/parity.log") failed"
 fi
 for job in "$@"; do
   exp="${job%%:*}"
