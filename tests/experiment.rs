@@ -150,6 +150,36 @@ fn reruns_skip_points_done_and_force_reruns_them() {
     assert_ne!(again, first);
 }
 
+/// Records of points the experiment file no longer has leave results.parquet (and so the
+/// report) for results-stale.parquet, kept whole.
+#[test]
+fn points_dropped_from_the_file_move_to_the_stale_results() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("tiny.kdl"), TINY).unwrap();
+    let (ok, out, err) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r"], tmp.path());
+    assert!(ok, "{out}\n{err}");
+    let dir = tmp.path().join("r/tiny-quick");
+    let first = records(&dir);
+    let narrower = TINY.replace(
+        "    point \"no viscosity\" without=\"effects.viscosity\" effects.pressure.stiffness=3\n",
+        "",
+    );
+    assert_ne!(narrower, TINY);
+    std::fs::write(tmp.path().join("tiny.kdl"), narrower).unwrap();
+    let (ok, out, err) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r"], tmp.path());
+    assert!(ok && out.contains("0 runs, 2 skipped"), "{out}\n{err}");
+    assert!(err.contains("2 records of points the experiment no longer has"), "{err}");
+    let kept = records(&dir);
+    let stale: Vec<RunRecord> = frame::read(&dir.join(experiment::runner::STALE_RESULTS)).unwrap();
+    assert_eq!(kept.len() + stale.len(), first.len(), "no record is lost");
+    assert!(kept.iter().all(|r| !r.settings.contains("without")), "{kept:#?}");
+    assert!(stale.iter().all(|r| r.settings.contains("without")), "{stale:#?}");
+    let (ok, _, _) = sph(&["report", "r/tiny-quick"], tmp.path());
+    assert!(ok);
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(report.contains("Runs: 2 ok"), "{report}");
+}
+
 /// One `sph exp run` per experiment folder: while another process holds it (here the test
 /// itself), a second is refused with exit 2, naming the holder, and touches nothing.
 #[test]

@@ -96,12 +96,13 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
     let copy = dir.join("experiment.kdl");
     atomic::write(&copy, &exp.text).map_err(io(&copy))?;
     let results = dir.join("results.parquet");
-    let mut records: Vec<RunRecord> = if results.exists() { frame::read(&results)? } else { Vec::new() };
+    let records: Vec<RunRecord> = if results.exists() { frame::read(&results)? } else { Vec::new() };
     let points = sweep::points(exp, opts.profile.as_deref());
     let (run, _) = exp.plan(opts.profile.as_deref());
     let jobs: Vec<(&Point, u64)> =
         points.iter().flat_map(|p| (0..u64::from(run.repeats)).map(move |r| (p, r))).collect();
     let profile = profile_name(opts);
+    let mut records = set_aside_stale(&dir, records, &points, &profile, &exp.name)?;
     let same = |x: &RunRecord, settings: &str, r: u64| x.profile == profile && x.settings == settings && x.repeat == r;
     let done = |records: &[RunRecord], p: &Point, r: u64| {
         records.iter().any(|x| same(x, &p.settings(), r) && x.status == "ok")
@@ -153,6 +154,38 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
     }
     Ok(outcome)
 }
+
+/// The records of this experiment's points as its file has them now; the others (points the
+/// file no longer has, or whose settings changed) are appended to `results-stale.parquet`, so
+/// that the report shows the experiment as it is and no measurement is lost.
+fn set_aside_stale(
+    dir: &Path,
+    records: Vec<RunRecord>,
+    points: &[Point],
+    profile: &str,
+    name: &str,
+) -> Result<Vec<RunRecord>, ExperimentError> {
+    let current: std::collections::HashSet<String> = points.iter().map(Point::settings).collect();
+    let (kept, stale): (Vec<RunRecord>, Vec<RunRecord>) =
+        records.into_iter().partition(|x| x.profile == profile && current.contains(&x.settings));
+    if !stale.is_empty() {
+        let path = dir.join(STALE_RESULTS);
+        let mut all: Vec<RunRecord> = if path.exists() { frame::read(&path)? } else { Vec::new() };
+        all.extend(stale.iter().cloned());
+        frame::write(&path, &all)?;
+        frame::write(&dir.join("results.parquet"), &kept)?;
+        eprintln!(
+            "sph exp: {name}: {} records of points the experiment no longer has (or has with other settings) moved \
+             to {}",
+            stale.len(),
+            path.display()
+        );
+    }
+    Ok(kept)
+}
+
+/// Where `run` keeps the records of points an experiment no longer has.
+pub const STALE_RESULTS: &str = "results-stale.parquet";
 
 fn progress(total: u64) -> indicatif::ProgressBar {
     if !std::io::stderr().is_terminal() {
