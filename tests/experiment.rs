@@ -160,10 +160,8 @@ fn points_dropped_from_the_file_move_to_the_stale_results() {
     assert!(ok, "{out}\n{err}");
     let dir = tmp.path().join("r/tiny-quick");
     let first = records(&dir);
-    let narrower = TINY.replace(
-        "    point \"no viscosity\" without=\"effects.viscosity\" effects.pressure.stiffness=3\n",
-        "",
-    );
+    let narrower =
+        TINY.replace("    point \"no viscosity\" without=\"effects.viscosity\" effects.pressure.stiffness=3\n", "");
     assert_ne!(narrower, TINY);
     std::fs::write(tmp.path().join("tiny.kdl"), narrower).unwrap();
     let (ok, out, err) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r"], tmp.path());

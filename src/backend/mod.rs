@@ -203,9 +203,7 @@ impl ProbeFrame {
 }
 
 pub(crate) fn probe_frame(scene: &crate::scene::Scene) -> ProbeFrame {
-    let g = scene.effects.gravity.unwrap_or([0.0, 0.0, -1.0]);
-    let up = (0..3).max_by(|&a, &b| g[a].abs().total_cmp(&g[b].abs())).unwrap_or(2);
-    let up_sign = if g[up] > 0.0 { -1.0 } else { 1.0 };
+    let (up, up_sign) = crate::scene::geometry::up(scene.effects.gravity);
     let floor = match &scene.boundary.tank {
         Some(t) if up_sign > 0.0 => t.min[up],
         Some(t) => -t.max[up],
@@ -214,7 +212,7 @@ pub(crate) fn probe_frame(scene: &crate::scene::Scene) -> ProbeFrame {
     ProbeFrame {
         half_spacing: 0.5 * scene.fluid.spacing as f32,
         up,
-        up_sign,
+        up_sign: up_sign as f32,
         floor: floor as f32,
         rest_density: scene.fluid.rest_density,
     }

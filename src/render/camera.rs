@@ -20,8 +20,8 @@ pub struct Camera {
 
 /// The up axis (opposite gravity; z without gravity) and its sign.
 pub fn up_axis(scene: &Scene) -> (usize, f32) {
-    let frame = crate::backend::probe_frame(scene);
-    (frame.up, frame.up_sign)
+    let (axis, sign) = crate::scene::geometry::up(scene.effects.gravity);
+    (axis, sign as f32)
 }
 
 /// The box the default camera frames: the tank, else the fluid blocks.

@@ -115,6 +115,15 @@ impl Region {
     }
 }
 
+/// The up axis of a scene with `gravity`: opposite its dominant component (z without gravity or
+/// with none), and its sign (+1 when up is the axis' positive direction). Used by the parser
+/// (water-height axes, wave-gauge lengths), the probes and the renderer's camera.
+pub fn up(gravity: Option<Vec3>) -> (usize, f64) {
+    let g = gravity.unwrap_or([0.0, 0.0, -1.0]);
+    let axis = (0..3).max_by(|&a, &b| g[a].abs().total_cmp(&g[b].abs())).unwrap_or(2);
+    (axis, if g[axis] > 0.0 { -1.0 } else { 1.0 })
+}
+
 /// Fluid particles generated in `region`: positions, initial velocities and ids, an id being
 /// the particle's index in the whole scene's lattice order (block by block, x fastest), so
 /// every rank numbers its part as one rank numbers the whole. The work and memory follow the
@@ -316,6 +325,14 @@ pub fn wall_depth(walls: &[WallBox], x: [f32; 3]) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn up_is_against_the_strongest_gravity_component() {
+        assert_eq!(up(None), (2, 1.0), "no gravity: z up");
+        assert_eq!(up(Some([0.0, 0.0, 0.0])), (2, 1.0), "zero gravity: z up");
+        assert_eq!(up(Some([0.0, -9.81, 0.0])), (1, 1.0));
+        assert_eq!(up(Some([9.81, 0.0, -1.0])), (0, -1.0), "gravity along +x: up is -x");
+    }
 
     #[test]
     fn boundary_shares_hold_every_boundary_particle_once_in_order() {

@@ -710,7 +710,7 @@ impl Builder {
         Some(match kind {
             "surge-front" => Probe::SurgeFront { name, axis },
             "water-height" => {
-                let up = up_axis(gravity);
+                let (up, _) = super::geometry::up(gravity);
                 if axis == up {
                     let span = doc::prop(n, "axis").map_or(name_span(n), value_span);
                     self.push(
@@ -740,7 +740,7 @@ impl Builder {
 
     /// A wave gauge's default length: from `at` up to the tank's top, or an error.
     fn gauge_length(&mut self, n: &KdlNode, at: Vec3, gravity: Option<Vec3>, tank: Option<&Tank>) -> Option<f64> {
-        let up = up_axis(gravity);
+        let (up, sign) = super::geometry::up(gravity);
         let Some(tank) = tank else {
             self.push(
                 Problem::new(ErrorKind::Missing, "a `wave-gauge` without a tank needs a `length`")
@@ -749,7 +749,7 @@ impl Builder {
             );
             return None;
         };
-        let length = if gravity.is_some_and(|g| g[up] > 0.0) { at[up] - tank.min[up] } else { tank.max[up] - at[up] };
+        let length = if sign < 0.0 { at[up] - tank.min[up] } else { tank.max[up] - at[up] };
         if length <= 0.0 {
             let span = find(n.children(), "at").map_or(name_span(n), name_span);
             self.push(
@@ -759,14 +759,6 @@ impl Builder {
             );
         }
         Some(length)
-    }
-}
-
-/// The axis opposite gravity's dominant component (z without gravity).
-fn up_axis(gravity: Option<Vec3>) -> usize {
-    match gravity {
-        Some(g) if norm(g) > 0.0 => (0..3).max_by(|&a, &b| g[a].abs().total_cmp(&g[b].abs())).unwrap_or(2),
-        _ => 2,
     }
 }
 
