@@ -125,14 +125,19 @@ fn records(dir: &Path) -> Vec<RunRecord> {
     frame::read(&dir.join("results.parquet")).unwrap()
 }
 
-#[test]
-fn reruns_skip_points_done_and_force_reruns_them() {
+/// TINY's quick profile run into `r/` of a new folder: the folder and the report's.
+fn tiny_quick() -> (tempfile::TempDir, std::path::PathBuf) {
     let tmp = tempfile::tempdir().unwrap();
     std::fs::write(tmp.path().join("tiny.kdl"), TINY).unwrap();
     let (ok, out, err) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r"], tmp.path());
-    assert!(ok, "{out}\n{err}");
-    assert!(out.contains("4 runs, 0 skipped"), "{out}");
+    assert!(ok && out.contains("4 runs, 0 skipped"), "{out}\n{err}");
     let dir = tmp.path().join("r/tiny-quick");
+    (tmp, dir)
+}
+
+#[test]
+fn reruns_skip_points_done_and_force_reruns_them() {
+    let (tmp, dir) = tiny_quick();
     let first = records(&dir);
     assert_eq!(first.len(), 4);
     assert!(
@@ -154,11 +159,7 @@ fn reruns_skip_points_done_and_force_reruns_them() {
 /// report) for results-stale.parquet, kept whole.
 #[test]
 fn points_dropped_from_the_file_move_to_the_stale_results() {
-    let tmp = tempfile::tempdir().unwrap();
-    std::fs::write(tmp.path().join("tiny.kdl"), TINY).unwrap();
-    let (ok, out, err) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r"], tmp.path());
-    assert!(ok, "{out}\n{err}");
-    let dir = tmp.path().join("r/tiny-quick");
+    let (tmp, dir) = tiny_quick();
     let first = records(&dir);
     let narrower =
         TINY.replace("    point \"no viscosity\" without=\"effects.viscosity\" effects.pressure.stiffness=3\n", "");
