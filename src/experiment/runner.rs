@@ -102,7 +102,7 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
     let jobs: Vec<(&Point, u64)> =
         points.iter().flat_map(|p| (0..u64::from(run.repeats)).map(move |r| (p, r))).collect();
     let profile = profile_name(opts);
-    let mut records = set_aside_stale(&dir, records, &points, &profile, &exp.name)?;
+    let mut records = set_aside_stale(&dir, records, &points, profile, &exp.name)?;
     let same = |x: &RunRecord, settings: &str, r: u64| x.profile == profile && x.settings == settings && x.repeat == r;
     let done = |records: &[RunRecord], p: &Point, r: u64| {
         records.iter().any(|x| same(x, &p.settings(), r) && x.status == "ok")
