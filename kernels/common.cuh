@@ -388,6 +388,87 @@ SPH_DEVICE void for_each_fluid_range(float3 x, const CellPos& at, const unsigned
     }
 }
 
+
+// The fluid neighbours of particle i at x (j != i, r^2 < H^2), in walk order: f(j, xij, r2) with
+// xij = q - x_j (q: x minus the range's periodic shift). The distance test keeps about one
+// candidate in four (25.6 neighbours of ~108 candidates at r = 1.74 s, cells of r/1), and a warp
+// runs the pair terms whenever one of its lanes has a neighbour, so run inside the walk they keep
+// a quarter of the lanes busy. With SPH_PAIR_BATCH > 0 the walk appends each neighbour's index
+// (and its periodic image) to the thread's batch in shared memory instead, and f runs over the
+// batch once it is full (for every lane of the warp then converged: their batches are about as
+// full) and after the walk: the same pairs in the same order, so the same bits, with the lanes
+// busy. SPH_PAIR_BATCH = 0 runs f inside the walk (`neighbour-search pair-batch=0`, the A/B).
+// Rust twin: the pair loops of backend::cpu::CpuSolver::force and ::continuity_density.
+#if defined(SPH_HAS_PAIRS)
+#if SPH_PERIODIC
+// The periodic image of a range as 2 bits per axis (1: q below x, 2: above), and back.
+SPH_DEVICE unsigned int image_code(float3 q, float3 x) {
+    return (q.x < x.x ? 1u : q.x > x.x ? 2u : 0u) | (q.y < x.y ? 4u : q.y > x.y ? 8u : 0u) |
+           (q.z < x.z ? 16u : q.z > x.z ? 32u : 0u);
+}
+
+SPH_DEVICE float image_shift(unsigned int code, int axis, const StepParams& p) {
+    const unsigned int c = (code >> (2 * axis)) & 3u;
+    return c == 1u ? p.period[axis] : c == 2u ? -p.period[axis] : 0.0f;
+}
+#endif
+
+template <typename F>
+SPH_DEVICE void for_each_fluid_neighbour(unsigned int i, float3 x, const CellPos& at, const float4* __restrict__ pos,
+                                         const unsigned int* __restrict__ start,
+                                         const unsigned int* __restrict__ second, const StepParams& p, F&& f) {
+#if SPH_PAIR_BATCH > 0
+    // Column per thread: lane t's entry k at k * SPH_BLOCK + t, so a warp's stores and loads
+    // fall in 32 different banks.
+    __shared__ unsigned int batch[SPH_PAIR_BATCH * SPH_BLOCK];
+#if SPH_PERIODIC
+    __shared__ unsigned char images[SPH_PAIR_BATCH * SPH_BLOCK];
+#endif
+    const unsigned int lane = threadIdx.x;
+    unsigned int count = 0;
+    const auto run = [&]() {
+        for (unsigned int k = 0; k < count; ++k) {
+            const unsigned int j = batch[k * SPH_BLOCK + lane];
+#if SPH_PERIODIC
+            const unsigned int code = images[k * SPH_BLOCK + lane];
+            const float3 q = make_float3(x.x - image_shift(code, 0, p), x.y - image_shift(code, 1, p),
+                                         x.z - image_shift(code, 2, p));
+#else
+            const float3 q = x;
+#endif
+            const float3 xij = sub3(q, xyz(pos[j]));
+            f(j, xij, dot3(xij, xij));
+        }
+        count = 0;
+    };
+#endif
+    for_each_fluid_range(x, at, start, second, p, [&](float3 q, unsigned int begin, unsigned int end) {
+        for (unsigned int j = begin; j < end; ++j) {
+            const float3 xij = sub3(q, xyz(pos[j]));
+            const float r2 = dot3(xij, xij);
+            if (r2 >= SPH_SUPPORT2 || j == i) {
+                continue;
+            }
+#if SPH_PAIR_BATCH > 0
+            batch[count * SPH_BLOCK + lane] = j;
+#if SPH_PERIODIC
+            images[count * SPH_BLOCK + lane] = (unsigned char)image_code(q, x);
+#endif
+            ++count;
+            if (__any_sync(__activemask(), count == SPH_PAIR_BATCH)) {
+                run();
+            }
+#else
+            f(j, xij, r2);
+#endif
+        }
+    });
+#if SPH_PAIR_BATCH > 0
+    run();
+#endif
+}
+#endif  // SPH_HAS_PAIRS
+
 #endif  // SPH_HAS_HASH
 
 // The first half kick and the drift of leapfrog, fused.

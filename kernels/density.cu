@@ -30,17 +30,10 @@ extern "C" __global__ void density(
     const float3 vi = vel[i];
     const float rho_i = rho_state[i];
     float rate = 0.0f;
-    for_each_fluid_range(xi, cell, start, second, p, [&](float3 q, unsigned int begin, unsigned int end) {
-        for (unsigned int j = begin; j < end; ++j) {
-            const float3 xij = sub3(q, xyz(pos[j]));
-            const float r2 = dot3(xij, xij);
-            if (r2 < SPH_SUPPORT2) {
-                ++count;
-                if (j != i) {
-                    rate += density_fluid_rate(xij, r2, sub3(vi, vel[j]), rho_i, rho_state[j], kernel_grad_factor(r2));
-                }
-            }
-        }
+    ++count;  // itself, which the summed density's walk counts
+    for_each_fluid_neighbour(i, xi, cell, pos, start, second, p, [&](unsigned int j, float3 xij, float r2) {
+        ++count;
+        rate += density_fluid_rate(xij, r2, sub3(vi, vel[j]), rho_i, rho_state[j], kernel_grad_factor(r2));
     });
 #if SPH_BOUNDARY
     for_each_range(xi, cell, boundary_start, p.boundary_cell_mask, p,

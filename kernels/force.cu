@@ -37,28 +37,21 @@ extern "C" __global__ void force(
     const float rho_i = rho[i];
     const float p_i = eos_pressure(rho_i);
     const CellPos cell = locate(xi, p);
-    for_each_fluid_range(xi, cell, start, second, p, [&](float3 q, unsigned int begin, unsigned int end) {
-        for (unsigned int j = begin; j < end; ++j) {
-            const float3 xij = sub3(q, xyz(pos[j]));
-            const float r2 = dot3(xij, xij);
-            if (r2 >= SPH_SUPPORT2 || j == i) {
-                continue;
-            }
+    for_each_fluid_neighbour(i, xi, cell, pos, start, second, p, [&](unsigned int j, float3 xij, float r2) {
 #if SPH_NEEDS_GRAD
-            const float grad_factor = kernel_grad_factor(r2);
+        const float grad_factor = kernel_grad_factor(r2);
 #else
-            const float grad_factor = 0.0f;
+        const float grad_factor = 0.0f;
 #endif
-            const float rho_j = rho[j];
+        const float rho_j = rho[j];
 #if SPH_PRESSURE
-            const float coef = -SPH_MASS * pressure_pair(p_i, rho_i, eos_pressure(rho_j), rho_j) * grad_factor;
-            axpy3(a, coef, xij);
+        const float coef = -SPH_MASS * pressure_pair(p_i, rho_i, eos_pressure(rho_j), rho_j) * grad_factor;
+        axpy3(a, coef, xij);
 #endif
 #if SPH_VISCOSITY
-            const Pair pair = {xij, r2, sub3(vi, vel[j]), rho_i, rho_j, SPH_MASS, grad_factor};
-            axpy3(a, 1.0f, viscosity_accel(pair));
+        const Pair pair = {xij, r2, sub3(vi, vel[j]), rho_i, rho_j, SPH_MASS, grad_factor};
+        axpy3(a, 1.0f, viscosity_accel(pair));
 #endif
-        }
     });
 #if SPH_BOUNDARY
     for_each_range(xi, cell, boundary_start, p.boundary_cell_mask, p,

@@ -237,6 +237,21 @@ fn gpu_matches_cpu_over_a_short_horizon() {
             "experiments/scenes/dam-break.kdl",
             &["scene=dam-break-cells-1", "neighbour-search.cells-per-radius=1"],
         )),
+        // The pair terms inside the walk (pair-batch 0, the default before batching) and in
+        // batches of 1 and 3 neighbours, which flush many times per particle in the middle of
+        // the walk (the default 16 flushes about once), on open and periodic axes and with the
+        // continuity density, whose rate runs in batches too.
+        Case::of(scene_with(SEED, &["scene=parity-seed-inline-pairs", "neighbour-search.pair-batch=0"])),
+        Case::of(scene_with(SEED, &["scene=parity-seed-batch-1", "neighbour-search.pair-batch=1"])),
+        Case::of(scene_with(PERIODIC, &["scene=parity-periodic-batch-3", "neighbour-search.pair-batch=3"])),
+        Case::of(shipped(
+            "experiments/scenes/dam-break.kdl",
+            &[
+                "scene=dam-break-delta-sph-batch-3",
+                "effects.density-diffusion.delta=0.1",
+                "neighbour-search.pair-batch=3",
+            ],
+        )),
         // The continuity density with delta-SPH (physics::density): the densities are state
         // on both backends, sorted with the particles.
         Case::of(shipped(
@@ -288,6 +303,8 @@ fn the_parity_scenes_parse() {
     assert!(hard_cases::inviscid_dam_break().effects.viscosity.is_none());
     let forced = scene_with(SEED, &["scene=parity-seed-cells-3", "neighbour-search.cells-per-radius=3"]);
     assert_eq!((forced.name.as_str(), forced.search.cells_per_radius), ("parity-seed-cells-3", Some(3)));
+    let batched = scene_with(PERIODIC, &["neighbour-search.pair-batch=3"]);
+    assert_eq!(batched.search.pair_batch, Some(3));
 }
 
 /// The last probe row of the run of `scene` on `backend` into `out` (`steps` steps), resumed
@@ -507,6 +524,7 @@ fn twin_variants() -> Vec<Variant> {
             wall: k % 4 >= 2,
             continuity: eos != EosChoice::None && k % 3 != 0,
             cell_span: 1,
+            pair_batch: 0,
         })
         .collect()
 }

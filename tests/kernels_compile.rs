@@ -10,7 +10,7 @@ use std::sync::Mutex;
 
 use rayon::prelude::*;
 use sph::backend::cuda::config::{
-    EosChoice, Group, Headers, Specialisation, Variant, ViscosityChoice, CELL_SPANS, KERNELS,
+    EosChoice, Group, Headers, Specialisation, Variant, ViscosityChoice, CELL_SPANS, KERNELS, PAIR_BATCHES,
 };
 use sph::backend::cuda::kernels::{KernelFile, COMMON_HEADER};
 use sph::backend::cuda::{nvrtc, params, twins};
@@ -19,17 +19,17 @@ use sph::backend::cuda::{nvrtc, params, twins};
 const ARCH: i32 = 90;
 
 /// The variants whose kernels are compiled: the product of every choice but the neighbour search's
-/// structure (periodic wrap x cell span, six), which takes turns instead: each physics combination
-/// (216) without boundary particles, with them, and (the 192 with pressure) with extrapolated
-/// walls and with a continuity density gets one structure, the next combination the next one.
-/// That is 1200 variants instead of 7200 (CI's 2 cores took 585 s for the 2592 of the product
-/// before the walls), with every structure met by every kernel family, pressure model,
+/// structure (periodic wrap x cell span x pair batch, twelve), which takes turns instead: each
+/// physics combination (216) without boundary particles, with them, and (the 192 with pressure)
+/// with extrapolated walls and with a continuity density gets one structure, the next
+/// combination the next one. That is 1200 variants instead of 14400 (CI's 2 cores took 585 s
+/// for the 2592 of the product before the walls), with every structure met by every kernel family, pressure model,
 /// viscosity, boundary, wall and density setting.
 /// It covers every file's own combinations where the file reads no physics (checked below), and
 /// for force.cu it relies on the structure reaching only the cell loop of common.cuh, never the
 /// physics it calls: `the_neighbour_search_structure_stays_out_of_the_physics` checks that.
 fn covering() -> Vec<Variant> {
-    let (eos, spans) = (EosChoice::all(), CELL_SPANS.count());
+    let (eos, spans, batches) = (EosChoice::all(), CELL_SPANS.count(), PAIR_BATCHES.len());
     let index = |found: Option<usize>| found.expect("a listed choice");
     Variant::all()
         .into_iter()
@@ -42,8 +42,12 @@ fn covering() -> Vec<Variant> {
                 + usize::from(v.gravity))
                 * ViscosityChoice::ALL.len()
                 + index(ViscosityChoice::ALL.iter().position(|x| *x == v.viscosity));
-            let structure = usize::from(v.periodic) * spans + (v.cell_span - CELL_SPANS.start()) as usize;
-            structure == (p + usize::from(v.boundary) + usize::from(v.wall)) % (2 * spans)
+            let batch = index(PAIR_BATCHES.iter().position(|b| *b == v.pair_batch));
+            // The cell structure fastest: files that do not read the pair batch meet each
+            // structure as often as without it.
+            let structure =
+                batch * 2 * spans + usize::from(v.periodic) * spans + (v.cell_span - CELL_SPANS.start()) as usize;
+            structure == (p + usize::from(v.boundary) + usize::from(v.wall)) % (2 * spans * batches)
         })
         .collect()
 }
@@ -61,11 +65,10 @@ fn jobs_of(file: KernelFile, variants: &[Variant]) -> BTreeMap<Headers, Variant>
 fn structure_defines() -> Vec<String> {
     let base = Variant::all()[0];
     let mut values: BTreeMap<String, std::collections::BTreeSet<String>> = BTreeMap::new();
-    for v in Variant::all()
-        .into_iter()
-        .filter(|v| Variant { periodic: base.periodic, cell_span: base.cell_span, ..*v } == base)
-    {
-        let [(_, defines), _] = Specialisation::example(v).headers(&[Group::Hash]);
+    for v in Variant::all().into_iter().filter(|v| {
+        Variant { periodic: base.periodic, cell_span: base.cell_span, pair_batch: base.pair_batch, ..*v } == base
+    }) {
+        let [(_, defines), _] = Specialisation::example(v).headers(&[Group::Hash, Group::Pairs]);
         for line in defines.lines().filter_map(|l| l.strip_prefix("#define ")) {
             let mut words = line.split_whitespace();
             if let Some(name) = words.next() {
@@ -78,8 +81,11 @@ fn structure_defines() -> Vec<String> {
 
 fn the_neighbour_search_structure_stays_out_of_the_physics() {
     let names = structure_defines();
-    assert!(names.iter().any(|n| n == "SPH_PERIODIC") && names.iter().any(|n| n == "SPH_CELL_SPAN"), "{names:?}");
-    let physics: Vec<Group> = KernelFile::Force.groups().iter().copied().filter(|g| *g != Group::Hash).collect();
+    for structure in ["SPH_PERIODIC", "SPH_CELL_SPAN", "SPH_PAIR_BATCH"] {
+        assert!(names.iter().any(|n| n == structure), "{structure} not in {names:?}");
+    }
+    let physics: Vec<Group> =
+        KernelFile::Force.groups().iter().copied().filter(|g| !matches!(g, Group::Hash | Group::Pairs)).collect();
     let mut texts = vec![("kernels/force.cu".to_string(), KernelFile::Force.source().to_string())];
     for v in Variant::all() {
         let [(_, defines), (_, effects)] = Specialisation::example(v).headers(&physics);

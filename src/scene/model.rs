@@ -324,6 +324,9 @@ pub struct NeighbourSearch {
     /// The GPU's cells are `kernel-radius / cells_per_radius` wide; `None`: the backend's choice
     /// `backend::cuda::config::default_cell_span`.
     pub cells_per_radius: Option<u32>,
+    /// Neighbours a GPU thread collects before it runs their pair terms (0: each as it is
+    /// found); `None`: `backend::cuda::config::DEFAULT_PAIR_BATCH`.
+    pub pair_batch: Option<u32>,
 }
 
 /// The `render` node: images of the fluid's iso-surface (`crate::render`).

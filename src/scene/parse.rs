@@ -228,6 +228,7 @@ impl Builder {
                 cells_per_radius: find(root, "neighbour-search")
                     .and_then(|n| int(n, "cells-per-radius"))
                     .map(|n| n as u32),
+                pair_batch: find(root, "neighbour-search").and_then(|n| int(n, "pair-batch")).map(|n| n as u32),
             },
         };
         scene.guard = guard(find(root, "guard"), scene.sound_speed(), reference);

@@ -877,6 +877,10 @@ const GUARD: Node = with_props(
 /// The largest `neighbour-search cells-per-radius`.
 pub const MAX_CELLS_PER_RADIUS: u64 = 3;
 
+/// The largest `neighbour-search pair-batch`: 32 indices of 4 bytes for each of a block's 256
+/// threads (and a byte each for the periodic image) stay within the 48 KB of static shared memory.
+pub const MAX_PAIR_BATCH: u64 = 32;
+
 const NEIGHBOUR_SEARCH: Node = with_props(
     leaf(
         "neighbour-search",
@@ -894,6 +898,14 @@ const NEIGHBOUR_SEARCH: Node = with_props(
         "The GPU's hash cells are kernel-radius / N wide; each particle visits only the columns of cells \
          and the cells in them that its support sphere reaches (smaller cells: fewer candidates, more \
          cell bounds to read).",
+    ), prop(
+        "pair-batch",
+        Value::Int { min: 0, max: MAX_PAIR_BATCH },
+        "",
+        Omitted::Derived("16 (backend::cuda::config::DEFAULT_PAIR_BATCH, measured in reports/pair-batch)"),
+        "Fluid neighbours a GPU thread collects (in shared memory) before it runs their pair terms in the \
+         force pass and the continuity density, so that a warp's lanes run them together; 0 runs each pair \
+         as the walk finds it. The same pairs in the same order: the results do not change.",
     )],
 );
 

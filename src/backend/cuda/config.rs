@@ -39,6 +39,8 @@ pub enum Group {
     Guard,
     /// The wire layout of the halo records (`backend::halo::RecordLayout`).
     Records,
+    /// How the fluid pair terms run: the pair batch (`for_each_fluid_neighbour`).
+    Pairs,
 }
 
 impl Group {
@@ -50,6 +52,7 @@ impl Group {
             Group::Boundary => "BOUNDARY",
             Group::Guard => "GUARD",
             Group::Records => "RECORDS",
+            Group::Pairs => "PAIRS",
         }
     }
 }
@@ -72,6 +75,13 @@ pub fn default_cell_span(kernel_radius: f64, spacing: f64) -> u32 {
     }
 }
 
+/// Fluid neighbours a thread collects before running their pair terms when the scene does not
+/// say (`neighbour-search pair-batch`; kernels/common.cuh, `for_each_fluid_neighbour`).
+pub const DEFAULT_PAIR_BATCH: u32 = 16;
+
+/// The pair batches the compile test builds: the pair terms inside the walk, and batched.
+pub const PAIR_BATCHES: [u32; 2] = [0, DEFAULT_PAIR_BATCH];
+
 /// The cell spans a scene can ask for, so the ones the compile test builds.
 pub const CELL_SPANS: std::ops::RangeInclusive<u32> = 1..=crate::scene::schema::MAX_CELLS_PER_RADIUS as u32;
 
@@ -82,6 +92,8 @@ pub struct Specialisation {
     pub support: f32,
     /// Cells per support radius: the GPU's cells are `support / cell_span` wide.
     pub cell_span: u32,
+    /// Fluid neighbours a thread collects before running their pair terms (0: inside the walk).
+    pub pair_batch: u32,
     /// Some axis is periodic (the periods themselves are in `StepParams`).
     pub periodic: bool,
     /// The scene has boundary particles.
@@ -118,6 +130,7 @@ impl ModelVisitor for Builder<'_> {
                 .search
                 .cells_per_radius
                 .unwrap_or_else(|| default_cell_span(scene.fluid.kernel_radius, scene.fluid.spacing)),
+            pair_batch: scene.search.pair_batch.unwrap_or(DEFAULT_PAIR_BATCH),
             periodic: scene.boundary.tank.is_some() && scene.boundary.periodic.iter().any(|&p| p),
             boundary: self.has_boundary,
             wall_pressure: self.has_boundary && model.wall.extrapolated(),
@@ -187,6 +200,9 @@ impl Specialisation {
                     effects.push_str(&emitted.code);
                 }
                 Group::Boundary => config.flag("SPH_BOUNDARY", self.boundary, "boundary particles exist"),
+                Group::Pairs => {
+                    config.int("SPH_PAIR_BATCH", self.pair_batch as i64, "neighbours per pair batch (pair_batch)")
+                }
                 Group::Records => {
                     let layout = self.records;
                     config.int("SPH_RECORD_FLOATS", layout.words() as i64, "words per record (RecordLayout::words)");
@@ -273,13 +289,15 @@ pub struct Variant {
     pub continuity: bool,
     /// Cells per support radius (one of `CELL_SPANS`).
     pub cell_span: u32,
+    /// One of `PAIR_BATCHES`.
+    pub pair_batch: u32,
 }
 
 impl Variant {
     /// Every combination: 3 kernels x 9 pressure models x 4 viscosities x gravity x periodicity
-    /// x boundary x 3 cell spans = 2592, and the 1152 of them with boundary particles and
-    /// pressure again with extrapolated walls: 3744; the 3456 of those with pressure again with
-    /// a continuity density: 7200.
+    /// x boundary x 3 cell spans x 2 pair batches = 5184, and the 2304 of them with boundary
+    /// particles and pressure again with extrapolated walls: 7488; the 6912 of those with
+    /// pressure again with a continuity density: 14400.
     pub fn all() -> Vec<Variant> {
         let mut out = Vec::new();
         for kernel in KERNELS {
@@ -294,7 +312,8 @@ impl Variant {
                                 for (&wall, &continuity) in
                                     walls.iter().flat_map(|w| densities.iter().map(move |c| (w, c)))
                                 {
-                                    for cell_span in CELL_SPANS {
+                                    for (cell_span, pair_batch) in CELL_SPANS.flat_map(|c| PAIR_BATCHES.map(|b| (c, b)))
+                                    {
                                         out.push(Variant {
                                             kernel,
                                             eos,
@@ -305,6 +324,7 @@ impl Variant {
                                             wall,
                                             continuity,
                                             cell_span,
+                                            pair_batch,
                                         });
                                     }
                                 }
@@ -361,8 +381,9 @@ impl Variant {
         let text = format!(
             "scene \"variant\"\nfluid spacing=0.01\nkernel \"{kernel}\"\nblock {{\n    min 0 0 0\n    max 0.1 0.1 0.05\n}}\n\
              boundary{wall} {{\n    tank {{\n        min 0 0 0\n        max 0.1 0.1 0.1\n        open \"x-\" \"x+\" \"z+\"\n    }}\n{periodic}}}\n\
-             effects {{\n{effects}}}\nneighbour-search cells-per-radius={}\ntime steps=1 {{\n    fixed dt=1e-4\n}}\n",
+             effects {{\n{effects}}}\nneighbour-search cells-per-radius={} pair-batch={}\ntime steps=1 {{\n    fixed dt=1e-4\n}}\n",
             self.cell_span,
+            self.pair_batch,
         );
         scene::parse_str("variant", "variant.kdl", &text, &[])
             .unwrap_or_else(|e| panic!("the example scene of {self:?} does not parse: {e:?}\n{text}"))
@@ -413,6 +434,7 @@ mod tests {
             wall: true,
             continuity: true,
             cell_span: 2,
+            pair_batch: DEFAULT_PAIR_BATCH,
         };
         let [(_, config), (_, effects)] = Specialisation::example(v).headers(KernelFile::Force.groups());
         for fragment in [
@@ -454,6 +476,7 @@ mod tests {
             wall: false,
             continuity: false,
             cell_span: 1,
+            pair_batch: 0,
         };
         let groups = [Slot::Pressure, Slot::PressureForce, Slot::Viscosity, Slot::BodyForce, Slot::Wall, Slot::Density]
             .map(Group::Physics);

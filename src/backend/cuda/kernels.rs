@@ -69,10 +69,13 @@ impl KernelFile {
         match self {
             KernelFile::Hash => &[Group::Hash],
             KernelFile::Scan => &[],
-            KernelFile::Density => &[Group::Hash, KERNEL, MATERIAL, Group::Boundary, Group::Physics(Slot::Density)],
+            KernelFile::Density => {
+                &[Group::Hash, Group::Pairs, KERNEL, MATERIAL, Group::Boundary, Group::Physics(Slot::Density)]
+            }
             KernelFile::Wall => &[Group::Hash, KERNEL, MATERIAL, PRESSURE, WALL],
             KernelFile::Force => &[
                 Group::Hash,
+                Group::Pairs,
                 KERNEL,
                 MATERIAL,
                 Group::Boundary,
