@@ -395,9 +395,11 @@ SPH_DEVICE void for_each_fluid_range(float3 x, const CellPos& at, const unsigned
 // runs the pair terms whenever one of its lanes has a neighbour, so run inside the walk they keep
 // a quarter of the lanes busy. With SPH_PAIR_BATCH > 0 the walk appends each neighbour's index
 // (and its periodic image) to the thread's batch in shared memory instead, and f runs over the
-// batch once it is full (for every lane of the warp then converged: their batches are about as
-// full) and after the walk: the same pairs in the same order, so the same bits, with the lanes
-// busy. SPH_PAIR_BATCH = 0 runs f inside the walk (`neighbour-search pair-batch=0`, the A/B).
+// batch after the walk, every lane of the warp together: the same pairs in the same order, so the
+// same terms summed in the same order. A batch that fills during the walk runs there, with the
+// lanes converged at that moment; that is slow (few lanes run it: reports/pair-batch), so the
+// default batch (`backend::cuda::config::default_pair_batch`) is one that a particle's
+// neighbours fill at most once. SPH_PAIR_BATCH = 0 runs f inside the walk.
 // Rust twin: the pair loops of backend::cpu::CpuSolver::force and ::continuity_density.
 #if defined(SPH_HAS_PAIRS)
 #if SPH_PERIODIC

@@ -30,7 +30,7 @@ mod common;
 use common::decomposed::{collision, dam_break, matches_single_rank, with_density_diffusion, with_wall_pressure};
 use common::hard_cases::{self, Build};
 use common::{all_finite, diff, one_ulp, scene, scene_with, shipped, steps};
-use sph::backend::cuda::config::{EosChoice, Specialisation, Variant, ViscosityChoice, KERNELS};
+use sph::backend::cuda::config::{EosChoice, Specialisation, Variant, ViscosityChoice, BLOCK, KERNELS};
 use sph::backend::cuda::{self, twins, CudaSolver};
 use sph::backend::{cpu, Backend, BackendChoice, LocalBackend, Particles, StepError};
 use sph::physics::timestep::StepRule;
@@ -237,9 +237,10 @@ fn gpu_matches_cpu_over_a_short_horizon() {
             "experiments/scenes/dam-break.kdl",
             &["scene=dam-break-cells-1", "neighbour-search.cells-per-radius=1"],
         )),
-        // The pair terms inside the walk (pair-batch 0, the default before batching) and in
-        // batches of 1 and 3 neighbours, which flush many times per particle in the middle of
-        // the walk (the default 16 flushes about once), on open and periodic axes and with the
+        // The pair terms inside the walk (pair-batch 0: the default from 1.87 s of kernel
+        // radius, and so of the scenes above but the seed's) and in batches of 1 and 3
+        // neighbours, which flush many times per particle in the middle of the walk (the
+        // seed's default 32 flushes at its end), on open and periodic axes and with the
         // continuity density, whose rate runs in batches too.
         Case::of(scene_with(SEED, &["scene=parity-seed-inline-pairs", "neighbour-search.pair-batch=0"])),
         Case::of(scene_with(SEED, &["scene=parity-seed-batch-1", "neighbour-search.pair-batch=1"])),
@@ -505,6 +506,30 @@ fn every_kernel_loads_and_the_memory_is_counted() {
         solver.bytes_per_particle(),
         solver.table_cells()
     );
+    // The kernels' resources and theoretical occupancy, inside the walk and with two pair
+    // batches: the force pass holds the batch's indices in shared memory (4 bytes per
+    // neighbour and thread of a block), which must show, and every kernel must fit on a
+    // multiprocessor.
+    for batch in [0, 16, 32] {
+        let scene = scene_with(SEED, &[&format!("neighbour-search.pair-batch={batch}")]);
+        let solver = gpu(&scene, Particles::of_scene(&scene));
+        println!(
+            "pair-batch {batch}: kernel, registers, static shared B, local B per thread, blocks per SM, occupancy"
+        );
+        for k in solver.kernel_resources().expect("kernel attributes") {
+            println!(
+                "  {:<22} {:>4} {:>6} {:>4} {:>3} {:.2}",
+                k.name, k.registers, k.shared_bytes, k.local_bytes, k.blocks_per_sm, k.occupancy
+            );
+            assert!(k.blocks_per_sm >= 1, "{k:?} does not fit on a multiprocessor");
+            if k.name == "force" {
+                assert!(
+                    k.shared_bytes as u32 >= 4 * batch * BLOCK,
+                    "{k:?}: the batch of {batch} is not in shared memory"
+                );
+            }
+        }
+    }
 }
 
 /// The variants of the twin test: every kernel family, pressure model (none; linear or Tait,

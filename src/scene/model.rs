@@ -325,7 +325,7 @@ pub struct NeighbourSearch {
     /// `backend::cuda::config::default_cell_span`.
     pub cells_per_radius: Option<u32>,
     /// Neighbours a GPU thread collects before it runs their pair terms (0: each as it is
-    /// found); `None`: `backend::cuda::config::DEFAULT_PAIR_BATCH`.
+    /// found); `None`: `backend::cuda::config::default_pair_batch`.
     pub pair_batch: Option<u32>,
 }
 

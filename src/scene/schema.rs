@@ -902,7 +902,7 @@ const NEIGHBOUR_SEARCH: Node = with_props(
         "pair-batch",
         Value::Int { min: 0, max: MAX_PAIR_BATCH },
         "",
-        Omitted::Derived("16 (backend::cuda::config::DEFAULT_PAIR_BATCH, measured in reports/pair-batch)"),
+        Omitted::Derived("32 below a kernel radius of 1.87 spacings, else 0 (backend::cuda::config::default_pair_batch, measured in reports/pair-batch)"),
         "Fluid neighbours a GPU thread collects (in shared memory) before it runs their pair terms in the \
          force pass and the continuity density, so that a warp's lanes run them together; 0 runs each pair \
          as the walk finds it. The same pairs in the same order: the results do not change.",

@@ -75,12 +75,29 @@ pub fn default_cell_span(kernel_radius: f64, spacing: f64) -> u32 {
     }
 }
 
-/// Fluid neighbours a thread collects before running their pair terms when the scene does not
-/// say (`neighbour-search pair-batch`; kernels/common.cuh, `for_each_fluid_neighbour`).
-pub const DEFAULT_PAIR_BATCH: u32 = 16;
+/// The kernel radius, in initial spacings, below which the fluid pair terms run in batches of
+/// `MAX_PAIR_BATCH` by default (kernels/common.cuh, `for_each_fluid_neighbour`). Measured at 4M
+/// particles (reports/pair-batch, H200; force pass in ms for pair-batch 0 / 4 / 8 / 16 / 32):
+/// r = 1.74 s (25.6 neighbours) 2.32 / 3.84 / 3.57 / 3.49 / 1.96, with delta-SPH the density
+/// pass 2.98 / 4.61 / 4.35 / 4.13 / 2.12; Wendland 2.6 s (78 neighbours) 3.87 / 6.28 / 5.96 /
+/// 6.05 / 6.77. A batch pays when the walk fills it at most once, at its end: a flush in the
+/// middle of the walk runs for the few lanes converged at that moment. The threshold is
+/// placed between the two radii measured, with the half-radius cells'.
+pub const PAIR_BATCH_BELOW: f64 = HALF_RADIUS_CELLS_FROM;
 
-/// The pair batches the compile test builds: the pair terms inside the walk, and batched.
-pub const PAIR_BATCHES: [u32; 2] = [0, DEFAULT_PAIR_BATCH];
+/// The pair batch when the scene does not say (`neighbour-search pair-batch`): the largest below
+/// `PAIR_BATCH_BELOW` spacings of kernel radius, else the pair terms inside the walk.
+pub fn default_pair_batch(kernel_radius: f64, spacing: f64) -> u32 {
+    if kernel_radius < PAIR_BATCH_BELOW * spacing {
+        crate::scene::schema::MAX_PAIR_BATCH as u32
+    } else {
+        0
+    }
+}
+
+/// The pair batches the compile test builds: the pair terms inside the walk, and the largest
+/// batch (the most shared memory).
+pub const PAIR_BATCHES: [u32; 2] = [0, crate::scene::schema::MAX_PAIR_BATCH as u32];
 
 /// The cell spans a scene can ask for, so the ones the compile test builds.
 pub const CELL_SPANS: std::ops::RangeInclusive<u32> = 1..=crate::scene::schema::MAX_CELLS_PER_RADIUS as u32;
@@ -130,7 +147,10 @@ impl ModelVisitor for Builder<'_> {
                 .search
                 .cells_per_radius
                 .unwrap_or_else(|| default_cell_span(scene.fluid.kernel_radius, scene.fluid.spacing)),
-            pair_batch: scene.search.pair_batch.unwrap_or(DEFAULT_PAIR_BATCH),
+            pair_batch: scene
+                .search
+                .pair_batch
+                .unwrap_or_else(|| default_pair_batch(scene.fluid.kernel_radius, scene.fluid.spacing)),
             periodic: scene.boundary.tank.is_some() && scene.boundary.periodic.iter().any(|&p| p),
             boundary: self.has_boundary,
             wall_pressure: self.has_boundary && model.wall.extrapolated(),
@@ -423,6 +443,15 @@ mod tests {
     }
 
     #[test]
+    fn the_default_pair_batch_follows_the_kernel_radius_in_spacings() {
+        for spacing in [0.001, 0.01, 0.37] {
+            for (radius, batch) in [(1.5, 32), (1.74, 32), (1.86, 32), (1.87, 0), (2.0, 0), (2.6, 0)] {
+                assert_eq!(default_pair_batch(radius * spacing, spacing), batch, "r = {radius} s at s = {spacing} m");
+            }
+        }
+    }
+
+    #[test]
     fn a_scene_gets_the_fragments_of_its_effects_and_no_others() {
         let v = Variant {
             kernel: KernelKind::WendlandC2,
@@ -434,7 +463,7 @@ mod tests {
             wall: true,
             continuity: true,
             cell_span: 2,
-            pair_batch: DEFAULT_PAIR_BATCH,
+            pair_batch: 32,
         };
         let [(_, config), (_, effects)] = Specialisation::example(v).headers(KernelFile::Force.groups());
         for fragment in [

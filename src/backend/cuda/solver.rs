@@ -55,6 +55,23 @@ pub struct Allocation {
     pub bytes: usize,
 }
 
+/// What the driver reports of one loaded kernel, at the solver's block size: the resources it
+/// takes and the occupancy they allow (the Nsight-free part of a profile).
+#[derive(Debug, Clone)]
+pub struct KernelResources {
+    pub name: &'static str,
+    /// Registers per thread.
+    pub registers: i32,
+    /// Static shared memory per block [bytes].
+    pub shared_bytes: i32,
+    /// Local memory per thread [bytes]: register spills and local arrays.
+    pub local_bytes: i32,
+    /// Blocks of `BLOCK` threads resident on one multiprocessor.
+    pub blocks_per_sm: u32,
+    /// Resident threads over the multiprocessor's maximum.
+    pub occupancy: f64,
+}
+
 /// One copy of the fluid state.
 struct State {
     pos: CudaSlice<[f32; 4]>,
@@ -1518,6 +1535,32 @@ impl CudaSolver {
     /// Device bytes per fluid particle, every buffer counted.
     pub fn bytes_per_particle(&self) -> f64 {
         self.memory.iter().map(|a| a.bytes).sum::<usize>() as f64 / (self.params.n as f64).max(1.0)
+    }
+
+    /// Every kernel's resources and theoretical occupancy, in `Kernel` order.
+    pub fn kernel_resources(&self) -> Result<Vec<KernelResources>, CudaError> {
+        let what = "reading the kernels' attributes";
+        let max_threads = self
+            .stream
+            .context()
+            .attribute(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_MAX_THREADS_PER_MULTIPROCESSOR)
+            .map_err(driver(what))?;
+        Kernel::ALL
+            .iter()
+            .zip(&self.functions)
+            .map(|(k, f)| {
+                let blocks_per_sm =
+                    f.occupancy_max_active_blocks_per_multiprocessor(BLOCK, 0, None).map_err(driver(what))?;
+                Ok(KernelResources {
+                    name: k.name(),
+                    registers: f.num_regs().map_err(driver(what))?,
+                    shared_bytes: f.shared_size_bytes().map_err(driver(what))?,
+                    local_bytes: f.local_size_bytes().map_err(driver(what))?,
+                    blocks_per_sm,
+                    occupancy: (blocks_per_sm * BLOCK) as f64 / max_threads.max(1) as f64,
+                })
+            })
+            .collect()
     }
 
     /// Cells of the fluid and boundary tables.
