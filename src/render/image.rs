@@ -29,12 +29,16 @@ impl Image {
         Image { width, height, rgb: pixels.iter().flat_map(|p| p.map(encode)).collect() }
     }
 
-    /// Writes the image as a PNG file.
+    /// Writes the image as a PNG file, compressed hard with a filter chosen per row: the
+    /// encoder's defaults left the runner's plots at ~270-430 KB, about 12 times what a
+    /// lossless re-compression of the same pixels takes.
     pub fn write_png(&self, path: &Path) -> Result<(), RenderError> {
         let mut bytes = Vec::new();
         let mut encoder = png::Encoder::new(&mut bytes, self.width, self.height);
         encoder.set_color(png::ColorType::Rgb);
         encoder.set_depth(png::BitDepth::Eight);
+        encoder.set_compression(png::Compression::Best);
+        encoder.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
         let png_error = |e: png::EncodingError| RenderError::Png { path: path.to_path_buf(), message: e.to_string() };
         let mut writer = encoder.write_header().map_err(png_error)?;
         writer.write_image_data(&self.rgb).map_err(png_error)?;
