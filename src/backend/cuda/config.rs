@@ -426,12 +426,12 @@ mod tests {
     }
 
     /// The force pass reads every group but the guard and the density model, which the density
-    /// pass reads: each of the 7200 structural variants must give the two a pair of headers of
+    /// pass reads: each of the 14400 structural variants must give the two a pair of headers of
     /// its own, or some scene choice does not reach the kernels.
     #[test]
     fn every_structural_choice_reaches_the_force_or_density_kernel() {
         let all = Variant::all();
-        assert_eq!(all.len(), 7200);
+        assert_eq!(all.len(), 14400);
         let headers: std::collections::HashSet<_> = all
             .iter()
             .map(|&v| {
