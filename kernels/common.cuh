@@ -388,7 +388,6 @@ SPH_DEVICE void for_each_fluid_range(float3 x, const CellPos& at, const unsigned
     }
 }
 
-
 // The fluid neighbours of particle i at x (j != i, r^2 < H^2), in walk order: f(j, xij, r2) with
 // xij = q - x_j (q: x minus the range's periodic shift). The distance test keeps about one
 // candidate in four (25.6 neighbours of ~108 candidates at r = 1.74 s, cells of r/1), and a warp
