@@ -80,9 +80,10 @@ pub fn default_cell_span(kernel_radius: f64, spacing: f64) -> u32 {
 /// particles (reports/pair-batch, H200; force pass in ms for pair-batch 0 / 4 / 8 / 16 / 32):
 /// r = 1.74 s (25.6 neighbours) 2.32 / 3.84 / 3.57 / 3.49 / 1.96, with delta-SPH the density
 /// pass 2.98 / 4.61 / 4.35 / 4.13 / 2.12; r = 2.0 s (29 neighbours) 2.32 / 2.78 / 2.76 / 2.84 /
-/// 2.53; Wendland 2.6 s (78 neighbours) 3.87 / 6.28 / 5.96 / 6.05 / 6.77. A batch pays when the walk fills it at most once, at its end: a flush in the
-/// middle of the walk runs for the few lanes converged at that moment. The threshold is
-/// placed between 1.74 s and 2.0 s, with the half-radius cells'.
+/// 2.53; Wendland 2.6 s (78 neighbours) 3.87 / 6.28 / 5.96 / 6.05 / 6.77. A batch pays when the
+/// walk fills it at most once, at its end: a flush in the middle of the walk runs for the few
+/// lanes converged at that moment. The threshold is placed between 1.74 s and 2.0 s, with the
+/// half-radius cells'.
 pub const PAIR_BATCH_BELOW: f64 = HALF_RADIUS_CELLS_FROM;
 
 /// The pair batch when the scene does not say (`neighbour-search pair-batch`): the largest below
