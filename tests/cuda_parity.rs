@@ -31,6 +31,7 @@ use common::decomposed::{collision, dam_break, matches_single_rank, with_density
 use common::hard_cases::{self, Build};
 use common::{all_finite, diff, one_ulp, scene, scene_with, shipped, steps};
 use sph::backend::cuda::config::{EosChoice, Specialisation, Variant, ViscosityChoice, BLOCK, KERNELS};
+use sph::backend::cuda::kernels::Kernel;
 use sph::backend::cuda::{self, twins, CudaSolver};
 use sph::backend::{cpu, Backend, BackendChoice, LocalBackend, Particles, StepError};
 use sph::physics::timestep::StepRule;
@@ -522,7 +523,7 @@ fn every_kernel_loads_and_the_memory_is_counted() {
                 k.name, k.registers, k.shared_bytes, k.local_bytes, k.blocks_per_sm, k.occupancy
             );
             assert!(k.blocks_per_sm >= 1, "{k:?} does not fit on a multiprocessor");
-            if k.name == "force" {
+            if k.name == Kernel::Force.name() {
                 assert!(
                     k.shared_bytes as u32 >= 4 * batch * BLOCK,
                     "{k:?}: the batch of {batch} is not in shared memory"

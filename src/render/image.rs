@@ -29,9 +29,9 @@ impl Image {
         Image { width, height, rgb: pixels.iter().flat_map(|p| p.map(encode)).collect() }
     }
 
-    /// Writes the image as a PNG file, compressed hard with a filter chosen per row: the
-    /// encoder's defaults left the runner's plots at ~270-430 KB, about 12 times what a
-    /// lossless re-compression of the same pixels takes.
+    /// Writes the image as a PNG file, compressed hard with a filter chosen per row: with the
+    /// encoder's defaults the runner's plots were ~300 KB (reports/pair-batch/step-time.png:
+    /// 297 KB), with these 50 KB (the same plot redrawn by `sph report`).
     pub fn write_png(&self, path: &Path) -> Result<(), RenderError> {
         let mut bytes = Vec::new();
         let mut encoder = png::Encoder::new(&mut bytes, self.width, self.height);
