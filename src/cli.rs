@@ -92,6 +92,9 @@ pub enum Command {
         /// Frames per second of the animation.
         #[arg(long, default_value_t = 25.0)]
         fps: f64,
+        /// Where to render: on the GPU when one is usable (auto), or on the given one.
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: BackendChoice,
     },
     /// Show a scene live in the web browser (`sph view SCENE.kdl`: simulated, with pause, step and
     /// parameter changes), or replay a finished run's frames (`sph view RUN_DIR`); serves

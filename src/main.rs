@@ -76,17 +76,18 @@ fn command(command: Command, quiet: bool) -> Result<(), Failure> {
             }
             Ok(())
         }
-        Command::Render { run_dir, scene: scene_path, overrides, out, fps } => {
+        Command::Render { run_dir, scene: scene_path, overrides, out, fps, backend } => {
             let path = scene_path.map_or_else(|| render::replay::scene_file(&run_dir), Ok).map_err(failed)?;
             let scene = scene::load(&path, &overrides).map_err(Failure::Input)?;
             let out = out.unwrap_or_else(|| run_dir.join("render"));
-            let done = render::replay::replay(&scene, &run_dir, &out, fps).map_err(failed)?;
+            let done = render::replay::replay(&scene, &run_dir, &out, fps, backend).map_err(failed)?;
             if !quiet {
                 let video =
                     done.video.map_or("no MP4 (ffmpeg is not on PATH)".to_string(), |v| v.display().to_string());
                 println!(
-                    "sph render: {} frames in {}; {}; {video}",
+                    "sph render: {} frames on the {} in {}; {}; {video}",
                     done.frames,
+                    done.renderer,
                     out.display(),
                     done.animation.display()
                 );

@@ -670,6 +670,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         imbalance: backend::median(totals.imbalance.clone()),
         ownership_checks: totals.ownership_checks,
         bytes_per_particle: backend.bytes_per_particle(),
+        render: renders.as_ref().and_then(Recorder::summary),
         version: provenance::VERSION.to_string(),
         commit: provenance::commit(),
         features: provenance::features(),

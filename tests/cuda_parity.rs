@@ -29,12 +29,15 @@ mod common;
 
 use common::decomposed::{collision, dam_break, matches_single_rank, with_density_diffusion, with_wall_pressure};
 use common::hard_cases::{self, Build};
+use common::render::{sphere, sphere_scene};
 use common::{all_finite, diff, one_ulp, scene, scene_with, shipped, steps};
 use sph::backend::cuda::config::{EosChoice, Specialisation, Variant, ViscosityChoice, BLOCK, KERNELS};
 use sph::backend::cuda::kernels::Kernel;
 use sph::backend::cuda::{self, twins, CudaSolver};
 use sph::backend::{cpu, Backend, BackendChoice, LocalBackend, Particles, StepError};
+use sph::comm::Single;
 use sph::physics::timestep::StepRule;
+use sph::render::{self, psnr};
 use sph::scene::{Probe, Scene};
 
 const EPS: f64 = f32::EPSILON as f64;
@@ -489,6 +492,53 @@ fn a_guard_violation_rolls_back_to_the_last_good_state() {
     panic!("the guard never tripped");
 }
 
+/// The PSNR a GPU image must reach against the CPU image of the same particles (issue 20).
+/// Both renderers take the same samples with the same f32 formulas (--fmad=false); what differs
+/// is the order in which each density node sums its particles (atomics here, position order on
+/// the CPU) and powf, which can move a bisection step and so a pixel on a silhouette edge.
+const RENDER_PARITY_DB: f64 = 40.0;
+
+/// The GPU renderer against the CPU renderer: the test sphere in both modes, and a dam break
+/// after 300 steps (splashes, thin sheets) ray traced from the default camera.
+fn gpu_images_match_the_cpu_renderer() {
+    let view = "size 320 240\ncamera fov=40 {\n eye 0.3 -0.3 0.34\n target 0.2 0.2 0.14\n}";
+    let mut cases = Vec::new();
+    for (what, node) in [
+        ("sphere raytrace", format!("depth=4 {{ {view} }}")),
+        ("sphere diffuse", format!("mode=\"diffuse\" {{ {view} }}")),
+    ] {
+        cases.push((what.to_string(), sphere_scene(&node), sphere()));
+    }
+    let dam = shipped("experiments/scenes/dam-break.kdl", &["render.size=480,270"]);
+    let mut backend = cpu::build(&dam);
+    steps(&dam, backend.as_mut(), 300);
+    cases.push(("dam break after 300 steps".to_string(), dam.clone(), backend.snapshot().position));
+    let mut gpu = render::GpuRenderer::new(&cases[0].1, 0).expect("the GPU renderer");
+    for (what, scene, particles) in &cases {
+        let settings = scene.render.clone().unwrap_or_else(|| sph::scene::Render::defaults(&scene.fluid));
+        let cpu_image = render::render(scene, &settings, particles, &Single, None, None).expect("CPU render");
+        let gpu_image = render::render(scene, &settings, particles, &Single, None, Some(&mut gpu)).expect("GPU render");
+        assert!(gpu_image.stats.gpu && !cpu_image.stats.gpu, "{what}: rendered where asked");
+        let (a, b) = (cpu_image.image.expect("an image"), gpu_image.image.expect("an image"));
+        let db = psnr(&a, &b);
+        let differing = a.rgb.iter().zip(&b.rgb).filter(|(x, y)| x != y).count();
+        println!(
+            "{what}: {}x{}, {} particles: PSNR {db:.1} dB, {differing} of {} channels differ; CPU {:.1} + {:.1} ms, GPU {:.2} + {:.2} ms (volume + rays)",
+            a.width,
+            a.height,
+            particles.len(),
+            a.rgb.len(),
+            1e3 * cpu_image.stats.volume_seconds,
+            1e3 * cpu_image.stats.trace_seconds,
+            1e3 * gpu_image.stats.volume_seconds,
+            1e3 * gpu_image.stats.trace_seconds,
+        );
+        assert!(db >= RENDER_PARITY_DB, "{what}: the GPU image is {db:.1} dB from the CPU image");
+        let fluid = b.rgb.chunks(3).filter(|p| p[2] > p[0] + 40).count();
+        assert!(fluid > 500, "{what}: only {fluid} bluish pixels on the GPU image: is the fluid in view?");
+    }
+}
+
 fn every_kernel_loads_and_the_memory_is_counted() {
     for d in cuda::probe().expect("probe") {
         println!("{d}");
@@ -679,6 +729,7 @@ fn main() {
             true,
         ),
         ("every_kernel_loads_and_the_memory_is_counted", every_kernel_loads_and_the_memory_is_counted, true),
+        ("gpu_images_match_the_cpu_renderer", gpu_images_match_the_cpu_renderer, true),
         ("every_device_function_matches_its_rust_twin", every_device_function_matches_its_rust_twin, true),
         ("the_parity_scenes_parse", the_parity_scenes_parse, false),
     ];

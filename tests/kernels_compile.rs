@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use sph::backend::cuda::config::{
     EosChoice, Group, Headers, Specialisation, Variant, ViscosityChoice, CELL_SPANS, KERNELS, PAIR_BATCHES,
 };
-use sph::backend::cuda::kernels::{KernelFile, COMMON_HEADER};
+use sph::backend::cuda::kernels::{self, KernelFile, COMMON_HEADER};
 use sph::backend::cuda::{nvrtc, params, twins};
 
 /// The architecture CI compiles for (the H100 machines).
@@ -187,6 +187,35 @@ fn the_twin_kernel_compiles_for_every_physics_combination() {
     println!("twins.cu: {} physics combinations compiled", headers.len());
 }
 
+/// kernels/render.cu (the GPU renderer, run only on a GPU by tests/cuda_parity.rs) compiles for
+/// every smoothing kernel (the only group it reads), and its `RenderParams` has the Rust layout.
+fn the_render_kernels_compile_for_every_smoothing_kernel() {
+    let mut headers = std::collections::BTreeSet::new();
+    for v in Variant::all() {
+        headers.insert(Specialisation::example(v).headers(kernels::RENDER.groups));
+    }
+    assert_eq!(headers.len(), KERNELS.len(), "one header per smoothing kernel");
+    for generated in &headers {
+        let cubin = nvrtc::compile_source(
+            kernels::RENDER.name,
+            kernels::RENDER.source,
+            &nvrtc::program_headers(COMMON_HEADER, generated),
+            &nvrtc::options(ARCH),
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(&cubin[..4], b"\x7fELF");
+        let [common, config, effects] = nvrtc::program_headers(COMMON_HEADER, generated);
+        nvrtc::compile_source(
+            "render_layout_check.cu",
+            &params::render_layout_check_source(),
+            &[common, config, effects, (kernels::RENDER.name, kernels::RENDER.source)],
+            &nvrtc::options(ARCH),
+        )
+        .unwrap_or_else(|e| panic!("RenderParams of kernels/render.cu differs from Rust:\n{e}"));
+    }
+    println!("render.cu: {} smoothing kernels compiled", headers.len());
+}
+
 fn the_cuda_structs_have_the_rust_layout() {
     let generated = Specialisation::example(Variant::all()[0]).headers(&[]);
     let src = params::layout_check_source();
@@ -256,6 +285,10 @@ fn main() {
         (
             "the_twin_kernel_compiles_for_every_physics_combination",
             the_twin_kernel_compiles_for_every_physics_combination,
+        ),
+        (
+            "the_render_kernels_compile_for_every_smoothing_kernel",
+            the_render_kernels_compile_for_every_smoothing_kernel,
         ),
         ("the_cuda_structs_have_the_rust_layout", the_cuda_structs_have_the_rust_layout),
         ("the_layout_check_catches_a_wrong_layout", the_layout_check_catches_a_wrong_layout),

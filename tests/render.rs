@@ -20,6 +20,7 @@ mod common;
 use sph::ExitStatus;
 use std::path::Path;
 
+use common::render::{sphere, sphere_scene};
 use common::scene;
 use sph::backend::BackendChoice;
 use sph::comm::{threads, Communicator, Single};
@@ -30,57 +31,9 @@ use sph::scene::Scene;
 
 const GOLDEN_DB: f64 = 40.0;
 
-/// A tank 0.4 m wide with a solid in a corner; the scene's block only satisfies the schema (the
-/// tests render their own particles).
-fn sphere_scene(render: &str) -> Scene {
-    scene(&format!(
-        r#"
-        fluid spacing=0.01
-        block {{
-            min 0.3 0.3 0
-            max 0.35 0.35 0.05
-        }}
-        boundary {{
-            tank {{
-                min 0 0 0
-                max 0.4 0.4 0.4
-                open "z+"
-            }}
-            solid {{
-                min 0.02 0.25 0
-                max 0.12 0.35 0.08
-            }}
-        }}
-        effects {{
-            gravity 0 0 -9.81
-        }}
-        time steps=1
-        render {render}
-        "#
-    ))
-}
-
-/// A lattice ball of radius 0.1 m around (0.2, 0.2, 0.16), spacing 0.01 m.
-fn sphere() -> Vec<[f32; 3]> {
-    let (s, r, c) = (0.01f32, 0.1f32, [0.2f32, 0.2, 0.16]);
-    let n = (2.0 * r / s) as i32;
-    let mut out = Vec::new();
-    for k in 0..=n {
-        for j in 0..=n {
-            for i in 0..=n {
-                let p = [c[0] - r + i as f32 * s, c[1] - r + j as f32 * s, c[2] - r + k as f32 * s];
-                if (0..3).map(|a| (p[a] - c[a]).powi(2)).sum::<f32>() <= r * r {
-                    out.push(p);
-                }
-            }
-        }
-    }
-    out
-}
-
 fn one_rank(scene: &Scene, particles: &[[f32; 3]]) -> Image {
     let settings = scene.render.clone().expect("a render node");
-    render::render(scene, &settings, particles, &Single, None).expect("render").image.expect("rank 0's image")
+    render::render(scene, &settings, particles, &Single, None, None).expect("render").image.expect("rank 0's image")
 }
 
 fn reference(name: &str) -> std::path::PathBuf {
@@ -123,7 +76,7 @@ fn composite_matches_one_rank(render: &str, decomposition: &str, ranks: usize) -
     let settings = scene.render.clone().expect("render node");
     let results = threads::run(ranks, |comm| {
         let mine: Vec<[f32; 3]> = particles.iter().filter(|p| layout.owner(**p) == comm.rank()).copied().collect();
-        render::render(&scene, &settings, &mine, comm, Some(&layout)).expect("render")
+        render::render(&scene, &settings, &mine, comm, Some(&layout), None).expect("render")
     });
     let forwarded = results.iter().map(|r| r.stats.forwarded).sum();
     for (rank, r) in results.iter().enumerate() {
@@ -242,7 +195,7 @@ fn sph_render_replays_the_frames_of_one_and_two_rank_runs() {
         run_into(&scene, dir.path(), ranks);
         let with_render = run_scene("output interval=0.002\nrender mode=\"diffuse\" {\n size 40 30\n}");
         let out = dir.path().join("render");
-        let done = render::replay::replay(&with_render, dir.path(), &out, 10.0).expect("replay");
+        let done = render::replay::replay(&with_render, dir.path(), &out, 10.0, BackendChoice::Cpu).expect("replay");
         assert_eq!(done.frames, 3);
         assert_eq!(images(&out), ["animation.png", "render_00000.png", "render_00001.png", "render_00002.png"]);
         let last = Image::read_png(&out.join("render_00002.png")).expect("a PNG");

@@ -77,6 +77,20 @@ pub struct RunRecord {
     pub bytes_exchanged: Option<f64>,
     /// Device memory over fluid particles (`summary.json` `bytes_per_particle`, when present).
     pub bytes_per_particle: Option<f64>,
+    /// Rendered images (`summary.json` `render`, a scene with a `render` node): the medians per
+    /// image of the whole image (snapshot, volume, rays, PNG), of the density volume and of the
+    /// rays alone \[s\], and the volume and rays over the step time.
+    #[serde(default)]
+    pub render_seconds: Option<f64>,
+    #[serde(default)]
+    pub render_volume: Option<f64>,
+    #[serde(default)]
+    pub render_trace: Option<f64>,
+    #[serde(default)]
+    pub render_per_step: Option<f64>,
+    /// "cuda" or "cpu".
+    #[serde(default)]
+    pub renderer: Option<String>,
     /// Largest (rho - rho0) / rho0 over the run.
     pub max_density_error: f64,
     /// RMS surge-front error against the reference, in column widths (`metrics surge-front`).
@@ -135,6 +149,9 @@ pub struct SummaryIn {
     /// Device memory over fluid particles (GPU runs; absent from summaries that predate it).
     #[serde(default)]
     pub bytes_per_particle: Option<f64>,
+    /// What the images cost (runs that rendered some).
+    #[serde(default)]
+    pub render: Option<crate::render::RenderSummary>,
 }
 
 fn one() -> u64 {

@@ -383,6 +383,13 @@ fn launch(
     (row.ghosts, row.migrated, row.imbalance, row.bytes_exchanged) =
         (s.ghosts, s.migrated, s.imbalance, s.bytes_exchanged);
     row.bytes_per_particle = s.bytes_per_particle;
+    if let Some(r) = &s.render {
+        row.render_seconds = Some(r.seconds);
+        row.render_volume = Some(r.volume_seconds);
+        row.render_trace = Some(r.trace_seconds);
+        row.render_per_step = (t.total > 0.0).then(|| (r.volume_seconds + r.trace_seconds) / t.total);
+        row.renderer = Some(r.renderer.clone());
+    }
     row.max_density_error = s.max_density_error;
     for m in &exp.metrics {
         let samples = record::read_probe(&run_dir.join("probes.csv"), &m.probe)?;

@@ -59,6 +59,8 @@ pub struct Summary {
     pub ownership_checks: u64,
     /// Device bytes per fluid particle, every buffer counted (GPU backends; rank 0's).
     pub bytes_per_particle: Option<f64>,
+    /// What the rendered images cost (a scene with a `render` node that wrote some; rank 0's).
+    pub render: Option<crate::render::RenderSummary>,
     /// The sph version.
     pub version: String,
     /// The commit the binary was built from (`provenance::commit`).

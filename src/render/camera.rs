@@ -74,6 +74,11 @@ impl Camera {
         Camera { eye: to32(eye), forward, right, up, tan_half: (fov / 2.0).tan() as f32, width: w, height: h }
     }
 
+    /// The unit view direction, image right and image up, and tan(fov / 2).
+    pub fn basis(&self) -> (V3, V3, V3, f32) {
+        (self.forward, self.right, self.up, self.tan_half)
+    }
+
     pub fn width(&self) -> u32 {
         self.width
     }

@@ -48,7 +48,38 @@ pub struct Surface {
     pub colour: V3,
 }
 
+/// The tank as the GPU renderer takes it (`render::gpu`): `closed` has bit f for face f.
+#[derive(Debug, Clone, Copy)]
+pub struct TankFaces {
+    pub min: V3,
+    pub max: V3,
+    pub closed: u32,
+    pub floor: usize,
+    pub square: f32,
+}
+
 impl Environment {
+    /// The up axis and its sign.
+    pub fn up(&self) -> (usize, f32) {
+        (self.up, self.up_sign)
+    }
+
+    /// The solid boxes (min, max).
+    pub fn solids(&self) -> &[(V3, V3)] {
+        &self.solids
+    }
+
+    /// The tank's faces, if there is a tank.
+    pub fn tank_faces(&self) -> Option<TankFaces> {
+        self.tank.as_ref().map(|t| TankFaces {
+            min: t.min,
+            max: t.max,
+            closed: (0..6).filter(|&f| t.closed[f]).map(|f| 1u32 << f).sum(),
+            floor: t.floor,
+            square: t.square,
+        })
+    }
+
     pub fn of_scene(scene: &Scene) -> Environment {
         let (up, up_sign) = super::camera::up_axis(scene);
         let (h1, h2) = ((up + 1) % 3, (up + 2) % 3);

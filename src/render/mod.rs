@@ -18,6 +18,7 @@
 
 pub mod camera;
 pub mod environment;
+pub mod gpu;
 pub mod image;
 pub mod replay;
 pub mod trace;
@@ -25,6 +26,7 @@ pub mod vec3;
 pub mod volume;
 
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use bytemuck::{Pod, Zeroable};
 use rayon::prelude::*;
@@ -37,8 +39,9 @@ use crate::scene::geometry::Region;
 use crate::scene::{KernelKind, Render, RenderMode, Scene};
 pub use camera::Camera;
 use environment::Environment;
+pub use gpu::GpuRenderer;
 pub use image::{psnr, Animation, Image};
-use trace::{March, Partition, Ray, Traced, Tracer};
+use trace::{March, Optics, Partition, Ray, Traced, Tracer};
 use vec3::V3;
 use volume::Volume;
 
@@ -62,13 +65,15 @@ pub enum RenderError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("PNG {path}: {message}")]
     Png { path: PathBuf, message: String },
+    #[error("the GPU renderer failed: {0}")]
+    Cuda(#[from] crate::backend::cuda::CudaError),
 }
 
 /// What one image cost.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Stats {
     /// Ray segments followed on this rank (raytrace: a ray handed on counts once per rank;
-    /// diffuse: the primary rays that cross this rank's subdomain).
+    /// diffuse: the primary rays that cross this rank's subdomain); not counted on the GPU.
     pub segments: u64,
     /// Rays this rank handed to other ranks.
     pub forwarded: u64,
@@ -76,6 +81,14 @@ pub struct Stats {
     pub rounds: u32,
     /// Particles in this rank's volume (its own and the halo).
     pub particles: u64,
+    /// Wall time of the density volume (on the GPU: the particles' upload, the scatter and the
+    /// bricks) \[s\].
+    pub volume_seconds: f64,
+    /// Wall time of the rays: tracing, the hand-over and compositing (on the GPU: tracing and
+    /// the image's download) \[s\].
+    pub trace_seconds: f64,
+    /// Whether the GPU rendered it.
+    pub gpu: bool,
 }
 
 /// An image (on rank 0) and what it cost this rank.
@@ -99,13 +112,15 @@ fn holds(region: &Region, p: &V3) -> bool {
 
 /// Renders the fluid particles at `positions` (this rank's; all of them on one rank) with the
 /// scene's geometry and `settings`, on the ranks of `comm` split by `layout` (`None` on one
-/// rank). A collective: every rank calls it; rank 0 gets the image.
+/// rank), on `gpu` when given and on one rank (several ranks render on the CPU). A collective:
+/// every rank calls it; rank 0 gets the image.
 pub fn render(
     scene: &Scene,
     settings: &Render,
     positions: &[V3],
     comm: &dyn Communicator,
     layout: Option<&Layout>,
+    gpu: Option<&mut GpuRenderer>,
 ) -> Result<Rendered, RenderError> {
     let support = scene.fluid.kernel_radius;
     let voxel = settings.voxel as f32;
@@ -141,7 +156,8 @@ pub fn render(
     };
     let me = comm.rank();
     let mine = volume_region(me);
-    let (_, dims) = volume::lattice(&mine, voxel);
+    let lattice = volume::lattice(&mine, voxel);
+    let dims = lattice.1;
     let nodes: u64 = dims.iter().map(|&d| d as u64).product();
     let mut too_large = [if nodes > volume::MAX_NODES { 1.0 } else { 0.0 }];
     comm.sum(&mut too_large);
@@ -156,21 +172,12 @@ pub fn render(
     // voxel past the region.
     let reach = support + voxel as f64;
     let held = halo(positions, comm, |rank| volume_region(rank).grown(reach));
-    let kernel = scene.kernel;
-    let mass = scene.fluid.mass as f32;
     let h = support as f32;
-    let volume = match kernel {
-        KernelKind::Muller2003 => Volume::build(&held, mass, Muller2003::new(h), voxel, &mine),
-        KernelKind::CubicSpline => Volume::build(&held, mass, CubicSpline::new(h), voxel, &mine),
-        KernelKind::WendlandC2 => Volume::build(&held, mass, WendlandC2::new(h), voxel, &mine),
-    }?;
     let env = Environment::of_scene(scene);
     let camera = Camera::of_scene(scene, settings);
     let to32 = |v: [f64; 3]| v.map(|c| c as f32);
-    let tracer = Tracer {
-        volume: &volume,
+    let optics = Optics {
         env: &env,
-        partition: Partition { layout, me },
         march_box: has_fluid.then(|| (to32(march.min), to32(march.max))),
         threshold: settings.threshold as f32,
         dt,
@@ -178,12 +185,35 @@ pub fn render(
         colour: to32(settings.colour),
         absorption_length: ABSORPTION_RADII * h,
     };
+    if let Some(gpu) = gpu.filter(|_| comm.size() == 1) {
+        let (rgb, times) = gpu.render(scene, settings.mode, settings.depth, &held, lattice, voxel, &optics, &camera)?;
+        let stats = Stats {
+            rounds: 1,
+            particles: held.len() as u64,
+            volume_seconds: times.volume,
+            trace_seconds: times.trace,
+            gpu: true,
+            ..Stats::default()
+        };
+        return Ok(Rendered { image: Some(Image { width: camera.width(), height: camera.height(), rgb }), stats });
+    }
+    let started = Instant::now();
+    let mass = scene.fluid.mass as f32;
+    let volume = match scene.kernel {
+        KernelKind::Muller2003 => Volume::build(&held, mass, Muller2003::new(h), voxel, &mine),
+        KernelKind::CubicSpline => Volume::build(&held, mass, CubicSpline::new(h), voxel, &mine),
+        KernelKind::WendlandC2 => Volume::build(&held, mass, WendlandC2::new(h), voxel, &mine),
+    }?;
+    let volume_seconds = started.elapsed().as_secs_f64();
+    let tracer = Tracer { volume: &volume, partition: Partition { layout, me }, optics };
     let (pixels, mut stats) = match settings.mode {
         RenderMode::Raytrace => raytrace(&tracer, &camera, settings.depth, comm),
         RenderMode::Diffuse => diffuse(&tracer, &camera, comm),
     };
-    stats.particles = held.len() as u64;
     let image = pixels.map(|p| Image::from_linear(camera.width(), camera.height(), &p));
+    stats.particles = held.len() as u64;
+    stats.volume_seconds = volume_seconds;
+    stats.trace_seconds = started.elapsed().as_secs_f64() - volume_seconds;
     Ok(Rendered { image, stats })
 }
 
@@ -324,7 +354,7 @@ fn diffuse(tracer: &Tracer, camera: &Camera, comm: &dyn Communicator) -> (Option
             })
         })
         .collect();
-    let stats = Stats { segments: marched.len() as u64, forwarded: 0, rounds: 1, particles: 0 };
+    let stats = Stats { segments: marched.len() as u64, rounds: 1, ..Stats::default() };
     let hits: Vec<Hit> = marched.into_iter().flatten().collect();
     let gathered = comm.gather_bytes(bytemuck::cast_slice(hits.as_slice()));
     let image = gathered.map(|ranks| {
@@ -341,7 +371,8 @@ fn diffuse(tracer: &Tracer, camera: &Camera, comm: &dyn Communicator) -> (Option
             .par_iter()
             .enumerate()
             .map(|(pixel, hit)| {
-                let rgb = hit.map_or_else(|| tracer.env.shade(camera.eye, camera.direction(pixel as u32)), |h| h.rgb);
+                let rgb =
+                    hit.map_or_else(|| tracer.optics.env.shade(camera.eye, camera.direction(pixel as u32)), |h| h.rgb);
                 rgb.map(|c| c as f64)
             })
             .collect()
@@ -354,14 +385,43 @@ pub fn image_path(dir: &Path, index: usize) -> PathBuf {
     dir.join(format!("render_{index:05}.png"))
 }
 
+/// What one image of a run cost \[s\]: the backend's snapshot, the volume, the rays (`Stats`),
+/// and writing the PNG (rank 0).
+#[derive(Debug, Clone, Copy, Default)]
+struct ImageTimes {
+    snapshot: f64,
+    volume: f64,
+    trace: f64,
+    write: f64,
+}
+
+/// The medians over a run's images of what each cost (`summary.json` `render`) \[s\].
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RenderSummary {
+    pub images: u64,
+    /// "cuda" or "cpu".
+    pub renderer: String,
+    /// Snapshot, volume, rays and PNG together.
+    pub seconds: f64,
+    pub snapshot_seconds: f64,
+    pub volume_seconds: f64,
+    pub trace_seconds: f64,
+    pub write_seconds: f64,
+    pub width: u32,
+    pub height: u32,
+}
+
 /// The images of a run: `render_NNNNN.png` every `output render-interval` of simulated time,
-/// written by rank 0. Exists only when the scene has a `render` node.
+/// written by rank 0. Exists only when the scene has a `render` node. A run on one GPU renders
+/// on it (`gpu`), any other on the CPU.
 pub struct Recorder {
     settings: Render,
     interval: f64,
     next: f64,
     dir: PathBuf,
     written: usize,
+    gpu: Option<GpuRenderer>,
+    times: Vec<ImageTimes>,
 }
 
 impl Recorder {
@@ -369,7 +429,15 @@ impl Recorder {
     pub fn new(scene: &Scene, dir: &Path) -> Option<Recorder> {
         let settings = scene.render.clone()?;
         let interval = scene.output.render_interval?;
-        Some(Recorder { settings, interval, next: 0.0, dir: dir.to_path_buf(), written: 0 })
+        Some(Recorder {
+            settings,
+            interval,
+            next: 0.0,
+            dir: dir.to_path_buf(),
+            written: 0,
+            gpu: None,
+            times: Vec::new(),
+        })
     }
 
     /// Renders the backend's state when simulated time `t` has reached the next image time.
@@ -385,8 +453,14 @@ impl Recorder {
             return Ok(());
         }
         self.next = ((t / self.interval).floor() + 1.0) * self.interval;
+        if self.gpu.is_none() && backend.name() == "cuda" && comm.size() == 1 {
+            self.gpu = Some(GpuRenderer::new(scene, 0)?);
+        }
+        let started = Instant::now();
         let snapshot = backend.snapshot();
-        let rendered = render(scene, &self.settings, &snapshot.position, comm, backend.layout())?;
+        let snapshot_seconds = started.elapsed().as_secs_f64();
+        let rendered = render(scene, &self.settings, &snapshot.position, comm, backend.layout(), self.gpu.as_mut())?;
+        let writing = Instant::now();
         let written = match &rendered.image {
             Some(image) => image.write_png(&image_path(&self.dir, self.written)),
             None => Ok(()),
@@ -399,8 +473,34 @@ impl Recorder {
                 source: std::io::Error::other("rank 0 could not write the image"),
             });
         }
+        self.times.push(ImageTimes {
+            snapshot: snapshot_seconds,
+            volume: rendered.stats.volume_seconds,
+            trace: rendered.stats.trace_seconds,
+            write: writing.elapsed().as_secs_f64(),
+        });
         self.written += 1;
         Ok(())
+    }
+
+    /// The medians of what this run's images cost (`None` before the first).
+    pub fn summary(&self) -> Option<RenderSummary> {
+        if self.times.is_empty() {
+            return None;
+        }
+        let median = |f: fn(&ImageTimes) -> f64| crate::backend::median(self.times.iter().map(f).collect());
+        let [width, height] = self.settings.size;
+        Some(RenderSummary {
+            images: self.times.len() as u64,
+            renderer: if self.gpu.is_some() { "cuda" } else { "cpu" }.to_string(),
+            seconds: median(|t| t.snapshot + t.volume + t.trace + t.write),
+            snapshot_seconds: median(|t| t.snapshot),
+            volume_seconds: median(|t| t.volume),
+            trace_seconds: median(|t| t.trace),
+            write_seconds: median(|t| t.write),
+            width,
+            height,
+        })
     }
 
     /// Images written so far.

@@ -9,7 +9,8 @@ use quick_xml::events::Event;
 use vtkio::model::DataSet;
 use vtkio::Vtk;
 
-use super::{image_path, render, Animation, RenderError};
+use super::{image_path, render, Animation, GpuRenderer, RenderError};
+use crate::backend::BackendChoice;
 use crate::comm::Single;
 use crate::scene::{Render, Scene};
 
@@ -28,6 +29,8 @@ pub enum ReplayError {
     Frame { path: PathBuf, message: String },
     #[error("--fps must be a positive number, found {0}")]
     Fps(f64),
+    #[error("--backend cuda: no usable GPU: {0}")]
+    NoGpu(String),
     #[error(transparent)]
     Render(#[from] RenderError),
     #[error("ffmpeg could not write {path} ({status}): {stderr}")]
@@ -41,7 +44,8 @@ impl crate::ExitStatus for ReplayError {
             ReplayError::Read { .. }
             | ReplayError::NoScene { .. }
             | ReplayError::NoFrames { .. }
-            | ReplayError::Fps(_) => 2,
+            | ReplayError::Fps(_)
+            | ReplayError::NoGpu(_) => 2,
             _ => 1,
         }
     }
@@ -55,6 +59,8 @@ pub struct Replayed {
     pub animation: PathBuf,
     /// The MP4, when ffmpeg is on PATH.
     pub video: Option<PathBuf>,
+    /// What rendered the frames: the GPU's name, or "CPU".
+    pub renderer: String,
 }
 
 /// The scene file named by `run_dir/summary.json` (as given to `sph run`).
@@ -127,11 +133,24 @@ pub fn positions(path: &Path) -> Result<Vec<[f32; 3]>, ReplayError> {
 }
 
 /// Renders every frame of `run_dir` with the scene's `render` settings (its defaults when it
-/// has no `render` node) into `out`, then the animation at `fps` frames per second.
-pub fn replay(scene: &Scene, run_dir: &Path, out: &Path, fps: f64) -> Result<Replayed, ReplayError> {
+/// has no `render` node) into `out`, then the animation at `fps` frames per second; on GPU 0
+/// when `backend` asks for it (`auto`: when one is usable).
+pub fn replay(
+    scene: &Scene,
+    run_dir: &Path,
+    out: &Path,
+    fps: f64,
+    backend: BackendChoice,
+) -> Result<Replayed, ReplayError> {
     if !(fps.is_finite() && fps > 0.0) {
         return Err(ReplayError::Fps(fps));
     }
+    let mut gpu = match (backend, crate::backend::cuda_driver()) {
+        (BackendChoice::Cpu, _) | (BackendChoice::Auto, Err(_)) => None,
+        (BackendChoice::Cuda, Err(why)) => return Err(ReplayError::NoGpu(why)),
+        (_, Ok(())) => Some(GpuRenderer::new(scene, 0).map_err(RenderError::from)?),
+    };
+    let renderer = gpu.as_ref().map_or_else(|| "CPU".to_string(), |g| g.device().to_string());
     let list = frames(run_dir)?;
     let settings = scene.render.clone().unwrap_or_else(|| Render::defaults(&scene.fluid));
     std::fs::create_dir_all(out).map_err(|source| RenderError::Io { path: out.to_path_buf(), source })?;
@@ -140,13 +159,14 @@ pub fn replay(scene: &Scene, run_dir: &Path, out: &Path, fps: f64) -> Result<Rep
     let mut apng = Animation::create(&animation, width, height, list.len() as u32, fps)?;
     for (index, (_, file)) in list.iter().enumerate() {
         let particles = positions(file)?;
-        let image = render(scene, &settings, &particles, &Single, None)?.image.expect("one rank is rank 0");
+        let image =
+            render(scene, &settings, &particles, &Single, None, gpu.as_mut())?.image.expect("one rank is rank 0");
         image.write_png(&image_path(out, index))?;
         apng.push(&image)?;
     }
     apng.finish()?;
     let video = mp4(out, fps)?;
-    Ok(Replayed { frames: list.len(), animation, video })
+    Ok(Replayed { frames: list.len(), animation, video, renderer })
 }
 
 /// `out/animation.mp4` from the `render_NNNNN.png` in `out`, by ffmpeg (H.264 where it has it,

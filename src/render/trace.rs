@@ -93,11 +93,10 @@ pub struct Traced {
     stack: Vec<Ray>,
 }
 
-/// Everything a ray meets, on one rank.
-pub struct Tracer<'a> {
-    pub volume: &'a Volume,
+/// What a ray meets besides the density, and how it marches: the same on every rank and on
+/// both renderers (the GPU's `render::gpu` takes it as it is).
+pub struct Optics<'a> {
     pub env: &'a Environment,
-    pub partition: Partition<'a>,
     /// The box rays march in (`None` without fluid).
     pub march_box: Option<(V3, V3)>,
     pub threshold: f32,
@@ -109,13 +108,20 @@ pub struct Tracer<'a> {
     pub absorption_length: f32,
 }
 
+/// Everything a ray meets, on one rank.
+pub struct Tracer<'a> {
+    pub volume: &'a Volume,
+    pub partition: Partition<'a>,
+    pub optics: Optics<'a>,
+}
+
 impl Tracer<'_> {
     /// A ray from `origin` along the unit `dir`, its march range set from the fluid's box and
     /// the environment.
     pub fn spawn(&self, origin: V3, dir: V3, weight: V3, pixel: u32, remaining: u32, inside: bool) -> Ray {
         let (mut t_start, mut t_limit) = (0.0, 0.0);
-        if let Some((near, far, _, _)) = self.march_box.and_then(|(lo, hi)| vec3::slab(origin, dir, lo, hi)) {
-            let surface = self.env.hit(origin, dir).map_or(f32::INFINITY, |s| s.t);
+        if let Some((near, far, _, _)) = self.optics.march_box.and_then(|(lo, hi)| vec3::slab(origin, dir, lo, hi)) {
+            let surface = self.optics.env.hit(origin, dir).map_or(f32::INFINITY, |s| s.t);
             t_start = near.max(0.0);
             t_limit = far.min(surface).max(t_start);
         }
@@ -124,15 +130,15 @@ impl Tracer<'_> {
 
     #[inline]
     fn t(&self, ray: &Ray, k: u32) -> f32 {
-        (ray.t_start + k as f32 * self.dt).min(ray.t_limit)
+        (ray.t_start + k as f32 * self.optics.dt).min(ray.t_limit)
     }
 
     #[inline]
     fn crossed(&self, ray: &Ray, density: f32) -> bool {
         if ray.inside != 0 {
-            density < self.threshold
+            density < self.optics.threshold
         } else {
-            density >= self.threshold
+            density >= self.optics.threshold
         }
     }
 
@@ -183,13 +189,13 @@ impl Tracer<'_> {
     /// that brick.
     fn skip(&self, ray: &Ray, t_k: f32) -> Option<u32> {
         let (brick, lo, hi) = self.volume.brick(vec3::along(ray.origin, ray.dir, t_k))?;
-        let empty = if ray.inside != 0 { lo >= self.threshold } else { hi < self.threshold };
+        let empty = if ray.inside != 0 { lo >= self.optics.threshold } else { hi < self.optics.threshold };
         if !empty {
             return None;
         }
         let (min, max) = self.volume.brick_box(brick);
         let (_, exit, _, _) = vec3::slab(ray.origin, ray.dir, min, max)?;
-        let mut k = ((exit.min(ray.t_limit) - ray.t_start) / self.dt).floor().max(0.0) as u32;
+        let mut k = ((exit.min(ray.t_limit) - ray.t_start) / self.optics.dt).floor().max(0.0) as u32;
         while k > ray.k {
             let p = vec3::along(ray.origin, ray.dir, self.t(ray, k));
             if self.volume.brick(p).is_some_and(|b| b.0 == brick) {
@@ -207,10 +213,10 @@ impl Tracer<'_> {
             return true;
         }
         let (min, max) = self.partition.region();
-        let pad = self.dt;
+        let pad = self.optics.dt;
         let grown = (min.map(|c| c - pad), max.map(|c| c + pad));
         let Some((near, far, _, _)) = vec3::slab(ray.origin, ray.dir, grown.0, grown.1) else { return false };
-        ray.k = (((near - ray.t_start) / self.dt).floor() - 1.0).max(0.0) as u32;
+        ray.k = (((near - ray.t_start) / self.optics.dt).floor() - 1.0).max(0.0) as u32;
         loop {
             let t_k = self.t(ray, ray.k);
             if t_k >= ray.t_limit || t_k > far {
@@ -238,7 +244,7 @@ impl Tracer<'_> {
     /// The diffuse colour of the fluid's surface with outward normal `normal` seen along `dir`.
     pub fn diffuse(&self, normal: V3, dir: V3) -> V3 {
         let facing = if vec3::dot(normal, dir) > 0.0 { vec3::scale(normal, -1.0) } else { normal };
-        vec3::scale(self.colour, self.env.lambert(facing))
+        vec3::scale(self.optics.colour, self.optics.env.lambert(facing))
     }
 
     /// The weight of `ray` after travelling to `t` (absorbed inside the fluid, Beer-Lambert).
@@ -246,8 +252,8 @@ impl Tracer<'_> {
         if ray.inside == 0 {
             return ray.weight;
         }
-        let d = t / self.absorption_length;
-        std::array::from_fn(|c| ray.weight[c] * self.colour[c].max(1e-3).powf(d))
+        let d = t / self.optics.absorption_length;
+        std::array::from_fn(|c| ray.weight[c] * self.optics.colour[c].max(1e-3).powf(d))
     }
 
     /// Follows `ray` and the rays it spawns on this rank: their light into `out.light`, the
@@ -259,7 +265,7 @@ impl Tracer<'_> {
             match self.march(&mut ray) {
                 March::Leave(rank) => out.forward.push((rank, ray)),
                 March::End => {
-                    let light = vec3::mul(self.absorbed(&ray, ray.t_limit), self.env.shade(ray.origin, ray.dir));
+                    let light = vec3::mul(self.absorbed(&ray, ray.t_limit), self.optics.env.shade(ray.origin, ray.dir));
                     out.light.push((ray.pixel, light));
                 }
                 March::Hit(t) => {
@@ -281,7 +287,7 @@ impl Tracer<'_> {
     /// lower index; total internal reflection reflects everything.
     fn split(&self, ray: &Ray, p: V3, normal: V3, weight: V3, stack: &mut Vec<Ray>) {
         let inside = ray.inside != 0;
-        let n = self.refractive_index;
+        let n = self.optics.refractive_index;
         // The normal on the ray's side, and n1 / n2.
         let (facing, eta) = if inside { (vec3::scale(normal, -1.0), n) } else { (normal, 1.0 / n) };
         let cos_i = (-vec3::dot(ray.dir, facing)).clamp(0.0, 1.0);

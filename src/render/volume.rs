@@ -45,6 +45,11 @@ pub fn lattice(bounds: &Region, voxel: f32) -> ([i64; 3], [usize; 3]) {
     (first, dims)
 }
 
+/// Bricks per axis of a volume with `dims` nodes per axis.
+pub fn bricks(dims: [usize; 3]) -> [usize; 3] {
+    dims.map(|d| (d - 1).div_ceil(BRICK))
+}
+
 impl Volume {
     /// The density of `positions` (each of mass `mass`) at the nodes covering `bounds`.
     pub fn build<K: SmoothingKernel>(
@@ -100,7 +105,7 @@ impl Volume {
             }
             chunk.iter_mut().for_each(|v| *v *= mass);
         });
-        let bricks = dims.map(|d| (d - 1).div_ceil(BRICK));
+        let bricks = bricks(dims);
         let brick_range = (0..bricks.iter().product::<usize>())
             .into_par_iter()
             .map(|b| {

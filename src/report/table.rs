@@ -122,6 +122,10 @@ pub fn describe(column: &str) -> (String, &'static str, f64) {
         "bytes_exchanged" => ("bytes exchanged", "MB", 1e-6),
         "imbalance" => ("imbalance max/mean", "", 1.0),
         "bytes_per_particle" => ("device bytes/particle", "B", 1.0),
+        "render_seconds" => ("time per image", "ms", 1e3),
+        "render_volume" => ("density volume", "ms", 1e3),
+        "render_trace" => ("rays", "ms", 1e3),
+        "render_per_step" => ("volume + rays per step", "steps", 1.0),
         "boundary_particles" => ("boundary particles", "", 1.0),
         other => (other.strip_prefix("sweep.").unwrap_or(other), "", 1.0),
     };

@@ -151,3 +151,4 @@ pub fn no_temporaries(dir: &std::path::Path) {
 pub mod decomposed;
 pub mod diagnostics;
 pub mod hard_cases;
+pub mod render;

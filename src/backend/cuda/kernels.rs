@@ -12,7 +12,49 @@ const WALL: Group = Group::Physics(Slot::Wall);
 /// kernels/common.cuh, included by every kernel file.
 pub const COMMON_HEADER: &str = include_str!("../../../kernels/common.cuh");
 
-/// One kernel file: one NVRTC program, one loaded module.
+/// One translation unit for NVRTC: its file name under kernels/ (also the program name, so it
+/// heads every log line), its text, and the groups of defines it reads (its generated headers
+/// hold only these).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Unit {
+    pub name: &'static str,
+    pub source: &'static str,
+    pub groups: &'static [Group],
+}
+
+impl From<KernelFile> for Unit {
+    fn from(file: KernelFile) -> Unit {
+        Unit { name: file.file_name(), source: file.source(), groups: file.groups() }
+    }
+}
+
+/// kernels/render.cu: the renderer's density volume and ray tracing (`render::gpu`), compiled
+/// only when a scene renders on the GPU, with the scene's smoothing kernel.
+pub const RENDER: Unit =
+    Unit { name: "render.cu", source: include_str!("../../../kernels/render.cu"), groups: &[KERNEL] };
+
+/// The kernels of kernels/render.cu.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RenderKernel {
+    Scatter,
+    Bricks,
+    Trace,
+}
+
+impl RenderKernel {
+    pub const ALL: [RenderKernel; 3] = [RenderKernel::Scatter, RenderKernel::Bricks, RenderKernel::Trace];
+
+    /// The function name in kernels/render.cu.
+    pub fn name(self) -> &'static str {
+        match self {
+            RenderKernel::Scatter => "render_scatter",
+            RenderKernel::Bricks => "render_bricks",
+            RenderKernel::Trace => "render_trace",
+        }
+    }
+}
+
+/// One kernel file of the solver: one NVRTC program, one loaded module.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum KernelFile {
     Hash,
@@ -231,9 +273,16 @@ mod tests {
     }
 
     #[test]
+    fn every_render_kernel_is_defined_in_render_cu() {
+        for k in RenderKernel::ALL {
+            assert!(RENDER.source.contains(&format!("void {}(", k.name())), "{} not in render.cu", k.name());
+        }
+        assert_eq!(RENDER.source.matches("extern \"C\" __global__").count(), RenderKernel::ALL.len());
+    }
+
+    #[test]
     fn every_cuda_function_names_its_rust_twin() {
-        for f in KernelFile::ALL {
-            let src = f.source();
+        for Unit { name, source: src, .. } in KernelFile::ALL.map(Unit::from).into_iter().chain([RENDER]) {
             let lines: Vec<&str> = src.lines().collect();
             for (i, line) in lines.iter().enumerate() {
                 if line.starts_with("extern \"C\" __global__") {
@@ -241,7 +290,7 @@ mod tests {
                     assert!(
                         above.iter().any(|l| l.contains("Rust twin")),
                         "{}:{} has no `Rust twin` comment",
-                        f.file_name(),
+                        name,
                         i + 1
                     );
                 }

@@ -19,7 +19,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use cudarc::nvrtc::sys;
 
 use super::config::{Headers, Specialisation};
-use super::kernels::{KernelFile, COMMON_HEADER};
+use super::kernels::{Unit, COMMON_HEADER};
 use super::CudaError;
 
 /// Whether libnvrtc can be loaded (cudarc panics on first use when it cannot).
@@ -162,9 +162,10 @@ fn log(prog: &Program) -> String {
 }
 
 /// Compiles one kernel file for a specialisation (no cache).
-pub fn compile_file(file: KernelFile, spec: &Specialisation, arch: i32) -> Result<Vec<u8>, CudaError> {
-    let generated = spec.headers(file.groups());
-    compile_source(file.file_name(), file.source(), &program_headers(COMMON_HEADER, &generated), &options(arch))
+pub fn compile_file(file: impl Into<Unit>, spec: &Specialisation, arch: i32) -> Result<Vec<u8>, CudaError> {
+    let unit = file.into();
+    let generated = spec.headers(unit.groups);
+    compile_source(unit.name, unit.source, &program_headers(COMMON_HEADER, &generated), &options(arch))
 }
 
 /// The headers a kernel file is compiled with: `common` as kernels/common.cuh and the two
@@ -206,14 +207,15 @@ fn memory_cache() -> &'static Mutex<HashMap<u128, Arc<Vec<u8>>>> {
 }
 
 /// The cache key of one kernel file for a specialisation, architecture and NVRTC version.
-pub fn cache_key(file: KernelFile, spec: &Specialisation, arch: i32, nvrtc: (i32, i32)) -> u128 {
-    let [(_, config), (_, effects)] = spec.headers(file.groups());
+pub fn cache_key(file: impl Into<Unit>, spec: &Specialisation, arch: i32, nvrtc: (i32, i32)) -> u128 {
+    let unit = file.into();
+    let [(_, config), (_, effects)] = spec.headers(unit.groups);
     let opts = options(arch).join(" ");
     let version = format!("nvrtc {}.{} sm_{arch}", nvrtc.0, nvrtc.1);
     fnv1a128(&[
         b"sph cuda module v2",
-        file.file_name().as_bytes(),
-        file.source().as_bytes(),
+        unit.name.as_bytes(),
+        unit.source.as_bytes(),
         COMMON_HEADER.as_bytes(),
         config.as_bytes(),
         effects.as_bytes(),
@@ -233,11 +235,12 @@ pub enum Origin {
 /// The CUBIN of one kernel file: from the memory cache, the disk cache, or NVRTC (then cached).
 /// `fresh` bypasses both caches for reading (a cached CUBIN the driver rejected).
 pub fn cubin(
-    file: KernelFile,
+    file: impl Into<Unit>,
     spec: &Specialisation,
     arch: i32,
     fresh: bool,
 ) -> Result<(Arc<Vec<u8>>, Origin), CudaError> {
+    let file = file.into();
     let key = cache_key(file, spec, arch, version()?);
     if !fresh {
         if let Some(c) = memory_cache().lock().ok().and_then(|m| m.get(&key).cloned()) {

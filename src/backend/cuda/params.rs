@@ -205,6 +205,57 @@ device_struct! {
     }
 }
 
+device_struct! {
+    /// One image of the renderer on the GPU (CUDA twin: `RenderParams` in kernels/render.cu; filled
+    /// by `render::gpu` from the CPU renderer's volume lattice, camera, tracer and environment).
+    pub struct RenderParams {
+        /// The density volume: lattice index of the first node, nodes and bricks per axis.
+        pub first: [i32; 3],
+        pub dims: [u32; 3],
+        pub bricks: [u32; 3],
+        pub voxel: f32,
+        pub inv_voxel: f32,
+        /// Particles scattered into the volume, the mass of each \[kg\], the kernel's support
+        /// radius \[m\] and its square.
+        pub n: u32,
+        pub mass: f32,
+        pub support: f32,
+        pub support2: f32,
+        /// The camera (`render::Camera`).
+        pub eye: [f32; 3],
+        pub forward: [f32; 3],
+        pub right: [f32; 3],
+        pub up: [f32; 3],
+        pub tan_half: f32,
+        pub width: u32,
+        pub height: u32,
+        /// The tracer (`render::trace::Tracer`): the box rays march in (when there is fluid).
+        pub has_fluid: u32,
+        pub march_min: [f32; 3],
+        pub march_max: [f32; 3],
+        pub threshold: f32,
+        pub dt: f32,
+        pub refractive_index: f32,
+        pub colour: [f32; 3],
+        pub absorption_length: f32,
+        pub depth: u32,
+        /// `render::gpu::MODE_*`.
+        pub mode: u32,
+        /// The environment (`render::environment::Environment`); `closed`: bit f for tank face f.
+        pub up_axis: u32,
+        pub up_sign: f32,
+        pub light: [f32; 3],
+        pub has_tank: u32,
+        pub tank_min: [f32; 3],
+        pub tank_max: [f32; 3],
+        pub closed: u32,
+        pub floor_face: u32,
+        pub square: f32,
+        /// Solid boxes (6 floats each: min, max).
+        pub solids: u32,
+    }
+}
+
 // SAFETY: `geometry::WallBox` is a `#[repr(C)]` struct of six f32 and a u32, read by the kernels
 // as the `WallBox` of kernels/probes.cu (the same fields in the same order).
 unsafe impl DeviceRepr for crate::scene::geometry::WallBox {}
@@ -250,8 +301,19 @@ pub fn layouts() -> Vec<Layout> {
 /// A CUDA translation unit that fails to compile unless the structs of kernels/common.cuh have
 /// exactly the Rust layouts.
 pub fn layout_check_source() -> String {
-    let mut src = String::from("#include \"common.cuh\"\n\n");
-    for layout in layouts() {
+    layout_check("common.cuh", &layouts())
+}
+
+/// `layout_check_source` for the struct of kernels/render.cu (compiled with that file as a header).
+pub fn render_layout_check_source() -> String {
+    layout_check("render.cu", &[RenderParams::layout()])
+}
+
+/// A translation unit including `include` that fails to compile unless its mirrors of `layouts`
+/// have exactly the Rust layouts.
+fn layout_check(include: &str, layouts: &[Layout]) -> String {
+    let mut src = format!("#include \"{include}\"\n\n");
+    for layout in layouts {
         let name = layout.name;
         let _ = writeln!(
             src,
@@ -316,5 +378,6 @@ mod tests {
         assert_eq!(StepParams::layout().size, 192);
         assert_eq!(Scalars::layout().size, 56);
         assert_eq!(RouteParams::layout().size, 48);
+        assert_eq!(RenderParams::layout().size, 248);
     }
 }

@@ -1,0 +1,272 @@
+//! The renderer on a CUDA GPU (kernels/render.cu): the same density volume, march, bisection,
+//! Fresnel split and environment as the CPU renderer (`volume`, `trace`, `environment`), each
+//! device function the twin of its Rust function, for one rank. The module is compiled (NVRTC,
+//! cached like the solver's) only when a scene renders on the GPU.
+//!
+//! Per image: the particles are uploaded, scattered into the node grid (atomic adds), each
+//! brick's node range reduced, and one thread per pixel traces its rays on an explicit stack and
+//! writes the pixel's 8-bit sRGB; only the image comes back.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use cudarc::driver::{CudaContext, CudaFunction, CudaSlice, CudaStream, LaunchConfig, PushKernelArg};
+use cudarc::nvrtc::Ptx;
+
+use super::camera::Camera;
+use super::trace::Optics;
+use super::vec3::V3;
+use crate::backend::cuda::config::{Specialisation, BLOCK};
+use crate::backend::cuda::kernels::{RenderKernel, RENDER};
+use crate::backend::cuda::params::RenderParams;
+use crate::backend::cuda::{context_error, nvrtc, require_libraries, CudaError};
+use crate::scene::{RenderMode, Scene};
+
+/// `RenderParams::mode` of ray tracing (CUDA twin: `RENDER_RAYTRACE`).
+pub const MODE_RAYTRACE: u32 = 0;
+/// `RenderParams::mode` of diffuse shading (CUDA twin: `RENDER_DIFFUSE`).
+pub const MODE_DIFFUSE: u32 = 1;
+/// The largest `render depth` the device stack holds (the schema's bound; CUDA twin:
+/// `RENDER_STACK` - 1).
+pub const MAX_DEPTH: u32 = 8;
+
+/// Device buffers, grown as images need and kept between images.
+#[derive(Default)]
+struct Buffers {
+    positions: Option<CudaSlice<f32>>,
+    values: Option<CudaSlice<f32>>,
+    ranges: Option<CudaSlice<f32>>,
+    solids: Option<CudaSlice<f32>>,
+    rgb: Option<CudaSlice<u8>>,
+}
+
+/// The renderer's module on one GPU.
+pub struct GpuRenderer {
+    stream: Arc<CudaStream>,
+    functions: Vec<CudaFunction>,
+    /// The generated headers the module was compiled with (the scene's smoothing kernel).
+    compiled_for: crate::backend::cuda::config::Headers,
+    buffers: Buffers,
+    device: String,
+}
+
+/// What one image cost on the GPU \[s\]: the particles' upload and the volume (scatter and
+/// bricks), and the tracing with the image's download.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct GpuTimes {
+    pub volume: f64,
+    pub trace: f64,
+}
+
+fn driver(what: &'static str) -> impl FnOnce(cudarc::driver::DriverError) -> CudaError {
+    move |source| CudaError::Driver { what: what.to_string(), source }
+}
+
+fn launch_config(items: usize) -> LaunchConfig {
+    LaunchConfig {
+        grid_dim: (items.div_ceil(BLOCK as usize).max(1) as u32, 1, 1),
+        block_dim: (BLOCK, 1, 1),
+        shared_mem_bytes: 0,
+    }
+}
+
+/// `slot` holding at least `len` elements (reallocated, not copied, when smaller).
+fn ensure<'a, T: cudarc::driver::DeviceRepr + cudarc::driver::ValidAsZeroBits>(
+    stream: &Arc<CudaStream>,
+    slot: &'a mut Option<CudaSlice<T>>,
+    len: usize,
+    what: &'static str,
+) -> Result<&'a mut CudaSlice<T>, CudaError> {
+    if slot.as_ref().is_none_or(|s| s.len() < len) {
+        *slot = None;
+        let bytes = len.max(1) * size_of::<T>();
+        let (free, total) = stream.context().mem_get_info().unwrap_or((usize::MAX, 0));
+        if bytes > free {
+            return Err(CudaError::OutOfMemory { what, bytes, allocated: 0, free, total });
+        }
+        let fresh = stream.alloc_zeros::<T>(len.max(1)).map_err(|_| {
+            let (free, total) = stream.context().mem_get_info().unwrap_or((0, 0));
+            CudaError::OutOfMemory { what, bytes, allocated: 0, free, total }
+        })?;
+        *slot = Some(fresh);
+    }
+    Ok(slot.as_mut().expect("allocated above"))
+}
+
+impl GpuRenderer {
+    /// The renderer for `scene` on GPU `ordinal` (kernels/render.cu compiled with its smoothing
+    /// kernel, or taken from the cache).
+    pub fn new(scene: &Scene, ordinal: usize) -> Result<GpuRenderer, CudaError> {
+        require_libraries()?;
+        let ctx = CudaContext::new(ordinal).map_err(|e| context_error(ordinal, e))?;
+        let device = ctx.name().map_err(driver("reading the device name"))?;
+        let stream = ctx.default_stream();
+        let mut renderer = GpuRenderer {
+            stream,
+            functions: Vec::new(),
+            compiled_for: Default::default(),
+            buffers: Buffers::default(),
+            device,
+        };
+        renderer.load(scene)?;
+        Ok(renderer)
+    }
+
+    /// The device's name.
+    pub fn device(&self) -> &str {
+        &self.device
+    }
+
+    /// Loads the module for the scene's smoothing kernel, unless it is the one loaded.
+    fn load(&mut self, scene: &Scene) -> Result<(), CudaError> {
+        let spec = Specialisation::from_scene(scene, false);
+        let headers = spec.headers(RENDER.groups);
+        if !self.functions.is_empty() && headers == self.compiled_for {
+            return Ok(());
+        }
+        let ctx = self.stream.context();
+        let (major, minor) = ctx.compute_capability().map_err(driver("reading the compute capability"))?;
+        let arch = nvrtc::arch_for(major, minor)?;
+        let (cubin, origin) = nvrtc::cubin(RENDER, &spec, arch, false)?;
+        let module = match ctx.load_module(Ptx::from_binary(cubin.to_vec())) {
+            Ok(m) => m,
+            Err(_) if origin != nvrtc::Origin::Compiled => {
+                let (fresh, _) = nvrtc::cubin(RENDER, &spec, arch, true)?;
+                ctx.load_module(Ptx::from_binary(fresh.to_vec())).map_err(driver("loading kernels/render.cu"))?
+            }
+            Err(e) => return Err(driver("loading kernels/render.cu")(e)),
+        };
+        self.functions = RenderKernel::ALL
+            .iter()
+            .map(|k| module.load_function(k.name()).map_err(driver("loading a kernel of kernels/render.cu")))
+            .collect::<Result<_, _>>()?;
+        self.compiled_for = headers;
+        Ok(())
+    }
+
+    /// The 8-bit sRGB pixels (row-major, top row first) of the particles `held` (the volume's
+    /// particles) seen by `camera` with `optics`, on the volume lattice's nodes (first node and
+    /// nodes per axis, `volume::lattice`) `voxel` apart; and what it cost.
+    #[allow(clippy::too_many_arguments)]
+    pub fn render(
+        &mut self,
+        scene: &Scene,
+        mode: RenderMode,
+        depth: u32,
+        held: &[V3],
+        lattice: ([i64; 3], [usize; 3]),
+        voxel: f32,
+        optics: &Optics,
+        camera: &Camera,
+    ) -> Result<(Vec<u8>, GpuTimes), CudaError> {
+        self.load(scene)?;
+        let started = Instant::now();
+        let params = params(scene, mode, depth.min(MAX_DEPTH), held.len(), (lattice, voxel), optics, camera);
+        let nodes = params.dims.iter().map(|&d| d as usize).product::<usize>();
+        let bricks = params.bricks.iter().map(|&b| b as usize).product::<usize>();
+        let pixels = (params.width * params.height) as usize;
+        let solids: Vec<f32> = optics.env.solids().iter().flat_map(|(lo, hi)| lo.iter().chain(hi).copied()).collect();
+        let stream = self.stream.clone();
+        let b = &mut self.buffers;
+        let flat: &[f32] = bytemuck::cast_slice(held);
+        let positions = ensure(&stream, &mut b.positions, flat.len(), "the render's particle positions")?;
+        stream.memcpy_htod(flat, positions).map_err(driver("uploading the particles to render"))?;
+        let values = ensure(&stream, &mut b.values, nodes, "the render's density volume")?;
+        stream.memset_zeros(values).map_err(driver("clearing the density volume"))?;
+        let ranges = ensure(&stream, &mut b.ranges, 2 * bricks, "the render's brick ranges")?;
+        let solid_buffer = ensure(&stream, &mut b.solids, solids.len(), "the render's solids")?;
+        if !solids.is_empty() {
+            stream.memcpy_htod(&solids, solid_buffer).map_err(driver("uploading the solids"))?;
+        }
+        let rgb = ensure(&stream, &mut b.rgb, 3 * pixels, "the rendered image")?;
+        let f = &self.functions;
+        if !held.is_empty() {
+            let mut l = stream.launch_builder(&f[RenderKernel::Scatter as usize]);
+            l.arg(&params).arg(&*positions).arg(&mut *values);
+            // SAFETY: render_scatter(RenderParams, const float* positions, float* values) reads
+            // 3 n floats (n = held.len(), uploaded above) and writes inside the dims product of
+            // nodes (`values` holds at least that many).
+            unsafe { l.launch(launch_config(held.len())) }
+                .map_err(|source| CudaError::Launch { kernel: RenderKernel::Scatter.name(), source })?;
+        }
+        let mut l = stream.launch_builder(&f[RenderKernel::Bricks as usize]);
+        l.arg(&params).arg(&*values).arg(&mut *ranges);
+        // SAFETY: render_bricks(RenderParams, const float* values, float2* ranges) reads the nodes
+        // and writes one float2 per brick (`ranges` holds 2 floats per brick).
+        unsafe { l.launch(launch_config(bricks)) }
+            .map_err(|source| CudaError::Launch { kernel: RenderKernel::Bricks.name(), source })?;
+        stream.synchronize().map_err(|source| CudaError::Execution { what: "building the density volume", source })?;
+        let volume = started.elapsed().as_secs_f64();
+        let mut l = stream.launch_builder(&f[RenderKernel::Trace as usize]);
+        l.arg(&params).arg(&*values).arg(&*ranges).arg(&*solid_buffer).arg(&mut *rgb);
+        // SAFETY: render_trace(RenderParams, const float* values, const float2* ranges, const
+        // float* solids, unsigned char* rgb) reads the volume and bricks above, 6 floats per
+        // solid (params.solids of them), and writes 3 bytes per pixel of width x height.
+        unsafe { l.launch(launch_config(pixels)) }
+            .map_err(|source| CudaError::Launch { kernel: RenderKernel::Trace.name(), source })?;
+        let mut image = stream
+            .clone_dtoh(&rgb.slice(..3 * pixels))
+            .map_err(|source| CudaError::Execution { what: "tracing the image", source })?;
+        image.truncate(3 * pixels);
+        Ok((image, GpuTimes { volume, trace: started.elapsed().as_secs_f64() - volume }))
+    }
+}
+
+/// The launch parameters of one image, from the CPU renderer's own settings.
+fn params(
+    scene: &Scene,
+    mode: RenderMode,
+    depth: u32,
+    particles: usize,
+    ((first, dims), voxel): (([i64; 3], [usize; 3]), f32),
+    optics: &Optics,
+    camera: &Camera,
+) -> RenderParams {
+    let (forward, right, up, tan_half) = camera.basis();
+    let support = scene.fluid.kernel_radius as f32;
+    let env = optics.env;
+    let (up_axis, up_sign) = env.up();
+    let tank = env.tank_faces();
+    let (march_min, march_max) = optics.march_box.unwrap_or(([0.0; 3], [0.0; 3]));
+    RenderParams {
+        first: first.map(|f| f as i32),
+        dims: dims.map(|d| d as u32),
+        bricks: super::volume::bricks(dims).map(|b| b as u32),
+        voxel,
+        inv_voxel: 1.0 / voxel,
+        n: particles as u32,
+        mass: scene.fluid.mass as f32,
+        support,
+        support2: support * support,
+        eye: camera.eye,
+        forward,
+        right,
+        up,
+        tan_half,
+        width: camera.width(),
+        height: camera.height(),
+        has_fluid: optics.march_box.is_some() as u32,
+        march_min,
+        march_max,
+        threshold: optics.threshold,
+        dt: optics.dt,
+        refractive_index: optics.refractive_index,
+        colour: optics.colour,
+        absorption_length: optics.absorption_length,
+        depth,
+        mode: match mode {
+            RenderMode::Raytrace => MODE_RAYTRACE,
+            RenderMode::Diffuse => MODE_DIFFUSE,
+        },
+        up_axis: up_axis as u32,
+        up_sign,
+        light: env.light,
+        has_tank: tank.is_some() as u32,
+        tank_min: tank.map_or([0.0; 3], |t| t.min),
+        tank_max: tank.map_or([0.0; 3], |t| t.max),
+        closed: tank.map_or(0, |t| t.closed),
+        floor_face: tank.map_or(0, |t| t.floor as u32),
+        square: tank.map_or(1.0, |t| t.square),
+        solids: env.solids().len() as u32,
+    }
+}
