@@ -145,6 +145,9 @@ pub fn summary(scene: &Scene) -> String {
     line("time step", time_stepping(&scene.time, cfl_bound(scene)));
     line("decomposition", decomposition(&scene.decomposition));
     line("output", output(&scene.output));
+    if let Some(r) = &scene.render {
+        line("render", render(r, scene.output.render_interval));
+    }
     line("probes", probes(&scene.probes));
     line(
         "guard",
@@ -184,6 +187,15 @@ fn decomposition(d: &Decomposition) -> String {
             format!("dynamic slabs along {}, every {interval} steps above {tolerance} imbalance", AXIS[*axis])
         }
     }
+}
+
+fn render(r: &Render, interval: Option<f64>) -> String {
+    let mode = match r.mode {
+        RenderMode::Raytrace => format!("ray traced to depth {}", r.depth),
+        RenderMode::Diffuse => "diffuse".to_string(),
+    };
+    let when = interval.map_or("with `sph render` only".to_string(), |dt| format!("every {dt} s"));
+    format!("{mode}, {} x {}, voxel {} m, iso-surface at {} kg/m^3; {when}", r.size[0], r.size[1], num(r.voxel), num(r.threshold))
 }
 
 fn output(o: &Output) -> String {
