@@ -456,6 +456,10 @@ pub trait Backend {
     fn density_along(&mut self, line: &GaugeLine) -> Vec<f64>;
     /// Host copy of the fluid state.
     fn snapshot(&mut self) -> Snapshot;
+    /// Host copy of the fluid positions alone (what an image needs), in `snapshot`'s order.
+    fn positions(&mut self) -> Vec<[f32; 3]> {
+        self.snapshot().position
+    }
     /// Device bytes per fluid particle, every buffer counted (GPU backends).
     fn bytes_per_particle(&self) -> Option<f64> {
         None

@@ -385,7 +385,7 @@ pub fn image_path(dir: &Path, index: usize) -> PathBuf {
     dir.join(format!("render_{index:05}.png"))
 }
 
-/// What one image of a run cost \[s\]: the backend's snapshot, the volume, the rays (`Stats`),
+/// What one image of a run cost \[s\]: the copy of the positions to the host, the volume, the rays (`Stats`),
 /// and writing the PNG (rank 0).
 #[derive(Debug, Clone, Copy, Default)]
 struct ImageTimes {
@@ -401,7 +401,7 @@ pub struct RenderSummary {
     pub images: u64,
     /// "cuda" or "cpu".
     pub renderer: String,
-    /// Snapshot, volume, rays and PNG together.
+    /// The positions' copy to the host (`snapshot_seconds`), volume, rays and PNG together.
     pub seconds: f64,
     pub snapshot_seconds: f64,
     pub volume_seconds: f64,
@@ -457,9 +457,9 @@ impl Recorder {
             self.gpu = Some(GpuRenderer::new(scene, 0)?);
         }
         let started = Instant::now();
-        let snapshot = backend.snapshot();
+        let positions = backend.positions();
         let snapshot_seconds = started.elapsed().as_secs_f64();
-        let rendered = render(scene, &self.settings, &snapshot.position, comm, backend.layout(), self.gpu.as_mut())?;
+        let rendered = render(scene, &self.settings, &positions, comm, backend.layout(), self.gpu.as_mut())?;
         let writing = Instant::now();
         let written = match &rendered.image {
             Some(image) => image.write_png(&image_path(&self.dir, self.written)),

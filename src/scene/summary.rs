@@ -195,7 +195,13 @@ fn render(r: &Render, interval: Option<f64>) -> String {
         RenderMode::Diffuse => "diffuse".to_string(),
     };
     let when = interval.map_or("with `sph render` only".to_string(), |dt| format!("every {dt} s"));
-    format!("{mode}, {} x {}, voxel {} m, iso-surface at {} kg/m^3; {when}", r.size[0], r.size[1], num(r.voxel), num(r.threshold))
+    format!(
+        "{mode}, {} x {}, voxel {} m, iso-surface at {} kg/m^3; {when}",
+        r.size[0],
+        r.size[1],
+        num(r.voxel),
+        num(r.threshold)
+    )
 }
 
 fn output(o: &Output) -> String {

@@ -969,6 +969,15 @@ impl CudaSolver {
         })
     }
 
+    /// The fluid positions (`try_snapshot`'s, without the other fields).
+    pub fn try_positions(&mut self) -> Result<Vec<[f32; 3]>, CudaError> {
+        let n = self.params.n as usize;
+        let what = "copying the positions to the host";
+        let pos4 = self.stream.clone_dtoh(&self.state[self.active].pos.slice(0..n)).map_err(driver(what))?;
+        self.sync(what)?;
+        Ok(pos4.iter().map(|p| [p[0], p[1], p[2]]).collect())
+    }
+
     /// Samples the probes, in order.
     pub fn try_probe(&mut self, probes: &[Probe]) -> Result<Vec<f64>, CudaError> {
         let walls = if Probe::reads_walls(probes) { Some(self.wall_depths()?) } else { None };
@@ -1716,6 +1725,10 @@ impl Backend for CudaSolver {
     /// Panics with the `CudaError` when the device fails (`try_snapshot` returns it).
     fn snapshot(&mut self) -> Snapshot {
         self.try_snapshot().unwrap_or_else(|e| panic!("sph: CUDA backend failed while copying the state: {e}"))
+    }
+
+    fn positions(&mut self) -> Vec<[f32; 3]> {
+        self.try_positions().unwrap_or_else(|e| panic!("sph: CUDA backend failed while copying the positions: {e}"))
     }
 
     fn bytes_per_particle(&self) -> Option<f64> {
