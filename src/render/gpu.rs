@@ -11,7 +11,6 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use cudarc::driver::{CudaContext, CudaFunction, CudaSlice, CudaStream, LaunchConfig, PushKernelArg};
-use cudarc::nvrtc::Ptx;
 
 use super::camera::Camera;
 use super::trace::Optics;
@@ -127,15 +126,7 @@ impl GpuRenderer {
         let ctx = self.stream.context();
         let (major, minor) = ctx.compute_capability().map_err(driver("reading the compute capability"))?;
         let arch = nvrtc::arch_for(major, minor)?;
-        let (cubin, origin) = nvrtc::cubin(RENDER, &spec, arch, false)?;
-        let module = match ctx.load_module(Ptx::from_binary(cubin.to_vec())) {
-            Ok(m) => m,
-            Err(_) if origin != nvrtc::Origin::Compiled => {
-                let (fresh, _) = nvrtc::cubin(RENDER, &spec, arch, true)?;
-                ctx.load_module(Ptx::from_binary(fresh.to_vec())).map_err(driver("loading kernels/render.cu"))?
-            }
-            Err(e) => return Err(driver("loading kernels/render.cu")(e)),
-        };
+        let module = nvrtc::load_module(&ctx, RENDER, &spec, arch)?;
         self.functions = RenderKernel::ALL
             .iter()
             .map(|k| module.load_function(k.name()).map_err(driver("loading a kernel of kernels/render.cu")))

@@ -267,6 +267,27 @@ pub fn cubin(
     Ok((c, Origin::Compiled))
 }
 
+/// Loads the module of `file` for `spec` on `ctx`: the CUBIN from the caches or NVRTC, compiled
+/// afresh when the driver rejects a cached one.
+pub fn load_module(
+    ctx: &Arc<cudarc::driver::CudaContext>,
+    file: impl Into<Unit>,
+    spec: &Specialisation,
+    arch: i32,
+) -> Result<Arc<cudarc::driver::CudaModule>, CudaError> {
+    let file = file.into();
+    let failed = |source| CudaError::Driver { what: format!("loading the module of kernels/{}", file.name), source };
+    let (cubin, origin) = cubin(file, spec, arch, false)?;
+    match ctx.load_module(cudarc::nvrtc::Ptx::from_binary(cubin.to_vec())) {
+        Ok(m) => Ok(m),
+        Err(_) if origin != Origin::Compiled => {
+            let (fresh, _) = self::cubin(file, spec, arch, true)?;
+            ctx.load_module(cudarc::nvrtc::Ptx::from_binary(fresh.to_vec())).map_err(failed)
+        }
+        Err(e) => Err(failed(e)),
+    }
+}
+
 /// Writes a cache entry atomically (temporary file, then rename); a cache that cannot be written
 /// only costs a recompilation next time.
 fn store(path: &std::path::Path, bytes: &[u8]) {

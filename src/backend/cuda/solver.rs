@@ -25,7 +25,6 @@ use cudarc::driver::{
     sys, CudaContext, CudaEvent, CudaFunction, CudaSlice, CudaStream, DeviceRepr, DriverError, LaunchConfig,
     PinnedHostSlice, PushKernelArg, ValidAsZeroBits,
 };
-use cudarc::nvrtc::Ptx;
 
 use super::config::{Specialisation, BLOCK};
 use super::grid::{CellGrid, PeriodicAxis};
@@ -1648,17 +1647,7 @@ fn required_bytes(n: usize, nb: usize, cell_mask: u32, boundary_cell_mask: u32) 
 fn load_functions(ctx: &Arc<CudaContext>, spec: &Specialisation, arch: i32) -> Result<Vec<CudaFunction>, CudaError> {
     let mut modules = Vec::new();
     for file in KernelFile::ALL {
-        let (cubin, origin) = nvrtc::cubin(file, spec, arch, false)?;
-        let module = match ctx.load_module(Ptx::from_binary(cubin.to_vec())) {
-            Ok(m) => m,
-            Err(_) if origin != nvrtc::Origin::Compiled => {
-                let (fresh, _) = nvrtc::cubin(file, spec, arch, true)?;
-                ctx.load_module(Ptx::from_binary(fresh.to_vec()))
-                    .map_err(driver(format!("loading the module of kernels/{}", file.file_name())))?
-            }
-            Err(e) => return Err(driver(format!("loading the module of kernels/{}", file.file_name()))(e)),
-        };
-        modules.push((file, module));
+        modules.push((file, nvrtc::load_module(ctx, file, spec, arch)?));
     }
     Kernel::ALL
         .iter()
