@@ -81,11 +81,11 @@ fn ensure<'a, T: cudarc::driver::DeviceRepr + cudarc::driver::ValidAsZeroBits>(
         let bytes = len.max(1) * size_of::<T>();
         let (free, total) = stream.context().mem_get_info().unwrap_or((usize::MAX, 0));
         if bytes > free {
-            return Err(CudaError::OutOfMemory { what, bytes, allocated: 0, free, total });
+            return Err(CudaError::RenderMemory { what, bytes, free, total });
         }
         let fresh = stream.alloc_zeros::<T>(len.max(1)).map_err(|_| {
             let (free, total) = stream.context().mem_get_info().unwrap_or((0, 0));
-            CudaError::OutOfMemory { what, bytes, allocated: 0, free, total }
+            CudaError::RenderMemory { what, bytes, free, total }
         })?;
         *slot = Some(fresh);
     }

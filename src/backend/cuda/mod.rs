@@ -52,6 +52,11 @@ pub enum CudaError {
          {free} of {total} bytes free on the device): use fewer particles or a larger GPU"
     )]
     OutOfMemory { what: &'static str, bytes: usize, allocated: usize, free: usize, total: usize },
+    #[error(
+        "out of device memory for {what} ({bytes} bytes; {free} of {total} bytes free on the device): give \
+         the scene a larger `render voxel=` or a smaller `render size`"
+    )]
+    RenderMemory { what: &'static str, bytes: usize, free: usize, total: usize },
     #[error("kernel {kernel} (kernels/*.cu) failed: {source:?}")]
     Launch { kernel: &'static str, source: DriverError },
     #[error(
