@@ -126,7 +126,7 @@ impl GpuRenderer {
         let ctx = self.stream.context();
         let (major, minor) = ctx.compute_capability().map_err(driver("reading the compute capability"))?;
         let arch = nvrtc::arch_for(major, minor)?;
-        let module = nvrtc::load_module(&ctx, RENDER, &spec, arch)?;
+        let module = nvrtc::load_module(ctx, RENDER, &spec, arch)?;
         self.functions = RenderKernel::ALL
             .iter()
             .map(|k| module.load_function(k.name()).map_err(driver("loading a kernel of kernels/render.cu")))
