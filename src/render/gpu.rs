@@ -15,10 +15,10 @@ use cudarc::driver::{CudaContext, CudaFunction, CudaSlice, CudaStream, LaunchCon
 use super::camera::Camera;
 use super::trace::Optics;
 use super::vec3::V3;
-use crate::backend::cuda::config::{Specialisation, BLOCK};
+use crate::backend::cuda::config::Specialisation;
 use crate::backend::cuda::kernels::{RenderKernel, RENDER};
 use crate::backend::cuda::params::RenderParams;
-use crate::backend::cuda::{context_error, nvrtc, require_libraries, CudaError};
+use crate::backend::cuda::{self, context_error, driver, grid_for, nvrtc, require_libraries, CudaError};
 use crate::scene::{RenderMode, Scene};
 
 /// `RenderParams::mode` of ray tracing (CUDA twin: `RENDER_RAYTRACE`).
@@ -57,16 +57,9 @@ pub struct GpuTimes {
     pub trace: f64,
 }
 
-fn driver(what: &'static str) -> impl FnOnce(cudarc::driver::DriverError) -> CudaError {
-    move |source| CudaError::Driver { what: what.to_string(), source }
-}
-
+/// One thread per item, in blocks of `config::BLOCK`.
 fn launch_config(items: usize) -> LaunchConfig {
-    LaunchConfig {
-        grid_dim: (items.div_ceil(BLOCK as usize).max(1) as u32, 1, 1),
-        block_dim: (BLOCK, 1, 1),
-        shared_mem_bytes: 0,
-    }
+    cuda::launch_config(grid_for(items))
 }
 
 /// `slot` holding at least `len` elements (reallocated, not copied, when smaller).
@@ -195,10 +188,9 @@ impl GpuRenderer {
         // solid (params.solids of them), and writes 3 bytes per pixel of width x height.
         unsafe { l.launch(launch_config(pixels)) }
             .map_err(|source| CudaError::Launch { kernel: RenderKernel::Trace.name(), source })?;
-        let mut image = stream
+        let image = stream
             .clone_dtoh(&rgb.slice(..3 * pixels))
             .map_err(|source| CudaError::Execution { what: "tracing the image", source })?;
-        image.truncate(3 * pixels);
         Ok((image, GpuTimes { volume, trace: started.elapsed().as_secs_f64() - volume }))
     }
 }

@@ -19,6 +19,8 @@ pub mod twins;
 
 use cudarc::driver::{result, sys, DriverError};
 
+/// The launch helpers other modules on the device share (the renderer).
+pub(crate) use solver::{config as launch_config, driver, grid_for};
 pub use solver::{Allocation, CudaSolver};
 
 use crate::backend::{LocalBackend, Particles};

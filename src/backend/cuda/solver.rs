@@ -237,16 +237,16 @@ struct HaloBuffers {
     pending: bool,
 }
 
-pub(super) fn driver(what: impl Into<String>) -> impl FnOnce(DriverError) -> CudaError {
+pub(crate) fn driver(what: impl Into<String>) -> impl FnOnce(DriverError) -> CudaError {
     let what = what.into();
     move |source| CudaError::Driver { what, source }
 }
 
-pub(super) fn grid_for(n: usize) -> u32 {
+pub(crate) fn grid_for(n: usize) -> u32 {
     n.div_ceil(BLOCK as usize).max(1) as u32
 }
 
-pub(super) fn config(grid: u32) -> LaunchConfig {
+pub(crate) fn config(grid: u32) -> LaunchConfig {
     LaunchConfig { grid_dim: (grid, 1, 1), block_dim: (BLOCK, 1, 1), shared_mem_bytes: 0 }
 }
 
