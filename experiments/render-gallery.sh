@@ -41,8 +41,11 @@ gallery() {
     echo "| [$name-$k.png]($name-$k.png) | \`${cmd[*]}\` | image $k |" >>"$dir/README.md"
   done
 }
+# The shipped dam break has no render node: these settings make one, the camera closer than
+# the default one, which frames the whole tank, 0.4 a wide and 6 a long.
 gallery dam-break "3 6" experiments/scenes/dam-break.kdl \
-  --set render.size=1920,1080 --set output.render-interval=0.04
+  --set render.size=1920,1080 --set output.render-interval=0.04 \
+  --set render.camera.eye=0.17,-0.28,0.13 --set render.camera.target=0.17,0.011,0.03
 gallery collision "2 5" experiments/scenes/collision.kdl \
   --set render.size=1920,1080 --set output.render-interval=0.005
 gallery dam-break-box "5 8" experiments/scenes/dam-break-box.kdl

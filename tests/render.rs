@@ -45,7 +45,7 @@ fn golden(render: &str, name: &str) {
     let image = one_rank(&scene, &sphere());
     let path = reference(name);
     if std::env::var_os("SPH_UPDATE_RENDER_REFERENCE").is_some() {
-        image.write_png(&path).expect("writing the reference");
+        image.write_png(&path, png::Compression::Best).expect("writing the reference");
     }
     let expected = Image::read_png(&path).expect("the committed reference (SPH_UPDATE_RENDER_REFERENCE=1 writes it)");
     let db = psnr(&expected, &image);

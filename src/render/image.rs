@@ -29,15 +29,16 @@ impl Image {
         Image { width, height, rgb: pixels.iter().flat_map(|p| p.map(encode)).collect() }
     }
 
-    /// Writes the image as a PNG file, compressed hard with a filter chosen per row: with the
-    /// encoder's defaults the runner's plots were ~300 KB (reports/pair-batch/step-time.png:
-    /// 297 KB), with these 50 KB (the same plot redrawn by `sph report`).
-    pub fn write_png(&self, path: &Path) -> Result<(), RenderError> {
+    /// Writes the image as a PNG file with a filter chosen per row, compressed as asked: hard
+    /// (`Best`) for the runner's plots, which with the encoder's defaults were ~300 KB
+    /// (reports/pair-batch/step-time.png: 297 KB) and with these 50 KB; fast for rendered frames
+    /// (`render::FRAME_COMPRESSION`).
+    pub fn write_png(&self, path: &Path, compression: png::Compression) -> Result<(), RenderError> {
         let mut bytes = Vec::new();
         let mut encoder = png::Encoder::new(&mut bytes, self.width, self.height);
         encoder.set_color(png::ColorType::Rgb);
         encoder.set_depth(png::BitDepth::Eight);
-        encoder.set_compression(png::Compression::Best);
+        encoder.set_compression(compression);
         encoder.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
         let png_error = |e: png::EncodingError| RenderError::Png { path: path.to_path_buf(), message: e.to_string() };
         let mut writer = encoder.write_header().map_err(png_error)?;

@@ -106,6 +106,32 @@ fn intersect(a: &Region, b: &Region) -> Region {
     }
 }
 
+/// Where the image shows fluid: the tank, with its walls and a kernel radius behind each closed
+/// face and, past an open face, as much again as the tank is wide along that axis (a splash);
+/// everywhere without a tank. A particle that leaked through a wall and flew far would otherwise
+/// stretch the density volume past what fits: 31 such particles of a 3D dam break asked for
+/// 1.1e9 nodes.
+fn in_view(scene: &Scene) -> Region {
+    let Some(tank) = &scene.boundary.tank else { return Region::ALL };
+    let wall = scene.boundary.layers as f64 * scene.fluid.spacing + scene.fluid.kernel_radius;
+    let beyond = |face: usize| {
+        let a = face / 2;
+        if tank.open[face] {
+            tank.max[a] - tank.min[a]
+        } else {
+            wall
+        }
+    };
+    Region {
+        min: std::array::from_fn(|a| tank.min[a] - beyond(2 * a)),
+        max: std::array::from_fn(|a| tank.max[a] + beyond(2 * a + 1)),
+    }
+}
+
+/// The rendered frames' PNG compression: a 1920 x 1080 frame took 47-196 ms to write with
+/// `Best` (reports/render-gallery, H100 machine), 10 to 50 times what the GPU took to render it.
+pub const FRAME_COMPRESSION: png::Compression = png::Compression::Fast;
+
 fn holds(region: &Region, p: &V3) -> bool {
     (0..3).all(|a| region.holds(a, p[a]))
 }
@@ -139,8 +165,8 @@ pub fn render(
         min: std::array::from_fn(|a| all.iter().skip(a).step_by(6).copied().fold(f64::INFINITY, f64::min)),
         max: std::array::from_fn(|a| all.iter().skip(3 + a).step_by(6).copied().fold(f64::NEG_INFINITY, f64::max)),
     };
-    let has_fluid = (0..3).all(|a| fluid.min[a] <= fluid.max[a]);
-    let march = fluid.grown(support + voxel as f64);
+    let march = intersect(&fluid.grown(support + voxel as f64), &in_view(scene));
+    let has_fluid = (0..3).all(|a| fluid.min[a] <= fluid.max[a] && march.min[a] <= march.max[a]);
     // The volume reaches past the subdomain by what a sample taken here can reach: a march step
     // back (the crossing interval), a voxel for the gradient, a voxel for the trilinear cell.
     let margin = dt as f64 + 4.0 * voxel as f64;
@@ -462,7 +488,7 @@ impl Recorder {
         let rendered = render(scene, &self.settings, &positions, comm, backend.layout(), self.gpu.as_mut())?;
         let writing = Instant::now();
         let written = match &rendered.image {
-            Some(image) => image.write_png(&image_path(&self.dir, self.written)),
+            Some(image) => image.write_png(&image_path(&self.dir, self.written), FRAME_COMPRESSION),
             None => Ok(()),
         };
         let every_rank = comm.all_ok(written.is_ok());

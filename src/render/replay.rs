@@ -161,7 +161,7 @@ pub fn replay(
         let particles = positions(file)?;
         let image =
             render(scene, &settings, &particles, &Single, None, gpu.as_mut())?.image.expect("one rank is rank 0");
-        image.write_png(&image_path(out, index))?;
+        image.write_png(&image_path(out, index), super::FRAME_COMPRESSION)?;
         apng.push(&image)?;
     }
     apng.finish()?;

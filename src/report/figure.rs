@@ -94,7 +94,7 @@ pub fn write(stem: &Path, figure: &Figure) -> Result<(), String> {
     let mut rgb = vec![0; 3 * SIZE.0 as usize * SIZE.1 as usize];
     draw(BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area(), figure)
         .map_err(|e| format!("{}: {e}", png.display()))?;
-    Image { width: SIZE.0, height: SIZE.1, rgb }.write_png(&png).map_err(|e| e.to_string())
+    Image { width: SIZE.0, height: SIZE.1, rgb }.write_png(&png, png::Compression::Best).map_err(|e| e.to_string())
 }
 
 /// The plotted range of the values, padded by 5 % of the span (of the logarithms on a log axis;
