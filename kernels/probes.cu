@@ -80,15 +80,17 @@ SPH_DEVICE void for_each_within(float3 q, unsigned int begin, unsigned int end, 
     }
 }
 
-// Shepard-normalised interpolation of pressure at a point: numerator and denominator, one block.
-// The fluid particles (volume m / rho_j), and with `with_walls` (extrapolated wall pressures) the
-// boundary particles (volume Psi_b / rho0, pressure p_b), so a point on a wall face reads both.
-// Rust twin: backend::cpu::CpuSolver::pressure_at
-extern "C" __global__ void pressure_at(
-    const StepParams p, float x, float y, float z, const float4* __restrict__ pos,
-    const float* __restrict__ rho, const unsigned int* __restrict__ start, const unsigned int* __restrict__ second,
-    const float4* __restrict__ boundary, const unsigned int* __restrict__ boundary_start,
-    const float2* __restrict__ wall, unsigned int with_walls, Scalars* __restrict__ out) {
+// Shepard-normalised interpolation at a point: numerator and denominator, one block. `what` < 0:
+// pressure, of the fluid particles (volume m / rho_j) and with `with_walls` (extrapolated wall
+// pressures) of the boundary particles (volume Psi_b / rho0, pressure p_b), so a point on a wall
+// face reads both; `what` = 0, 1, 2: that velocity component of the fluid particles.
+// Rust twin: backend::cpu::CpuSolver::sample_at
+extern "C" __global__ void sample_at(
+    const StepParams p, float x, float y, float z, int what, const float4* __restrict__ pos,
+    const float* __restrict__ rho, const float3* __restrict__ vel, const unsigned int* __restrict__ start,
+    const unsigned int* __restrict__ second, const float4* __restrict__ boundary,
+    const unsigned int* __restrict__ boundary_start, const float2* __restrict__ wall, unsigned int with_walls,
+    Scalars* __restrict__ out) {
     const float3 at = make_float3(x, y, z);
     const CellPos cell = locate(at, p);
     double num = 0.0;
@@ -96,11 +98,13 @@ extern "C" __global__ void pressure_at(
     for_each_fluid_range(at, cell, start, second, p, [&](float3 q, unsigned int begin, unsigned int end) {
         for_each_within(q, begin, end, pos, [&](unsigned int j, float r2) {
             const double wv = (double)(SPH_MASS * kernel_w(r2) / rho[j]);
-            num += wv * (double)eos_pressure(rho[j]);
+            const float3 v = vel[j];
+            const float value = what < 0 ? eos_pressure(rho[j]) : what == 0 ? v.x : what == 1 ? v.y : v.z;
+            num += wv * (double)value;
             den += wv;
         });
     });
-    if (with_walls) {
+    if (what < 0 && with_walls) {
         for_each_range(at, cell, boundary_start, p.boundary_cell_mask, p,
                        [&](float3 q, unsigned int begin, unsigned int end) {
                            for_each_within(q, begin, end, boundary, [&](unsigned int j, float r2) {

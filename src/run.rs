@@ -5,13 +5,13 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::backend::{self, Backend, BackendChoice, GuardViolation, Particles, PhaseTimes, StepError, StepReport};
+use crate::backend::{self, Backend, BackendChoice, GuardViolation, Particles, StepError, StepReport};
 use crate::comm::Communicator;
 use crate::decomp::{DecompError, Distributed, Start};
 use crate::interrupt::{self, Signal};
 use crate::io::checkpoint::{self, CheckpointError, Manifest, RunState};
 use crate::io::folder::{self, FolderError, FolderLock};
-use crate::io::summary::{self, StepPoint, Summary, TimingRow};
+use crate::io::summary::{self, StepPoint, StepStats, Summary, TimingRow};
 use crate::io::{atomic, vtu, CsvLog, OutputError};
 use crate::physics::timestep::StepRule;
 use crate::provenance;
@@ -234,6 +234,7 @@ fn probe_names(probes: &[Probe]) -> Vec<String> {
         | Probe::WaterHeight { name, .. }
         | Probe::WaveGauge { name, .. }
         | Probe::PressureAt { name, .. }
+        | Probe::VelocityAt { name, .. }
         | Probe::KineticEnergy { name }
         | Probe::DensityError { name }
         | Probe::LeakedParticles { name }
@@ -318,7 +319,6 @@ struct RankTotals {
     rank_steps: u64,
     migrated: u64,
     bytes: u64,
-    imbalance: Vec<f64>,
     ownership_checks: u64,
 }
 
@@ -330,14 +330,12 @@ impl RankTotals {
             rank_steps: s.rank_steps,
             migrated: s.migrated,
             bytes: s.bytes,
-            imbalance: Vec::new(),
             ownership_checks: s.ownership_checks,
         }
     }
 
     fn add(&mut self, ranks: &[backend::RankStep]) -> f64 {
         let imbalance = summary::imbalance(ranks);
-        self.imbalance.push(imbalance);
         self.rank_steps += ranks.len() as u64;
         for r in ranks {
             self.ghosts += r.ghosts;
@@ -492,7 +490,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         (report.max_speed, report.max_accel) = (s.max_speed, s.max_accel);
     }
     let step_seconds_before = state.map_or(0.0, |s| s.step_seconds);
-    let mut phases = Vec::new();
+    let mut stats = StepStats::default();
     let sample = |backend: &mut dyn Backend, t: f64, log: &mut Option<CsvLog>| -> Result<(), OutputError> {
         let mut row = vec![t];
         row.extend(backend.probe(&scene.probes));
@@ -542,7 +540,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
                 render: renders.as_ref().map(Recorder::position),
                 timings_bytes: timings.as_ref().map_or(0, CsvLog::bytes),
                 probes_bytes: probes.as_ref().map_or(0, CsvLog::bytes),
-                step_seconds: step_seconds_before + phases.iter().map(PhaseTimes::total).sum::<f64>(),
+                step_seconds: step_seconds_before + stats.step_seconds(),
                 ghosts: totals.ghosts,
                 rank_steps: totals.rank_steps,
                 migrated: totals.migrated,
@@ -570,9 +568,9 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         t += dt;
         step += 1;
         max_density_error = max_density_error.max(report.max_density_error);
-        phases.push(report.times);
         let ranks = backend.ranks();
         let imbalance = totals.add(&ranks);
+        stats.record(&report.times, imbalance);
         let mut failed = None;
         if let Some(log) = timings.as_mut() {
             let at = StepPoint {
@@ -623,7 +621,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         Some(Halt::Guard(_) | Halt::Signal(_)) => Some(frames.write(scene, backend.as_mut(), t)?.display().to_string()),
         _ => None,
     };
-    let step_seconds: f64 = step_seconds_before + phases.iter().map(PhaseTimes::total).sum::<f64>();
+    let step_seconds: f64 = step_seconds_before + stats.step_seconds();
     let particles = backend.fluid_particles() as u64;
     // Every rank stopped at the same step with the same halt, so all or none take part.
     let walls = match &halt {
@@ -651,7 +649,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         wall_seconds: 0.0,
         step_seconds,
         particle_updates_per_second: if step_seconds > 0.0 { (particles * step) as f64 / step_seconds } else { 0.0 },
-        phase_median: PhaseTimes::median(&phases),
+        phase_median: stats.phase_median(),
         mean_neighbours: report.mean_neighbours,
         effects: scene.effect_names(),
         kernel: scene.kernel.name().to_string(),
@@ -667,7 +665,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, comm: &dyn Communicator) -> Result<
         ghosts: totals.ghosts as f64 / totals.rank_steps.max(1) as f64,
         migrated: totals.migrated,
         bytes_exchanged: totals.bytes,
-        imbalance: backend::median(totals.imbalance.clone()),
+        imbalance: stats.imbalance_median(),
         ownership_checks: totals.ownership_checks,
         bytes_per_particle: backend.bytes_per_particle(),
         render: renders.as_ref().and_then(Recorder::summary),

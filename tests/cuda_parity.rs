@@ -282,7 +282,7 @@ fn probe_scene() -> Scene {
     scene(&format!(
         "{SEED}\nprobes {{\n surge-front \"front\" axis=\"x\"\n water-height \"h\" axis=\"x\" at=0.03 width=0.02\n \
          pressure \"p\" {{\n at 0.05 0.03 0.01\n }}\n kinetic-energy \"ke\"\n density-error \"drho\"\n \
-         wave-gauge \"g\" {{\n at 0.03 0.03 0\n }}\n}}\n"
+         wave-gauge \"g\" {{\n at 0.03 0.03 0\n }}\n velocity \"w\" axis=\"z\" {{\n at 0.05 0.03 0.01\n }}\n}}\n"
     ))
 }
 
@@ -304,7 +304,7 @@ fn the_parity_scenes_parse() {
         assert!(!s.blocks.is_empty(), "{}", s.name);
     }
     assert!(scene(PERIODIC).boundary.periodic[0]);
-    assert_eq!(probe_scene().probes.len(), 6);
+    assert_eq!(probe_scene().probes.len(), 7);
     assert!(hard_cases::inviscid_dam_break().effects.viscosity.is_none());
     let forced = scene_with(SEED, &["scene=parity-seed-cells-3", "neighbour-search.cells-per-radius=3"]);
     assert_eq!((forced.name.as_str(), forced.search.cells_per_radius), ("parity-seed-cells-3", Some(3)));
@@ -359,10 +359,12 @@ fn probes_match_the_cpu() {
     // position differences after 20 steps (parity table). Pressure and kinetic energy are sums
     // over particles of quantities within 1e-5 relative: 1e-4 relative. The wave gauge's level
     // is where summed densities (within 1e-5 relative) cross rho0 / 2, whose slope there is
-    // about rho0 per kernel radius: 1e-5 r = 2e-7 m, so 1e-4 spacings too.
-    let tol = [1e-6, 1e-6, 1e-4, 1e-4, 1e-4, 1e-6];
+    // about rho0 per kernel radius: 1e-5 r = 2e-7 m, so 1e-4 spacings too. The velocity probe is
+    // the pressure probe's Shepard sum over velocities (within 1e-5 relative): 1e-4 relative.
+    let tol = [1e-6, 1e-6, 1e-4, 1e-4, 1e-4, 1e-6, 1e-4];
+    assert_eq!(pc.len(), tol.len());
     for (k, (a, b)) in pc.iter().zip(&pg).enumerate() {
-        let scale = if (2..=4).contains(&k) { a.abs().max(1e-12) } else { 1.0 };
+        let scale = if (2..=4).contains(&k) || k == 6 { a.abs().max(1e-12) } else { 1.0 };
         assert!((a - b).abs() / scale <= tol[k], "probe {k}: CPU {a} vs GPU {b}");
     }
     // The extrapolated wall pressures in the pressure probe: the hydrostatic tank's gauges, the

@@ -131,3 +131,40 @@ fn dam_break_front_follows_martin_and_moyce() {
     assert!(count >= 12, "only {count} reference points compared");
     assert!(rms < 0.12, "RMS front error {rms} a");
 }
+
+/// The velocity probes of experiments/scenes/poiseuille.kdl at spacing `s` up to `t_end`, scored
+/// as the experiment scores them: mean |u - u_exact| over the largest exact u (Morris et al. 1997
+/// eq. 21, tests/data/poiseuille_morris1997_*.csv), for the mid-channel and quarter probes.
+fn poiseuille_errors(s: f64, t_end: f64) -> [f64; 2] {
+    let scene = shipped("experiments/scenes/poiseuille.kdl", &[&format!("fluid.spacing={s}")]);
+    let (width, force) = (1e-3, 1e-4);
+    let probes = scene.probes.clone();
+    let mut backend = cpu::build(&scene);
+    let mut samples: Vec<(f64, Vec<f64>)> = vec![(0.0, backend.probe(&probes))];
+    advance(&scene, backend.as_mut(), t_end, |t, b| samples.push((t, b.probe(&probes))));
+    ["mid", "quarter"].map(|name| {
+        let k = probes.iter().position(|p| matches!(p, Probe::VelocityAt { name: n, .. } if n == &format!("u_{name}")));
+        let curve: Vec<(f64, f64)> = samples.iter().map(|(t, v)| (*t, v[k.expect("probe")])).collect();
+        let path = common::repo_file(&format!("tests/data/poiseuille_morris1997_{name}.csv"));
+        let reference = metrics::read_curve(&path).expect("analytic curve");
+        let t_max = t_end * (force / width).sqrt();
+        let normalised = metrics::normalise(&curve, width, force, (force * width).sqrt());
+        metrics::relative_mae(&metrics::compare(&normalised, &reference, t_max)).expect("compared points")
+    })
+}
+
+/// Start-up Poiseuille flow (Morris et al. 1997) converges under refinement: the velocity error
+/// at mid-channel and at L/4 falls from L/s = 10 to 20 (t <= 0.3 s, most of the start-up), and
+/// at 20 is below 5 % of u_max. The bounds come from the measured errors (experiments/poiseuille.kdl,
+/// reports/poiseuille-cpu), not from float32 noise: the errors are discretisation errors of
+/// several percent, and their ratio is the observed order.
+#[test]
+fn poiseuille_flow_converges_to_the_analytic_profile() {
+    let coarse = poiseuille_errors(1e-4, 0.3);
+    let fine = poiseuille_errors(5e-5, 0.3);
+    println!("L/s = 10: {coarse:?}, L/s = 20: {fine:?}");
+    for k in 0..2 {
+        assert!(fine[k] < coarse[k], "probe {k}: the error grew from {} to {}", coarse[k], fine[k]);
+    }
+    assert!(fine[0] < 0.05 && fine[1] < 0.05, "L/s = 20: {fine:?}");
+}

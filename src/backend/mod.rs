@@ -151,6 +151,25 @@ pub(crate) struct ProbeFrame {
     pub rest_density: f64,
 }
 
+/// What a point probe interpolates (`Probe::PressureAt`, `Probe::VelocityAt`): one sampler on
+/// each backend (`cpu::CpuSolver::sample_at`, kernels/probes.cu `sample_at`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sampled {
+    Pressure,
+    /// The velocity component along this axis.
+    Velocity(usize),
+}
+
+impl Sampled {
+    /// The device sampler's `what`: -1 for the pressure, else the axis.
+    pub fn code(self) -> i32 {
+        match self {
+            Sampled::Pressure => -1,
+            Sampled::Velocity(axis) => axis as i32,
+        }
+    }
+}
+
 /// The points where a wave gauge (`Probe::WaveGauge`) samples the density: `count` points
 /// `step` apart along axis `up` from `from`.
 #[derive(Debug, Clone, Copy, PartialEq)]

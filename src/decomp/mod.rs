@@ -623,7 +623,9 @@ impl Backend for Distributed<'_> {
                 let per_rank = all.iter().skip(k).step_by(n).copied();
                 match p {
                     Probe::KineticEnergy { .. } | Probe::LeakedParticles { .. } => per_rank.sum(),
-                    Probe::PressureAt { at, .. } => all[self.layout.owner(at.map(|c| c as f32)) * n + k],
+                    Probe::PressureAt { at, .. } | Probe::VelocityAt { at, .. } => {
+                        all[self.layout.owner(at.map(|c| c as f32)) * n + k]
+                    }
                     Probe::SurgeFront { .. }
                     | Probe::WaterHeight { .. }
                     | Probe::DensityError { .. }

@@ -145,10 +145,10 @@ pub enum SettingKind {
     Scene(Override),
 }
 
-/// A curve of a dam break that a metric compares with measured data, in normalised units:
-/// lengths over a length L of the scene, pressures over rho0 g L, time T = t sqrt(g / L).
-/// Martin & Moyce (1952) take the column width a for L; Lobovsky et al. (2014) the column
-/// height H.
+/// A curve that a metric compares with measured (or analytic) data, in normalised units: lengths
+/// over a length L of the scene, pressures over rho0 g L, velocities over sqrt(g L), time
+/// T = t sqrt(g / L). Martin & Moyce (1952) take the column width a for L; Lobovsky et al.
+/// (2014) the column height H; a channel flow its width and its driving acceleration for g.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Curve {
     /// The surge front Z = x / a.
@@ -162,6 +162,8 @@ pub enum Curve {
     ImpactOnset,
     /// A wall pressure sensor p / (rho0 g H), scored by its mean over a window.
     PressureMean,
+    /// A velocity u / sqrt(g L) (a `velocity` probe) against a measured or analytic curve.
+    Velocity,
 }
 
 /// How a metric scores a simulated curve against the measured one, both sampled at the
@@ -180,8 +182,14 @@ pub enum Statistic {
 }
 
 impl Curve {
-    pub const ALL: [Curve; 5] =
-        [Curve::SurgeFront, Curve::ColumnHeight, Curve::WaterLevel, Curve::ImpactOnset, Curve::PressureMean];
+    pub const ALL: [Curve; 6] = [
+        Curve::SurgeFront,
+        Curve::ColumnHeight,
+        Curve::WaterLevel,
+        Curve::ImpactOnset,
+        Curve::PressureMean,
+        Curve::Velocity,
+    ];
 
     /// The node in `metrics`.
     pub fn node(self) -> &'static str {
@@ -191,6 +199,7 @@ impl Curve {
             Curve::WaterLevel => "water-level",
             Curve::ImpactOnset => "impact-onset",
             Curve::PressureMean => "pressure-mean",
+            Curve::Velocity => "velocity",
         }
     }
 
@@ -202,6 +211,7 @@ impl Curve {
             Curve::WaterLevel => format!("level_error_{probe}"),
             Curve::ImpactOnset => format!("onset_error_{probe}"),
             Curve::PressureMean => format!("mean_error_{probe}"),
+            Curve::Velocity => format!("velocity_error_{probe}"),
         }
     }
 
@@ -217,6 +227,7 @@ impl Curve {
             Curve::ColumnHeight => "column height H = eta / a",
             Curve::WaterLevel => "water level h / H",
             Curve::ImpactOnset | Curve::PressureMean => "wall pressure p / (rho0 g H)",
+            Curve::Velocity => "velocity u / sqrt(g L)",
         }
     }
 
@@ -225,6 +236,7 @@ impl Curve {
         match self {
             Curve::SurgeFront | Curve::ColumnHeight => "T = t sqrt(g / a)",
             Curve::WaterLevel | Curve::ImpactOnset | Curve::PressureMean => "T = t sqrt(g / H)",
+            Curve::Velocity => "T = t sqrt(g / L)",
         }
     }
 }
@@ -269,14 +281,17 @@ impl Metric {
     pub fn key(&self) -> &str {
         match self.curve {
             Curve::SurgeFront | Curve::ColumnHeight => self.curve.node(),
-            Curve::WaterLevel | Curve::ImpactOnset | Curve::PressureMean => &self.column,
+            Curve::WaterLevel | Curve::ImpactOnset | Curve::PressureMean | Curve::Velocity => &self.column,
         }
     }
 
-    /// What the probe's values are divided by: L, or rho0 g L for a pressure.
+    /// What the probe's values are divided by: L, rho0 g L for a pressure, sqrt(g L) for a
+    /// velocity.
     pub fn value_scale(&self) -> f64 {
         if self.curve.is_pressure() {
             self.rest_density * self.gravity * self.length
+        } else if self.curve == Curve::Velocity {
+            (self.gravity * self.length).sqrt()
         } else {
             self.length
         }
@@ -1055,7 +1070,7 @@ impl Parser {
         const COMMON: [&str; 5] = ["probe", "reference", "length", "gravity", "t-max"];
         let extra: &[&str] = match curve {
             Curve::SurgeFront | Curve::ColumnHeight => &[],
-            Curve::WaterLevel => &["name"],
+            Curve::WaterLevel | Curve::Velocity => &["name"],
             Curve::ImpactOnset => &["name", "rest-density", "threshold"],
             Curve::PressureMean => &["name", "rest-density", "t-min"],
         };
@@ -1071,6 +1086,9 @@ impl Parser {
                 Curve::WaterLevel | Curve::ImpactOnset | Curve::PressureMean => {
                     "the initial water height H [m] that normalises levels, pressures and time (h / H, p / (rho0 g H), T = t sqrt(g / H))"
                 }
+                Curve::Velocity => {
+                    "the length L [m] that, with `gravity` g (the driving acceleration), normalises velocity and time (u / sqrt(g L), T = t sqrt(g / L))"
+                }
             };
             self.push(
                 Problem::new(ErrorKind::Missing, format!("`{}` needs the property `length`", curve.node()))
@@ -1081,7 +1099,7 @@ impl Parser {
         let length = self.positive(node, "length");
         let statistic = match curve {
             Curve::SurgeFront | Curve::ColumnHeight => Statistic::Rms,
-            Curve::WaterLevel => Statistic::RelativeMae,
+            Curve::WaterLevel | Curve::Velocity => Statistic::RelativeMae,
             Curve::ImpactOnset => Statistic::Onset { threshold: self.positive(node, "threshold").unwrap_or(0.5) },
             Curve::PressureMean => {
                 if doc::prop(node, "t-min").is_none() {

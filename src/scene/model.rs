@@ -285,6 +285,8 @@ pub enum Probe {
     WaveGauge { name: String, at: Vec3, length: f64, threshold: f64 },
     /// SPH-interpolated pressure at a point \[Pa\].
     PressureAt { name: String, at: Vec3 },
+    /// SPH-interpolated velocity component along `axis` at a point, fluid particles only \[m/s\].
+    VelocityAt { name: String, at: Vec3, axis: usize },
     /// Total kinetic energy of the fluid \[J\].
     KineticEnergy { name: String },
     /// max (rho - rho0) / rho0 over fluid particles: compression only (free-surface particles

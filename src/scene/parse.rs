@@ -705,7 +705,7 @@ impl Builder {
         tank: Option<&Tank>,
     ) -> Option<Probe> {
         let axis = match kind {
-            "surge-front" | "water-height" => axis_index(word_or_default(Some(n), &format!("probes.{kind}"), "axis")),
+            "surge-front" | "water-height" | "velocity" => axis_index(word_or_default(Some(n), &format!("probes.{kind}"), "axis")),
             _ => 0,
         };
         Some(match kind {
@@ -731,6 +731,7 @@ impl Builder {
                 Probe::WaveGauge { name, at, length, threshold }
             }
             "pressure" => Probe::PressureAt { name, at: vector(find(n.children(), "at")).0 },
+            "velocity" => Probe::VelocityAt { name, at: vector(find(n.children(), "at")).0, axis },
             "kinetic-energy" => Probe::KineticEnergy { name },
             "density-error" => Probe::DensityError { name },
             "leaked-particles" => Probe::LeakedParticles { name },

@@ -825,6 +825,20 @@ const PROBES: Node = with_children(
             ),
             &[required(leaf("at", Args::Vector, "m", Omitted::Nothing, "The point."))],
         )),
+        repeated(with_children(
+            with_props(
+                leaf(
+                    "velocity",
+                    PROBE_NAME,
+                    "",
+                    Omitted::Nothing,
+                    "SPH-interpolated velocity component along `axis` at a point [m/s] (Shepard, fluid particles \
+                     only): a current meter or a velocity profile.",
+                ),
+                &[prop("axis", Value::Choice(&AXES), "", Omitted::Word("x"), "The velocity component.")],
+            ),
+            &[required(leaf("at", Args::Vector, "m", Omitted::Nothing, "The point."))],
+        )),
         repeated(leaf("kinetic-energy", PROBE_NAME, "", Omitted::Nothing, "Total kinetic energy of the fluid [J].")),
         repeated(leaf(
             "density-error",

@@ -249,6 +249,9 @@ fn probes(probes: &[Probe]) -> String {
                 format!("{name} (wave gauge up from {} {} {}, {length} m)", at[0], at[1], at[2])
             }
             Probe::PressureAt { name, at } => format!("{name} (pressure at {} {} {})", at[0], at[1], at[2]),
+            Probe::VelocityAt { name, at, axis } => {
+                format!("{name} (velocity {} at {} {} {})", ["x", "y", "z"][*axis], at[0], at[1], at[2])
+            }
             Probe::KineticEnergy { name } => format!("{name} (kinetic energy)"),
             Probe::DensityError { name } => format!("{name} (density error)"),
             Probe::LeakedParticles { name } => format!("{name} (leaked particles)"),

@@ -19,7 +19,7 @@ use rayon::prelude::*;
 use super::halo::{Destinations, HaloTimes, Interior, Keep, Record, RecordLayout, Route, Routed, Staging, NO_SLOT};
 use super::{
     is_ghost, probe_frame, timed, Backend, BackendError, GaugeLine, GuardBounds, GuardViolation, LocalBackend,
-    Particles, PhaseTimes, ProbeFrame, Quantity, Snapshot, StepError, StepReport, GHOST_BIT,
+    Particles, PhaseTimes, ProbeFrame, Quantity, Sampled, Snapshot, StepError, StepReport, GHOST_BIT,
 };
 use crate::neighbour::{self, BlockHash, BlockList, NeighbourTable};
 use crate::physics::body_force::BodyForce;
@@ -644,20 +644,25 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         (0..line.count).into_par_iter().map(|k| self.density_at(line.point(k))).collect()
     }
 
-    /// Shepard-normalised SPH interpolation of pressure at a point: the fluid particles (volume
-    /// m / rho_j) and, with extrapolated walls, the boundary particles (volume Psi_b / rho0,
-    /// pressure p_b), so a point on a wall face reads both.
-    fn pressure_at(&self, at: [f64; 3]) -> f64 {
+    /// Shepard-normalised SPH interpolation at a point: a pressure from the fluid particles
+    /// (volume m / rho_j) and, with extrapolated walls, the boundary particles (volume
+    /// Psi_b / rho0, pressure p_b), so a point on a wall face reads both; a velocity component
+    /// from the fluid particles.
+    fn sample_at(&self, at: [f64; 3], what: Sampled) -> f64 {
         let (f, b) = (&self.fluid, &self.boundary);
         let x = at.map(|c| c as f32);
         let Model { kernel, mass, rest_density, wall, .. } = self.model;
         let (mut num, mut den) = (0.0f64, 0.0f64);
         self.near_point(x, &f.pos, &self.work.blocks, |j, r2| {
             let wv = (mass * kernel.w(r2) / f.rho[j]) as f64;
-            num += wv * f.pressure[j] as f64;
+            let value = match what {
+                Sampled::Pressure => f.pressure[j],
+                Sampled::Velocity(axis) => f.vel[j][axis],
+            };
+            num += wv * value as f64;
             den += wv;
         });
-        if wall.extrapolated() {
+        if what == Sampled::Pressure && wall.extrapolated() {
             self.near_point(x, &b.pos, &b.blocks, |j, r2| {
                 let wv = (b.psi[j] * kernel.w(r2) / rest_density) as f64;
                 num += wv * b.state[j].0 as f64;
@@ -733,7 +738,8 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
                     let line = self.frame.gauge_line(at, length);
                     self.frame.gauge_level(&line, &self.densities_on(&line), threshold)
                 }
-                Probe::PressureAt { at, .. } => self.pressure_at(at),
+                Probe::PressureAt { at, .. } => self.sample_at(at, Sampled::Pressure),
+                Probe::VelocityAt { at, axis, .. } => self.sample_at(at, Sampled::Velocity(axis)),
                 Probe::KineticEnergy { .. } => {
                     let m = self.model.mass as f64;
                     let f = &self.fluid;

@@ -157,7 +157,7 @@ pub enum Kernel {
     PressureField,
     MaxCoordinate,
     KineticEnergy,
-    PressureAt,
+    SampleAt,
     DensityAlong,
     WallDepths,
     RouteCount,
@@ -184,7 +184,7 @@ impl Kernel {
         Kernel::PressureField,
         Kernel::MaxCoordinate,
         Kernel::KineticEnergy,
-        Kernel::PressureAt,
+        Kernel::SampleAt,
         Kernel::DensityAlong,
         Kernel::WallDepths,
         Kernel::RouteCount,
@@ -212,7 +212,7 @@ impl Kernel {
             Kernel::PressureField => "pressure_field",
             Kernel::MaxCoordinate => "max_coordinate",
             Kernel::KineticEnergy => "kinetic_energy",
-            Kernel::PressureAt => "pressure_at",
+            Kernel::SampleAt => "sample_at",
             Kernel::DensityAlong => "density_along",
             Kernel::WallDepths => "wall_depths",
             Kernel::RouteCount => "route_count",
@@ -236,7 +236,7 @@ impl Kernel {
             Kernel::PressureField
             | Kernel::MaxCoordinate
             | Kernel::KineticEnergy
-            | Kernel::PressureAt
+            | Kernel::SampleAt
             | Kernel::DensityAlong
             | Kernel::WallDepths => KernelFile::Probes,
             Kernel::RouteCount

@@ -38,7 +38,7 @@ use super::{nvrtc, CudaError};
 use crate::backend::halo::{HaloTimes, Interior, Overlap, Route, Routed, Staging, MAX_PARTNERS};
 use crate::backend::{
     is_ghost, probe_frame, Backend, BackendError, GaugeLine, GuardViolation, LocalBackend, Particles, PhaseTimes,
-    ProbeFrame, Snapshot, StepError, StepReport,
+    ProbeFrame, Sampled, Snapshot, StepError, StepReport,
 };
 use crate::neighbour::BlockHash;
 use crate::scene::geometry::{self, Region, WallBox};
@@ -1058,25 +1058,33 @@ impl CudaSolver {
                 // positions (for the ghost bit) and velocities.
                 launch!(self, Kernel::KineticEnergy, config(grid), &self.params, &s.pos, &s.vel, &self.scalars);
             }
-            Probe::PressureAt { at, .. } => {
+            Probe::PressureAt { at, .. } | Probe::VelocityAt { at, .. } => {
                 let [x, y, z] = at.map(|c| c as f32);
+                let what = match *probe {
+                    Probe::VelocityAt { axis, .. } => Sampled::Velocity(axis),
+                    _ => Sampled::Pressure,
+                }
+                .code();
                 // SAFETY: reset_scalars(Scalars*): one Scalars struct.
                 launch!(self, Kernel::ResetScalars, one, &self.scalars);
                 let with_walls = u32::from(self.spec.wall_pressure && self.params.n_boundary > 0);
-                // SAFETY: pressure_at(StepParams, float, float, float, const float4*, const float*,
-                // const unsigned*, const unsigned*, const float4*, const unsigned*, const float2*,
-                // unsigned, Scalars*): n positions and densities, both fluid tables' cell starts,
-                // the boundary, its table and (read when with_walls) its 2 n_boundary pressures.
+                // SAFETY: sample_at(StepParams, float, float, float, int, const float4*, const
+                // float*, const float3*, const unsigned*, const unsigned*, const float4*, const
+                // unsigned*, const float2*, unsigned, Scalars*): n positions, densities and
+                // velocities, both fluid tables' cell starts, the boundary, its table and (read
+                // for a pressure when with_walls) its 2 n_boundary pressures.
                 launch!(
                     self,
-                    Kernel::PressureAt,
+                    Kernel::SampleAt,
                     config(1),
                     &self.params,
                     &x,
                     &y,
                     &z,
+                    &what,
                     &s.pos,
                     &self.rho,
+                    &s.vel,
                     &self.cells,
                     &self.second,
                     &self.boundary,
@@ -1099,7 +1107,7 @@ impl CudaSolver {
                 }
             }
             Probe::KineticEnergy { .. } => r.probe_sum,
-            Probe::PressureAt { .. } => {
+            Probe::PressureAt { .. } | Probe::VelocityAt { .. } => {
                 if r.probe_weight > 0.0 {
                     r.probe_sum / r.probe_weight
                 } else {
