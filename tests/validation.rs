@@ -1,5 +1,6 @@
 //! Validation against references: the hydrostatic tank (p = rho0 g d at depth d, kinetic
-//! energy decaying) and the Martin & Moyce (1952) square-column dam-break front.
+//! energy decaying), the Martin & Moyce (1952) square-column dam-break front and start-up
+//! Poiseuille flow against its analytic series (Morris et al. 1997).
 
 mod common;
 
@@ -153,18 +154,20 @@ fn poiseuille_errors(s: f64, t_end: f64) -> [f64; 2] {
     })
 }
 
-/// Start-up Poiseuille flow (Morris et al. 1997) converges under refinement: the velocity error
-/// at mid-channel and at L/4 falls from L/s = 10 to 20 (t <= 0.3 s, most of the start-up), and
-/// at 20 is below 5 % of u_max. The bounds come from the measured errors (experiments/poiseuille.kdl,
-/// reports/poiseuille-cpu), not from float32 noise: the errors are discretisation errors of
-/// several percent, and their ratio is the observed order.
+/// Start-up Poiseuille flow (Morris et al. 1997, the shipped scene's Müller et al. 2003
+/// viscosity) converges under refinement: over t <= 0.3 s (most of the start-up) the velocity
+/// error at mid-channel and at L/4 falls at each halving of the spacing, and from L/s = 10 to 40
+/// at least as the spacing (first order: 4x). Measured on this machine (2 threads): 0.077 and
+/// 0.130 of u_max at L/s = 10, 0.029 and 0.057 at 20, 0.0046 and 0.018 at 40 (17x and 7x); the
+/// bound 0.03 at 40 is above both with room for float32 summation order across thread counts
+/// (the particles stay on their lattice: the density error stays at the lattice's 0.95 %).
 #[test]
 fn poiseuille_flow_converges_to_the_analytic_profile() {
-    let coarse = poiseuille_errors(1e-4, 0.3);
-    let fine = poiseuille_errors(5e-5, 0.3);
-    println!("L/s = 10: {coarse:?}, L/s = 20: {fine:?}");
+    let errors: Vec<[f64; 2]> = [1e-4, 5e-5, 2.5e-5].iter().map(|&s| poiseuille_errors(s, 0.3)).collect();
+    println!("L/s = 10, 20, 40: {errors:?}");
     for k in 0..2 {
-        assert!(fine[k] < coarse[k], "probe {k}: the error grew from {} to {}", coarse[k], fine[k]);
+        assert!(errors[1][k] < errors[0][k] && errors[2][k] < errors[1][k], "probe {k}: {errors:?}");
+        assert!(errors[2][k] <= 0.25 * errors[0][k], "probe {k}: less than first order from 10 to 40: {errors:?}");
+        assert!(errors[2][k] < 0.03, "probe {k} at L/s = 40: {errors:?}");
     }
-    assert!(fine[0] < 0.05 && fine[1] < 0.05, "L/s = 20: {fine:?}");
 }

@@ -327,13 +327,13 @@ fn curve_section(dir: &Path, m: &Metric, records: &[RunRecord], stats: &[PointSt
     }
     let t_end = series.iter().flat_map(|s| s.points.iter().map(|p| p.0)).fold(0.0, f64::max);
     series.push(Series {
-        name: source,
+        name: source.clone(),
         points: reference.iter().filter(|(t, _)| *t <= t_end.min(m.t_max)).map(|&(t, v)| (t, v, v, v)).collect(),
         mark: Mark::Markers,
         colour: None,
     });
     let figure = Figure {
-        title: format!("{} ({}) against the measurement", m.curve.label(), m.probe),
+        title: format!("{} ({}) against {}", m.curve.label(), m.probe, source),
         x_label: m.curve.time_label().into(),
         y_label: m.curve.label().into(),
         log_x: false,
