@@ -705,7 +705,9 @@ impl Builder {
         tank: Option<&Tank>,
     ) -> Option<Probe> {
         let axis = match kind {
-            "surge-front" | "water-height" | "velocity" => axis_index(word_or_default(Some(n), &format!("probes.{kind}"), "axis")),
+            "surge-front" | "water-height" | "velocity" => {
+                axis_index(word_or_default(Some(n), &format!("probes.{kind}"), "axis"))
+            }
             _ => 0,
         };
         Some(match kind {
