@@ -138,7 +138,7 @@ fn dam_break_front_follows_martin_and_moyce() {
 /// eq. 21, tests/data/poiseuille_morris1997_*.csv), for the mid-channel and quarter probes.
 fn poiseuille_errors(s: f64, t_end: f64) -> [f64; 2] {
     let scene = shipped("experiments/scenes/poiseuille.kdl", &[&format!("fluid.spacing={s}")]);
-    let (width, force) = (1e-3, 1e-4);
+    let (width, force): (f64, f64) = (1e-3, 1e-4);
     let probes = scene.probes.clone();
     let mut backend = cpu::build(&scene);
     let mut samples: Vec<(f64, Vec<f64>)> = vec![(0.0, backend.probe(&probes))];

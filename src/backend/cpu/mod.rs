@@ -12,7 +12,10 @@
 //!    al. 2012, or the extrapolated one), viscosity, body force;
 //! 6. integrate: v += dt/2 a, reductions, step guard.
 //!
-//! Generic over the `Model` type: an absent effect is not in the machine code.
+//! The passes that read the physics (density, wall pressure, force, the probes' interpolation)
+//! are generic over the `Model` type, each over only the effects it reads (`Passes`): an absent
+//! effect is not in their machine code. The rest of the solver (sort, integration, guard,
+//! reductions, routing) is compiled once, not once per model (`physics::dispatch` makes 120).
 
 use rayon::prelude::*;
 
@@ -27,7 +30,7 @@ use crate::physics::density::{Continuity, DensityModel, DensityPair};
 use crate::physics::eos::EquationOfState;
 use crate::physics::kernels::SmoothingKernel;
 use crate::physics::viscosity::{Pair, ViscosityModel};
-use crate::physics::wall::WallSums;
+use crate::physics::wall::{WallPressure, WallSums};
 use crate::physics::{Model, ModelVisitor};
 use crate::scene::geometry::{self, Region, WallBox};
 use crate::scene::{Probe, Scene};
@@ -142,9 +145,26 @@ struct Workspace {
     scratch_u32: Vec<u32>,
 }
 
-/// The CPU solver for one model type.
-pub struct CpuSolver<K, P, V, G> {
-    model: Model<K, P, V, G>,
+/// What the model-independent code reads of the model.
+#[derive(Debug, Clone, Copy)]
+struct Material {
+    /// Fluid particle mass \[kg\].
+    mass: f32,
+    /// Rest density rho0 \[kg/m^3\].
+    rest_density: f32,
+    wall: WallPressure,
+    density: DensityModel,
+}
+
+/// The CPU solver: the scene's model (its passes) and the state they work on.
+pub struct CpuSolver {
+    physics: Box<dyn Passes>,
+    s: State,
+}
+
+/// Everything of the solver but the model's type.
+struct State {
+    material: Material,
     hash: BlockHash,
     shifts: [[f32; 3]; 27],
     support2: f32,
@@ -201,9 +221,77 @@ pub fn build_in(scene: &Scene, particles: Particles, boundary: Region) -> Box<dy
     crate::physics::dispatch(scene, CpuBuilder { scene, particles, boundary })
 }
 
-impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> CpuSolver<K, P, V, G> {
-    pub fn new(scene: &Scene, model: Model<K, P, V, G>, particles: Particles, boundary: &Region) -> Self {
-        let support = model.kernel.support();
+impl CpuSolver {
+    pub fn new<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce>(
+        scene: &Scene,
+        model: Model<K, P, V, G>,
+        particles: Particles,
+        boundary: &Region,
+    ) -> Self {
+        let material =
+            Material { mass: model.mass, rest_density: model.rest_density, wall: model.wall, density: model.density };
+        let mut solver = CpuSolver {
+            s: State::new(scene, material, model.kernel.support(), RecordLayout::of(&model), particles, boundary),
+            physics: Box::new(model),
+        };
+        let (s, physics) = (&mut solver.s, &*solver.physics);
+        let mut times = PhaseTimes::default();
+        s.neighbours(&mut times);
+        timed(&mut times.density, || physics.densities(s, 0.0));
+        timed(&mut times.force, || physics.force(s));
+        s.report = s.reductions(times);
+        solver
+    }
+}
+
+/// The passes that read the model: the solver's only code compiled once per model type. Each
+/// calls a function generic over just the effects it reads (the density over the kernel and the
+/// equation of state: 15 copies; the force over all four: 120).
+trait Passes {
+    /// Densities (a continuity density advanced by `dt`), then (extrapolated walls) the
+    /// boundary particles' pressures.
+    fn densities(&self, s: &mut State, dt: f32);
+    /// Accelerations (`force`).
+    fn force(&self, s: &mut State);
+    /// `Backend::density_along`.
+    fn densities_on(&self, s: &State, line: &GaugeLine) -> Vec<f64>;
+    /// `sample_at`.
+    fn sample_at(&self, s: &State, at: [f64; 3], what: Sampled) -> f64;
+}
+
+impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Passes for Model<K, P, V, G> {
+    fn densities(&self, s: &mut State, dt: f32) {
+        match self.density {
+            DensityModel::Summation => density(self.kernel, self.eos, s),
+            DensityModel::Continuity(c) => continuity_density(self.kernel, self.eos, c, dt, s),
+        }
+        if self.wall.extrapolated() {
+            wall_pressure(self.kernel, self.eos, s);
+        }
+    }
+
+    fn force(&self, s: &mut State) {
+        force(self, s);
+    }
+
+    fn densities_on(&self, s: &State, line: &GaugeLine) -> Vec<f64> {
+        densities_on(self.kernel, s, line)
+    }
+
+    fn sample_at(&self, s: &State, at: [f64; 3], what: Sampled) -> f64 {
+        sample_at(self.kernel, s, at, what)
+    }
+}
+
+impl State {
+    fn new(
+        scene: &Scene,
+        material: Material,
+        support: f32,
+        records: RecordLayout,
+        particles: Particles,
+        boundary: &Region,
+    ) -> Self {
         let periodic = std::array::from_fn(|a| {
             let tank = scene.boundary.tank.as_ref().filter(|_| scene.boundary.periodic[a]);
             tank.map(|t| (t.min[a] as f32, t.max[a] as f32))
@@ -221,9 +309,9 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             id,
             neighbours: vec![0; n],
         };
-        let mut solver = Self {
-            records: RecordLayout::of(&model),
-            model,
+        let mut s = State {
+            material,
+            records,
             shifts: hash.shifts(),
             hash,
             support2: support * support,
@@ -241,16 +329,11 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             halo_times: HaloTimes::default(),
             next_dt: 0.0,
         };
-        solver.init_boundary(geometry::boundary_samples_in(scene, boundary));
-        for p in &mut solver.fluid.pos {
-            solver.hash.wrap(p);
+        s.init_boundary(geometry::boundary_samples_in(scene, boundary));
+        for p in &mut s.fluid.pos {
+            s.hash.wrap(p);
         }
-        let mut times = PhaseTimes::default();
-        solver.neighbours(&mut times);
-        timed(&mut times.density, || solver.densities(0.0));
-        timed(&mut times.force, || solver.force());
-        solver.report = solver.reductions(times);
-        solver
+        s
     }
 
     /// Sorts the boundary particles by key; Psi_b = rho0 V_b (Akinci et al. 2012).
@@ -260,11 +343,11 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
         }
         let mut order = Vec::new();
         neighbour::sort_by_key(&self.hash, &pos, &mut order);
-        let rho0 = self.model.rest_density;
+        let rho0 = self.material.rest_density;
         let psi = order.iter().map(|&(_, i)| rho0 * volume[i as usize]).collect();
         let pos = order.iter().map(|&(_, i)| pos[i as usize]).collect();
         let keys: Vec<u64> = order.iter().map(|&(k, _)| k).collect();
-        let state = if self.model.wall.extrapolated() { vec![(0.0, rho0); keys.len()] } else { Vec::new() };
+        let state = if self.material.wall.extrapolated() { vec![(0.0, rho0); keys.len()] } else { Vec::new() };
         self.boundary = BoundaryState { pos, psi, state, blocks: BlockList::build(&keys) };
     }
 
@@ -289,7 +372,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
                 w.scratch3.par_iter_mut().zip(order.par_iter()).for_each(|(d, &(_, i))| *d = field[i as usize]);
                 std::mem::swap(field, &mut w.scratch3);
             }
-            if self.model.density.evolved() {
+            if self.material.density.evolved() {
                 w.scratch1.resize(order.len(), 0.0);
                 w.scratch1.par_iter_mut().zip(order.par_iter()).for_each(|(d, &(_, i))| *d = f.rho[i as usize]);
                 std::mem::swap(&mut f.rho, &mut w.scratch1);
@@ -304,209 +387,9 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             w.blocks.rebuild(&w.keys);
             neighbour::neighbour_table(hash, &w.blocks, &w.blocks, &mut w.fluid);
             neighbour::neighbour_table(hash, &w.blocks, &self.boundary.blocks, &mut w.boundary);
-            if self.model.wall.extrapolated() {
+            if self.material.wall.extrapolated() {
                 neighbour::neighbour_table(hash, &self.boundary.blocks, &w.blocks, &mut w.walls);
             }
-        });
-    }
-
-    /// Densities (a continuity density advanced by `dt`), then (extrapolated walls) the
-    /// boundary particles' pressures.
-    fn densities(&mut self, dt: f32) {
-        match self.model.density {
-            DensityModel::Summation => self.density(),
-            DensityModel::Continuity(c) => self.continuity_density(c, dt),
-        }
-        if self.model.wall.extrapolated() {
-            self.wall_pressure();
-        }
-    }
-
-    /// (p_b, rho_b) of every boundary particle from the fluid around it (Adami et al. 2012,
-    /// `physics::wall::WallPressure::state`; same loop order as the CUDA twin).
-    fn wall_pressure(&mut self) {
-        let Model { kernel, eos, wall, .. } = self.model;
-        let (shifts, support2) = (self.shifts, self.support2);
-        let (w, f) = (&self.work, &self.fluid);
-        let b = &mut self.boundary;
-        let (pos, blocks) = (&b.pos, &b.blocks);
-        b.state.par_iter_mut().enumerate().for_each(|(k, state)| {
-            let mut sums = WallSums::default();
-            for r in w.walls.of(blocks.block_of[k] as usize) {
-                let q = sub(pos[k], shifts[r.shift as usize]);
-                for j in r.start as usize..r.end as usize {
-                    let r_bf = sub(q, f.pos[j]);
-                    let r2 = dot(r_bf, r_bf);
-                    if r2 < support2 {
-                        sums.add(kernel.w(r2), f.pressure[j], f.rho[j], r_bf);
-                    }
-                }
-            }
-            *state = wall.state(&eos, &sums);
-        });
-    }
-
-    /// Density (seed eq. 2 with A = rho; boundary term of Akinci et al. 2012), pressure and
-    /// neighbour counts.
-    fn density(&mut self) {
-        let Model { kernel, eos, mass, .. } = self.model;
-        let (shifts, support2) = (self.shifts, self.support2);
-        let w = &self.work;
-        let b = &self.boundary;
-        let f = &mut self.fluid;
-        let pos = &f.pos;
-        f.rho.par_iter_mut().zip(f.pressure.par_iter_mut()).zip(f.neighbours.par_iter_mut()).enumerate().for_each(
-            |(i, ((rho_i, p_i), n_i))| {
-                let block = w.blocks.block_of[i] as usize;
-                let xi = pos[i];
-                let mut sum = 0.0f32;
-                let mut count = 0u32;
-                for r in w.fluid.of(block) {
-                    let q = sub(xi, shifts[r.shift as usize]);
-                    for xj in &pos[r.start as usize..r.end as usize] {
-                        let d = sub(q, *xj);
-                        let r2 = dot(d, d);
-                        if r2 < support2 {
-                            sum += kernel.w(r2);
-                            count += 1;
-                        }
-                    }
-                }
-                let mut rho = mass * sum;
-                for r in w.boundary.of(block) {
-                    let q = sub(xi, shifts[r.shift as usize]);
-                    for j in r.start as usize..r.end as usize {
-                        let d = sub(q, b.pos[j]);
-                        let r2 = dot(d, d);
-                        if r2 < support2 {
-                            rho += b.psi[j] * kernel.w(r2);
-                        }
-                    }
-                }
-                *rho_i = rho;
-                *p_i = eos.pressure(rho);
-                *n_i = count - 1;
-            },
-        );
-    }
-
-    /// Continuity density (`physics::density`): drho/dt at the new positions and half-step
-    /// velocities from every particle's rho_n, then rho += dt drho/dt, the pressure and the
-    /// neighbour counts.
-    fn continuity_density(&mut self, c: Continuity, dt: f32) {
-        let Model { kernel, eos, mass, .. } = self.model;
-        let (shifts, support2) = (self.shifts, self.support2);
-        let Workspace { blocks, fluid: fluid_table, boundary: boundary_table, scratch1: drho, .. } = &mut self.work;
-        let b = &self.boundary;
-        let f = &mut self.fluid;
-        let (pos, vel, rho) = (&f.pos, &f.vel, &f.rho);
-        drho.resize(pos.len(), 0.0);
-        drho.par_iter_mut().zip(f.neighbours.par_iter_mut()).enumerate().for_each(|(i, (drho_i, n_i))| {
-            let block = blocks.block_of[i] as usize;
-            let (xi, vi, rho_i) = (pos[i], vel[i], rho[i]);
-            let mut rate = 0.0f32;
-            let mut count = 0u32;
-            for r in fluid_table.of(block) {
-                let q = sub(xi, shifts[r.shift as usize]);
-                for j in r.start as usize..r.end as usize {
-                    let xij = sub(q, pos[j]);
-                    let r2 = dot(xij, xij);
-                    if r2 < support2 {
-                        count += 1;
-                        if j != i {
-                            let grad_factor = kernel.grad_factor(r2);
-                            let pair = DensityPair { xij, r2, vij: sub(vi, vel[j]), rho_i, rho_j: rho[j], grad_factor };
-                            rate += c.fluid_rate(mass, &pair);
-                        }
-                    }
-                }
-            }
-            for r in boundary_table.of(block) {
-                let q = sub(xi, shifts[r.shift as usize]);
-                for j in r.start as usize..r.end as usize {
-                    let xib = sub(q, b.pos[j]);
-                    let r2 = dot(xib, xib);
-                    if r2 < support2 {
-                        rate += Continuity::boundary_rate(b.psi[j], vi, xib, kernel.grad_factor(r2));
-                    }
-                }
-            }
-            *drho_i = rate;
-            *n_i = count - 1;
-        });
-        f.rho.par_iter_mut().zip(f.pressure.par_iter_mut()).zip(drho.par_iter()).for_each(|((rho, p), d)| {
-            *rho += dt * d;
-            *p = eos.pressure(*rho);
-        });
-    }
-
-    /// Accelerations: pressure (a_i = -sum_j m C(p_i, rho_i, p_j, rho_j) grad W; boundary:
-    /// -Psi_b C(p_i, rho_i, p_b, rho_b) grad W with (p_b, rho_b) = (p_i, rho_i), Akinci et al.
-    /// 2012, or extrapolated, `physics::wall`), viscosity, body force; none for ghosts.
-    fn force(&mut self) {
-        let Model { kernel, eos, viscosity, gravity, mass, rest_density, wall_friction, wall, .. } = self.model;
-        let extrapolated = wall.extrapolated();
-        let (shifts, support2) = (self.shifts, self.support2);
-        let w = &self.work;
-        let b = &self.boundary;
-        let f = &mut self.fluid;
-        let (pos, vel, rho, pressure, id) = (&f.pos, &f.vel, &f.rho, &f.pressure, &f.id);
-        let needs_pairs = P::ENABLED || V::ENABLED;
-        f.acc.par_iter_mut().enumerate().for_each(|(i, acc)| {
-            if is_ghost(id[i]) {
-                // Its owner computes a ghost's force; the copy here is dropped at the next exchange.
-                *acc = [0.0; 3];
-                return;
-            }
-            let mut a = if G::ENABLED { gravity.accel() } else { [0.0; 3] };
-            if needs_pairs {
-                let block = w.blocks.block_of[i] as usize;
-                let (xi, vi, rho_i, p_i) = (pos[i], vel[i], rho[i], pressure[i]);
-                for r in w.fluid.of(block) {
-                    let q = sub(xi, shifts[r.shift as usize]);
-                    for j in r.start as usize..r.end as usize {
-                        let xij = sub(q, pos[j]);
-                        let r2 = dot(xij, xij);
-                        if r2 >= support2 || j == i {
-                            continue;
-                        }
-                        let grad_factor = if P::ENABLED || V::USES_GRAD { kernel.grad_factor(r2) } else { 0.0 };
-                        if P::ENABLED {
-                            let c = -mass * eos.pair(p_i, rho_i, pressure[j], rho[j]) * grad_factor;
-                            axpy(&mut a, c, xij);
-                        }
-                        if V::ENABLED {
-                            let pair =
-                                Pair { xij, r2, vij: sub(vi, vel[j]), rho_i, rho_j: rho[j], mass_j: mass, grad_factor };
-                            let av = viscosity.accel(&pair);
-                            axpy(&mut a, 1.0, av);
-                        }
-                    }
-                }
-                for r in w.boundary.of(block) {
-                    let q = sub(xi, shifts[r.shift as usize]);
-                    for j in r.start as usize..r.end as usize {
-                        let xij = sub(q, b.pos[j]);
-                        let r2 = dot(xij, xij);
-                        if r2 >= support2 {
-                            continue;
-                        }
-                        let grad_factor = if P::ENABLED || V::USES_GRAD { kernel.grad_factor(r2) } else { 0.0 };
-                        if P::ENABLED {
-                            let (p_b, rho_b) = if extrapolated { b.state[j] } else { (p_i, rho_i) };
-                            let c = -b.psi[j] * eos.pair(p_i, rho_i, p_b, rho_b) * grad_factor;
-                            axpy(&mut a, c, xij);
-                        }
-                        if V::ENABLED {
-                            let pair =
-                                Pair { xij, r2, vij: vi, rho_i, rho_j: rest_density, mass_j: b.psi[j], grad_factor };
-                            let av = viscosity.accel(&pair);
-                            axpy(&mut a, wall_friction, av);
-                        }
-                    }
-                }
-            }
-            *acc = a;
         });
     }
 
@@ -560,7 +443,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
 
     fn reductions(&self, times: PhaseTimes) -> StepReport {
         let f = &self.fluid;
-        let rho0 = self.model.rest_density;
+        let rho0 = self.material.rest_density;
         let (v2, a2, rho_max, nbrs, n) = (0..f.pos.len())
             .into_par_iter()
             .filter(|&i| !is_ghost(f.id[i]))
@@ -628,121 +511,318 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Cp
             }
         }
     }
+}
 
-    /// The summed density at a point: fluid m W and boundary Psi_b W, as `density` sums them.
-    fn density_at(&self, x: [f32; 3]) -> f64 {
-        let (f, b) = (&self.fluid, &self.boundary);
-        let Model { kernel, mass, .. } = self.model;
-        let mut rho = 0.0f64;
-        self.near_point(x, &f.pos, &self.work.blocks, |_, r2| rho += (mass * kernel.w(r2)) as f64);
-        self.near_point(x, &b.pos, &b.blocks, |j, r2| rho += (b.psi[j] * kernel.w(r2)) as f64);
-        rho
-    }
+/// (p_b, rho_b) of every boundary particle from the fluid around it (Adami et al. 2012,
+/// `physics::wall::WallPressure::state`; same loop order as the CUDA twin).
+fn wall_pressure<K: SmoothingKernel, P: EquationOfState>(kernel: K, eos: P, s: &mut State) {
+    let wall = s.material.wall;
+    let (shifts, support2) = (s.shifts, s.support2);
+    let (w, f) = (&s.work, &s.fluid);
+    let b = &mut s.boundary;
+    let (pos, blocks) = (&b.pos, &b.blocks);
+    b.state.par_iter_mut().enumerate().for_each(|(k, state)| {
+        let mut sums = WallSums::default();
+        for r in w.walls.of(blocks.block_of[k] as usize) {
+            let q = sub(pos[k], shifts[r.shift as usize]);
+            for j in r.start as usize..r.end as usize {
+                let r_bf = sub(q, f.pos[j]);
+                let r2 = dot(r_bf, r_bf);
+                if r2 < support2 {
+                    sums.add(kernel.w(r2), f.pressure[j], f.rho[j], r_bf);
+                }
+            }
+        }
+        *state = wall.state(&eos, &sums);
+    });
+}
 
-    /// `Backend::density_along`.
-    fn densities_on(&self, line: &GaugeLine) -> Vec<f64> {
-        (0..line.count).into_par_iter().map(|k| self.density_at(line.point(k))).collect()
-    }
+/// Density (seed eq. 2 with A = rho; boundary term of Akinci et al. 2012), pressure and
+/// neighbour counts.
+fn density<K: SmoothingKernel, P: EquationOfState>(kernel: K, eos: P, s: &mut State) {
+    let mass = s.material.mass;
+    let (shifts, support2) = (s.shifts, s.support2);
+    let w = &s.work;
+    let b = &s.boundary;
+    let f = &mut s.fluid;
+    let pos = &f.pos;
+    f.rho.par_iter_mut().zip(f.pressure.par_iter_mut()).zip(f.neighbours.par_iter_mut()).enumerate().for_each(
+        |(i, ((rho_i, p_i), n_i))| {
+            let block = w.blocks.block_of[i] as usize;
+            let xi = pos[i];
+            let mut sum = 0.0f32;
+            let mut count = 0u32;
+            for r in w.fluid.of(block) {
+                let q = sub(xi, shifts[r.shift as usize]);
+                for xj in &pos[r.start as usize..r.end as usize] {
+                    let d = sub(q, *xj);
+                    let r2 = dot(d, d);
+                    if r2 < support2 {
+                        sum += kernel.w(r2);
+                        count += 1;
+                    }
+                }
+            }
+            let mut rho = mass * sum;
+            for r in w.boundary.of(block) {
+                let q = sub(xi, shifts[r.shift as usize]);
+                for j in r.start as usize..r.end as usize {
+                    let d = sub(q, b.pos[j]);
+                    let r2 = dot(d, d);
+                    if r2 < support2 {
+                        rho += b.psi[j] * kernel.w(r2);
+                    }
+                }
+            }
+            *rho_i = rho;
+            *p_i = eos.pressure(rho);
+            *n_i = count - 1;
+        },
+    );
+}
 
-    /// Shepard-normalised SPH interpolation at a point: a pressure from the fluid particles
-    /// (volume m / rho_j) and, with extrapolated walls, the boundary particles (volume
-    /// Psi_b / rho0, pressure p_b), so a point on a wall face reads both; a velocity component
-    /// from the fluid particles.
-    fn sample_at(&self, at: [f64; 3], what: Sampled) -> f64 {
-        let (f, b) = (&self.fluid, &self.boundary);
-        let x = at.map(|c| c as f32);
-        let Model { kernel, mass, rest_density, wall, .. } = self.model;
-        let (mut num, mut den) = (0.0f64, 0.0f64);
-        self.near_point(x, &f.pos, &self.work.blocks, |j, r2| {
-            let wv = (mass * kernel.w(r2) / f.rho[j]) as f64;
-            let value = match what {
-                Sampled::Pressure => f.pressure[j],
-                Sampled::Velocity(axis) => f.vel[j][axis],
-            };
-            num += wv * value as f64;
+/// Continuity density (`physics::density`): drho/dt at the new positions and half-step
+/// velocities from every particle's rho_n, then rho += dt drho/dt, the pressure and the
+/// neighbour counts.
+fn continuity_density<K: SmoothingKernel, P: EquationOfState>(
+    kernel: K,
+    eos: P,
+    c: Continuity,
+    dt: f32,
+    s: &mut State,
+) {
+    let mass = s.material.mass;
+    let (shifts, support2) = (s.shifts, s.support2);
+    let Workspace { blocks, fluid: fluid_table, boundary: boundary_table, scratch1: drho, .. } = &mut s.work;
+    let b = &s.boundary;
+    let f = &mut s.fluid;
+    let (pos, vel, rho) = (&f.pos, &f.vel, &f.rho);
+    drho.resize(pos.len(), 0.0);
+    drho.par_iter_mut().zip(f.neighbours.par_iter_mut()).enumerate().for_each(|(i, (drho_i, n_i))| {
+        let block = blocks.block_of[i] as usize;
+        let (xi, vi, rho_i) = (pos[i], vel[i], rho[i]);
+        let mut rate = 0.0f32;
+        let mut count = 0u32;
+        for r in fluid_table.of(block) {
+            let q = sub(xi, shifts[r.shift as usize]);
+            for j in r.start as usize..r.end as usize {
+                let xij = sub(q, pos[j]);
+                let r2 = dot(xij, xij);
+                if r2 < support2 {
+                    count += 1;
+                    if j != i {
+                        let grad_factor = kernel.grad_factor(r2);
+                        let pair = DensityPair { xij, r2, vij: sub(vi, vel[j]), rho_i, rho_j: rho[j], grad_factor };
+                        rate += c.fluid_rate(mass, &pair);
+                    }
+                }
+            }
+        }
+        for r in boundary_table.of(block) {
+            let q = sub(xi, shifts[r.shift as usize]);
+            for j in r.start as usize..r.end as usize {
+                let xib = sub(q, b.pos[j]);
+                let r2 = dot(xib, xib);
+                if r2 < support2 {
+                    rate += Continuity::boundary_rate(b.psi[j], vi, xib, kernel.grad_factor(r2));
+                }
+            }
+        }
+        *drho_i = rate;
+        *n_i = count - 1;
+    });
+    f.rho.par_iter_mut().zip(f.pressure.par_iter_mut()).zip(drho.par_iter()).for_each(|((rho, p), d)| {
+        *rho += dt * d;
+        *p = eos.pressure(*rho);
+    });
+}
+
+/// Accelerations: pressure (a_i = -sum_j m C(p_i, rho_i, p_j, rho_j) grad W; boundary:
+/// -Psi_b C(p_i, rho_i, p_b, rho_b) grad W with (p_b, rho_b) = (p_i, rho_i), Akinci et al.
+/// 2012, or extrapolated, `physics::wall`), viscosity, body force; none for ghosts.
+fn force<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce>(
+    model: &Model<K, P, V, G>,
+    s: &mut State,
+) {
+    let Model { kernel, eos, viscosity, gravity, mass, rest_density, wall_friction, wall, .. } = *model;
+    let extrapolated = wall.extrapolated();
+    let (shifts, support2) = (s.shifts, s.support2);
+    let w = &s.work;
+    let b = &s.boundary;
+    let f = &mut s.fluid;
+    let (pos, vel, rho, pressure, id) = (&f.pos, &f.vel, &f.rho, &f.pressure, &f.id);
+    let needs_pairs = P::ENABLED || V::ENABLED;
+    f.acc.par_iter_mut().enumerate().for_each(|(i, acc)| {
+        if is_ghost(id[i]) {
+            // Its owner computes a ghost's force; the copy here is dropped at the next exchange.
+            *acc = [0.0; 3];
+            return;
+        }
+        let mut a = if G::ENABLED { gravity.accel() } else { [0.0; 3] };
+        if needs_pairs {
+            let block = w.blocks.block_of[i] as usize;
+            let (xi, vi, rho_i, p_i) = (pos[i], vel[i], rho[i], pressure[i]);
+            for r in w.fluid.of(block) {
+                let q = sub(xi, shifts[r.shift as usize]);
+                for j in r.start as usize..r.end as usize {
+                    let xij = sub(q, pos[j]);
+                    let r2 = dot(xij, xij);
+                    if r2 >= support2 || j == i {
+                        continue;
+                    }
+                    let grad_factor = if P::ENABLED || V::USES_GRAD { kernel.grad_factor(r2) } else { 0.0 };
+                    if P::ENABLED {
+                        let c = -mass * eos.pair(p_i, rho_i, pressure[j], rho[j]) * grad_factor;
+                        axpy(&mut a, c, xij);
+                    }
+                    if V::ENABLED {
+                        let pair =
+                            Pair { xij, r2, vij: sub(vi, vel[j]), rho_i, rho_j: rho[j], mass_j: mass, grad_factor };
+                        let av = viscosity.accel(&pair);
+                        axpy(&mut a, 1.0, av);
+                    }
+                }
+            }
+            for r in w.boundary.of(block) {
+                let q = sub(xi, shifts[r.shift as usize]);
+                for j in r.start as usize..r.end as usize {
+                    let xij = sub(q, b.pos[j]);
+                    let r2 = dot(xij, xij);
+                    if r2 >= support2 {
+                        continue;
+                    }
+                    let grad_factor = if P::ENABLED || V::USES_GRAD { kernel.grad_factor(r2) } else { 0.0 };
+                    if P::ENABLED {
+                        let (p_b, rho_b) = if extrapolated { b.state[j] } else { (p_i, rho_i) };
+                        let c = -b.psi[j] * eos.pair(p_i, rho_i, p_b, rho_b) * grad_factor;
+                        axpy(&mut a, c, xij);
+                    }
+                    if V::ENABLED {
+                        let pair = Pair { xij, r2, vij: vi, rho_i, rho_j: rest_density, mass_j: b.psi[j], grad_factor };
+                        let av = viscosity.accel(&pair);
+                        axpy(&mut a, wall_friction, av);
+                    }
+                }
+            }
+        }
+        *acc = a;
+    });
+}
+
+/// The summed density at a point: fluid m W and boundary Psi_b W, as `density` sums them.
+fn density_at<K: SmoothingKernel>(kernel: K, s: &State, x: [f32; 3]) -> f64 {
+    let (f, b) = (&s.fluid, &s.boundary);
+    let mass = s.material.mass;
+    let mut rho = 0.0f64;
+    s.near_point(x, &f.pos, &s.work.blocks, |_, r2| rho += (mass * kernel.w(r2)) as f64);
+    s.near_point(x, &b.pos, &b.blocks, |j, r2| rho += (b.psi[j] * kernel.w(r2)) as f64);
+    rho
+}
+
+/// `Passes::densities_on`.
+fn densities_on<K: SmoothingKernel>(kernel: K, s: &State, line: &GaugeLine) -> Vec<f64> {
+    (0..line.count).into_par_iter().map(|k| density_at(kernel, s, line.point(k))).collect()
+}
+
+/// Shepard-normalised SPH interpolation at a point: a pressure from the fluid particles
+/// (volume m / rho_j) and, with extrapolated walls, the boundary particles (volume
+/// Psi_b / rho0, pressure p_b), so a point on a wall face reads both; a velocity component
+/// from the fluid particles.
+fn sample_at<K: SmoothingKernel>(kernel: K, s: &State, at: [f64; 3], what: Sampled) -> f64 {
+    let (f, b) = (&s.fluid, &s.boundary);
+    let x = at.map(|c| c as f32);
+    let Material { mass, rest_density, wall, .. } = s.material;
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    s.near_point(x, &f.pos, &s.work.blocks, |j, r2| {
+        let wv = (mass * kernel.w(r2) / f.rho[j]) as f64;
+        let value = match what {
+            Sampled::Pressure => f.pressure[j],
+            Sampled::Velocity(axis) => f.vel[j][axis],
+        };
+        num += wv * value as f64;
+        den += wv;
+    });
+    if what == Sampled::Pressure && wall.extrapolated() {
+        s.near_point(x, &b.pos, &b.blocks, |j, r2| {
+            let wv = (b.psi[j] * kernel.w(r2) / rest_density) as f64;
+            num += wv * b.state[j].0 as f64;
             den += wv;
         });
-        if what == Sampled::Pressure && wall.extrapolated() {
-            self.near_point(x, &b.pos, &b.blocks, |j, r2| {
-                let wv = (b.psi[j] * kernel.w(r2) / rest_density) as f64;
-                num += wv * b.state[j].0 as f64;
-                den += wv;
-            });
-        }
-        if den > 0.0 {
-            num / den
-        } else {
-            0.0
-        }
+    }
+    if den > 0.0 {
+        num / den
+    } else {
+        0.0
     }
 }
 
-impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Backend for CpuSolver<K, P, V, G> {
+impl Backend for CpuSolver {
     fn name(&self) -> &'static str {
         "cpu"
     }
 
     fn device(&self) -> String {
-        format!("{} rayon threads", self.threads)
+        format!("{} rayon threads", self.s.threads)
     }
 
     fn fluid_particles(&self) -> usize {
-        self.fluid.pos.len()
+        self.s.fluid.pos.len()
     }
 
     fn boundary_particles(&self) -> usize {
-        self.boundary.pos.len()
+        self.s.boundary.pos.len()
     }
 
     fn report(&self) -> StepReport {
-        self.report
+        self.s.report
     }
 
     fn step(&mut self, dt: f64) -> Result<StepReport, StepError> {
         let dt = dt as f32;
+        let (s, physics) = (&mut self.s, &*self.physics);
         let mut times = PhaseTimes::default();
         timed(&mut times.integrate, || {
-            self.last_good.copy_from(&self.fluid);
-            self.kick(0.5 * dt);
-            self.drift(dt);
+            s.last_good.copy_from(&s.fluid);
+            s.kick(0.5 * dt);
+            s.drift(dt);
         });
-        self.neighbours(&mut times);
-        timed(&mut times.density, || self.densities(dt));
-        timed(&mut times.force, || self.force());
+        s.neighbours(&mut times);
+        timed(&mut times.density, || physics.densities(s, dt));
+        timed(&mut times.force, || physics.force(s));
         let violation = timed(&mut times.integrate, || {
-            self.kick(0.5 * dt);
-            self.guard()
+            s.kick(0.5 * dt);
+            s.guard()
         });
         if let Some(v) = violation {
-            std::mem::swap(&mut self.fluid, &mut self.last_good);
-            self.neighbours(&mut PhaseTimes::default());
+            std::mem::swap(&mut s.fluid, &mut s.last_good);
+            s.neighbours(&mut PhaseTimes::default());
             return Err(StepError::Guard(v));
         }
-        let report = timed(&mut times.integrate, || self.reductions(PhaseTimes::default()));
-        self.report = StepReport { times, ..report };
-        Ok(self.report)
+        let report = timed(&mut times.integrate, || s.reductions(PhaseTimes::default()));
+        s.report = StepReport { times, ..report };
+        Ok(s.report)
     }
 
     fn check_state(&mut self) -> Result<Option<GuardViolation>, BackendError> {
-        Ok(self.guard())
+        Ok(self.s.guard())
     }
 
     fn probe(&mut self, probes: &[Probe]) -> Vec<f64> {
-        let (leaked, deepest) = if Probe::reads_walls(probes) { self.wall_depths() } else { (0, 0.0) };
+        let (leaked, deepest) = if Probe::reads_walls(probes) { self.s.wall_depths() } else { (0, 0.0) };
         probes
             .iter()
             .map(|p| match *p {
-                Probe::SurgeFront { axis, .. } => self.surge_front(axis),
-                Probe::WaterHeight { axis, at, width, .. } => self.water_height(axis, at, width),
+                Probe::SurgeFront { axis, .. } => self.s.surge_front(axis),
+                Probe::WaterHeight { axis, at, width, .. } => self.s.water_height(axis, at, width),
                 Probe::WaveGauge { at, length, threshold, .. } => {
-                    let line = self.frame.gauge_line(at, length);
-                    self.frame.gauge_level(&line, &self.densities_on(&line), threshold)
+                    let line = self.s.frame.gauge_line(at, length);
+                    self.s.frame.gauge_level(&line, &self.physics.densities_on(&self.s, &line), threshold)
                 }
-                Probe::PressureAt { at, .. } => self.sample_at(at, Sampled::Pressure),
-                Probe::VelocityAt { at, axis, .. } => self.sample_at(at, Sampled::Velocity(axis)),
+                Probe::PressureAt { at, .. } => self.physics.sample_at(&self.s, at, Sampled::Pressure),
+                Probe::VelocityAt { at, axis, .. } => self.physics.sample_at(&self.s, at, Sampled::Velocity(axis)),
                 Probe::KineticEnergy { .. } => {
-                    let m = self.model.mass as f64;
-                    let f = &self.fluid;
+                    let m = self.s.material.mass as f64;
+                    let f = &self.s.fluid;
                     // Chunks of a fixed size summed in order, then their sums in order: the same
                     // bits for any thread count (a plain parallel sum splits where threads steal).
                     let chunks: Vec<f64> = f
@@ -759,19 +839,19 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
                         .collect();
                     chunks.iter().sum()
                 }
-                Probe::DensityError { .. } => self.report.max_density_error,
+                Probe::DensityError { .. } => self.s.report.max_density_error,
                 Probe::LeakedParticles { .. } => leaked as f64,
-                Probe::WallPenetration { .. } => self.frame.in_spacings(deepest),
+                Probe::WallPenetration { .. } => self.s.frame.in_spacings(deepest),
             })
             .collect()
     }
 
     fn density_along(&mut self, line: &GaugeLine) -> Vec<f64> {
-        self.densities_on(line)
+        self.physics.densities_on(&self.s, line)
     }
 
     fn snapshot(&mut self) -> Snapshot {
-        let f = &self.fluid;
+        let f = &self.s.fluid;
         Snapshot {
             position: f.pos.clone(),
             velocity: f.vel.clone(),
@@ -784,13 +864,13 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Ba
     }
 }
 
-impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> LocalBackend for CpuSolver<K, P, V, G> {
+impl LocalBackend for CpuSolver {
     /// The CPU twin of the route kernels (kernels/halo.cu): destinations per particle, the
     /// records of every partner in particle order (so a run is reproducible), the kept particles
     /// compacted in order.
     fn route(&mut self, route: &Route) -> Result<Routed, BackendError> {
         let start = std::time::Instant::now();
-        let f = &self.fluid;
+        let f = &self.s.fluid;
         let dest: Vec<Destinations> = (0..f.pos.len())
             .into_par_iter()
             .map(|i| if is_ghost(f.id[i]) { Destinations::DROPPED } else { route.destinations(f.pos[i]) })
@@ -799,10 +879,10 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Lo
             .into_par_iter()
             .filter(|&i| dest[i as usize].owner != NO_SLOT || dest[i as usize].ghosts != 0)
             .collect();
-        self.outbox.clear();
+        self.s.outbox.clear();
         let mut counts = Vec::with_capacity(route.partners.len());
         for k in 0..route.partners.len() as u32 {
-            let before = self.outbox.len();
+            let before = self.s.outbox.len();
             for &i in &sending {
                 let (d, i) = (&dest[i as usize], i as usize);
                 if d.sends_to(k) {
@@ -813,56 +893,56 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Lo
                         id: d.id_for(k, f.id[i]),
                         density: f.rho[i],
                     };
-                    self.records.push(&mut self.outbox, &record);
+                    self.s.records.push(&mut self.s.outbox, &record);
                 }
             }
-            counts.push((self.outbox.len() - before) / self.records.words());
+            counts.push((self.s.outbox.len() - before) / self.s.records.words());
         }
         let keep: Vec<u32> =
             (0..dest.len() as u32).into_par_iter().filter(|&i| dest[i as usize].keep != Keep::Drop).collect();
         let kept_owned = keep.par_iter().filter(|&&i| dest[i as usize].keep == Keep::Owned).count();
         for &i in &keep {
             if dest[i as usize].keep == Keep::Ghost {
-                self.fluid.id[i as usize] |= GHOST_BIT;
+                self.s.fluid.id[i as usize] |= GHOST_BIT;
             }
         }
-        self.fluid.retain(&keep);
-        self.halo_times.pack += start.elapsed().as_secs_f64();
+        self.s.fluid.retain(&keep);
+        self.s.halo_times.pack += start.elapsed().as_secs_f64();
         Ok(Routed { counts, kept: keep.len(), kept_owned })
     }
 
     /// The CPU has nothing to overlap with: the exchange is synchronous on the host.
     fn begin_step(&mut self, dt: f64, _interior: Option<Interior>) {
-        self.next_dt = dt;
+        self.s.next_dt = dt;
     }
 
     fn end_step(&mut self) -> Result<StepReport, StepError> {
-        self.step(self.next_dt)
+        self.step(self.s.next_dt)
     }
 
     fn staging(&mut self, incoming: usize) -> Result<Staging<'_>, BackendError> {
-        self.inbox.resize(incoming * self.records.words(), 0);
-        Ok(Staging { layout: self.records, outbox: &self.outbox, inbox: &mut self.inbox })
+        self.s.inbox.resize(incoming * self.s.records.words(), 0);
+        Ok(Staging { layout: self.s.records, outbox: &self.s.outbox, inbox: &mut self.s.inbox })
     }
 
     fn unpack(&mut self, len: usize) -> Result<(), BackendError> {
         let start = std::time::Instant::now();
-        self.fluid.append(self.records, &self.inbox, len);
-        self.halo_times.unpack += start.elapsed().as_secs_f64();
+        self.s.fluid.append(self.s.records, &self.s.inbox, len);
+        self.s.halo_times.unpack += start.elapsed().as_secs_f64();
         Ok(())
     }
 
     fn take_halo_times(&mut self) -> HaloTimes {
-        std::mem::take(&mut self.halo_times)
+        std::mem::take(&mut self.s.halo_times)
     }
 
     fn set_boundary(&mut self, position: Vec<[f32; 3]>, volume: Vec<f32>) -> Result<(), BackendError> {
-        self.init_boundary((position, volume));
+        self.s.init_boundary((position, volume));
         Ok(())
     }
 
     fn extent(&mut self, axis: usize) -> Result<(f64, f64), BackendError> {
-        let f = &self.fluid;
+        let f = &self.s.fluid;
         Ok((0..f.pos.len())
             .into_par_iter()
             .filter(|&i| !is_ghost(f.id[i]) && f.pos[i][axis].is_finite())
@@ -871,7 +951,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Lo
     }
 
     fn histogram(&mut self, axis: usize, lo: f64, hi: f64, bins: usize) -> Result<Vec<f64>, BackendError> {
-        let f = &self.fluid;
+        let f = &self.s.fluid;
         let scale = bins as f64 / (hi - lo);
         let counts = (0..f.pos.len())
             .into_par_iter()
@@ -894,7 +974,7 @@ impl<K: SmoothingKernel, P: EquationOfState, V: ViscosityModel, G: BodyForce> Lo
     }
 
     fn restore_accelerations(&mut self, id: &[u32], acceleration: &[[f32; 3]]) -> Result<(), BackendError> {
-        self.fluid.acc = crate::backend::accelerations_for(self.fluid.id.iter().copied(), id, acceleration)?;
+        self.s.fluid.acc = crate::backend::accelerations_for(self.s.fluid.id.iter().copied(), id, acceleration)?;
         Ok(())
     }
 }
