@@ -585,6 +585,66 @@ fn every_kernel_loads_and_the_memory_is_counted() {
     }
 }
 
+/// Device memory (issue 17: an error with the numbers, never an abort). With all but 32 MiB of the
+/// device held by a blob, a 0.7M-particle scene is refused before anything is allocated, naming
+/// the bytes it needs and the bytes free. Then at the edge, the memory left free set to what it
+/// asked for plus `slack` (-8 MiB to +64 MiB): every outcome is a solver that builds and steps, or
+/// the same refusal (from the check or from a buffer's allocation), never a panic or another
+/// error; with 64 MiB to spare it must build and step (the check counts every buffer, so beyond
+/// the modules' few MiB nothing else may be needed). With the blob gone the device is usable
+/// again. It takes the whole device, so it runs alone (`Needs::WholeGpu`).
+fn a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers() {
+    let scene = scene_with(SEED, &["fluid.spacing=0.001"]);
+    let dt = fixed_or_initial_dt(&scene);
+    let ctx = cudarc::driver::CudaContext::new(0).expect("a context on GPU 0");
+    let stream = ctx.default_stream();
+    let (_, device_total) = ctx.mem_get_info().expect("memory info");
+    let hold = |left: usize| {
+        let (free, _) = ctx.mem_get_info().expect("memory info");
+        stream.alloc_zeros::<u8>(free.saturating_sub(left).max(1)).expect("the blob")
+    };
+    const MIB: i64 = 1 << 20;
+    let blob = hold(32 << 20);
+    let required = match CudaSolver::new(&scene, 0) {
+        Ok(s) => panic!("32 MiB left: a solver of {:.0} B per particle was built", s.bytes_per_particle()),
+        Err(e) => {
+            let message = e.to_string();
+            println!("32 MiB left: {message}");
+            let cuda::CudaError::OutOfMemory { bytes, allocated, free, total, .. } = e else {
+                panic!("32 MiB left: expected the out-of-memory refusal, got: {message}")
+            };
+            assert_eq!(allocated, 0, "refused after allocating: {message}");
+            assert!(bytes > free && free < (64 << 20) && total == device_total, "{message}");
+            assert!(message.contains(&bytes.to_string()) && message.contains(&free.to_string()), "{message}");
+            bytes
+        }
+    };
+    drop(blob);
+    println!("the scene asks for {required} B; memory left free = that + slack:");
+    for slack in [-8, -2, -1, 0, 1, 2, 4, 8, 16, 64] {
+        let blob = hold((required as i64 + slack * MIB) as usize);
+        let outcome = match CudaSolver::new(&scene, 0) {
+            Ok(mut solver) => {
+                for k in 0..3 {
+                    if let Err(e) = solver.step(dt) {
+                        panic!("slack {slack} MiB: built, then step {k} failed: {e}");
+                    }
+                }
+                format!("built ({:.1} B per particle) and stepped", solver.bytes_per_particle())
+            }
+            Err(e @ cuda::CudaError::OutOfMemory { .. }) => {
+                assert!(slack < 64, "slack {slack} MiB: {e}");
+                format!("refused: {e}")
+            }
+            Err(e) => panic!("slack {slack} MiB: expected a solver or the out-of-memory refusal, got: {e}"),
+        };
+        println!("  {slack:>3} MiB: {outcome}");
+        drop(blob);
+    }
+    let mut solver = gpu(&scene, Particles::of_scene(&scene));
+    solver.step(dt).expect("a step with the memory given back");
+}
+
 /// The variants of the twin test: every kernel family, pressure model (none; linear or Tait,
 /// clamped or not, either force formulation), viscosity model, body force and density model
 /// appears.
@@ -681,59 +741,77 @@ fn every_device_function_matches_its_rust_twin() {
     }
 }
 
-/// Every test, and whether it needs a GPU. Without a usable GPU those are reported as ignored
+/// What a test needs of the machine.
+#[derive(Clone, Copy, PartialEq)]
+enum Needs {
+    Cpu,
+    Gpu,
+    /// The GPU and all its memory: no other test may run beside it.
+    WholeGpu,
+}
+
+/// Held for reading by every test, for writing by a `Needs::WholeGpu` one.
+static DEVICE: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+/// Every test, and what it needs. Without a usable GPU those are reported as ignored
 /// (libtest-mimic: the standard harness cannot decide that at run time), unless
 /// `SPH_REQUIRE_GPU` is set, which makes a missing GPU a failure.
 fn main() {
-    let tests: &[(&str, fn(), bool)] = &[
-        ("gpu_matches_cpu_over_a_short_horizon", gpu_matches_cpu_over_a_short_horizon, true),
-        ("probes_match_the_cpu", probes_match_the_cpu, true),
+    use Needs::{Cpu, Gpu, WholeGpu};
+    let tests: &[(&str, fn(), Needs)] = &[
+        ("gpu_matches_cpu_over_a_short_horizon", gpu_matches_cpu_over_a_short_horizon, Gpu),
+        ("probes_match_the_cpu", probes_match_the_cpu, Gpu),
         (
             "a_resumed_gpu_run_matches_the_uninterrupted_one_within_the_parity_bound",
             a_resumed_gpu_run_matches_the_uninterrupted_one_within_the_parity_bound,
-            true,
+            Gpu,
         ),
-        ("ranks_sharing_the_gpu_match_one_cpu_rank", ranks_sharing_the_gpu_match_one_cpu_rank, true),
+        ("ranks_sharing_the_gpu_match_one_cpu_rank", ranks_sharing_the_gpu_match_one_cpu_rank, Gpu),
         (
             "violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu",
             violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu,
-            true,
+            Gpu,
         ),
         (
             "two_particles_at_the_same_position_stay_finite_on_the_gpu",
             two_particles_at_the_same_position_stay_finite_on_the_gpu,
-            true,
+            Gpu,
         ),
         (
             "a_particle_flung_far_away_changes_nothing_else_on_the_gpu",
             a_particle_flung_far_away_changes_nothing_else_on_the_gpu,
-            true,
+            Gpu,
         ),
         (
             "a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu",
             a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu,
-            true,
+            Gpu,
         ),
-        ("zero_viscosity_dam_break_stays_finite_on_the_gpu", zero_viscosity_dam_break_stays_finite_on_the_gpu, true),
+        ("zero_viscosity_dam_break_stays_finite_on_the_gpu", zero_viscosity_dam_break_stays_finite_on_the_gpu, Gpu),
         (
             "walls_hold_a_falling_block_without_leaks_on_the_gpu",
             walls_hold_a_falling_block_without_leaks_on_the_gpu,
-            true,
+            Gpu,
         ),
         (
             "a_block_thrown_through_the_floor_is_counted_as_leaked_on_the_gpu",
             a_block_thrown_through_the_floor_is_counted_as_leaked_on_the_gpu,
-            true,
+            Gpu,
         ),
         (
             "a_guard_violation_rolls_back_to_the_last_good_state",
             a_guard_violation_rolls_back_to_the_last_good_state,
-            true,
+            Gpu,
         ),
-        ("every_kernel_loads_and_the_memory_is_counted", every_kernel_loads_and_the_memory_is_counted, true),
-        ("gpu_images_match_the_cpu_renderer", gpu_images_match_the_cpu_renderer, true),
-        ("every_device_function_matches_its_rust_twin", every_device_function_matches_its_rust_twin, true),
-        ("the_parity_scenes_parse", the_parity_scenes_parse, false),
+        ("every_kernel_loads_and_the_memory_is_counted", every_kernel_loads_and_the_memory_is_counted, Gpu),
+        ("gpu_images_match_the_cpu_renderer", gpu_images_match_the_cpu_renderer, Gpu),
+        ("every_device_function_matches_its_rust_twin", every_device_function_matches_its_rust_twin, Gpu),
+        (
+            "a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers",
+            a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers,
+            WholeGpu,
+        ),
+        ("the_parity_scenes_parse", the_parity_scenes_parse, Cpu),
     ];
     let args = libtest_mimic::Arguments::from_args();
     let missing = gpu_missing();
@@ -745,12 +823,18 @@ fn main() {
     }
     let trials = tests
         .iter()
-        .map(|&(name, test, needs_gpu)| {
+        .map(|&(name, test, needs)| {
             libtest_mimic::Trial::test(name, move || {
+                // The harness runs tests on several threads: one that takes the whole device
+                // waits for the others and they for it.
+                let _device = match needs {
+                    WholeGpu => (None, Some(DEVICE.write().unwrap_or_else(|e| e.into_inner()))),
+                    Gpu | Cpu => (Some(DEVICE.read().unwrap_or_else(|e| e.into_inner())), None),
+                };
                 test();
                 Ok(())
             })
-            .with_ignored_flag(needs_gpu && missing.is_some())
+            .with_ignored_flag(needs != Cpu && missing.is_some())
         })
         .collect();
     libtest_mimic::run(&args, trials).exit();

@@ -211,9 +211,9 @@ impl StepStats {
     pub fn record(&mut self, times: &PhaseTimes, imbalance: f64) {
         self.step_seconds += times.total();
         for (h, v) in self.phases.iter_mut().zip(times.values()) {
-            h.saturating_record((v.max(0.0) * STAT_UNIT).round() as u64);
+            record(h, v);
         }
-        self.imbalance.saturating_record(((imbalance - 1.0).max(0.0) * STAT_UNIT).round() as u64);
+        record(&mut self.imbalance, imbalance - 1.0);
     }
 
     /// The sum of the recorded steps' times \[s\].
@@ -230,6 +230,17 @@ impl StepStats {
     /// The median imbalance over the recorded steps (1 for none).
     pub fn imbalance_median(&self) -> f64 {
         1.0 + median_of(&self.imbalance) / STAT_UNIT
+    }
+}
+
+/// Counts `value` (negative as 0) in units of `STAT_UNIT`, growing the histogram to it: its memory
+/// follows the largest value's magnitude, never the count. (`saturating_record` would not grow
+/// it: a new histogram tracks up to 2047 units, so every step time over 2 us was counted as 2 us.)
+/// A value past what a histogram can grow to is counted at its top.
+fn record(h: &mut Histogram<u64>, value: f64) {
+    let units = (value.max(0.0) * STAT_UNIT).round() as u64;
+    if h.record(units).is_err() {
+        h.saturating_record(units);
     }
 }
 
