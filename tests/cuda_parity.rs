@@ -592,15 +592,17 @@ fn every_kernel_loads_and_the_memory_is_counted() {
 /// the same refusal (from the check or from a buffer's allocation), never a panic or another
 /// error; with 64 MiB to spare it must build and step (the check counts every buffer, so beyond
 /// the modules' few MiB nothing else may be needed). With the blob gone the device is usable
-/// again. It takes the whole device, so it runs alone (`Needs::WholeGpu`).
+/// again. Every figure of free memory is `cuda::free_memory`'s (the first run of this test, with
+/// `cuMemGetInfo` alone, found the dropped blob still held by the allocator's pool: 8.2 MiB free
+/// at every slack). It takes the whole device, so it runs alone (`Needs::WholeGpu`).
 fn a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers() {
     let scene = scene_with(SEED, &["fluid.spacing=0.001"]);
     let dt = fixed_or_initial_dt(&scene);
     let ctx = cudarc::driver::CudaContext::new(0).expect("a context on GPU 0");
     let stream = ctx.default_stream();
-    let (_, device_total) = ctx.mem_get_info().expect("memory info");
+    let (_, device_total) = cuda::free_memory(&ctx).expect("memory info");
     let hold = |left: usize| {
-        let (free, _) = ctx.mem_get_info().expect("memory info");
+        let (free, _) = cuda::free_memory(&ctx).expect("memory info");
         stream.alloc_zeros::<u8>(free.saturating_sub(left).max(1)).expect("the blob")
     };
     const MIB: i64 = 1 << 20;

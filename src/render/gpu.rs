@@ -72,12 +72,12 @@ fn ensure<'a, T: cudarc::driver::DeviceRepr + cudarc::driver::ValidAsZeroBits>(
     if slot.as_ref().is_none_or(|s| s.len() < len) {
         *slot = None;
         let bytes = len.max(1) * size_of::<T>();
-        let (free, total) = stream.context().mem_get_info().unwrap_or((usize::MAX, 0));
+        let (free, total) = cuda::free_memory(stream.context()).unwrap_or((usize::MAX, 0));
         if bytes > free {
             return Err(CudaError::RenderMemory { what, bytes, free, total });
         }
         let fresh = stream.alloc_zeros::<T>(len.max(1)).map_err(|_| {
-            let (free, total) = stream.context().mem_get_info().unwrap_or((0, 0));
+            let (free, total) = cuda::free_memory(stream.context()).unwrap_or((0, 0));
             CudaError::RenderMemory { what, bytes, free, total }
         })?;
         *slot = Some(fresh);

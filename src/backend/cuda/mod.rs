@@ -17,7 +17,7 @@ pub mod params;
 mod solver;
 pub mod twins;
 
-use cudarc::driver::{result, sys, DriverError};
+use cudarc::driver::{result, sys, CudaContext, DriverError};
 
 /// The launch helpers other modules on the device share (the renderer).
 pub(crate) use solver::{config as launch_config, driver, grid_for};
@@ -93,6 +93,21 @@ impl std::fmt::Display for DeviceInfo {
             self.compute_capability.1
         )
     }
+}
+
+/// Free and total device memory \[bytes\], counting as free what the stream-ordered allocator
+/// keeps for reuse. cudarc allocates with `cuMemAllocAsync` where the device has memory pools, and
+/// a dropped buffer returns to the device's default pool, which `cuMemGetInfo` counts as used
+/// (measured on an H100: a solver built after an 80 GB buffer was dropped saw 8.2 MiB free and
+/// refused a 75 MB scene). So the context is synchronised (the pool takes back the buffers freed
+/// on its streams) and the pool trimmed (its unused memory given back to the device) first.
+pub fn free_memory(ctx: &CudaContext) -> Result<(usize, usize), DriverError> {
+    ctx.synchronize()?;
+    if ctx.has_async_alloc() {
+        // SAFETY: the context's own device; trimming releases only memory no allocation holds.
+        unsafe { result::mem_pool::trim_to(result::device::get_default_mem_pool(ctx.cu_device())?, 0)? };
+    }
+    ctx.mem_get_info()
 }
 
 /// Whether libcuda can be loaded.

@@ -143,7 +143,7 @@ impl Allocator {
 
     fn error(&self, name: &'static str, bytes: usize, source: DriverError) -> CudaError {
         if source.0 == sys::CUresult::CUDA_ERROR_OUT_OF_MEMORY {
-            let (free, total) = self.stream.context().mem_get_info().unwrap_or((0, 0));
+            let (free, total) = super::free_memory(self.stream.context()).unwrap_or((0, 0));
             let allocated = self.list.iter().map(|a| a.bytes).sum();
             CudaError::OutOfMemory { what: name, bytes, allocated, free, total }
         } else {
@@ -367,7 +367,7 @@ impl CudaSolver {
 
         let mut alloc = Allocator { stream: stream.clone(), list: Vec::new() };
         let required = required_bytes(capacity, nb, cell_mask, boundary_cell_mask) + 4 * wall_state_len(&spec, nb);
-        if let Ok((free, total)) = ctx.mem_get_info() {
+        if let Ok((free, total)) = super::free_memory(&ctx) {
             if required > free {
                 return Err(CudaError::OutOfMemory {
                     what: "the particle and cell buffers",
