@@ -760,61 +760,31 @@ static DEVICE: std::sync::RwLock<()> = std::sync::RwLock::new(());
 /// `SPH_REQUIRE_GPU` is set, which makes a missing GPU a failure.
 fn main() {
     use Needs::{Cpu, Gpu, WholeGpu};
-    let tests: &[(&str, fn(), Needs)] = &[
-        ("gpu_matches_cpu_over_a_short_horizon", gpu_matches_cpu_over_a_short_horizon, Gpu),
-        ("probes_match_the_cpu", probes_match_the_cpu, Gpu),
-        (
-            "a_resumed_gpu_run_matches_the_uninterrupted_one_within_the_parity_bound",
-            a_resumed_gpu_run_matches_the_uninterrupted_one_within_the_parity_bound,
-            Gpu,
-        ),
-        ("ranks_sharing_the_gpu_match_one_cpu_rank", ranks_sharing_the_gpu_match_one_cpu_rank, Gpu),
-        (
-            "violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu",
-            violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu,
-            Gpu,
-        ),
-        (
-            "two_particles_at_the_same_position_stay_finite_on_the_gpu",
-            two_particles_at_the_same_position_stay_finite_on_the_gpu,
-            Gpu,
-        ),
-        (
-            "a_particle_flung_far_away_changes_nothing_else_on_the_gpu",
-            a_particle_flung_far_away_changes_nothing_else_on_the_gpu,
-            Gpu,
-        ),
-        (
-            "a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu",
-            a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu,
-            Gpu,
-        ),
-        ("zero_viscosity_dam_break_stays_finite_on_the_gpu", zero_viscosity_dam_break_stays_finite_on_the_gpu, Gpu),
-        (
-            "walls_hold_a_falling_block_without_leaks_on_the_gpu",
-            walls_hold_a_falling_block_without_leaks_on_the_gpu,
-            Gpu,
-        ),
-        (
-            "a_block_thrown_through_the_floor_is_counted_as_leaked_on_the_gpu",
-            a_block_thrown_through_the_floor_is_counted_as_leaked_on_the_gpu,
-            Gpu,
-        ),
-        (
-            "a_guard_violation_rolls_back_to_the_last_good_state",
-            a_guard_violation_rolls_back_to_the_last_good_state,
-            Gpu,
-        ),
-        ("every_kernel_loads_and_the_memory_is_counted", every_kernel_loads_and_the_memory_is_counted, Gpu),
-        ("gpu_images_match_the_cpu_renderer", gpu_images_match_the_cpu_renderer, Gpu),
-        ("every_device_function_matches_its_rust_twin", every_device_function_matches_its_rust_twin, Gpu),
-        (
-            "a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers",
-            a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers,
-            WholeGpu,
-        ),
-        ("the_parity_scenes_parse", the_parity_scenes_parse, Cpu),
-    ];
+    // Each test by its function's name.
+    macro_rules! tests {
+        ($($test:ident: $needs:ident,)*) => {
+            &[$((stringify!($test), $test as fn(), $needs)),*]
+        };
+    }
+    let tests: &[(&str, fn(), Needs)] = tests! {
+        gpu_matches_cpu_over_a_short_horizon: Gpu,
+        probes_match_the_cpu: Gpu,
+        a_resumed_gpu_run_matches_the_uninterrupted_one_within_the_parity_bound: Gpu,
+        ranks_sharing_the_gpu_match_one_cpu_rank: Gpu,
+        violent_impact_stays_bounded_and_conserves_momentum_on_the_gpu: Gpu,
+        two_particles_at_the_same_position_stay_finite_on_the_gpu: Gpu,
+        a_particle_flung_far_away_changes_nothing_else_on_the_gpu: Gpu,
+        a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu: Gpu,
+        zero_viscosity_dam_break_stays_finite_on_the_gpu: Gpu,
+        walls_hold_a_falling_block_without_leaks_on_the_gpu: Gpu,
+        a_block_thrown_through_the_floor_is_counted_as_leaked_on_the_gpu: Gpu,
+        a_guard_violation_rolls_back_to_the_last_good_state: Gpu,
+        every_kernel_loads_and_the_memory_is_counted: Gpu,
+        gpu_images_match_the_cpu_renderer: Gpu,
+        every_device_function_matches_its_rust_twin: Gpu,
+        a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers: WholeGpu,
+        the_parity_scenes_parse: Cpu,
+    };
     let args = libtest_mimic::Arguments::from_args();
     let missing = gpu_missing();
     if let Some(why) = &missing {
