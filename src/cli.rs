@@ -136,5 +136,9 @@ pub enum ExpCommand {
         /// Reports folder.
         #[arg(long, value_name = "DIR", default_value = "reports")]
         out: PathBuf,
+        /// List the runs it would start (point, repeat, command line) and the runs already done,
+        /// and run nothing, write nothing.
+        #[arg(long)]
+        dry_run: bool,
     },
 }

@@ -110,13 +110,13 @@ fn command(command: Command, quiet: bool) -> Result<(), Failure> {
             clap_complete::generate(shell, &mut Cli::command(), "sph", &mut std::io::stdout());
             Ok(())
         }
-        Command::Exp { command: ExpCommand::Run { experiments, force, quick, profile, mpiexec, out } } => {
+        Command::Exp { command: ExpCommand::Run { experiments, force, quick, profile, mpiexec, out, dry_run } } => {
             sph::interrupt::install().map_err(|e| runtime(format!("cannot catch SIGINT / SIGTERM: {e}")))?;
             let exe = std::env::current_exe()
                 .map_err(|e| runtime(format!("cannot find this binary to run the points: {e}")))?;
             let profile = if quick { Some(experiment::spec::QUICK.to_string()) } else { profile };
             let opts = experiment::RunnerOptions { force, profile, mpiexec, out, exe, quiet };
-            exp_run(&experiments, &opts)
+            exp_run(&experiments, &opts, dry_run)
         }
         Command::Report { dir } => {
             let path = sph::report::write(&dir).map_err(runtime)?;
@@ -277,7 +277,7 @@ fn share_cores(comm: &dyn Communicator) {
 /// Loads every experiment first (a bad file, or a profile that none has, stops before anything
 /// runs), then runs each (those without the profile are skipped, said so) and writes its report.
 /// Exit 2 for a bad experiment or profile, 1 when a run failed or a report could not be written.
-fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> Result<(), Failure> {
+fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions, dry_run: bool) -> Result<(), Failure> {
     let mut experiments =
         files.iter().map(|f| experiment::load(f)).collect::<Result<Vec<_>, _>>().map_err(Failure::Input)?;
     if let Some(name) = &opts.profile {
@@ -301,6 +301,22 @@ fn exp_run(files: &[std::path::PathBuf], opts: &experiment::RunnerOptions) -> Re
             println!("sph exp: {}: no profile `{name}` (has: {}), skipped", e.name, names(std::slice::from_ref(e)));
         }
         experiments = with;
+    }
+    if dry_run {
+        for exp in &experiments {
+            let plan = experiment::runner::plan(exp, opts).map_err(failed)?;
+            let count = plan.runs.len();
+            for (k, (point, repeat, command)) in plan.runs.iter().enumerate() {
+                println!("sph exp: [{}/{count}] {} {point} #{repeat}: {command}", k + 1, exp.name);
+            }
+            println!(
+                "sph exp: {}: {count} runs to start, {} done (skipped), into {} (dry run: nothing started)",
+                exp.name,
+                plan.skipped,
+                plan.dir.display()
+            );
+        }
+        return Ok(());
     }
     let mut result = Ok(());
     for exp in &experiments {

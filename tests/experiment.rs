@@ -155,6 +155,35 @@ fn reruns_skip_points_done_and_force_reruns_them() {
     assert_ne!(again, first);
 }
 
+/// `--dry-run` lists each run it would start with its command and writes nothing: on a fresh
+/// folder all four quick runs, after they ran none (four done), and with `--force` all four again.
+#[test]
+fn a_dry_run_lists_the_runs_and_their_commands_and_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("tiny.kdl"), TINY).unwrap();
+    let (ok, out, err) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r", "--dry-run"], tmp.path());
+    assert!(ok && out.contains("4 runs to start, 0 done (skipped)"), "{out}\n{err}");
+    let commands: Vec<&str> = out.lines().filter(|l| l.contains("] tiny ")).collect();
+    assert_eq!(commands.len(), 4, "{out}");
+    for (k, line) in commands.iter().enumerate() {
+        assert!(line.starts_with(&format!("sph exp: [{}/4] tiny ", k + 1)), "{line}");
+        assert!(
+            line.contains(" run ") && line.contains("scene.kdl --backend cpu --out ") && line.contains("--steps 2"),
+            "{line}"
+        );
+    }
+    assert!(!tmp.path().join("r").exists(), "a dry run wrote {:?}", std::fs::read_dir(tmp.path().join("r")).ok());
+    let (ok, out, err) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r"], tmp.path());
+    assert!(ok && out.contains("4 runs, 0 skipped"), "{out}\n{err}");
+    let dir = tmp.path().join("r/tiny-quick");
+    let before = records(&dir);
+    let (ok, out, _) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r", "--dry-run"], tmp.path());
+    assert!(ok && out.contains("0 runs to start, 4 done (skipped)"), "{out}");
+    let (ok, out, _) = sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r", "--dry-run", "--force"], tmp.path());
+    assert!(ok && out.contains("4 runs to start, 0 done (skipped)"), "{out}");
+    assert_eq!(records(&dir), before, "a dry run changes no record");
+}
+
 /// Records of points the experiment file no longer has leave results.parquet (and so the
 /// report) for results-stale.parquet, kept whole.
 #[test]

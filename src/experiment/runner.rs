@@ -53,6 +53,62 @@ pub struct Outcome {
     pub interrupted: Option<Signal>,
 }
 
+/// What `run` would do, run nothing and write nothing (`sph exp run --dry-run`).
+#[derive(Debug, Default)]
+pub struct Plan {
+    pub dir: PathBuf,
+    /// Each run `run` would start, in order: the point's label, the repeat and its command line
+    /// (or why it could not start: no MPI launcher).
+    pub runs: Vec<(String, u64, String)>,
+    /// Runs already done (an ok record of the same settings) that `run` would skip.
+    pub skipped: usize,
+}
+
+/// The runs of `exp` that `run` would start, with their commands, from the results already there.
+pub fn plan(exp: &Experiment, opts: &RunnerOptions) -> Result<Plan, ExperimentError> {
+    has_profile(exp, opts)?;
+    let dir = report_dir(exp, opts);
+    let results = dir.join("results.parquet");
+    let records: Vec<RunRecord> = if results.exists() { frame::read(&results)? } else { Vec::new() };
+    let points = sweep::points(exp, opts.profile.as_deref());
+    let (jobs, todo) = to_run(exp, opts, &points, &records);
+    let runs = todo
+        .iter()
+        .map(|&(point, repeat)| {
+            let command = point_command(opts, point, &run_folder(&dir, point, repeat));
+            (point.label.clone(), repeat, command.map_or_else(|why| why, |c| shown(&c)))
+        })
+        .collect();
+    Ok(Plan { skipped: jobs - todo.len(), dir, runs })
+}
+
+fn has_profile(exp: &Experiment, opts: &RunnerOptions) -> Result<(), ExperimentError> {
+    match opts.profile.as_deref().filter(|name| exp.profile(name).is_none()) {
+        Some(name) => Err(ExperimentError::Results(format!("{} has no profile `{name}`", exp.name))),
+        None => Ok(()),
+    }
+}
+
+/// How many runs the plan has (every point, every repeat), and those to start: all with
+/// `force`, else those without an ok record of the same profile, settings and repeat.
+fn to_run<'p>(
+    exp: &Experiment,
+    opts: &RunnerOptions,
+    points: &'p [Point],
+    records: &[RunRecord],
+) -> (usize, Vec<(&'p Point, u64)>) {
+    let (run, _) = exp.plan(opts.profile.as_deref());
+    let profile = profile_name(opts);
+    let done = |p: &Point, r: u64| {
+        let settings = p.settings();
+        records.iter().any(|x| x.profile == profile && x.settings == settings && x.repeat == r && x.status == "ok")
+    };
+    let jobs: Vec<(&Point, u64)> =
+        points.iter().flat_map(|p| (0..u64::from(run.repeats)).map(move |r| (p, r))).collect();
+    let total = jobs.len();
+    (total, jobs.into_iter().filter(|&(p, r)| opts.force || !done(p, r)).collect())
+}
+
 /// The report folder of an experiment.
 pub fn report_dir(exp: &Experiment, opts: &RunnerOptions) -> PathBuf {
     opts.out.join(match &opts.profile {
@@ -82,9 +138,7 @@ fn find_mpiexec(given: &Option<PathBuf>) -> Result<PathBuf, String> {
 /// Runs every point of `exp`; writes `results.parquet` and a copy of the experiment file into
 /// the report folder.
 pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, ExperimentError> {
-    if let Some(name) = opts.profile.as_deref().filter(|name| exp.profile(name).is_none()) {
-        return Err(ExperimentError::Results(format!("{} has no profile `{name}`", exp.name)));
-    }
+    has_profile(exp, opts)?;
     let dir = report_dir(exp, opts);
     let io = |path: &Path| {
         let path = path.to_path_buf();
@@ -98,17 +152,11 @@ pub fn run(exp: &Experiment, opts: &RunnerOptions) -> Result<Outcome, Experiment
     let results = dir.join("results.parquet");
     let records: Vec<RunRecord> = if results.exists() { frame::read(&results)? } else { Vec::new() };
     let points = sweep::points(exp, opts.profile.as_deref());
-    let (run, _) = exp.plan(opts.profile.as_deref());
-    let jobs: Vec<(&Point, u64)> =
-        points.iter().flat_map(|p| (0..u64::from(run.repeats)).map(move |r| (p, r))).collect();
     let profile = profile_name(opts);
     let mut records = set_aside_stale(&dir, records, &points, profile, &exp.name)?;
     let same = |x: &RunRecord, settings: &str, r: u64| x.profile == profile && x.settings == settings && x.repeat == r;
-    let done = |records: &[RunRecord], p: &Point, r: u64| {
-        records.iter().any(|x| same(x, &p.settings(), r) && x.status == "ok")
-    };
-    let todo: Vec<&(&Point, u64)> = jobs.iter().filter(|(p, r)| opts.force || !done(&records, p, *r)).collect();
-    let mut outcome = Outcome { dir: dir.clone(), skipped: jobs.len() - todo.len(), ..Outcome::default() };
+    let (jobs, todo) = to_run(exp, opts, &points, &records);
+    let mut outcome = Outcome { dir: dir.clone(), skipped: jobs - todo.len(), ..Outcome::default() };
     let bar = if opts.quiet { indicatif::ProgressBar::hidden() } else { progress(todo.len() as u64) };
     let commit = crate::provenance::commit();
     for (k, (point, repeat)) in todo.iter().enumerate() {
@@ -304,19 +352,10 @@ fn run_child(command: &mut Command) -> std::io::Result<Output> {
     Ok(Output { status, stdout: joined(stdout), stderr: joined(stderr) })
 }
 
-/// Runs the point's child process and fills `row` from its outputs.
-fn launch(
-    exp: &Experiment,
-    opts: &RunnerOptions,
-    (dir, repeat): (&Path, u64),
-    point: &Point,
-    row: &mut RunRecord,
-) -> Result<(), String> {
-    let run_dir = &run_folder(dir, point, repeat);
-    let _ = std::fs::remove_dir_all(run_dir);
-    std::fs::create_dir_all(run_dir).map_err(|e| format!("cannot create {}: {e}", run_dir.display()))?;
+/// The command that runs `point` into `run_dir` (its scene at `run_dir/scene.kdl`): `sph run`,
+/// under the MPI launcher for several ranks.
+fn point_command(opts: &RunnerOptions, point: &Point, run_dir: &Path) -> Result<Command, String> {
     let scene = run_dir.join("scene.kdl");
-    atomic::write(&scene, scene_text(exp, point)?).map_err(|e| format!("cannot write {}: {e}", scene.display()))?;
     let r = &point.run;
     let mut args: Vec<String> = vec![
         "run".into(),
@@ -346,7 +385,30 @@ fn launch(
     if let Some(n) = r.threads {
         command.env("RAYON_NUM_THREADS", n.to_string());
     }
-    row.command = format!("{command:?}").replace('"', "");
+    Ok(command)
+}
+
+/// A command line as the records show it.
+fn shown(command: &Command) -> String {
+    format!("{command:?}").replace('"', "")
+}
+
+/// Runs the point's child process and fills `row` from its outputs.
+fn launch(
+    exp: &Experiment,
+    opts: &RunnerOptions,
+    (dir, repeat): (&Path, u64),
+    point: &Point,
+    row: &mut RunRecord,
+) -> Result<(), String> {
+    let run_dir = &run_folder(dir, point, repeat);
+    let _ = std::fs::remove_dir_all(run_dir);
+    std::fs::create_dir_all(run_dir).map_err(|e| format!("cannot create {}: {e}", run_dir.display()))?;
+    let scene = run_dir.join("scene.kdl");
+    atomic::write(&scene, scene_text(exp, point)?).map_err(|e| format!("cannot write {}: {e}", scene.display()))?;
+    let r = &point.run;
+    let mut command = point_command(opts, point, run_dir)?;
+    row.command = shown(&command);
     let output = run_child(&mut command).map_err(|e| format!("cannot run {}: {e}", row.command))?;
     let summary = record::read_summary(&run_dir.join("summary.json"));
     if !output.status.success() {
