@@ -250,7 +250,7 @@ fn probes(probes: &[Probe]) -> String {
             }
             Probe::PressureAt { name, at } => format!("{name} (pressure at {} {} {})", at[0], at[1], at[2]),
             Probe::VelocityAt { name, at, axis } => {
-                format!("{name} (velocity {} at {} {} {})", ["x", "y", "z"][*axis], at[0], at[1], at[2])
+                format!("{name} (velocity {} at {} {} {})", AXIS[*axis], at[0], at[1], at[2])
             }
             Probe::KineticEnergy { name } => format!("{name} (kinetic energy)"),
             Probe::DensityError { name } => format!("{name} (density error)"),
