@@ -5,6 +5,9 @@
 # and writes what comes back under $OUT:
 #   devices.txt, parity.log                the GPU test suite (ranks sharing the GPU included)
 #   <experiment>-<profile>.tgz             reports/<experiment>-<profile>/ from the runner
+#   MPS=1: the runs share the GPU through NVIDIA's Multi-Process Service (a control daemon started
+#   here, with its pipe and log folders under /tmp, and stopped at the end), and the reports go
+#   to REPORTS (default reports; e.g. REPORTS=reports/mps beside the time-sliced ones).
 # Usage: SPH_GIT_COMMIT=<commit> experiments/device-halo.sh EXPERIMENT:PROFILE[:SECONDS]...
 #   (e.g. strong-scaling:one-gpu weak-scaling:cpu:240 lobovsky:full); PROFILE `full` runs the
 #   experiment without a profile (into reports/EXPERIMENT); each experiment runs under its own
@@ -14,8 +17,16 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT="${OUT:-/tmp/out}"
 TIMEOUT="${TIMEOUT:-300}"
+REPORTS="${REPORTS:-reports}"
 mkdir -p "$OUT"
 . .device/device-env.sh
+if [ "${MPS:-0}" = 1 ]; then
+  export CUDA_MPS_PIPE_DIRECTORY=/tmp/sph-mps/pipe CUDA_MPS_LOG_DIRECTORY=/tmp/sph-mps/log
+  mkdir -p "$CUDA_MPS_PIPE_DIRECTORY" "$CUDA_MPS_LOG_DIRECTORY"
+  nvidia-cuda-mps-control -d || { echo "MPS: nvidia-cuda-mps-control -d failed"; exit 1; }
+  trap 'echo quit | nvidia-cuda-mps-control; cp -r "$CUDA_MPS_LOG_DIRECTORY" "$OUT/mps-log"' EXIT
+  echo "MPS: control daemon started"
+fi
 sph devices 2>&1 | tee "$OUT/devices.txt"
 if [ "${PARITY:-1}" = 1 ]; then
   # One process per test: a kernel fault is sticky for its CUDA context and would fail every
@@ -34,11 +45,11 @@ for job in "$@"; do
   limit="$TIMEOUT"
   [ "$rest" != "$profile" ] && limit="${rest#*:}"
   if [ "$profile" = full ]; then
-    selected=() report="reports/$exp"
+    selected=() report="$REPORTS/$exp"
   else
-    selected=(--profile "$profile") report="reports/$exp-$profile"
+    selected=(--profile "$profile") report="$REPORTS/$exp-$profile"
   fi
-  timeout "$limit" sph exp run "experiments/$exp.kdl" "${selected[@]}" --force --mpiexec .device/mpirun \
+  timeout "$limit" sph exp run "experiments/$exp.kdl" "${selected[@]}" --force --out "$REPORTS" --mpiexec .device/mpirun \
     >"$OUT/$exp-$profile.log" 2>&1
   echo "$exp $profile: exit $?"
   tail -3 "$OUT/$exp-$profile.log"

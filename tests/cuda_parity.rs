@@ -587,14 +587,16 @@ fn every_kernel_loads_and_the_memory_is_counted() {
 
 /// Device memory (issue 17: an error with the numbers, never an abort). With all but 32 MiB of the
 /// device held by a blob, a 0.7M-particle scene is refused before anything is allocated, naming
-/// the bytes it needs and the bytes free. Then at the edge, the memory left free set to what it
-/// asked for plus `slack` (-8 MiB to +64 MiB): every outcome is a solver that builds and steps, or
-/// the same refusal (from the check or from a buffer's allocation), never a panic or another
-/// error; with 64 MiB to spare it must build and step (the check counts every buffer, so beyond
-/// the modules' few MiB nothing else may be needed). With the blob gone the device is usable
-/// again. Every figure of free memory is `cuda::free_memory`'s (the first run of this test, with
-/// `cuMemGetInfo` alone, found the dropped blob still held by the allocator's pool: 8.2 MiB free
-/// at every slack). It takes the whole device, so it runs alone (`Needs::WholeGpu`).
+/// the bytes it needs (its buffers and the allocator reserve) and the bytes free. Then at the
+/// edge, the memory left free set to what it asked for plus `slack` (-8 MiB to +64 MiB): every
+/// outcome is a solver that builds and steps, or the refusal **before anything is allocated**
+/// (the check counts every buffer and the reserve, so a build that passed it and failed half way
+/// is an error here: the first runs of this test at 1-8 MiB of slack found them); from 4 MiB up
+/// (the blob's size is only good to the allocator's 2 MiB granularity) it must build and step.
+/// With the blob gone the device is usable again. Every figure of free memory is
+/// `cuda::free_memory`'s (the first run of this test, with `cuMemGetInfo` alone, found the
+/// dropped blob still held by the allocator's pool: 8.2 MiB free at every slack). It takes the
+/// whole device, so it runs alone (`Needs::WholeGpu`).
 fn a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers() {
     let scene = scene_with(SEED, &["fluid.spacing=0.001"]);
     let dt = fixed_or_initial_dt(&scene);
@@ -634,8 +636,9 @@ fn a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers() {
                 }
                 format!("built ({:.1} B per particle) and stepped", solver.bytes_per_particle())
             }
-            Err(e @ cuda::CudaError::OutOfMemory { .. }) => {
-                assert!(slack < 64, "slack {slack} MiB: {e}");
+            Err(e @ cuda::CudaError::OutOfMemory { allocated, .. }) => {
+                assert!(slack < 4, "slack {slack} MiB: {e}");
+                assert_eq!(allocated, 0, "slack {slack} MiB: the check passed, then a buffer was refused: {e}");
                 format!("refused: {e}")
             }
             Err(e) => panic!("slack {slack} MiB: expected a solver or the out-of-memory refusal, got: {e}"),

@@ -296,6 +296,9 @@ impl CudaSolver {
             .attribute(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_MULTIPROCESSOR_COUNT)
             .map_err(driver("reading the multiprocessor count"))?;
         let arch = nvrtc::arch_for(major, minor)?;
+        // NVIDIA's Multi-Process Service: ranks sharing this GPU run their kernels side by side
+        // instead of taking turns (time slices of the whole card); the placement line says which.
+        let mps = ctx.attribute(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_MPS_ENABLED).is_ok_and(|on| on == 1);
 
         let (mut bpos, bvolume) = geometry::boundary_samples_in(scene, &region);
         // The kernels walk a boundary table when the scene has boundary particles, also on a rank
@@ -368,10 +371,10 @@ impl CudaSolver {
         let mut alloc = Allocator { stream: stream.clone(), list: Vec::new() };
         let required = required_bytes(capacity, nb, cell_mask, boundary_cell_mask) + 4 * wall_state_len(&spec, nb);
         if let Ok((free, total)) = super::free_memory(&ctx) {
-            if required > free {
+            if required + ALLOCATION_RESERVE > free {
                 return Err(CudaError::OutOfMemory {
-                    what: "the particle and cell buffers",
-                    bytes: required,
+                    what: "the particle and cell buffers and 16 MiB of allocator reserve",
+                    bytes: required + ALLOCATION_RESERVE,
                     allocated: 0,
                     free,
                     total,
@@ -418,7 +421,7 @@ impl CudaSolver {
 
         let mut solver = CudaSolver {
             stream,
-            device: format!("{name} (GPU {ordinal})"),
+            device: format!("{name} (GPU {ordinal}{})", if mps { ", MPS" } else { "" }),
             functions,
             spec,
             params,
@@ -1643,6 +1646,13 @@ fn wall_state_len(spec: &Specialisation, nb: usize) -> usize {
         0
     }
 }
+
+/// What the device's free memory must exceed the solver's bytes by. Measured on an H100 (reports/
+/// gpu-memory): with 8 MiB more free than asked for, the last buffers were still refused while
+/// the device reported 8.2 MiB free (memory it counts as free but did not hand out, and the
+/// stream-ordered allocator's rounding of each of the ~20 buffers); with 16 MiB every one came.
+/// So a scene that does not fit is refused before anything is allocated.
+const ALLOCATION_RESERVE: usize = 16 << 20;
 
 /// Every device byte the solver allocates for n fluid and nb boundary particles (checked against
 /// the free memory before allocating).
