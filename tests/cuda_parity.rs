@@ -585,30 +585,57 @@ fn every_kernel_loads_and_the_memory_is_counted() {
     }
 }
 
+/// Device memory held outside the solver: plain `cuMemAlloc` buffers (2 MiB granularity; the
+/// stream-ordered pool the solver allocates from reserves in much larger pieces, so a blob from it
+/// leaves an unpredictable amount free: seen as 34 MiB off).
+struct Blob(Vec<cudarc::driver::sys::CUdeviceptr>);
+
+impl Blob {
+    /// Takes device memory until less than `left` + 2 MiB is free.
+    fn leaving(ctx: &std::sync::Arc<cudarc::driver::CudaContext>, left: usize) -> Blob {
+        const PIECE: usize = 2 << 20;
+        ctx.bind_to_thread().expect("the context on this thread");
+        let free = || cuda::free_memory(ctx).expect("memory info").0;
+        let mut blob = Blob(Vec::new());
+        // SAFETY: plain device allocations of this thread's context, freed in `drop`.
+        let mut take = |bytes: usize| unsafe { cudarc::driver::result::malloc_sync(bytes) }.map(|p| blob.0.push(p));
+        if let Some(big) = free().checked_sub(left + 64 * PIECE) {
+            take(big).expect("the blob");
+        }
+        while free() >= left + PIECE && take(PIECE).is_ok() {}
+        blob
+    }
+}
+
+impl Drop for Blob {
+    fn drop(&mut self) {
+        for &p in &self.0 {
+            // SAFETY: allocated by `malloc_sync` in `leaving`, freed once.
+            unsafe { cudarc::driver::result::free_sync(p) }.expect("freeing the blob");
+        }
+    }
+}
+
 /// Device memory (issue 17: an error with the numbers, never an abort). With all but 32 MiB of the
 /// device held by a blob, a 0.7M-particle scene is refused before anything is allocated, naming
 /// the bytes it needs (its buffers and the allocator reserve) and the bytes free. Then at the
-/// edge, the memory left free set to what it asked for plus `slack` (-8 MiB to +64 MiB): every
-/// outcome is a solver that builds and steps, or the refusal **before anything is allocated**
-/// (the check counts every buffer and the reserve, so a build that passed it and failed half way
-/// is an error here: the first runs of this test at 1-8 MiB of slack found them); from 4 MiB up
-/// (the blob's size is only good to the allocator's 2 MiB granularity) it must build and step.
-/// With the blob gone the device is usable again. Every figure of free memory is
-/// `cuda::free_memory`'s (the first run of this test, with `cuMemGetInfo` alone, found the
-/// dropped blob still held by the allocator's pool: 8.2 MiB free at every slack). It takes the
-/// whole device, so it runs alone (`Needs::WholeGpu`).
+/// edge, the memory left free set to what it asked for plus a slack of -8 to +64 MiB (to within
+/// 2 MiB: the slack that counts is the one read after the blob is taken): every outcome is a
+/// solver that builds and steps, or the refusal **before anything is allocated** (the check
+/// counts every buffer and the reserve, so a build that passed it and failed half way is an error
+/// here: the first runs of this test, without the reserve, found them at 1-8 MiB of slack); with
+/// the free memory at or above what it asked for, it must build and step. With the blob gone the
+/// device is usable again. Every figure of free memory is `cuda::free_memory`'s (the first run of
+/// this test, with `cuMemGetInfo` alone, found the dropped blob still held by the allocator's
+/// pool: 8.2 MiB free at every slack). It takes the whole device, so it runs alone
+/// (`Needs::WholeGpu`).
 fn a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers() {
     let scene = scene_with(SEED, &["fluid.spacing=0.001"]);
     let dt = fixed_or_initial_dt(&scene);
     let ctx = cudarc::driver::CudaContext::new(0).expect("a context on GPU 0");
-    let stream = ctx.default_stream();
     let (_, device_total) = cuda::free_memory(&ctx).expect("memory info");
-    let hold = |left: usize| {
-        let (free, _) = cuda::free_memory(&ctx).expect("memory info");
-        stream.alloc_zeros::<u8>(free.saturating_sub(left).max(1)).expect("the blob")
-    };
     const MIB: i64 = 1 << 20;
-    let blob = hold(32 << 20);
+    let blob = Blob::leaving(&ctx, 32 << 20);
     let required = match CudaSolver::new(&scene, 0) {
         Ok(s) => panic!("32 MiB left: a solver of {:.0} B per particle was built", s.bytes_per_particle()),
         Err(e) => {
@@ -624,28 +651,34 @@ fn a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers() {
         }
     };
     drop(blob);
-    println!("the scene asks for {required} B; memory left free = that + slack:");
-    for slack in [-8, -2, -1, 0, 1, 2, 4, 8, 16, 64] {
-        let blob = hold((required as i64 + slack * MIB) as usize);
+    println!("the scene asks for {required} B; free = that + slack (asked for; read after the blob is taken):");
+    let (mut built, mut refused) = (0, 0);
+    for asked in [-8, -2, -1, 0, 1, 2, 4, 8, 16, 64] {
+        let blob = Blob::leaving(&ctx, (required as i64 + asked * MIB) as usize);
+        let slack = cuda::free_memory(&ctx).expect("memory info").0 as i64 - required as i64;
+        let what = format!("slack {asked} MiB asked, {:+.2} MiB read", slack as f64 / MIB as f64);
         let outcome = match CudaSolver::new(&scene, 0) {
             Ok(mut solver) => {
                 for k in 0..3 {
                     if let Err(e) = solver.step(dt) {
-                        panic!("slack {slack} MiB: built, then step {k} failed: {e}");
+                        panic!("{what}: built, then step {k} failed: {e}");
                     }
                 }
+                built += 1;
                 format!("built ({:.1} B per particle) and stepped", solver.bytes_per_particle())
             }
             Err(e @ cuda::CudaError::OutOfMemory { allocated, .. }) => {
-                assert!(slack < 4, "slack {slack} MiB: {e}");
-                assert_eq!(allocated, 0, "slack {slack} MiB: the check passed, then a buffer was refused: {e}");
+                assert!(slack < 0, "{what}: refused with enough free memory: {e}");
+                assert_eq!(allocated, 0, "{what}: the check passed, then a buffer was refused: {e}");
+                refused += 1;
                 format!("refused: {e}")
             }
-            Err(e) => panic!("slack {slack} MiB: expected a solver or the out-of-memory refusal, got: {e}"),
+            Err(e) => panic!("{what}: expected a solver or the out-of-memory refusal, got: {e}"),
         };
-        println!("  {slack:>3} MiB: {outcome}");
+        println!("  {what}: {outcome}");
         drop(blob);
     }
+    assert!(built > 0 && refused > 0, "the sweep crossed the edge: {built} built, {refused} refused");
     let mut solver = gpu(&scene, Particles::of_scene(&scene));
     solver.step(dt).expect("a step with the memory given back");
 }

@@ -347,6 +347,11 @@ impl GuardBounds {
     }
 }
 
+/// What a CUDA backend's device name says after the GPU when NVIDIA's Multi-Process Service
+/// shares it ("NVIDIA H100 80GB HBM3 (GPU 0, MPS)"): ranks on that GPU run their kernels side by
+/// side instead of taking turns.
+pub const MPS: &str = ", MPS";
+
 /// Bit 31 of a particle id marks a ghost: a copy of a particle another rank owns (`decomp`). A
 /// ghost takes part in the density and force sums of the particles near it, and is left out of
 /// the reductions, the probes (except `pressure-at`, an interpolation) and the step guard.

@@ -36,7 +36,7 @@ pub use transport::{HostStaging, Transport};
 use crate::backend::halo::{Interior, MAX_PARTNERS};
 use crate::backend::{
     self, timed, Backend, BackendChoice, BackendError, GaugeLine, GuardViolation, LocalBackend, Particles, PhaseTimes,
-    Quantity, RankStep, Snapshot, StepError, StepReport, GHOST_BIT,
+    Quantity, RankStep, Snapshot, StepError, StepReport, GHOST_BIT, MPS,
 };
 use crate::comm::Communicator;
 use crate::scene::geometry::{self, Region};
@@ -288,6 +288,12 @@ impl<'c> Distributed<'c> {
         let distinct: std::collections::BTreeSet<&Vec<u8>> = keys.iter().collect();
         if local.name() == "cuda" && distinct.len() < keys.len() {
             device.push_str(&format!("; {} ranks share {} GPUs", keys.len(), distinct.len()));
+            if !local.device().contains(MPS) {
+                device.push_str(
+                    ", taking turns (time slices): start NVIDIA MPS (`nvidia-cuda-mps-control -d`) to run their kernels \
+                     side by side (docs/decomposition.md, \"Placement\")",
+                );
+            }
         }
         let placement = match note {
             Some(n) => format!("{n}; {device}"),

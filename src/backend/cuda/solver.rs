@@ -421,7 +421,7 @@ impl CudaSolver {
 
         let mut solver = CudaSolver {
             stream,
-            device: format!("{name} (GPU {ordinal}{})", if mps { ", MPS" } else { "" }),
+            device: format!("{name} (GPU {ordinal}{})", if mps { crate::backend::MPS } else { "" }),
             functions,
             spec,
             params,
