@@ -548,7 +548,8 @@ fn every_kernel_loads_and_the_memory_is_counted() {
     let scene = scene(SEED);
     let solver = gpu(&scene, Particles::of_scene(&scene));
     assert_eq!(solver.name(), "cuda");
-    assert!(solver.device().contains("(GPU 0)"), "{}", solver.device());
+    let device = solver.device();
+    assert!(device.contains("(GPU 0)") || device.contains("(GPU 0, MPS)"), "{device}");
     let mut total = 0;
     for a in solver.memory() {
         println!("  {:>12} B  {}", a.bytes, a.name);
@@ -623,8 +624,8 @@ impl Drop for Blob {
 /// 2 MiB: the slack that counts is the one read after the blob is taken): every outcome is a
 /// solver that builds and steps, or the refusal **before anything is allocated** (the check
 /// counts every buffer and the reserve, so a build that passed it and failed half way is an error
-/// here: the first runs of this test, without the reserve, found them at 1-8 MiB of slack); with
-/// the free memory at or above what it asked for, it must build and step. With the blob gone the
+/// here: runs of this test found them with 8 MiB, then 16.6 MiB, over the buffers' bytes free);
+/// with the free memory at or above what it asked for, it must build and step. With the blob gone the
 /// device is usable again. Every figure of free memory is `cuda::free_memory`'s (the first run of
 /// this test, with `cuMemGetInfo` alone, found the dropped blob still held by the allocator's
 /// pool: 8.2 MiB free at every slack). It takes the whole device, so it runs alone
@@ -652,25 +653,26 @@ fn a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers() {
     };
     drop(blob);
     println!("the scene asks for {required} B; free = that + slack (asked for; read after the blob is taken):");
-    let (mut built, mut refused) = (0, 0);
+    let (mut built, mut refused, mut wrong) = (0, 0, Vec::new());
     for asked in [-8, -2, -1, 0, 1, 2, 4, 8, 16, 64] {
         let blob = Blob::leaving(&ctx, (required as i64 + asked * MIB) as usize);
         let slack = cuda::free_memory(&ctx).expect("memory info").0 as i64 - required as i64;
         let what = format!("slack {asked} MiB asked, {:+.2} MiB read", slack as f64 / MIB as f64);
         let outcome = match CudaSolver::new(&scene, 0) {
-            Ok(mut solver) => {
-                for k in 0..3 {
-                    if let Err(e) = solver.step(dt) {
-                        panic!("{what}: built, then step {k} failed: {e}");
-                    }
+            Ok(mut solver) => match (0..3).try_for_each(|_| solver.step(dt).map(|_| ())) {
+                Ok(()) => {
+                    built += 1;
+                    format!("built ({:.1} B per particle) and stepped", solver.bytes_per_particle())
                 }
-                built += 1;
-                format!("built ({:.1} B per particle) and stepped", solver.bytes_per_particle())
-            }
+                Err(e) => panic!("{what}: built, then a step failed: {e}"),
+            },
             Err(e @ cuda::CudaError::OutOfMemory { allocated, .. }) => {
-                assert!(slack < 0, "{what}: refused with enough free memory: {e}");
-                assert_eq!(allocated, 0, "{what}: the check passed, then a buffer was refused: {e}");
                 refused += 1;
+                if slack >= 0 {
+                    wrong.push(format!("{what}: refused with the memory it asked for free: {e}"));
+                } else if allocated > 0 {
+                    wrong.push(format!("{what}: the check passed, then a buffer was refused: {e}"));
+                }
                 format!("refused: {e}")
             }
             Err(e) => panic!("{what}: expected a solver or the out-of-memory refusal, got: {e}"),
@@ -678,6 +680,7 @@ fn a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers() {
         println!("  {what}: {outcome}");
         drop(blob);
     }
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
     assert!(built > 0 && refused > 0, "the sweep crossed the edge: {built} built, {refused} refused");
     let mut solver = gpu(&scene, Particles::of_scene(&scene));
     solver.step(dt).expect("a step with the memory given back");

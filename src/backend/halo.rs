@@ -225,6 +225,9 @@ pub struct Route {
     pub partners: Vec<usize>,
     /// The partner index of every rank (`NO_SLOT` for the others).
     pub slot: Vec<u32>,
+    /// This rank's subdomain per axis (infinite at the ends): a particle whose halo cube lies
+    /// inside it on every axis stays here as owned and goes nowhere.
+    mine: [(f64, f64); 3],
 }
 
 impl Route {
@@ -235,7 +238,9 @@ impl Route {
         for (k, &p) in partners.iter().enumerate() {
             slot[p] = k as u32;
         }
-        Route { me, layout, halo, partners, slot }
+        let cell = layout.cell_of(me);
+        let mine = std::array::from_fn(|a| layout.interval(a, cell[a]));
+        Route { me, layout, halo, partners, slot, mine }
     }
 
     /// The rank that owns position `x`.
@@ -247,6 +252,17 @@ impl Route {
     /// farther than the halo bound, which only a non-finite state allows; the step guard stops
     /// such a run) keeps it here as owned.
     pub fn destinations(&self, x: [f32; 3]) -> Destinations {
+        let c = x.map(layout_coordinate);
+        // Most particles: both ends of the cube on this rank's side of every cut (the
+        // comparisons `axis_index` makes for them in `walk`, so the answer is the walk's).
+        if (0..3).all(|a| self.mine[a].0 <= c[a] - self.halo && c[a] + self.halo < self.mine[a].1) {
+            return Destinations { keep: Keep::Owned, owner: NO_SLOT, ghosts: 0 };
+        }
+        self.walk(x)
+    }
+
+    /// `destinations` by visiting every subdomain the cube around `x` meets.
+    fn walk(&self, x: [f32; 3]) -> Destinations {
         let (l, c) = (&self.layout, x.map(layout_coordinate));
         let owner = l.owner(x);
         let range: [(usize, usize); 3] = std::array::from_fn(|a| {
@@ -431,6 +447,30 @@ mod tests {
         let r = Route::new(0, Layout { ranks: [3, 1, 1], cuts: [vec![0.0, 1.0], vec![], vec![]] }, 0.1, vec![1]);
         assert_eq!(r.destinations([5.0, 0.0, 0.0]).keep, Keep::Owned);
         assert_eq!(r.owner([f32::NAN, 0.0, 0.0]), 0, "non-finite counts as -infinity");
+    }
+
+    #[test]
+    fn the_interior_short_cut_answers_as_the_walk_does() {
+        // A 3 x 2 x 2 grid; every rank; points on a lattice that puts halo-cube faces exactly on
+        // cuts (cuts and halo are multiples of 1/8, exact in f32 and f64), non-finite ones too.
+        let layout = Layout { ranks: [3, 2, 2], cuts: [vec![0.0, 1.0], vec![0.5], vec![-0.25]] };
+        let (mut short, mut total) = (0, 0);
+        for me in 0..12 {
+            let route = Route::new(me, layout.clone(), 0.125, (0..12).filter(|&r| r != me).collect());
+            let coordinate = |i: i32| i as f32 / 16.0;
+            for (i, j, k) in (-24..40).flat_map(|i| (-16..24).flat_map(move |j| (-16..12).map(move |k| (i, j, k)))) {
+                let x = [coordinate(i), coordinate(j), coordinate(k)];
+                let d = route.destinations(x);
+                assert_eq!(d, route.walk(x), "rank {me} at {x:?}");
+                short += (d == Destinations { keep: Keep::Owned, owner: NO_SLOT, ghosts: 0 }) as usize;
+                total += 1;
+            }
+            for x in [[f32::NAN, 0.0, 0.0], [0.5, f32::INFINITY, 0.0], [0.5, 0.0, f32::NEG_INFINITY]] {
+                assert_eq!(route.destinations(x), route.walk(x), "rank {me} at {x:?}");
+            }
+        }
+        // About 1/12 of the points are a given rank's, most of them inside its halo-free core.
+        assert!(short > total / 25 && short < total / 12, "{short} of {total} points stay owned and go nowhere");
     }
 
     #[test]

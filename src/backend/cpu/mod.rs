@@ -69,20 +69,23 @@ struct FluidState {
     neighbours: Vec<u32>,
 }
 
-/// The elements of `v` at `keep` (ascending), in order.
-fn gather<T: Copy + Send + Sync>(v: &mut Vec<T>, keep: &[u32]) {
-    *v = keep.par_iter().map(|&i| v[i as usize]).collect();
+/// `v` becomes its elements at `keep` (ascending), gathered into `spare`, which then holds the
+/// old elements' memory for the next gather.
+fn gather<T: Copy + Send + Sync>(v: &mut Vec<T>, keep: &[u32], spare: &mut Vec<T>) {
+    spare.clear();
+    spare.par_extend(keep.par_iter().map(|&i| v[i as usize]));
+    std::mem::swap(v, spare);
 }
 
 impl FluidState {
-    /// Keeps the particles at `keep` (ascending); summed densities and neighbour counts are
-    /// left for the next step to compute.
-    fn retain(&mut self, keep: &[u32]) {
-        gather(&mut self.pos, keep);
-        gather(&mut self.vel, keep);
-        gather(&mut self.acc, keep);
-        gather(&mut self.rho, keep);
-        gather(&mut self.id, keep);
+    /// Keeps the particles at `keep` (ascending), through the workspace's scratch arrays; summed
+    /// densities and neighbour counts are left for the next step to compute.
+    fn retain(&mut self, keep: &[u32], w: &mut Workspace) {
+        gather(&mut self.pos, keep, &mut w.scratch3);
+        gather(&mut self.vel, keep, &mut w.scratch3);
+        gather(&mut self.acc, keep, &mut w.scratch3);
+        gather(&mut self.rho, keep, &mut w.scratch1);
+        gather(&mut self.id, keep, &mut w.scratch_u32);
         self.resize_scalars();
     }
 
@@ -143,6 +146,11 @@ struct Workspace {
     /// A float per particle: the sort's density copy, the continuity pass's drho/dt.
     scratch1: Vec<f32>,
     scratch_u32: Vec<u32>,
+    /// The route's per-particle answers and the indices it sends and keeps (kept between steps,
+    /// so that routing allocates nothing).
+    destinations: Vec<Destinations>,
+    sending: Vec<u32>,
+    keep: Vec<u32>,
 }
 
 /// What the model-independent code reads of the model.
@@ -870,20 +878,26 @@ impl LocalBackend for CpuSolver {
     /// compacted in order.
     fn route(&mut self, route: &Route) -> Result<Routed, BackendError> {
         let start = std::time::Instant::now();
-        let f = &self.s.fluid;
-        let dest: Vec<Destinations> = (0..f.pos.len())
-            .into_par_iter()
-            .map(|i| if is_ghost(f.id[i]) { Destinations::DROPPED } else { route.destinations(f.pos[i]) })
-            .collect();
-        let sending: Vec<u32> = (0..dest.len() as u32)
-            .into_par_iter()
-            .filter(|&i| dest[i as usize].owner != NO_SLOT || dest[i as usize].ghosts != 0)
-            .collect();
-        self.s.outbox.clear();
+        let State { fluid: f, work: w, outbox, records, .. } = &mut self.s;
+        let (dest, sending, keep) = (&mut w.destinations, &mut w.sending, &mut w.keep);
+        dest.clear();
+        dest.par_extend(f.pos.par_iter().zip(f.id.par_iter()).map(|(&x, &id)| {
+            if is_ghost(id) {
+                Destinations::DROPPED
+            } else {
+                route.destinations(x)
+            }
+        }));
+        sending.clear();
+        sending.par_extend((0..dest.len() as u32).into_par_iter().filter(|&i| {
+            let d = &dest[i as usize];
+            d.owner != NO_SLOT || d.ghosts != 0
+        }));
+        outbox.clear();
         let mut counts = Vec::with_capacity(route.partners.len());
         for k in 0..route.partners.len() as u32 {
-            let before = self.s.outbox.len();
-            for &i in &sending {
+            let before = outbox.len();
+            for &i in sending.iter() {
                 let (d, i) = (&dest[i as usize], i as usize);
                 if d.sends_to(k) {
                     let record = Record {
@@ -893,22 +907,25 @@ impl LocalBackend for CpuSolver {
                         id: d.id_for(k, f.id[i]),
                         density: f.rho[i],
                     };
-                    self.s.records.push(&mut self.s.outbox, &record);
+                    records.push(outbox, &record);
                 }
             }
-            counts.push((self.s.outbox.len() - before) / self.s.records.words());
+            counts.push((outbox.len() - before) / records.words());
         }
-        let keep: Vec<u32> =
-            (0..dest.len() as u32).into_par_iter().filter(|&i| dest[i as usize].keep != Keep::Drop).collect();
+        keep.clear();
+        keep.par_extend((0..dest.len() as u32).into_par_iter().filter(|&i| dest[i as usize].keep != Keep::Drop));
         let kept_owned = keep.par_iter().filter(|&&i| dest[i as usize].keep == Keep::Owned).count();
-        for &i in &keep {
-            if dest[i as usize].keep == Keep::Ghost {
-                self.s.fluid.id[i as usize] |= GHOST_BIT;
+        f.id.par_iter_mut().zip(dest.par_iter()).for_each(|(id, d)| {
+            if d.keep == Keep::Ghost {
+                *id |= GHOST_BIT;
             }
-        }
-        self.s.fluid.retain(&keep);
+        });
+        let kept = keep.len();
+        let keep = std::mem::take(&mut w.keep);
+        f.retain(&keep, w);
+        w.keep = keep;
         self.s.halo_times.pack += start.elapsed().as_secs_f64();
-        Ok(Routed { counts, kept: keep.len(), kept_owned })
+        Ok(Routed { counts, kept, kept_owned })
     }
 
     /// The CPU has nothing to overlap with: the exchange is synchronous on the host.

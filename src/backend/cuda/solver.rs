@@ -373,7 +373,7 @@ impl CudaSolver {
         if let Ok((free, total)) = super::free_memory(&ctx) {
             if required + ALLOCATION_RESERVE > free {
                 return Err(CudaError::OutOfMemory {
-                    what: "the particle and cell buffers and 16 MiB of allocator reserve",
+                    what: "the particle and cell buffers and 64 MiB of allocator reserve",
                     bytes: required + ALLOCATION_RESERVE,
                     allocated: 0,
                     free,
@@ -1647,12 +1647,13 @@ fn wall_state_len(spec: &Specialisation, nb: usize) -> usize {
     }
 }
 
-/// What the device's free memory must exceed the solver's bytes by. Measured on an H100 (reports/
-/// gpu-memory): with 8 MiB more free than asked for, the last buffers were still refused while
-/// the device reported 8.2 MiB free (memory it counts as free but did not hand out, and the
-/// stream-ordered allocator's rounding of each of the ~20 buffers); with 16 MiB every one came.
-/// So a scene that does not fit is refused before anything is allocated.
-const ALLOCATION_RESERVE: usize = 16 << 20;
+/// What the device's free memory must exceed the solver's bytes by. The stream-ordered pool that
+/// cudarc allocates from takes device memory in pieces larger than the buffers, so what
+/// `cuMemGetInfo` reports free is not what the pool can still hand out. Measured on an H100
+/// (reports/gpu-memory): buffers refused half way with 8 MiB, and with 16.6 MiB (25 MB reported
+/// free at the refusal), more than the buffers' bytes free. With this reserve a scene that does
+/// not fit is refused before anything is allocated; it is 0.08 % of an 80 GB card.
+const ALLOCATION_RESERVE: usize = 64 << 20;
 
 /// Every device byte the solver allocates for n fluid and nb boundary particles (checked against
 /// the free memory before allocating).
