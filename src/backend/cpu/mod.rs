@@ -146,11 +146,18 @@ struct Workspace {
     /// A float per particle: the sort's density copy, the continuity pass's drho/dt.
     scratch1: Vec<f32>,
     scratch_u32: Vec<u32>,
-    /// The route's per-particle answers and the indices it sends and keeps (kept between steps,
-    /// so that routing allocates nothing).
-    destinations: Vec<Destinations>,
-    sending: Vec<u32>,
+    /// The route's particles to send (with where) and to keep, in particle order (kept between
+    /// steps, so that their memory is reused).
+    sending: Vec<(u32, Destinations)>,
     keep: Vec<u32>,
+}
+
+/// What the route decided for one chunk of particles.
+#[derive(Default)]
+struct RouteChunk {
+    keep: Vec<u32>,
+    owned: usize,
+    sending: Vec<(u32, Destinations)>,
 }
 
 /// What the model-independent code reads of the model.
@@ -373,7 +380,11 @@ impl State {
                 .for_each(|(i, (o, p))| *o = (hash.key(*p), i as u32));
         });
         timed(&mut times.sort, || {
-            w.order.par_sort_unstable();
+            // A merge sort that finds the sorted runs: the particles kept from the last step are
+            // still nearly in order, the received ones a short run after them; pdqsort
+            // (`par_sort_unstable`) took 10 ms instead of 3 for 250k when the received particles
+            // belonged in front (measured on 2 ranks). Keys are unique, so the order is the same.
+            w.order.par_sort();
             let order = &w.order;
             for field in [&mut f.pos, &mut f.vel] {
                 w.scratch3.resize(order.len(), [0.0; 3]);
@@ -879,47 +890,64 @@ impl LocalBackend for CpuSolver {
     fn route(&mut self, route: &Route) -> Result<Routed, BackendError> {
         let start = std::time::Instant::now();
         let State { fluid: f, work: w, outbox, records, .. } = &mut self.s;
-        let (dest, sending, keep) = (&mut w.destinations, &mut w.sending, &mut w.keep);
-        dest.clear();
-        dest.par_extend(f.pos.par_iter().zip(f.id.par_iter()).map(|(&x, &id)| {
-            if is_ghost(id) {
-                Destinations::DROPPED
-            } else {
-                route.destinations(x)
-            }
-        }));
+        // One pass over the particles in chunks: each chunk decides its particles, marks the
+        // ones kept as ghosts and lists what it keeps and what it sends; the lists are joined
+        // in particle order.
+        const CHUNK: usize = 1 << 14;
+        let parts: Vec<RouteChunk> =
+            f.id.par_chunks_mut(CHUNK)
+                .zip(f.pos.par_chunks(CHUNK))
+                .enumerate()
+                .map(|(c, (ids, xs))| {
+                    let mut part = RouteChunk::default();
+                    for (j, (id, &x)) in ids.iter_mut().zip(xs).enumerate() {
+                        let i = (c * CHUNK + j) as u32;
+                        let d = if is_ghost(*id) { Destinations::DROPPED } else { route.destinations(x) };
+                        match d.keep {
+                            Keep::Drop => {}
+                            Keep::Owned => {
+                                part.keep.push(i);
+                                part.owned += 1;
+                            }
+                            Keep::Ghost => {
+                                part.keep.push(i);
+                                *id |= GHOST_BIT;
+                            }
+                        }
+                        if d.owner != NO_SLOT || d.ghosts != 0 {
+                            part.sending.push((i, d));
+                        }
+                    }
+                    part
+                })
+                .collect();
+        let (keep, sending) = (&mut w.keep, &mut w.sending);
+        keep.clear();
         sending.clear();
-        sending.par_extend((0..dest.len() as u32).into_par_iter().filter(|&i| {
-            let d = &dest[i as usize];
-            d.owner != NO_SLOT || d.ghosts != 0
-        }));
+        let mut kept_owned = 0;
+        for part in &parts {
+            keep.extend_from_slice(&part.keep);
+            sending.extend_from_slice(&part.sending);
+            kept_owned += part.owned;
+        }
         outbox.clear();
         let mut counts = Vec::with_capacity(route.partners.len());
         for k in 0..route.partners.len() as u32 {
             let before = outbox.len();
-            for &i in sending.iter() {
-                let (d, i) = (&dest[i as usize], i as usize);
-                if d.sends_to(k) {
-                    let record = Record {
-                        position: f.pos[i],
-                        velocity: f.vel[i],
-                        acceleration: f.acc[i],
-                        id: d.id_for(k, f.id[i]),
-                        density: f.rho[i],
-                    };
-                    records.push(outbox, &record);
-                }
+            for &(i, d) in sending.iter().filter(|(_, d)| d.sends_to(k)) {
+                let i = i as usize;
+                let record = Record {
+                    position: f.pos[i],
+                    velocity: f.vel[i],
+                    acceleration: f.acc[i],
+                    // Only owned particles are sent; one kept as a ghost here is marked already.
+                    id: d.id_for(k, f.id[i] & !GHOST_BIT),
+                    density: f.rho[i],
+                };
+                records.push(outbox, &record);
             }
             counts.push((outbox.len() - before) / records.words());
         }
-        keep.clear();
-        keep.par_extend((0..dest.len() as u32).into_par_iter().filter(|&i| dest[i as usize].keep != Keep::Drop));
-        let kept_owned = keep.par_iter().filter(|&&i| dest[i as usize].keep == Keep::Owned).count();
-        f.id.par_iter_mut().zip(dest.par_iter()).for_each(|(id, d)| {
-            if d.keep == Keep::Ghost {
-                *id |= GHOST_BIT;
-            }
-        });
         let kept = keep.len();
         let keep = std::mem::take(&mut w.keep);
         f.retain(&keep, w);
