@@ -8,6 +8,7 @@
 #   MPS=1: the runs share the GPU through NVIDIA's Multi-Process Service (a control daemon started
 #   here, with its pipe and log folders under /tmp, and stopped at the end), and the reports go
 #   to REPORTS (default reports; e.g. REPORTS=reports/mps beside the time-sliced ones).
+#   KEEP_RUNS=1: the runner keeps every run's folder (per-rank timings.csv), and the tarball has them.
 # Usage: SPH_GIT_COMMIT=<commit> experiments/device-halo.sh EXPERIMENT:PROFILE[:SECONDS]...
 #   (e.g. strong-scaling:one-gpu weak-scaling:cpu:240 lobovsky:full); PROFILE `full` runs the
 #   experiment without a profile (into reports/EXPERIMENT); each experiment runs under its own
@@ -49,7 +50,9 @@ for job in "$@"; do
   else
     selected=(--profile "$profile") report="$REPORTS/$exp-$profile"
   fi
-  timeout "$limit" sph exp run "experiments/$exp.kdl" "${selected[@]}" --force --out "$REPORTS" --mpiexec .device/mpirun \
+  keep=()
+  [ "${KEEP_RUNS:-0}" = 1 ] && keep=(--keep-runs)
+  timeout "$limit" sph exp run "experiments/$exp.kdl" "${selected[@]}" "${keep[@]}" --force --out "$REPORTS" --mpiexec .device/mpirun \
     >"$OUT/$exp-$profile.log" 2>&1
   echo "$exp $profile: exit $?"
   tail -3 "$OUT/$exp-$profile.log"

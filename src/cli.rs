@@ -140,5 +140,10 @@ pub enum ExpCommand {
         /// and run nothing, write nothing.
         #[arg(long)]
         dry_run: bool,
+        /// Keep the folder of every run (OUT/<experiment>/runs/<point>-<repeat>: its timings.csv
+        /// with a row per step and rank, probes.csv, summary.json, log), not only of the failed
+        /// ones.
+        #[arg(long)]
+        keep_runs: bool,
     },
 }

@@ -110,12 +110,14 @@ fn command(command: Command, quiet: bool) -> Result<(), Failure> {
             clap_complete::generate(shell, &mut Cli::command(), "sph", &mut std::io::stdout());
             Ok(())
         }
-        Command::Exp { command: ExpCommand::Run { experiments, force, quick, profile, mpiexec, out, dry_run } } => {
+        Command::Exp {
+            command: ExpCommand::Run { experiments, force, quick, profile, mpiexec, out, dry_run, keep_runs },
+        } => {
             sph::interrupt::install().map_err(|e| runtime(format!("cannot catch SIGINT / SIGTERM: {e}")))?;
             let exe = std::env::current_exe()
                 .map_err(|e| runtime(format!("cannot find this binary to run the points: {e}")))?;
             let profile = if quick { Some(experiment::spec::QUICK.to_string()) } else { profile };
-            let opts = experiment::RunnerOptions { force, profile, mpiexec, out, exe, quiet };
+            let opts = experiment::RunnerOptions { force, profile, mpiexec, out, exe, quiet, keep_runs };
             exp_run(&experiments, &opts, dry_run)
         }
         Command::Report { dir } => {

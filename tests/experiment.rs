@@ -184,6 +184,27 @@ fn a_dry_run_lists_the_runs_and_their_commands_and_writes_nothing() {
     assert_eq!(records(&dir), before, "a dry run changes no record");
 }
 
+/// Successful runs leave no folder behind; with `--keep-runs` each keeps its own, with the
+/// per-step, per-rank timings.csv and the summary its record was read from.
+#[test]
+fn keep_runs_keeps_every_run_folder_and_only_then() {
+    let (tmp, dir) = tiny_quick();
+    let folders = |dir: &std::path::Path| -> Vec<std::path::PathBuf> {
+        std::fs::read_dir(dir.join("runs")).map_or(Vec::new(), |d| d.map(|e| e.unwrap().path()).collect())
+    };
+    assert!(folders(&dir).is_empty(), "successful runs left {:?}", folders(&dir));
+    let (ok, out, err) =
+        sph(&["exp", "run", "tiny.kdl", "--quick", "--out", "r", "--force", "--keep-runs"], tmp.path());
+    assert!(ok && out.contains("4 runs, 0 skipped"), "{out}\n{err}");
+    let kept = folders(&dir);
+    assert_eq!(kept.len(), 4, "{kept:?}");
+    for run in &kept {
+        let timings = std::fs::read_to_string(run.join("timings.csv")).unwrap();
+        assert!(timings.starts_with("step,rank,") && timings.lines().count() > 1, "{}: {timings}", run.display());
+        assert!(run.join("summary.json").is_file() && run.join("scene.kdl").is_file(), "{}", run.display());
+    }
+}
+
 /// Records of points the experiment file no longer has leave results.parquet (and so the
 /// report) for results-stale.parquet, kept whole.
 #[test]

@@ -39,6 +39,8 @@ pub struct RunnerOptions {
     pub exe: PathBuf,
     /// No progress bar nor a line per run (errors only).
     pub quiet: bool,
+    /// Keep the folders of successful runs too (`sph exp run --keep-runs`).
+    pub keep_runs: bool,
 }
 
 /// What an experiment run did.
@@ -274,7 +276,7 @@ pub fn scene_path(exp: &Experiment, path: &Path) -> PathBuf {
     exp.file.parent().unwrap_or(Path::new(".")).join(path)
 }
 
-/// The folder of one run while it runs (kept only when it fails).
+/// The folder of one run while it runs (kept when it fails, or with `keep_runs`).
 fn run_folder(dir: &Path, point: &Point, repeat: u64) -> PathBuf {
     dir.join("runs").join(format!("{}-{repeat}", point.index))
 }
@@ -302,9 +304,11 @@ fn run_one(exp: &Experiment, opts: &RunnerOptions, dir: &Path, point: &Point, re
     match launch(exp, opts, (dir, repeat), point, &mut row) {
         Ok(()) => {
             row.status = "ok".into();
-            // Successful run folders are not kept: the record and the curves hold what the report
-            // needs.
-            let _ = std::fs::remove_dir_all(run_folder(dir, point, repeat));
+            // Successful run folders are not kept unless asked for: the record and the curves
+            // hold what the report needs.
+            if !opts.keep_runs {
+                let _ = std::fs::remove_dir_all(run_folder(dir, point, repeat));
+            }
         }
         Err(e) => row.error = Some(e),
     }
