@@ -44,16 +44,6 @@ use crate::neighbour::BlockHash;
 use crate::scene::geometry::{self, Region, WallBox};
 use crate::scene::{Probe, Scene};
 
-/// Elements per scan tile (CUDA twin: `SPH_SCAN_TILE` in kernels/scan.cu).
-const SCAN_TILE: usize = BLOCK as usize * 8;
-
-/// Device memory of one buffer.
-#[derive(Debug, Clone)]
-pub struct Allocation {
-    pub name: &'static str,
-    pub bytes: usize,
-}
-
 /// What the driver reports of one loaded kernel, at the solver's block size: the resources it
 /// takes and the occupancy they allow (the Nsight-free part of a profile).
 #[derive(Debug, Clone)]
@@ -84,73 +74,6 @@ struct State {
 /// The state's density buffer names (`State::rho`).
 const DENSITY_A: &str = "densities A (continuity state)";
 const DENSITY_B: &str = "densities B (continuity state)";
-
-/// The tile sums of each level of the prefix sum of `len` counters.
-struct Scan {
-    lens: Vec<usize>,
-    sums: Vec<CudaSlice<u32>>,
-}
-
-/// Device allocations, with their sizes recorded and out-of-memory reported clearly.
-struct Allocator {
-    stream: Arc<CudaStream>,
-    list: Vec<Allocation>,
-}
-
-impl Allocator {
-    fn zeros<T: DeviceRepr + ValidAsZeroBits>(
-        &mut self,
-        name: &'static str,
-        len: usize,
-    ) -> Result<CudaSlice<T>, CudaError> {
-        let bytes = len.max(1) * std::mem::size_of::<T>();
-        let slice = self.stream.alloc_zeros::<T>(len.max(1)).map_err(|source| self.error(name, bytes, source))?;
-        self.list.push(Allocation { name, bytes });
-        Ok(slice)
-    }
-
-    fn upload<T: DeviceRepr + ValidAsZeroBits>(
-        &mut self,
-        name: &'static str,
-        data: &[T],
-    ) -> Result<CudaSlice<T>, CudaError> {
-        self.upload_with_capacity(name, data, data.len())
-    }
-
-    /// A buffer of `capacity` elements that starts with `data`.
-    fn upload_with_capacity<T: DeviceRepr + ValidAsZeroBits>(
-        &mut self,
-        name: &'static str,
-        data: &[T],
-        capacity: usize,
-    ) -> Result<CudaSlice<T>, CudaError> {
-        let mut slice = self.zeros(name, capacity.max(data.len()))?;
-        if !data.is_empty() {
-            let bytes = std::mem::size_of_val(data);
-            self.stream
-                .memcpy_htod(data, &mut slice.slice_mut(0..data.len()))
-                .map_err(|source| self.error(name, bytes, source))?;
-        }
-        Ok(slice)
-    }
-
-    /// Forgets a temporary buffer (freed by its drop).
-    fn release(&mut self, name: &'static str) {
-        if let Some(i) = self.list.iter().position(|a| a.name == name) {
-            self.list.remove(i);
-        }
-    }
-
-    fn error(&self, name: &'static str, bytes: usize, source: DriverError) -> CudaError {
-        if source.0 == sys::CUresult::CUDA_ERROR_OUT_OF_MEMORY {
-            let (free, total) = super::free_memory(self.stream.context()).unwrap_or((0, 0));
-            let allocated = self.list.iter().map(|a| a.bytes).sum();
-            CudaError::OutOfMemory { what: name, bytes, allocated, free, total }
-        } else {
-            CudaError::Driver { what: format!("allocating {name} ({bytes} bytes)"), source }
-        }
-    }
-}
 
 /// The CUDA solver of one scene.
 pub struct CudaSolver {
@@ -238,9 +161,14 @@ macro_rules! launch {
 }
 
 mod halo;
+mod memory;
 mod probes;
+mod scan;
 
 use halo::HaloBuffers;
+pub use memory::Allocation;
+use memory::{required_bytes, Allocator, ALLOCATION_RESERVE};
+use scan::{Scan, Table, SCAN_TILE};
 
 impl CudaSolver {
     /// The solver for a scene with its initial lattice on GPU `ordinal`.
@@ -477,35 +405,6 @@ impl CudaSolver {
         drop((tmp, cell_of, slot_of));
         for name in ["boundary build: unsorted particles", "boundary build: cells", "boundary build: slots"] {
             alloc.release(name);
-        }
-        Ok(())
-    }
-
-    /// Exclusive prefix sum of a cell table, in place.
-    fn run_scan(&self, table: Table, len: usize) -> Result<(), CudaError> {
-        let data = match table {
-            Table::Fluid => &self.cells,
-            Table::Second => &self.second,
-            Table::Boundary => &self.boundary_cells,
-        };
-        let levels = self.scan.levels_for(len);
-        let mut lens = vec![len];
-        for k in 0..levels {
-            lens.push(lens[k].div_ceil(SCAN_TILE));
-        }
-        for k in 0..levels {
-            let (len_k, tiles) = (lens[k] as u32, lens[k + 1] as u32);
-            let input = if k == 0 { data } else { &self.scan.sums[k - 1] };
-            // SAFETY: scan_tiles(unsigned*, unsigned, unsigned*): `input` holds len_k counters,
-            // sums[k] one total per tile (Scan::new sized every level for the longest table).
-            launch!(self, Kernel::ScanTiles, config(tiles), input, &len_k, &self.scan.sums[k]);
-        }
-        for k in (0..levels.saturating_sub(1)).rev() {
-            let (len_k, tiles) = (lens[k] as u32, lens[k + 1] as u32);
-            let input = if k == 0 { data } else { &self.scan.sums[k - 1] };
-            // SAFETY: scan_add(unsigned*, unsigned, const unsigned*): as for scan_tiles; sums[k]
-            // now holds the exclusive offsets of the tiles of `input`.
-            launch!(self, Kernel::ScanAdd, config(tiles), input, &len_k, &self.scan.sums[k]);
         }
         Ok(())
     }
@@ -1011,48 +910,6 @@ impl CudaSolver {
     }
 }
 
-/// Which cell table a scan runs on.
-#[derive(Debug, Clone, Copy)]
-enum Table {
-    Fluid,
-    /// The ghosts and arrivals of an overlapped step.
-    Second,
-    Boundary,
-}
-
-impl Scan {
-    /// Tile-sum buffers for tables of up to `len` counters.
-    fn new(alloc: &mut Allocator, len: usize) -> Result<Self, CudaError> {
-        let mut lens = Vec::new();
-        let mut sums = Vec::new();
-        let mut l = len;
-        loop {
-            let tiles = l.div_ceil(SCAN_TILE);
-            lens.push(tiles);
-            sums.push(alloc.zeros::<u32>("scan tile sums", tiles)?);
-            if tiles <= 1 {
-                break;
-            }
-            l = tiles;
-        }
-        Ok(Scan { lens, sums })
-    }
-
-    /// Levels of tiles for a table of `len` counters (at most the levels allocated).
-    fn levels_for(&self, len: usize) -> usize {
-        let mut levels = 0;
-        let mut l = len;
-        loop {
-            levels += 1;
-            let tiles = l.div_ceil(SCAN_TILE);
-            if tiles <= 1 || levels == self.lens.len() {
-                return levels;
-            }
-            l = tiles;
-        }
-    }
-}
-
 /// The names of the second sort's scratch allocations.
 const SECOND_CELL_OF: &str = "second sort: cells (scratch)";
 const SECOND_SLOT_OF: &str = "second sort: slots (scratch)";
@@ -1068,21 +925,6 @@ fn wall_state_len(spec: &Specialisation, nb: usize) -> usize {
     } else {
         0
     }
-}
-
-/// What the device's free memory must exceed the solver's bytes by. The stream-ordered pool that
-/// cudarc allocates from takes device memory in pieces larger than the buffers, so what
-/// `cuMemGetInfo` reports free is not what the pool can still hand out. Measured on an H100
-/// (reports/gpu-memory): buffers refused half way with 8 MiB, and with 16.6 MiB (25 MB reported
-/// free at the refusal), more than the buffers' bytes free. With this reserve a scene that does
-/// not fit is refused before anything is allocated; it is 0.08 % of an 80 GB card.
-const ALLOCATION_RESERVE: usize = 64 << 20;
-
-/// Every device byte the solver allocates for n fluid and nb boundary particles (checked against
-/// the free memory before allocating).
-fn required_bytes(n: usize, nb: usize, cell_mask: u32, boundary_cell_mask: u32) -> usize {
-    let state = 16 + 12 + 12;
-    2 * state * n + 8 * n + 4 * (cell_mask as usize + 2) + 16 * nb + 4 * (boundary_cell_mask as usize + 2) + 24 * nb
 }
 
 /// Compiles or loads the scene's modules and resolves every kernel, in `Kernel` order.
