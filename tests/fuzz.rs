@@ -8,6 +8,7 @@
 //! `SPH_FUZZ_MUTANTS` (default 100000) and `SPH_FUZZ_SECONDS` (default 150, the CI budget on two
 //! cores) bound the campaign; `SPH_FUZZ_SEED` picks another sequence; with `SPH_FUZZ_TRACE=DIR`
 //! each thread writes the mutant it is on to DIR (what an abort leaves). The counts are printed.
+//! The results files (results.parquet) get their own mutants (`SPH_FUZZ_RESULTS`, default 4000).
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
@@ -17,6 +18,7 @@ use std::time::{Duration, Instant};
 
 use miette::Diagnostic;
 use rayon::prelude::*;
+use sph::experiment::{results, RunRecord};
 use sph::scene::SceneError;
 
 /// Tokens that exercise the lexer and the schema: block and string delimiters, comments,
@@ -230,6 +232,122 @@ fn mutants_end_in_a_scene_or_a_located_diagnostic() {
         slowest_us.into_inner() as f64 / 1e3
     );
     assert!(ran >= mutants.min(1000), "only {ran} mutants ran in the budget");
+    assert!(
+        failures.is_empty(),
+        "{} failures (rerun one with SPH_FUZZ_SEED={seed}):\n{}",
+        failures.len(),
+        failures[..failures.len().min(20)].join("\n")
+    );
+}
+
+/// The records of the shipped reports' results.parquet files written as `sph exp run` writes
+/// them now, with the checksums of their pages and of the whole file. (Files from before the
+/// whole-file checksum are decoded trusting their footer: `results::read_frame`.)
+fn results_corpus(tmp: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("reports");
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(&root)
+        .expect("reports folder")
+        .map(|e| e.expect("entry").path().join("results.parquet"))
+        .filter(|p| p.is_file())
+        .collect();
+    paths.sort();
+    paths
+        .into_iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let records: Vec<RunRecord> = results::read(&p).expect("a shipped results file reads");
+            let now = tmp.join(format!("corpus-{k}.parquet"));
+            results::write(&now, &records).expect("written again");
+            (p, std::fs::read(&now).expect("corpus file"))
+        })
+        .collect()
+}
+
+/// results.parquet mutants (byte flips, deleted and duplicated ranges, truncations) read as `sph
+/// report` and `sph exp run` read them: every one ends in its file's records unchanged or an error
+/// naming the file, never a panic or an abort, within 2 s. (The campaign that wrote this test
+/// found footer bytes that, flipped, read as other records under the pages' checksum alone, and
+/// footers whose decoding overflowed the stack or asked for 2^61 bytes: hence the whole-file
+/// checksum, checked before decoding.)
+#[test]
+fn results_mutants_end_in_records_or_an_error_naming_the_file() {
+    let mutants: usize = env_or("SPH_FUZZ_RESULTS", 4000);
+    let budget = Duration::from_secs(env_or("SPH_FUZZ_SECONDS", 150));
+    let seed: u64 = env_or("SPH_FUZZ_SEED", 2026);
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let corpus = results_corpus(tmp.path());
+    assert!(corpus.len() >= 10, "the corpus has {} files", corpus.len());
+    let originals: Vec<Vec<RunRecord>> = corpus
+        .iter()
+        .map(|(_, bytes)| {
+            let file = tmp.path().join("original.parquet");
+            std::fs::write(&file, bytes).expect("original");
+            results::read(&file).expect("an unchanged corpus file reads")
+        })
+        .collect();
+    let start = Instant::now();
+    let (ran, read, slowest_us) = (AtomicUsize::new(0), AtomicUsize::new(0), AtomicUsize::new(0));
+    let failures = Mutex::new(Vec::new());
+    (0..mutants).into_par_iter().for_each(|i| {
+        if start.elapsed() > budget {
+            return;
+        }
+        let mut rng = Rng(seed ^ (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        let k = rng.below(corpus.len());
+        let (origin, good) = &corpus[k];
+        let mut b = good.clone();
+        for _ in 0..1 + rng.below(3) {
+            let at = rng.below(b.len());
+            match rng.below(4) {
+                0 => b[at] ^= 1 << rng.below(8),
+                1 => drop(b.drain(at..(at + 1 + rng.below(64)).min(b.len()))),
+                2 => {
+                    let piece = b[at..(at + 1 + rng.below(64)).min(b.len())].to_vec();
+                    let to = rng.below(b.len() + 1);
+                    b.splice(to..to, piece);
+                }
+                _ => b.truncate(at),
+            }
+            if b.is_empty() {
+                b.push(0);
+            }
+        }
+        let path = tmp.path().join(format!("mutant-{i}.parquet"));
+        std::fs::write(&path, &b).expect("mutant file");
+        let t = Instant::now();
+        let outcome = catch_unwind(AssertUnwindSafe(|| results::read::<RunRecord>(&path)));
+        let took = t.elapsed();
+        let _ = std::fs::remove_file(&path);
+        slowest_us.fetch_max(took.as_micros() as usize, Ordering::Relaxed);
+        ran.fetch_add(1, Ordering::Relaxed);
+        let failure = match outcome {
+            Err(_) => Some("panicked".to_string()),
+            Ok(_) if took > Duration::from_secs(2) => Some(format!("took {took:?}")),
+            Ok(Err(e)) if !e.to_string().contains(&path.display().to_string()) => {
+                Some(format!("error without the file: {e}"))
+            }
+            Ok(Err(_)) => None,
+            Ok(Ok(records)) => {
+                read.fetch_add(1, Ordering::Relaxed);
+                (originals[k] != records).then(|| "a mutant read as other records".into())
+            }
+        };
+        if let Some(why) = failure {
+            failures.lock().expect("failures").push(format!("mutant {i} of {}: {why}", origin.display()));
+        }
+    });
+    let failures = failures.into_inner().expect("failures");
+    let ran = ran.into_inner();
+    println!(
+        "fuzz results.parquet: {ran} mutants of {} files in {:.1} s (seed {seed}): {} read, {} refused, {} failures; slowest {:.1} ms",
+        corpus.len(),
+        start.elapsed().as_secs_f64(),
+        read.load(Ordering::Relaxed),
+        ran - read.load(Ordering::Relaxed) - failures.len(),
+        failures.len(),
+        slowest_us.into_inner() as f64 / 1e3
+    );
+    assert!(ran >= mutants.min(500), "only {ran} mutants ran in the budget");
     assert!(
         failures.is_empty(),
         "{} failures (rerun one with SPH_FUZZ_SEED={seed}):\n{}",

@@ -100,6 +100,39 @@ pub fn from_frame<T: DeserializeOwned>(df: &DataFrame) -> Result<Vec<T>, String>
 /// [`read_frame`].
 const CHECKSUM_KEY: &str = "sph.crc32";
 const ROWS_KEY: &str = "sph.rows";
+/// The key of the footer entry holding the CRC-32 of the whole file, computed with that entry's
+/// value read as [`PLACEHOLDER`]: it covers the footer too (the schema, where the pages are, the
+/// other entries), which the pages' checksum does not (tests/fuzz.rs found footer bytes that
+/// flipped read as other records). Files from before it have the other two entries only.
+const FILE_CHECKSUM_KEY: &str = "sph.crc32.file";
+const PLACEHOLDER: &str = "00000000";
+
+/// Where in `bytes` the file checksum's value is: the first `value` after its key in the footer.
+fn file_checksum_at(bytes: &[u8], value: &str) -> Option<usize> {
+    let find = |hay: &[u8], needle: &[u8]| hay.windows(needle.len()).position(|w| w == needle);
+    let footer = pages(bytes)?.len();
+    let after = footer + find(&bytes[footer..], FILE_CHECKSUM_KEY.as_bytes())? + FILE_CHECKSUM_KEY.len();
+    Some(after + find(&bytes[after..], value.as_bytes())?)
+}
+
+/// Where the file checksum's value is, found without decoding the footer: the first 8 hex digits
+/// within the 4 bytes after its key (the Thrift field header and length of the value).
+fn file_checksum_value(bytes: &[u8]) -> Option<usize> {
+    let footer = pages(bytes)?.len();
+    let key = FILE_CHECKSUM_KEY.as_bytes();
+    let after = footer + bytes[footer..].windows(key.len()).position(|w| w == key)? + key.len();
+    (after..after + 4)
+        .find(|&at| bytes.get(at..at + PLACEHOLDER.len()).is_some_and(|v| v.iter().all(u8::is_ascii_hexdigit)))
+}
+
+/// The CRC-32 of `bytes` with the 8 bytes at `at` read as [`PLACEHOLDER`].
+fn file_checksum(bytes: &[u8], at: usize) -> String {
+    let mut h = crc32fast::Hasher::new();
+    h.update(&bytes[..at]);
+    h.update(PLACEHOLDER.as_bytes());
+    h.update(&bytes[at + PLACEHOLDER.len()..]);
+    format!("{:08x}", h.finalize())
+}
 
 /// Reads a Parquet file into a data frame. A file whose checksum does not match, that is not
 /// framed as Parquet, or whose decoding fails (polars panics on some corrupt pages) is an
@@ -113,20 +146,45 @@ pub fn read_frame(path: &Path) -> Result<DataFrame, ExperimentError> {
         ))
     };
     let pages = pages(&bytes).ok_or_else(|| corrupt("not framed as a Parquet file".into()))?;
+    // The whole file's checksum is checked before anything is decoded: the footer's decoder
+    // recurses on what it reads, and a damaged footer can overflow the stack (tests/fuzz.rs),
+    // which no guard catches.
+    if let Some(at) = file_checksum_value(&bytes) {
+        let recorded = String::from_utf8_lossy(&bytes[at..at + PLACEHOLDER.len()]).into_owned();
+        let computed = file_checksum(&bytes, at);
+        if computed != recorded {
+            return Err(corrupt(format!("file checksum {computed}, recorded {recorded}")));
+        }
+    }
     let decoded = guarded(|| -> PolarsResult<_> {
         let mut reader = ParquetReader::new(Cursor::new(&bytes[..]));
         let entries = reader.get_metadata()?.key_value_metadata().clone().unwrap_or_default();
         let entry = |key: &str| entries.iter().find(|k| k.key == key).and_then(|k| k.value.clone());
-        // A file from before the checksum has neither entry; one entry without the other is a
-        // damaged footer.
+        // A file from before the checksum has neither entry; one entry without the other, or an
+        // entry of ours with another name, is a damaged footer.
         let (checksum, rows) = match (entry(CHECKSUM_KEY), entry(ROWS_KEY)) {
             (Some(c), Some(r)) => (Some(c), Some(r)),
             (None, None) if !entries.iter().any(|k| k.key.starts_with("sph.")) => (None, None),
             _ => return Ok(Err("its footer lost the checksum entry".into())),
         };
+        if entries
+            .iter()
+            .any(|k| k.key.starts_with("sph.") && ![CHECKSUM_KEY, ROWS_KEY, FILE_CHECKSUM_KEY].contains(&&*k.key))
+        {
+            return Ok(Err("its footer has a damaged entry".into()));
+        }
         let computed = format!("{:08x}", crc32fast::hash(pages));
         if let Some(recorded) = checksum.filter(|s| *s != computed) {
             return Ok(Err(format!("checksum {computed}, recorded {recorded}")));
+        }
+        if let Some(recorded) = entry(FILE_CHECKSUM_KEY) {
+            let Some(at) = file_checksum_at(&bytes, &recorded) else {
+                return Ok(Err("its file checksum is not in its footer".into()));
+            };
+            let computed = file_checksum(&bytes, at);
+            if computed != recorded {
+                return Ok(Err(format!("file checksum {computed}, recorded {recorded}")));
+            }
         }
         let df = ParquetReader::new(Cursor::new(&bytes[..])).finish()?;
         match rows {
@@ -147,7 +205,8 @@ pub fn read<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, ExperimentError>
     from_frame(&read_frame(path)?).map_err(|e| err(path, e))
 }
 
-/// Writes the records with the checksum of their pages in the footer, replacing the file
+/// Writes the records with the checksums of their pages and of the whole file in the footer,
+/// replacing the file
 /// atomically (`io::atomic`: a crash leaves the old or the new one).
 pub fn write<T: Serialize>(path: &Path, records: &[T]) -> Result<(), ExperimentError> {
     let mut df = to_frame(records).map_err(|e| err(path, e))?;
@@ -157,6 +216,7 @@ pub fn write<T: Serialize>(path: &Path, records: &[T]) -> Result<(), ExperimentE
             KeyValueMetadata::from_static(vec![
                 (CHECKSUM_KEY.into(), format!("{c:08x}")),
                 (ROWS_KEY.into(), df.height().to_string()),
+                (FILE_CHECKSUM_KEY.into(), PLACEHOLDER.into()),
             ])
         });
         ParquetWriter::new(&mut bytes).with_key_value_metadata(entry).finish(df)?;
@@ -165,10 +225,14 @@ pub fn write<T: Serialize>(path: &Path, records: &[T]) -> Result<(), ExperimentE
     let checksum = |bytes: &[u8]| pages(bytes).map(crc32fast::hash);
     let plain = encode(&mut df, None).map_err(|e| err(path, e))?;
     let sum = checksum(&plain);
-    let bytes = encode(&mut df, sum).map_err(|e| err(path, e))?;
+    let mut bytes = encode(&mut df, sum).map_err(|e| err(path, e))?;
     if sum.is_none() || checksum(&bytes) != sum {
         return Err(err(path, "the Parquet encoder wrote different pages twice; nothing was replaced"));
     }
+    let at =
+        file_checksum_at(&bytes, PLACEHOLDER).ok_or_else(|| err(path, "the file checksum entry was not written"))?;
+    let whole = file_checksum(&bytes, at);
+    bytes[at..at + PLACEHOLDER.len()].copy_from_slice(whole.as_bytes());
     crate::io::atomic::write(path, bytes).map_err(|e| err(path, e))
 }
 
