@@ -3,12 +3,12 @@
 # bit-identical): each scene run REPEATS times (default 3) by each binary, on the CPU with this
 # machine's threads; probes.csv of the two binaries compared byte for byte, and the wall time of
 # the runs (median). Prints a Markdown table; the runs stay in OUT.
-#   experiments/compare-binaries.sh OLD_SPH NEW_SPH [OUT]
+# Usage: experiments/compare-binaries.sh OLD_SPH NEW_SPH [OUT], REPEATS=N from the environment.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 old=$1 new=$2 out=${3:-/tmp/compare-binaries}
 repeats=${REPEATS:-3}
-# name | scene | arguments
+# Each case: its name, the scene file and the extra arguments, separated by bars.
 cases=(
   "dam-break|experiments/scenes/dam-break.kdl|"
   "lobovsky (Adami walls)|experiments/scenes/lobovsky.kdl|--steps 300"

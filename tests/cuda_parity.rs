@@ -549,7 +549,7 @@ fn every_kernel_loads_and_the_memory_is_counted() {
     let solver = gpu(&scene, Particles::of_scene(&scene));
     assert_eq!(solver.name(), "cuda");
     let device = solver.device();
-    assert!(device.contains("(GPU 0)") || device.contains("(GPU 0, MPS)"), "{device}");
+    assert!(device.contains("(GPU 0)") || device.contains(&format!("(GPU 0{})", sph::backend::MPS)), "{device}");
     let mut total = 0;
     for a in solver.memory() {
         println!("  {:>12} B  {}", a.bytes, a.name);

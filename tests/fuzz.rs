@@ -172,14 +172,29 @@ fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
     std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
 }
 
-#[test]
-fn mutants_end_in_a_scene_or_a_located_diagnostic() {
-    let mutants: usize = env_or("SPH_FUZZ_MUTANTS", 100_000);
+/// What reading one mutant came to.
+enum Outcome {
+    /// A scene, an experiment, records.
+    Accepted,
+    /// A diagnostic, an error: as it should be.
+    Refused,
+    Failed(String),
+}
+
+/// Runs up to `mutants` mutants (`SPH_FUZZ_SEED`, within `SPH_FUZZ_SECONDS`) in parallel:
+/// `make(i, rng)` makes mutant i and returns where it came from and its reading, which is timed
+/// here with its panics caught; one over 2 s fails. Prints the counts (`words`: what the two
+/// good outcomes are called) and asserts that at least `least` ran and that none failed.
+fn campaign<R: FnOnce() -> Outcome>(
+    name: &str,
+    mutants: usize,
+    least: usize,
+    salt: u64,
+    words: [&str; 2],
+    make: impl Fn(usize, &mut Rng) -> (String, R) + Sync,
+) {
     let budget = Duration::from_secs(env_or("SPH_FUZZ_SECONDS", 150));
     let seed: u64 = env_or("SPH_FUZZ_SEED", 2026);
-    let trace = std::env::var_os("SPH_FUZZ_TRACE").map(PathBuf::from);
-    let corpus = corpus();
-    assert!(corpus.len() >= 10, "the corpus has {} files", corpus.len());
     let start = Instant::now();
     let (ran, accepted, slowest_us) = (AtomicUsize::new(0), AtomicUsize::new(0), AtomicUsize::new(0));
     let failures = Mutex::new(Vec::new());
@@ -187,57 +202,77 @@ fn mutants_end_in_a_scene_or_a_located_diagnostic() {
         if start.elapsed() > budget {
             return;
         }
-        let mut rng = Rng(seed ^ (i as u64).wrapping_mul(0x2545_f491_4f6c_dd1d));
-        let (path, text, experiment) = &corpus[rng.below(corpus.len())];
-        let mutant = mutate(text, &mut rng);
-        if let Some(dir) = &trace {
-            // Where an abort (a stack overflow) leaves the mutant that caused it.
-            std::fs::write(dir.join(format!("{:?}.kdl", std::thread::current().id())), &mutant).expect("trace file");
-        }
+        let mut rng = Rng(seed ^ (i as u64).wrapping_mul(salt));
+        let (origin, read) = make(i, &mut rng);
         let t = Instant::now();
-        let outcome = catch_unwind(AssertUnwindSafe(|| {
-            let result = if *experiment {
-                sph::experiment::spec::parse(path, &mutant).map(drop)
-            } else {
-                sph::scene::parse_str("fuzz", &path.display().to_string(), &mutant, &[]).map(drop)
-            };
-            // What a user sees: the rendered report.
-            result.map_err(|report| (unlocated(&report), format!("{report:?}").len()))
-        }));
+        let outcome = catch_unwind(AssertUnwindSafe(read));
         let took = t.elapsed();
         slowest_us.fetch_max(took.as_micros() as usize, Ordering::Relaxed);
         ran.fetch_add(1, Ordering::Relaxed);
         let failure = match outcome {
             Err(_) => Some("panicked".to_string()),
             Ok(_) if took > Duration::from_secs(2) => Some(format!("took {took:?}")),
-            Ok(Err((Some(why), _))) => Some(why),
-            Ok(Ok(())) => {
+            Ok(Outcome::Failed(why)) => Some(why),
+            Ok(Outcome::Accepted) => {
                 accepted.fetch_add(1, Ordering::Relaxed);
                 None
             }
-            Ok(Err((None, _))) => None,
+            Ok(Outcome::Refused) => None,
         };
         if let Some(why) = failure {
-            failures.lock().expect("failures").push(format!("mutant {i} of {}: {why}", path.display()));
+            failures.lock().expect("failures").push(format!("mutant {i} of {origin}: {why}"));
         }
     });
     let failures = failures.into_inner().expect("failures");
-    let ran = ran.into_inner();
+    let (ran, accepted) = (ran.into_inner(), accepted.into_inner());
     println!(
-        "fuzz: {ran} mutants in {:.1} s (seed {seed}): {} accepted, {} diagnosed, {} failures; slowest {:.1} ms",
+        "fuzz{name}: {ran} mutants in {:.1} s (seed {seed}): {accepted} {}, {} {}, {} failures; slowest {:.1} ms",
         start.elapsed().as_secs_f64(),
-        accepted.load(Ordering::Relaxed),
-        ran - accepted.load(Ordering::Relaxed) - failures.len(),
+        words[0],
+        ran - accepted - failures.len(),
+        words[1],
         failures.len(),
         slowest_us.into_inner() as f64 / 1e3
     );
-    assert!(ran >= mutants.min(1000), "only {ran} mutants ran in the budget");
+    assert!(ran >= mutants.min(least), "only {ran} mutants ran in the budget");
     assert!(
         failures.is_empty(),
         "{} failures (rerun one with SPH_FUZZ_SEED={seed}):\n{}",
         failures.len(),
         failures[..failures.len().min(20)].join("\n")
     );
+}
+
+#[test]
+fn mutants_end_in_a_scene_or_a_located_diagnostic() {
+    let trace = std::env::var_os("SPH_FUZZ_TRACE").map(PathBuf::from);
+    let corpus = corpus();
+    assert!(corpus.len() >= 10, "the corpus has {} files", corpus.len());
+    let mutants = env_or("SPH_FUZZ_MUTANTS", 100_000);
+    campaign("", mutants, 1000, 0x2545_f491_4f6c_dd1d, ["accepted", "diagnosed"], |_, rng| {
+        let (path, text, experiment) = &corpus[rng.below(corpus.len())];
+        let mutant = mutate(text, rng);
+        if let Some(dir) = &trace {
+            // Where an abort (a stack overflow) leaves the mutant that caused it.
+            std::fs::write(dir.join(format!("{:?}.kdl", std::thread::current().id())), &mutant).expect("trace file");
+        }
+        let read = move || {
+            let result = if *experiment {
+                sph::experiment::spec::parse(path, &mutant).map(drop)
+            } else {
+                sph::scene::parse_str("fuzz", &path.display().to_string(), &mutant, &[]).map(drop)
+            };
+            // What a user sees: the rendered report.
+            match result {
+                Ok(()) => Outcome::Accepted,
+                Err(report) => {
+                    std::hint::black_box(format!("{report:?}"));
+                    unlocated(&report).map_or(Outcome::Refused, Outcome::Failed)
+                }
+            }
+        };
+        (path.display().to_string(), read)
+    });
 }
 
 /// The records of the shipped reports' results.parquet files written as `sph exp run` writes
@@ -271,9 +306,6 @@ fn results_corpus(tmp: &Path) -> Vec<(PathBuf, Vec<u8>)> {
 /// checksum, checked before decoding.)
 #[test]
 fn results_mutants_end_in_records_or_an_error_naming_the_file() {
-    let mutants: usize = env_or("SPH_FUZZ_RESULTS", 4000);
-    let budget = Duration::from_secs(env_or("SPH_FUZZ_SECONDS", 150));
-    let seed: u64 = env_or("SPH_FUZZ_SEED", 2026);
     let tmp = tempfile::tempdir().expect("tempdir");
     let corpus = results_corpus(tmp.path());
     assert!(corpus.len() >= 10, "the corpus has {} files", corpus.len());
@@ -285,14 +317,9 @@ fn results_mutants_end_in_records_or_an_error_naming_the_file() {
             results::read(&file).expect("an unchanged corpus file reads")
         })
         .collect();
-    let start = Instant::now();
-    let (ran, read, slowest_us) = (AtomicUsize::new(0), AtomicUsize::new(0), AtomicUsize::new(0));
-    let failures = Mutex::new(Vec::new());
-    (0..mutants).into_par_iter().for_each(|i| {
-        if start.elapsed() > budget {
-            return;
-        }
-        let mut rng = Rng(seed ^ (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+    let mutants = env_or("SPH_FUZZ_RESULTS", 4000);
+    let name = format!(" results.parquet ({} files)", corpus.len());
+    campaign(&name, mutants, 500, 0x9e37_79b9_7f4a_7c15, ["read", "refused"], |i, rng| {
         let k = rng.below(corpus.len());
         let (origin, good) = &corpus[k];
         let mut b = good.clone();
@@ -314,44 +341,17 @@ fn results_mutants_end_in_records_or_an_error_naming_the_file() {
         }
         let path = tmp.path().join(format!("mutant-{i}.parquet"));
         std::fs::write(&path, &b).expect("mutant file");
-        let t = Instant::now();
-        let outcome = catch_unwind(AssertUnwindSafe(|| results::read::<RunRecord>(&path)));
-        let took = t.elapsed();
-        let _ = std::fs::remove_file(&path);
-        slowest_us.fetch_max(took.as_micros() as usize, Ordering::Relaxed);
-        ran.fetch_add(1, Ordering::Relaxed);
-        let failure = match outcome {
-            Err(_) => Some("panicked".to_string()),
-            Ok(_) if took > Duration::from_secs(2) => Some(format!("took {took:?}")),
-            Ok(Err(e)) if !e.to_string().contains(&path.display().to_string()) => {
-                Some(format!("error without the file: {e}"))
-            }
-            Ok(Err(_)) => None,
-            Ok(Ok(records)) => {
-                read.fetch_add(1, Ordering::Relaxed);
-                (originals[k] != records).then(|| "a mutant read as other records".into())
-            }
+        let original = &originals[k];
+        let read = move || {
+            let outcome = match results::read::<RunRecord>(&path) {
+                Ok(records) if records == *original => Outcome::Accepted,
+                Ok(_) => Outcome::Failed("a mutant read as other records".into()),
+                Err(e) if e.to_string().contains(&path.display().to_string()) => Outcome::Refused,
+                Err(e) => Outcome::Failed(format!("error without the file: {e}")),
+            };
+            let _ = std::fs::remove_file(&path);
+            outcome
         };
-        if let Some(why) = failure {
-            failures.lock().expect("failures").push(format!("mutant {i} of {}: {why}", origin.display()));
-        }
+        (origin.display().to_string(), read)
     });
-    let failures = failures.into_inner().expect("failures");
-    let ran = ran.into_inner();
-    println!(
-        "fuzz results.parquet: {ran} mutants of {} files in {:.1} s (seed {seed}): {} read, {} refused, {} failures; slowest {:.1} ms",
-        corpus.len(),
-        start.elapsed().as_secs_f64(),
-        read.load(Ordering::Relaxed),
-        ran - read.load(Ordering::Relaxed) - failures.len(),
-        failures.len(),
-        slowest_us.into_inner() as f64 / 1e3
-    );
-    assert!(ran >= mutants.min(500), "only {ran} mutants ran in the budget");
-    assert!(
-        failures.is_empty(),
-        "{} failures (rerun one with SPH_FUZZ_SEED={seed}):\n{}",
-        failures.len(),
-        failures[..failures.len().min(20)].join("\n")
-    );
 }

@@ -107,14 +107,6 @@ const ROWS_KEY: &str = "sph.rows";
 const FILE_CHECKSUM_KEY: &str = "sph.crc32.file";
 const PLACEHOLDER: &str = "00000000";
 
-/// Where in `bytes` the file checksum's value is: the first `value` after its key in the footer.
-fn file_checksum_at(bytes: &[u8], value: &str) -> Option<usize> {
-    let find = |hay: &[u8], needle: &[u8]| hay.windows(needle.len()).position(|w| w == needle);
-    let footer = pages(bytes)?.len();
-    let after = footer + find(&bytes[footer..], FILE_CHECKSUM_KEY.as_bytes())? + FILE_CHECKSUM_KEY.len();
-    Some(after + find(&bytes[after..], value.as_bytes())?)
-}
-
 /// Where the file checksum's value is, found without decoding the footer: the first 8 hex digits
 /// within the 4 bytes after its key (the Thrift field header and length of the value).
 fn file_checksum_value(bytes: &[u8]) -> Option<usize> {
@@ -149,7 +141,8 @@ pub fn read_frame(path: &Path) -> Result<DataFrame, ExperimentError> {
     // The whole file's checksum is checked before anything is decoded: the footer's decoder
     // recurses on what it reads, and a damaged footer can overflow the stack (tests/fuzz.rs),
     // which no guard catches.
-    if let Some(at) = file_checksum_value(&bytes) {
+    let checked = file_checksum_value(&bytes);
+    if let Some(at) = checked {
         let recorded = String::from_utf8_lossy(&bytes[at..at + PLACEHOLDER.len()]).into_owned();
         let computed = file_checksum(&bytes, at);
         if computed != recorded {
@@ -177,14 +170,9 @@ pub fn read_frame(path: &Path) -> Result<DataFrame, ExperimentError> {
         if let Some(recorded) = checksum.filter(|s| *s != computed) {
             return Ok(Err(format!("checksum {computed}, recorded {recorded}")));
         }
-        if let Some(recorded) = entry(FILE_CHECKSUM_KEY) {
-            let Some(at) = file_checksum_at(&bytes, &recorded) else {
-                return Ok(Err("its file checksum is not in its footer".into()));
-            };
-            let computed = file_checksum(&bytes, at);
-            if computed != recorded {
-                return Ok(Err(format!("file checksum {computed}, recorded {recorded}")));
-            }
+        // The entry is there but the scan above did not find its value: a damaged entry.
+        if entry(FILE_CHECKSUM_KEY).is_some() && checked.is_none() {
+            return Ok(Err("its file checksum entry is damaged".into()));
         }
         let df = ParquetReader::new(Cursor::new(&bytes[..])).finish()?;
         match rows {
@@ -229,8 +217,7 @@ pub fn write<T: Serialize>(path: &Path, records: &[T]) -> Result<(), ExperimentE
     if sum.is_none() || checksum(&bytes) != sum {
         return Err(err(path, "the Parquet encoder wrote different pages twice; nothing was replaced"));
     }
-    let at =
-        file_checksum_at(&bytes, PLACEHOLDER).ok_or_else(|| err(path, "the file checksum entry was not written"))?;
+    let at = file_checksum_value(&bytes).ok_or_else(|| err(path, "the file checksum entry was not written"))?;
     let whole = file_checksum(&bytes, at);
     bytes[at..at + PLACEHOLDER.len()].copy_from_slice(whole.as_bytes());
     crate::io::atomic::write(path, bytes).map_err(|e| err(path, e))

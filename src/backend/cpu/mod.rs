@@ -78,14 +78,15 @@ fn gather<T: Copy + Send + Sync>(v: &mut Vec<T>, keep: &[u32], spare: &mut Vec<T
 }
 
 impl FluidState {
-    /// Keeps the particles at `keep` (ascending), through the workspace's scratch arrays; summed
-    /// densities and neighbour counts are left for the next step to compute.
-    fn retain(&mut self, keep: &[u32], w: &mut Workspace) {
-        gather(&mut self.pos, keep, &mut w.scratch3);
-        gather(&mut self.vel, keep, &mut w.scratch3);
-        gather(&mut self.acc, keep, &mut w.scratch3);
-        gather(&mut self.rho, keep, &mut w.scratch1);
-        gather(&mut self.id, keep, &mut w.scratch_u32);
+    /// Keeps the particles at `keep` (ascending), gathered through the workspace's scratch arrays
+    /// (`spare3`, `spare1`, `spare_u32`); summed densities and neighbour counts are left for the
+    /// next step to compute.
+    fn retain(&mut self, keep: &[u32], spare3: &mut Vec<[f32; 3]>, spare1: &mut Vec<f32>, spare_u32: &mut Vec<u32>) {
+        gather(&mut self.pos, keep, spare3);
+        gather(&mut self.vel, keep, spare3);
+        gather(&mut self.acc, keep, spare3);
+        gather(&mut self.rho, keep, spare1);
+        gather(&mut self.id, keep, spare_u32);
         self.resize_scalars();
     }
 
@@ -382,8 +383,9 @@ impl State {
         timed(&mut times.sort, || {
             // A merge sort that finds the sorted runs: the particles kept from the last step are
             // still nearly in order, the received ones a short run after them; pdqsort
-            // (`par_sort_unstable`) took 10 ms instead of 3 for 250k when the received particles
-            // belonged in front (measured on 2 ranks). Keys are unique, so the order is the same.
+            // (`par_sort_unstable`) re-sorted most of the array on a rank whose arrivals belong in
+            // front (reports/weak-scaling-cpu-c88a28b: the sort phase 10.6 -> 4.3 ms on 2 ranks of
+            // 250k). Keys are unique, so the order is the same.
             w.order.par_sort();
             let order = &w.order;
             for field in [&mut f.pos, &mut f.vel] {
@@ -949,9 +951,7 @@ impl LocalBackend for CpuSolver {
             counts.push((outbox.len() - before) / records.words());
         }
         let kept = keep.len();
-        let keep = std::mem::take(&mut w.keep);
-        f.retain(&keep, w);
-        w.keep = keep;
+        f.retain(&w.keep, &mut w.scratch3, &mut w.scratch1, &mut w.scratch_u32);
         self.s.halo_times.pack += start.elapsed().as_secs_f64();
         Ok(Routed { counts, kept, kept_owned })
     }
