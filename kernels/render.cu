@@ -216,13 +216,23 @@ SPH_DEVICE void volume_brick_box(const RenderParams& p, unsigned int index, floa
 }
 
 // Rust twin: Volume::build (the scatter): each particle adds m W(|x_node - x|) to the nodes
-// within its support.
-extern "C" __global__ void render_scatter(RenderParams p, const float* positions, float* values) {
+// within its support. The positions are float4 (a solver's buffer, w unread); a particle farther
+// than the support from every node, or not finite, adds nothing and is skipped before its node
+// range is converted to integers (the host filters its particles the same way: `halo`).
+extern "C" __global__ void render_scatter(RenderParams p, const float4* positions, float* values) {
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= p.n) {
         return;
     }
-    const float x[3] = {positions[3 * i], positions[3 * i + 1], positions[3 * i + 2]};
+    const float4 q = positions[i];
+    const float x[3] = {q.x, q.y, q.z};
+    for (unsigned int a = 0; a < 3; ++a) {
+        const float first = (float)p.first[a] * p.voxel - p.support;
+        const float last = (float)(p.first[a] + (long long)p.dims[a] - 1) * p.voxel + p.support;
+        if (!(x[a] >= first && x[a] <= last)) {
+            return;
+        }
+    }
     long long lo[3], hi[3];
     for (unsigned int a = 0; a < 3; ++a) {
         // One node wider than the support on each side; the r2 test decides.

@@ -135,7 +135,6 @@ fn collection_files(pvd: &str) -> Vec<String> {
 
 #[test]
 fn frames_show_the_walls_and_the_collection_lists_exactly_the_files_present() {
-    use vtkio::model::{Attribute, DataSet, Vtk};
     let dir = tmp("walls");
     let out = sph(&[
         "run",
@@ -163,19 +162,8 @@ fn frames_show_the_walls_and_the_collection_lists_exactly_the_files_present() {
     assert_eq!(present, unique, "files present vs listed");
     let scene = sph::scene::load(Path::new("experiments/scenes/dam-break.kdl"), &[]).unwrap();
     let points = |file: &str| {
-        let vtk = Vtk::import(dir.join(file)).unwrap_or_else(|e| panic!("vtkio reads {file}: {e}"));
-        let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else { panic!("{file}: an unstructured grid") };
-        let piece = pieces.into_iter().next().unwrap().into_loaded_piece_data(None).unwrap();
-        let names: Vec<String> = piece
-            .data
-            .point
-            .iter()
-            .map(|a| match a {
-                Attribute::DataArray(d) => d.name.clone(),
-                Attribute::Field { name, .. } => name.clone(),
-            })
-            .collect();
-        (piece.num_points() as u64, names)
+        let frame = sph::io::vtu::read(&dir.join(file)).unwrap_or_else(|e| panic!("{e}"));
+        (frame.points.len() as u64, frame.names().iter().map(|n| n.to_string()).collect::<Vec<_>>())
     };
     assert_eq!(points("boundary.vtu").0, sph::scene::geometry::count_boundary(&scene));
     let (fluid, fields) = points("frame_00001.vtu");

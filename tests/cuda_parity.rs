@@ -541,6 +541,40 @@ fn gpu_images_match_the_cpu_renderer() {
     }
 }
 
+/// A run on the GPU renders from the solver's own position buffer (no copy to the host and
+/// back): its image against the CPU renderer's of the same positions copied to the host, within
+/// the renderers' parity bound; the dam break after 300 GPU steps.
+fn a_gpu_run_renders_from_its_own_buffer() {
+    let dam = shipped("experiments/scenes/dam-break.kdl", &["render.size=480,270"]);
+    let settings = dam.render.clone().expect("the scene renders");
+    let mut solver = gpu(&dam, Particles::of_scene(&dam));
+    steps(&dam, &mut solver, 300);
+    let host = solver.positions();
+    let cpu_image = render::render(&dam, &settings, &host, &Single, None, None).expect("CPU render");
+    let device = solver.device_positions().expect("a GPU backend's positions").expect("on the device");
+    let finite: Vec<_> = host.iter().filter(|p| p.iter().all(|c| c.is_finite())).collect();
+    for a in 0..3 {
+        let (lo, hi) = finite
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p[a] as f64), hi.max(p[a] as f64)));
+        assert_eq!(device.extent[a], (lo, hi), "axis {a}: the device extent is the host's box");
+    }
+    let mut gpu = render::GpuRenderer::on_stream(&dam, device.stream.clone()).expect("the GPU renderer");
+    let resident = render::render_resident(&dam, &settings, &device, &mut gpu).expect("GPU render");
+    assert_eq!(resident.stats.particles as usize, host.len(), "every particle given to the scatter");
+    let (a, b) = (cpu_image.image.expect("an image"), resident.image.expect("an image"));
+    let db = psnr(&a, &b);
+    println!(
+        "dam break after 300 GPU steps, {} particles, {}x{}: PSNR {db:.1} dB against the CPU renderer; GPU {:.2} + {:.2} ms",
+        host.len(),
+        a.width,
+        a.height,
+        1e3 * resident.stats.volume_seconds,
+        1e3 * resident.stats.trace_seconds
+    );
+    assert!(db >= RENDER_PARITY_DB, "the resident image is {db:.1} dB from the CPU image");
+}
+
 fn every_kernel_loads_and_the_memory_is_counted() {
     for d in cuda::probe().expect("probe") {
         println!("{d}");
@@ -820,6 +854,7 @@ fn main() {
         a_guard_violation_rolls_back_to_the_last_good_state: Gpu,
         every_kernel_loads_and_the_memory_is_counted: Gpu,
         gpu_images_match_the_cpu_renderer: Gpu,
+        a_gpu_run_renders_from_its_own_buffer: Gpu,
         every_device_function_matches_its_rust_twin: Gpu,
         a_scene_larger_than_the_free_device_memory_is_refused_with_the_numbers: WholeGpu,
         the_parity_scenes_parse: Cpu,

@@ -126,7 +126,6 @@ fn decompositions_match_one_rank_with_density_diffusion() {
 
 #[test]
 fn a_decomposed_run_writes_a_piece_per_rank_and_a_parallel_index_that_vtk_reads() {
-    use vtkio::model::{Attribute, DataSet, Vtk};
     let dir = tempfile::tempdir().expect("tempdir");
     let scene = dam_break(r#""grid" { ranks 2 1 2 }"#);
     let opts =
@@ -137,31 +136,19 @@ fn a_decomposed_run_writes_a_piece_per_rank_and_a_parallel_index_that_vtk_reads(
     for rank in 0..4 {
         assert!(dir.path().join(format!("frame_00000/piece_{rank:04}.vtu")).exists(), "rank {rank}'s piece");
     }
-    let mut vtk = Vtk::import(dir.path().join("frame_00000.pvtu")).expect("vtkio reads the .pvtu");
-    vtk.load_all_pieces().expect("and its pieces");
-    let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else { panic!("an unstructured grid") };
-    assert_eq!(pieces.len(), 4, "one piece per rank");
-    let mut ids = Vec::new();
-    for piece in pieces {
-        let piece = piece.into_loaded_piece_data(None).expect("piece data");
-        let id = piece.data.point.iter().find_map(|a| match a {
-            Attribute::DataArray(d) if d.name == "id" => d.data.cast_into::<u32>(),
-            _ => None,
-        });
-        let id = id.expect("an id field");
-        assert_eq!(id.len(), piece.num_points(), "one id per point");
-        ids.extend(id);
-    }
+    let frame = sph::io::vtu::read(&dir.path().join("frame_00000.pvtu")).expect("the .pvtu and its pieces");
+    let mut ids = frame.u32("id").expect("an id field").to_vec();
+    assert_eq!(ids.len(), frame.points.len(), "one id per point");
     ids.sort_unstable();
     assert_eq!(ids, (0..particles[0] as u32).collect::<Vec<_>>(), "every particle once, in some piece");
 
     // The boundary: a share per rank, indexed once, shown beside every frame.
     assert!(collection.contains("part=\"1\" file=\"boundary.pvtu\""), "{collection}");
-    let mut vtk = Vtk::import(dir.path().join("boundary.pvtu")).expect("vtkio reads boundary.pvtu");
-    vtk.load_all_pieces().expect("and its pieces");
-    let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else { panic!("an unstructured grid") };
-    assert_eq!(pieces.len(), 4, "one boundary piece per rank");
-    let points: usize = pieces.into_iter().map(|p| p.into_loaded_piece_data(None).expect("piece").num_points()).sum();
+    let pieces = (0..4).map(|rank| dir.path().join(format!("boundary/piece_{rank:04}.vtu")));
+    let each: Vec<usize> = pieces.map(|p| sph::io::vtu::read(&p).expect("a boundary piece").points.len()).collect();
+    let boundary = sph::io::vtu::read(&dir.path().join("boundary.pvtu")).expect("boundary.pvtu and its pieces");
+    assert_eq!(boundary.points.len(), each.iter().sum::<usize>(), "the index reads its four pieces: {each:?}");
+    let points = boundary.points.len();
     assert_eq!(points as u64, sph::scene::geometry::count_boundary(&scene), "every boundary particle once");
 }
 

@@ -484,6 +484,11 @@ pub trait Backend {
     fn positions(&mut self) -> Vec<[f32; 3]> {
         self.snapshot().position
     }
+    /// The fluid positions on the GPU the backend runs on one rank, for a renderer on that GPU
+    /// (`None`: on the CPU, or spread over ranks).
+    fn device_positions(&mut self) -> Option<Result<cuda::DevicePositions<'_>, cuda::CudaError>> {
+        None
+    }
     /// Device bytes per fluid particle, every buffer counted (GPU backends).
     fn bytes_per_particle(&self) -> Option<f64> {
         None

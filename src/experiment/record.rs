@@ -78,14 +78,19 @@ pub struct RunRecord {
     /// Device memory over fluid particles (`summary.json` `bytes_per_particle`, when present).
     pub bytes_per_particle: Option<f64>,
     /// Rendered images (`summary.json` `render`, a scene with a `render` node): the medians per
-    /// image of the whole image (snapshot, volume, rays, PNG), of the density volume and of the
-    /// rays alone \[s\], and the volume and rays over the step time.
+    /// image of the whole image (positions, volume, rays, PNG), of finding the positions, of the
+    /// density volume, of the rays and of the PNG alone \[s\], and the volume and rays over the
+    /// step time.
     #[serde(default)]
     pub render_seconds: Option<f64>,
+    #[serde(default)]
+    pub render_positions: Option<f64>,
     #[serde(default)]
     pub render_volume: Option<f64>,
     #[serde(default)]
     pub render_trace: Option<f64>,
+    #[serde(default)]
+    pub render_write: Option<f64>,
     #[serde(default)]
     pub render_per_step: Option<f64>,
     /// "cuda" or "cpu".

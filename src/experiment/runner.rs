@@ -451,8 +451,10 @@ fn launch(
     row.bytes_per_particle = s.bytes_per_particle;
     if let Some(r) = &s.render {
         row.render_seconds = Some(r.seconds);
+        row.render_positions = Some(r.snapshot_seconds);
         row.render_volume = Some(r.volume_seconds);
         row.render_trace = Some(r.trace_seconds);
+        row.render_write = Some(r.write_seconds);
         row.render_per_step = (t.total > 0.0).then(|| (r.volume_seconds + r.trace_seconds) / t.total);
         row.renderer = Some(r.renderer.clone());
     }

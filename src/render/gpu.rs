@@ -3,14 +3,15 @@
 //! device function the twin of its Rust function, for one rank. The module is compiled (NVRTC,
 //! cached like the solver's) only when a scene renders on the GPU.
 //!
-//! Per image: the particles are uploaded, scattered into the node grid (atomic adds), each
-//! brick's node range reduced, and one thread per pixel traces its rays on an explicit stack and
-//! writes the pixel's 8-bit sRGB; only the image comes back.
+//! Per image: the particles (the solver's own device buffer during a run on this GPU, uploaded
+//! otherwise) are scattered into the node grid (atomic adds), each brick's node range reduced,
+//! and one thread per pixel traces its rays on an explicit stack and writes the pixel's 8-bit
+//! sRGB; only the image comes back.
 
 use std::sync::Arc;
 use std::time::Instant;
 
-use cudarc::driver::{CudaContext, CudaFunction, CudaSlice, CudaStream, LaunchConfig, PushKernelArg};
+use cudarc::driver::{CudaContext, CudaFunction, CudaSlice, CudaStream, CudaView, LaunchConfig, PushKernelArg};
 
 use super::camera::Camera;
 use super::trace::Optics;
@@ -32,7 +33,7 @@ pub const MAX_DEPTH: u32 = 8;
 /// Device buffers, grown as images need and kept between images.
 #[derive(Default)]
 struct Buffers {
-    positions: Option<CudaSlice<f32>>,
+    positions: Option<CudaSlice<[f32; 4]>>,
     values: Option<CudaSlice<f32>>,
     ranges: Option<CudaSlice<f32>>,
     solids: Option<CudaSlice<f32>>,
@@ -55,6 +56,13 @@ pub struct GpuRenderer {
 pub struct GpuTimes {
     pub volume: f64,
     pub trace: f64,
+}
+
+/// The particles of an image: host positions (uploaded), or a device buffer of positions on the
+/// renderer's GPU (float4, w unread), such as the solver's.
+pub enum GpuParticles<'a> {
+    Host(&'a [V3]),
+    Device(&'a CudaView<'a, [f32; 4]>),
 }
 
 /// One thread per item, in blocks of `config::BLOCK`.
@@ -91,8 +99,13 @@ impl GpuRenderer {
     pub fn new(scene: &Scene, ordinal: usize) -> Result<GpuRenderer, CudaError> {
         require_libraries()?;
         let ctx = CudaContext::new(ordinal).map_err(|e| context_error(ordinal, e))?;
-        let device = ctx.name().map_err(driver("reading the device name"))?;
-        let stream = ctx.default_stream();
+        Self::on_stream(scene, ctx.default_stream())
+    }
+
+    /// The renderer for `scene` queueing its work on `stream` (a solver's: its images see its
+    /// state in order, from its buffers).
+    pub fn on_stream(scene: &Scene, stream: Arc<CudaStream>) -> Result<GpuRenderer, CudaError> {
+        let device = stream.context().name().map_err(driver("reading the device name"))?;
         let mut renderer = GpuRenderer {
             stream,
             functions: Vec::new(),
@@ -128,8 +141,8 @@ impl GpuRenderer {
         Ok(())
     }
 
-    /// The 8-bit sRGB pixels (row-major, top row first) of the particles `held` (the volume's
-    /// particles) seen by `camera` with `optics`, on the volume lattice's nodes (first node and
+    /// The 8-bit sRGB pixels (row-major, top row first) of `particles` (those the volume may
+    /// need; the scatter skips any farther than the support from it) seen by `camera` with `optics`, on the volume lattice's nodes (first node and
     /// nodes per axis, `volume::lattice`) `voxel` apart; and what it cost.
     #[allow(clippy::too_many_arguments)]
     pub fn render(
@@ -137,7 +150,7 @@ impl GpuRenderer {
         scene: &Scene,
         mode: RenderMode,
         depth: u32,
-        held: &[V3],
+        particles: GpuParticles,
         lattice: ([i64; 3], [usize; 3]),
         voxel: f32,
         optics: &Optics,
@@ -145,16 +158,28 @@ impl GpuRenderer {
     ) -> Result<(Vec<u8>, GpuTimes), CudaError> {
         self.load(scene)?;
         let started = Instant::now();
-        let params = params(scene, mode, depth.min(MAX_DEPTH), held.len(), (lattice, voxel), optics, camera);
+        let n = match particles {
+            GpuParticles::Host(held) => held.len(),
+            GpuParticles::Device(view) => view.len(),
+        };
+        let params = params(scene, mode, depth.min(MAX_DEPTH), n, (lattice, voxel), optics, camera);
         let nodes = params.dims.iter().map(|&d| d as usize).product::<usize>();
         let bricks = params.bricks.iter().map(|&b| b as usize).product::<usize>();
         let pixels = (params.width * params.height) as usize;
         let solids: Vec<f32> = optics.env.solids().iter().flat_map(|(lo, hi)| lo.iter().chain(hi).copied()).collect();
         let stream = self.stream.clone();
         let b = &mut self.buffers;
-        let flat: &[f32] = bytemuck::cast_slice(held);
-        let positions = ensure(&stream, &mut b.positions, flat.len(), "the render's particle positions")?;
-        stream.memcpy_htod(flat, positions).map_err(driver("uploading the particles to render"))?;
+        let uploaded;
+        let positions = match particles {
+            GpuParticles::Device(view) => view,
+            GpuParticles::Host(held) => {
+                let four: Vec<[f32; 4]> = held.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
+                let buffer = ensure(&stream, &mut b.positions, n, "the render's particle positions")?;
+                stream.memcpy_htod(&four, buffer).map_err(driver("uploading the particles to render"))?;
+                uploaded = buffer.slice(0..n);
+                &uploaded
+            }
+        };
         let values = ensure(&stream, &mut b.values, nodes, "the render's density volume")?;
         stream.memset_zeros(values).map_err(driver("clearing the density volume"))?;
         let ranges = ensure(&stream, &mut b.ranges, 2 * bricks, "the render's brick ranges")?;
@@ -164,13 +189,13 @@ impl GpuRenderer {
         }
         let rgb = ensure(&stream, &mut b.rgb, 3 * pixels, "the rendered image")?;
         let f = &self.functions;
-        if !held.is_empty() {
+        if n > 0 {
             let mut l = stream.launch_builder(&f[RenderKernel::Scatter as usize]);
-            l.arg(&params).arg(&*positions).arg(&mut *values);
-            // SAFETY: render_scatter(RenderParams, const float* positions, float* values) reads
-            // 3 n floats (n = held.len(), uploaded above) and writes inside the dims product of
-            // nodes (`values` holds at least that many).
-            unsafe { l.launch(launch_config(held.len())) }
+            l.arg(&params).arg(positions).arg(&mut *values);
+            // SAFETY: render_scatter(RenderParams, const float4* positions, float* values) reads
+            // n float4 (`positions` is a view of n) and writes inside the dims product of nodes
+            // (`values` holds at least that many).
+            unsafe { l.launch(launch_config(n)) }
                 .map_err(|source| CudaError::Launch { kernel: RenderKernel::Scatter.name(), source })?;
         }
         let mut l = stream.launch_builder(&f[RenderKernel::Bricks as usize]);

@@ -31,15 +31,16 @@ use std::time::Instant;
 use bytemuck::{Pod, Zeroable};
 use rayon::prelude::*;
 
+use crate::backend::cuda::DevicePositions;
 use crate::backend::halo::Layout;
 use crate::backend::Backend;
-use crate::comm::Communicator;
+use crate::comm::{Communicator, Single};
 use crate::physics::kernels::{CubicSpline, Muller2003, WendlandC2};
 use crate::scene::geometry::Region;
 use crate::scene::{KernelKind, Render, RenderMode, Scene};
 pub use camera::Camera;
 use environment::Environment;
-pub use gpu::GpuRenderer;
+pub use gpu::{GpuParticles, GpuRenderer};
 pub use image::{psnr, Animation, Image};
 use trace::{March, Optics, Partition, Ray, Traced, Tracer};
 use vec3::V3;
@@ -136,6 +137,117 @@ fn holds(region: &Region, p: &V3) -> bool {
     (0..3).all(|a| region.holds(a, p[a]))
 }
 
+/// What every rank of an image agrees on before it renders: each rank's volume region (the
+/// march box around the fluid, cut to its subdomain and grown by what a sample reaches), this
+/// rank's node lattice, the camera and the environment.
+struct Plan {
+    /// The volume region of each rank.
+    regions: Vec<Region>,
+    /// This rank's lattice: first node and nodes per axis (`volume::lattice`).
+    lattice: ([i64; 3], [usize; 3]),
+    voxel: f32,
+    /// How far past a volume region its particles reach it (support + a voxel) \[m\].
+    reach: f64,
+    /// The box rays march in (`None` without fluid).
+    march_box: Option<(V3, V3)>,
+    env: Environment,
+    camera: Camera,
+}
+
+impl Plan {
+    /// The plan of an image of the fluid in `fluid` (the box over every rank). A collective: a
+    /// volume too large on any rank is an error on every rank.
+    fn new(
+        scene: &Scene,
+        settings: &Render,
+        fluid: Region,
+        comm: &dyn Communicator,
+        layout: Option<&Layout>,
+    ) -> Result<Plan, RenderError> {
+        let support = scene.fluid.kernel_radius;
+        let voxel = settings.voxel as f32;
+        let march = intersect(&fluid.grown(support + voxel as f64), &in_view(scene));
+        let has_fluid = (0..3).all(|a| fluid.min[a] <= fluid.max[a] && march.min[a] <= march.max[a]);
+        // The volume reaches past the subdomain by what a sample taken here can reach: a march step
+        // back (the crossing interval), a voxel for the gradient, a voxel for the trilinear cell.
+        let march_step = 0.5 * voxel as f64;
+        let margin = march_step + 4.0 * voxel as f64;
+        let subdomain = |rank: usize| layout.map_or(Region::ALL, |l| l.subdomain(rank));
+        let regions: Vec<Region> = (0..comm.size())
+            .map(|rank| {
+                let mut r = intersect(&subdomain(rank).grown(margin), &march);
+                for a in 0..3 {
+                    if !has_fluid || r.min[a] > r.max[a] {
+                        (r.min[a], r.max[a]) = (0.0, 0.0);
+                    }
+                }
+                r
+            })
+            .collect();
+        let lattice = volume::lattice(&regions[comm.rank()], voxel);
+        let nodes: u64 = lattice.1.iter().map(|&d| d as u64).product();
+        let mut too_large = [if nodes > volume::MAX_NODES { 1.0 } else { 0.0 }];
+        comm.sum(&mut too_large);
+        if too_large[0] > 0.0 {
+            return Err(if nodes > volume::MAX_NODES {
+                RenderError::VolumeTooLarge { nodes, voxel: voxel as f64 }
+            } else {
+                RenderError::OtherRank
+            });
+        }
+        let to32 = |v: [f64; 3]| v.map(|c| c as f32);
+        Ok(Plan {
+            regions,
+            lattice,
+            voxel,
+            // Every node of a volume sums the particles within the support of it; the lattice
+            // reaches a voxel past the region.
+            reach: support + voxel as f64,
+            march_box: has_fluid.then(|| (to32(march.min), to32(march.max))),
+            env: Environment::of_scene(scene),
+            camera: Camera::of_scene(scene, settings),
+        })
+    }
+
+    fn optics(&self, scene: &Scene, settings: &Render) -> Optics<'_> {
+        Optics {
+            env: &self.env,
+            march_box: self.march_box,
+            threshold: settings.threshold as f32,
+            dt: 0.5 * self.voxel,
+            refractive_index: settings.refractive_index as f32,
+            colour: settings.colour.map(|c| c as f32),
+            absorption_length: ABSORPTION_RADII * scene.fluid.kernel_radius as f32,
+        }
+    }
+
+    /// The image on `gpu` (one rank) of `particles`.
+    fn on_gpu(
+        &self,
+        scene: &Scene,
+        settings: &Render,
+        particles: GpuParticles,
+        gpu: &mut GpuRenderer,
+    ) -> Result<Rendered, RenderError> {
+        let count = match &particles {
+            GpuParticles::Host(held) => held.len(),
+            GpuParticles::Device(view) => view.len(),
+        };
+        let optics = self.optics(scene, settings);
+        let (mode, depth, camera) = (settings.mode, settings.depth, &self.camera);
+        let (rgb, times) = gpu.render(scene, mode, depth, particles, self.lattice, self.voxel, &optics, camera)?;
+        let stats = Stats {
+            rounds: 1,
+            particles: count as u64,
+            volume_seconds: times.volume,
+            trace_seconds: times.trace,
+            gpu: true,
+            ..Stats::default()
+        };
+        Ok(Rendered { image: Some(Image { width: camera.width(), height: camera.height(), rgb }), stats })
+    }
+}
+
 /// Renders the fluid particles at `positions` (this rank's; all of them on one rank) with the
 /// scene's geometry and `settings`, on the ranks of `comm` split by `layout` (`None` on one
 /// rank), on `gpu` when given and on one rank (several ranks render on the CPU). A collective:
@@ -148,9 +260,6 @@ pub fn render(
     layout: Option<&Layout>,
     gpu: Option<&mut GpuRenderer>,
 ) -> Result<Rendered, RenderError> {
-    let support = scene.fluid.kernel_radius;
-    let voxel = settings.voxel as f32;
-    let dt = 0.5 * voxel;
     // The fluid's box over every rank.
     let mut mine =
         [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
@@ -165,82 +274,46 @@ pub fn render(
         min: std::array::from_fn(|a| all.iter().skip(a).step_by(6).copied().fold(f64::INFINITY, f64::min)),
         max: std::array::from_fn(|a| all.iter().skip(3 + a).step_by(6).copied().fold(f64::NEG_INFINITY, f64::max)),
     };
-    let march = intersect(&fluid.grown(support + voxel as f64), &in_view(scene));
-    let has_fluid = (0..3).all(|a| fluid.min[a] <= fluid.max[a] && march.min[a] <= march.max[a]);
-    // The volume reaches past the subdomain by what a sample taken here can reach: a march step
-    // back (the crossing interval), a voxel for the gradient, a voxel for the trilinear cell.
-    let margin = dt as f64 + 4.0 * voxel as f64;
-    let subdomain = |rank: usize| layout.map_or(Region::ALL, |l| l.subdomain(rank));
-    let volume_region = |rank: usize| {
-        let mut r = intersect(&subdomain(rank).grown(margin), &march);
-        for a in 0..3 {
-            if !has_fluid || r.min[a] > r.max[a] {
-                (r.min[a], r.max[a]) = (0.0, 0.0);
-            }
-        }
-        r
-    };
-    let me = comm.rank();
-    let mine = volume_region(me);
-    let lattice = volume::lattice(&mine, voxel);
-    let dims = lattice.1;
-    let nodes: u64 = dims.iter().map(|&d| d as u64).product();
-    let mut too_large = [if nodes > volume::MAX_NODES { 1.0 } else { 0.0 }];
-    comm.sum(&mut too_large);
-    if too_large[0] > 0.0 {
-        return Err(if nodes > volume::MAX_NODES {
-            RenderError::VolumeTooLarge { nodes, voxel: voxel as f64 }
-        } else {
-            RenderError::OtherRank
-        });
-    }
-    // Every node of a volume sums the particles within the support of it; the lattice reaches a
-    // voxel past the region.
-    let reach = support + voxel as f64;
-    let held = halo(positions, comm, |rank| volume_region(rank).grown(reach));
-    let h = support as f32;
-    let env = Environment::of_scene(scene);
-    let camera = Camera::of_scene(scene, settings);
-    let to32 = |v: [f64; 3]| v.map(|c| c as f32);
-    let optics = Optics {
-        env: &env,
-        march_box: has_fluid.then(|| (to32(march.min), to32(march.max))),
-        threshold: settings.threshold as f32,
-        dt,
-        refractive_index: settings.refractive_index as f32,
-        colour: to32(settings.colour),
-        absorption_length: ABSORPTION_RADII * h,
-    };
+    let plan = Plan::new(scene, settings, fluid, comm, layout)?;
+    let held = halo(positions, comm, |rank| plan.regions[rank].grown(plan.reach));
     if let Some(gpu) = gpu.filter(|_| comm.size() == 1) {
-        let (rgb, times) = gpu.render(scene, settings.mode, settings.depth, &held, lattice, voxel, &optics, &camera)?;
-        let stats = Stats {
-            rounds: 1,
-            particles: held.len() as u64,
-            volume_seconds: times.volume,
-            trace_seconds: times.trace,
-            gpu: true,
-            ..Stats::default()
-        };
-        return Ok(Rendered { image: Some(Image { width: camera.width(), height: camera.height(), rgb }), stats });
+        return plan.on_gpu(scene, settings, GpuParticles::Host(&held), gpu);
     }
     let started = Instant::now();
-    let mass = scene.fluid.mass as f32;
+    let (mass, h, voxel) = (scene.fluid.mass as f32, scene.fluid.kernel_radius as f32, plan.voxel);
+    let me = comm.rank();
+    let mine = &plan.regions[me];
     let volume = match scene.kernel {
-        KernelKind::Muller2003 => Volume::build(&held, mass, Muller2003::new(h), voxel, &mine),
-        KernelKind::CubicSpline => Volume::build(&held, mass, CubicSpline::new(h), voxel, &mine),
-        KernelKind::WendlandC2 => Volume::build(&held, mass, WendlandC2::new(h), voxel, &mine),
+        KernelKind::Muller2003 => Volume::build(&held, mass, Muller2003::new(h), voxel, mine),
+        KernelKind::CubicSpline => Volume::build(&held, mass, CubicSpline::new(h), voxel, mine),
+        KernelKind::WendlandC2 => Volume::build(&held, mass, WendlandC2::new(h), voxel, mine),
     }?;
     let volume_seconds = started.elapsed().as_secs_f64();
-    let tracer = Tracer { volume: &volume, partition: Partition { layout, me }, optics };
+    let tracer = Tracer { volume: &volume, partition: Partition { layout, me }, optics: plan.optics(scene, settings) };
+    let camera = &plan.camera;
     let (pixels, mut stats) = match settings.mode {
-        RenderMode::Raytrace => raytrace(&tracer, &camera, settings.depth, comm),
-        RenderMode::Diffuse => diffuse(&tracer, &camera, comm),
+        RenderMode::Raytrace => raytrace(&tracer, camera, settings.depth, comm),
+        RenderMode::Diffuse => diffuse(&tracer, camera, comm),
     };
     let image = pixels.map(|p| Image::from_linear(camera.width(), camera.height(), &p));
     stats.particles = held.len() as u64;
     stats.volume_seconds = volume_seconds;
     stats.trace_seconds = started.elapsed().as_secs_f64() - volume_seconds;
     Ok(Rendered { image, stats })
+}
+
+/// Renders a one-rank run's fluid on `gpu` from the solver's own device buffer (`device`: no
+/// copy to the host and back; the box from its extent): the same image as `render` of those
+/// positions.
+pub fn render_resident(
+    scene: &Scene,
+    settings: &Render,
+    device: &DevicePositions,
+    gpu: &mut GpuRenderer,
+) -> Result<Rendered, RenderError> {
+    let fluid = Region { min: device.extent.map(|e| e.0), max: device.extent.map(|e| e.1) };
+    let plan = Plan::new(scene, settings, fluid, &Single, None)?;
+    plan.on_gpu(scene, settings, GpuParticles::Device(&device.positions), gpu)
 }
 
 /// This rank's particles in `reach(me)` and every other rank's in it: each rank sends each other
@@ -427,8 +500,10 @@ pub struct RenderSummary {
     pub images: u64,
     /// "cuda" or "cpu".
     pub renderer: String,
-    /// The positions' copy to the host (`snapshot_seconds`), volume, rays and PNG together.
+    /// Finding the positions (`snapshot_seconds`), volume, rays and PNG together.
     pub seconds: f64,
+    /// Finding the positions: their copy to the host, or, for a one-rank GPU run rendered from
+    /// the solver's buffer, the reduction of their extent.
     pub snapshot_seconds: f64,
     pub volume_seconds: f64,
     pub trace_seconds: f64,
@@ -479,13 +554,28 @@ impl Recorder {
             return Ok(());
         }
         self.next = ((t / self.interval).floor() + 1.0) * self.interval;
-        if self.gpu.is_none() && backend.name() == "cuda" && comm.size() == 1 {
-            self.gpu = Some(GpuRenderer::new(scene, 0)?);
-        }
         let started = Instant::now();
-        let positions = backend.positions();
-        let snapshot_seconds = started.elapsed().as_secs_f64();
-        let rendered = render(scene, &self.settings, &positions, comm, backend.layout(), self.gpu.as_mut())?;
+        // One rank on a GPU: rendered there from the solver's buffer.
+        let resident = if comm.size() == 1 { backend.device_positions() } else { None };
+        let (rendered, snapshot_seconds) = match resident {
+            Some(device) => {
+                let device = device?;
+                let gpu = match &mut self.gpu {
+                    Some(gpu) => gpu,
+                    None => self.gpu.insert(GpuRenderer::on_stream(scene, device.stream.clone())?),
+                };
+                let located = started.elapsed().as_secs_f64();
+                (render_resident(scene, &self.settings, &device, gpu)?, located)
+            }
+            None => {
+                if self.gpu.is_none() && backend.name() == "cuda" && comm.size() == 1 {
+                    self.gpu = Some(GpuRenderer::new(scene, 0)?);
+                }
+                let positions = backend.positions();
+                let copied = started.elapsed().as_secs_f64();
+                (render(scene, &self.settings, &positions, comm, backend.layout(), self.gpu.as_mut())?, copied)
+            }
+        };
         let writing = Instant::now();
         let written = match &rendered.image {
             Some(image) => image.write_png(&image_path(&self.dir, self.written), FRAME_COMPRESSION),

@@ -6,8 +6,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use quick_xml::events::Event;
-use vtkio::model::DataSet;
-use vtkio::Vtk;
 
 use super::{image_path, render, Animation, GpuRenderer, RenderError};
 use crate::backend::BackendChoice;
@@ -25,8 +23,8 @@ pub enum ReplayError {
     NoScene { path: PathBuf },
     #[error("{path} lists no frames: the run wrote none (give its scene `output interval=`)")]
     NoFrames { path: PathBuf },
-    #[error("cannot read frame {path}: {message}")]
-    Frame { path: PathBuf, message: String },
+    #[error(transparent)]
+    Frame(#[from] crate::io::vtu::ReadError),
     #[error("--fps must be a positive number, found {0}")]
     Fps(f64),
     #[error("--backend cuda: no usable GPU: {0}")]
@@ -115,23 +113,6 @@ pub fn frames(run_dir: &Path) -> Result<Vec<(f64, PathBuf)>, ReplayError> {
     Ok(out)
 }
 
-/// The particle positions of a frame: a `.vtu`, or a `.pvtu` and all its pieces.
-pub fn positions(path: &Path) -> Result<Vec<[f32; 3]>, ReplayError> {
-    let bad = |message: String| ReplayError::Frame { path: path.to_path_buf(), message };
-    let mut vtk = Vtk::import(path).map_err(|e| bad(e.to_string()))?;
-    vtk.load_all_pieces().map_err(|e| bad(e.to_string()))?;
-    let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else {
-        return Err(bad("not an unstructured grid".into()));
-    };
-    let mut out = Vec::new();
-    for piece in pieces {
-        let piece = piece.into_loaded_piece_data(Some(path)).map_err(|e| bad(e.to_string()))?;
-        let points = piece.points.cast_into::<f32>().ok_or_else(|| bad("points are not numbers".into()))?;
-        out.extend(points.chunks_exact(3).map(|p| [p[0], p[1], p[2]]));
-    }
-    Ok(out)
-}
-
 /// Renders every frame of `run_dir` with the scene's `render` settings (its defaults when it
 /// has no `render` node) into `out`, then the animation at `fps` frames per second; on GPU 0
 /// when `backend` asks for it (`auto`: when one is usable).
@@ -158,7 +139,7 @@ pub fn replay(
     let animation = out.join("animation.png");
     let mut apng = Animation::create(&animation, width, height, list.len() as u32, fps)?;
     for (index, (_, file)) in list.iter().enumerate() {
-        let particles = positions(file)?;
+        let particles = crate::io::vtu::read(file)?.points;
         let image =
             render(scene, &settings, &particles, &Single, None, gpu.as_mut())?.image.expect("one rank is rank 0");
         image.write_png(&image_path(out, index), super::FRAME_COMPRESSION)?;

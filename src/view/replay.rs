@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use super::{Command, Geometry, Hub, Reply, Request, Status, ViewArgs, ViewError};
 use crate::comm::Single;
-use crate::render::replay::{frames, positions, scene_file};
+use crate::render::replay::{frames, scene_file};
 use crate::scene;
 
 /// Why a replay has no parameters to change.
@@ -65,7 +65,7 @@ impl Player {
         loop {
             if shown != Some(self.index) {
                 let (time, file) = &self.frames[self.index];
-                match positions(file) {
+                match crate::io::vtu::read(file).map(|f| f.points) {
                     Ok(particles) => {
                         let (time, index) = (*time, self.index);
                         hub.publish(|number| super::encode_frame(number, time, index as u64, &particles, None));

@@ -21,7 +21,7 @@ use cudarc::driver::{result, sys, CudaContext, DriverError};
 
 /// The launch helpers other modules on the device share (the renderer).
 pub(crate) use solver::{config as launch_config, driver, grid_for};
-pub use solver::{Allocation, CudaSolver};
+pub use solver::{Allocation, CudaSolver, DevicePositions};
 
 use crate::backend::{LocalBackend, Particles};
 use crate::scene::geometry::Region;

@@ -22,7 +22,7 @@
 use std::sync::Arc;
 
 use cudarc::driver::{
-    sys, CudaContext, CudaEvent, CudaFunction, CudaSlice, CudaStream, DeviceRepr, DriverError, LaunchConfig,
+    sys, CudaContext, CudaEvent, CudaFunction, CudaSlice, CudaStream, CudaView, DeviceRepr, DriverError, LaunchConfig,
     PinnedHostSlice, PushKernelArg, ValidAsZeroBits,
 };
 
@@ -168,6 +168,7 @@ mod scan;
 use halo::HaloBuffers;
 pub use memory::Allocation;
 use memory::{required_bytes, Allocator, ALLOCATION_RESERVE};
+pub use probes::DevicePositions;
 use scan::{Scan, Table, SCAN_TILE};
 
 impl CudaSolver {
@@ -1002,6 +1003,10 @@ impl Backend for CudaSolver {
 
     fn positions(&mut self) -> Vec<[f32; 3]> {
         self.try_positions().unwrap_or_else(|e| panic!("sph: CUDA backend failed while copying the positions: {e}"))
+    }
+
+    fn device_positions(&mut self) -> Option<Result<DevicePositions<'_>, CudaError>> {
+        Some(self.try_device_positions())
     }
 
     fn bytes_per_particle(&self) -> Option<f64> {

@@ -3,7 +3,25 @@
 
 use super::*;
 
+/// The fluid positions where the solver keeps them, for a renderer on the same GPU: no copy to
+/// the host and back.
+pub struct DevicePositions<'a> {
+    /// The owned particles' positions (float4, the id's bits in w), in the device's order.
+    pub positions: CudaView<'a, [f32; 4]>,
+    /// The solver's stream: work queued on it after the step sees the positions.
+    pub stream: Arc<CudaStream>,
+    /// The finite extent per axis (`try_extent`): the fluid's box.
+    pub extent: [(f64, f64); 3],
+}
+
 impl CudaSolver {
+    /// The positions on the device with their extent (one reduction per axis).
+    pub fn try_device_positions(&mut self) -> Result<DevicePositions<'_>, CudaError> {
+        let extent = [self.try_extent(0)?, self.try_extent(1)?, self.try_extent(2)?];
+        let n = self.params.n as usize;
+        Ok(DevicePositions { positions: self.state[self.active].pos.slice(0..n), stream: self.stream.clone(), extent })
+    }
+
     /// Host copy of the fluid state, in the device's current order.
     pub fn try_snapshot(&mut self) -> Result<Snapshot, CudaError> {
         let n = self.params.n as usize;

@@ -1,0 +1,364 @@
+//! Frames read back: the points and point fields of a `.vtu` (one piece) or of a `.pvtu` index
+//! and all its pieces, in the layouts sph writes: raw appended data (today's frames) and inline
+//! base64 arrays (frames written by vtkio, before), each compressed by zlib blocks or not.
+//! Sizes come from the file and are checked against the file's length and the number of points
+//! before anything is allocated or decompressed, so a damaged frame is an error, not a crash.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use base64::Engine as _;
+use quick_xml::events::{BytesStart, Event};
+
+/// A frame could not be read.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot read frame {path}: {message}")]
+pub struct ReadError {
+    pub path: PathBuf,
+    pub message: String,
+}
+
+/// The values of a point array.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Values {
+    F32(Vec<f32>),
+    U32(Vec<u32>),
+}
+
+/// A named point array (`components` values per point).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointArray {
+    pub name: String,
+    pub components: usize,
+    pub values: Values,
+}
+
+/// The particles of a frame.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Frame {
+    pub points: Vec<[f32; 3]>,
+    pub arrays: Vec<PointArray>,
+}
+
+impl Frame {
+    /// The names of the point arrays, in the file's order.
+    pub fn names(&self) -> Vec<&str> {
+        self.arrays.iter().map(|a| a.name.as_str()).collect()
+    }
+
+    /// The values of the Float32 array `name`.
+    pub fn f32(&self, name: &str) -> Option<&[f32]> {
+        self.arrays.iter().find(|a| a.name == name).and_then(|a| match &a.values {
+            Values::F32(v) => Some(v.as_slice()),
+            Values::U32(_) => None,
+        })
+    }
+
+    /// The values of the UInt32 array `name`.
+    pub fn u32(&self, name: &str) -> Option<&[u32]> {
+        self.arrays.iter().find(|a| a.name == name).and_then(|a| match &a.values {
+            Values::U32(v) => Some(v.as_slice()),
+            Values::F32(_) => None,
+        })
+    }
+
+    /// Appends `piece`'s particles (the same arrays, in the same order).
+    fn extend(&mut self, piece: Frame) -> Result<(), String> {
+        if self.points.is_empty() && self.arrays.is_empty() {
+            *self = piece;
+            return Ok(());
+        }
+        if self.names() != piece.names() {
+            return Err(format!("its pieces carry different arrays ({:?} and {:?})", self.names(), piece.names()));
+        }
+        self.points.extend(piece.points);
+        for (mine, theirs) in self.arrays.iter_mut().zip(piece.arrays) {
+            match (&mut mine.values, theirs.values) {
+                (Values::F32(a), Values::F32(b)) => a.extend(b),
+                (Values::U32(a), Values::U32(b)) => a.extend(b),
+                _ => return Err(format!("array {} has different types in its pieces", mine.name)),
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Reads the frame at `path`: a `.pvtu` index (its pieces, relative to its folder, in order) or
+/// a `.vtu`.
+pub fn read(path: &Path) -> Result<Frame, ReadError> {
+    let bad = |message: String| ReadError { path: path.to_path_buf(), message };
+    let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
+    if path.extension().is_some_and(|e| e == "pvtu") {
+        let text = std::str::from_utf8(&bytes).map_err(|e| bad(e.to_string()))?;
+        let folder = path.parent().unwrap_or(Path::new("."));
+        let mut frame = Frame::default();
+        for source in pieces(text).map_err(bad)? {
+            frame.extend(read(&folder.join(source))?).map_err(bad)?;
+        }
+        return Ok(frame);
+    }
+    piece(&bytes).map_err(bad)
+}
+
+/// The `Source` of each `Piece` of a `.pvtu` index.
+fn pieces(text: &str) -> Result<Vec<String>, String> {
+    let mut reader = quick_xml::Reader::from_str(text);
+    let mut out = Vec::new();
+    loop {
+        match reader.read_event().map_err(|e| e.to_string())? {
+            Event::Eof => return Ok(out),
+            Event::Empty(e) | Event::Start(e) if e.name().as_ref() == b"Piece" => {
+                out.push(attribute(&e, "Source")?.ok_or("a Piece without Source")?)
+            }
+            _ => {}
+        }
+    }
+}
+
+/// The value of attribute `key` of `e`.
+fn attribute(e: &BytesStart, key: &str) -> Result<Option<String>, String> {
+    for a in e.attributes() {
+        let a = a.map_err(|e| e.to_string())?;
+        if a.key.as_ref() == key.as_bytes() {
+            return Ok(Some(a.unescape_value().map_err(|e| e.to_string())?.into_owned()));
+        }
+    }
+    Ok(None)
+}
+
+/// How a file's arrays are encoded (attributes of `VTKFile`).
+struct Encoding {
+    /// Bytes of each size in the headers (UInt32 by default, UInt64).
+    header: usize,
+    compressed: bool,
+}
+
+/// Where an array's bytes are.
+enum Place {
+    /// At this offset of the appended data.
+    Appended(usize),
+    /// Inline, base64.
+    Inline(String),
+}
+
+/// A point array as the XML describes it.
+struct Described {
+    /// `None` for the points.
+    name: Option<String>,
+    kind: String,
+    components: usize,
+    place: Place,
+}
+
+/// The particles of one VTU file.
+fn piece(bytes: &[u8]) -> Result<Frame, String> {
+    if !bytes.trim_ascii_end().ends_with(b"</VTKFile>") {
+        return Err("it ends before </VTKFile> (cut short?)".into());
+    }
+    // The XML ends where the appended data starts (its marker `_` after the start tag).
+    let (xml, appended) = match find(bytes, b"<AppendedData") {
+        Some(at) => {
+            let tag = &bytes[at..];
+            let close = find(tag, b">").ok_or("an unterminated AppendedData tag")?;
+            if !String::from_utf8_lossy(&tag[..close]).contains("encoding=\"raw\"") {
+                return Err("appended data that is not raw (sph reads raw appended or inline arrays)".into());
+            }
+            let start = find(&tag[close..], b"_").ok_or("appended data without its `_` marker")? + close + 1;
+            (&bytes[..at], Some(&tag[start..]))
+        }
+        None => (bytes, None),
+    };
+    let xml = std::str::from_utf8(xml).map_err(|e| format!("its XML is not UTF-8: {e}"))?;
+    let (encoding, n, described) = describe(xml)?;
+    let mut frame = Frame::default();
+    for array in described {
+        let size = match array.kind.as_str() {
+            "Float32" | "UInt32" => 4,
+            other => return Err(format!("array {:?} has type {other} (sph reads Float32 and UInt32)", array.name)),
+        };
+        let expected = n.checked_mul(array.components * size).ok_or("too many points")?;
+        let data = match &array.place {
+            Place::Appended(offset) => {
+                let all = appended.ok_or("an appended array in a file without appended data")?;
+                decode(all.get(*offset..).ok_or("an array's offset past the end of the file")?, &encoding, expected)?
+            }
+            Place::Inline(text) => decode(&inline(text, &encoding)?, &encoding, expected)?,
+        };
+        let label = array.name.as_deref().unwrap_or("Points");
+        if data.len() != expected {
+            return Err(format!("array {label} holds {} bytes, not the {expected} of {n} points", data.len()));
+        }
+        match (array.name, array.kind.as_str()) {
+            (None, "Float32") if array.components == 3 => {
+                frame.points =
+                    bytemuck::pod_collect_to_vec::<u8, f32>(&data).chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect()
+            }
+            (None, _) => return Err("the points are not 3 Float32 components".into()),
+            (Some(name), kind) => {
+                let values = if kind == "Float32" {
+                    Values::F32(bytemuck::pod_collect_to_vec(&data))
+                } else {
+                    Values::U32(bytemuck::pod_collect_to_vec(&data))
+                };
+                frame.arrays.push(PointArray { name, components: array.components, values });
+            }
+        }
+    }
+    if frame.points.len() != n {
+        return Err(format!("NumberOfPoints says {n}, the file has no Points array of that many"));
+    }
+    Ok(frame)
+}
+
+/// The encoding, the number of points and the point arrays (point data and points, not cells)
+/// the XML describes.
+fn describe(xml: &str) -> Result<(Encoding, usize, Vec<Described>), String> {
+    let mut reader = quick_xml::Reader::from_str(xml);
+    let mut encoding = Encoding { header: 4, compressed: false };
+    let (mut n, mut pieces, mut section) = (0usize, 0, Vec::<Vec<u8>>::new());
+    let mut out: Vec<Described> = Vec::new();
+    let mut open_inline = false;
+    loop {
+        let event = reader.read_event().map_err(|e| format!("its XML: {e}"))?;
+        let (e, empty) = match &event {
+            Event::Eof => break,
+            Event::Start(e) => (e, false),
+            Event::Empty(e) => (e, true),
+            Event::Text(t) if open_inline => {
+                if let Some(Described { place: Place::Inline(text), .. }) = out.last_mut() {
+                    text.push_str(&t.unescape().map_err(|e| e.to_string())?);
+                }
+                continue;
+            }
+            Event::End(e) => {
+                open_inline = false;
+                if section.last().is_some_and(|s| s.as_slice() == e.name().as_ref()) {
+                    section.pop();
+                }
+                continue;
+            }
+            _ => continue,
+        };
+        let name = e.name().as_ref().to_vec();
+        match name.as_slice() {
+            b"VTKFile" => {
+                let order = attribute(e, "byte_order")?.unwrap_or_default();
+                let native = if cfg!(target_endian = "little") { "LittleEndian" } else { "BigEndian" };
+                if order != native {
+                    return Err(format!("byte_order {order:?}: sph reads {native} files"));
+                }
+                encoding.header = match attribute(e, "header_type")?.as_deref() {
+                    None | Some("UInt32") => 4,
+                    Some("UInt64") => 8,
+                    Some(other) => return Err(format!("header_type {other}")),
+                };
+                encoding.compressed = match attribute(e, "compressor")?.as_deref() {
+                    None => false,
+                    Some("vtkZLibDataCompressor") => true,
+                    Some(other) => return Err(format!("compressor {other} (sph reads zlib)")),
+                };
+            }
+            b"Piece" => {
+                pieces += 1;
+                if pieces > 1 {
+                    return Err("more than one piece in a .vtu (sph writes one)".into());
+                }
+                let points = attribute(e, "NumberOfPoints")?.ok_or("a Piece without NumberOfPoints")?;
+                n = points.parse().map_err(|e| format!("NumberOfPoints {points}: {e}"))?;
+            }
+            b"DataArray" if matches!(section.last().map(Vec::as_slice), Some(b"PointData" | b"Points")) => {
+                let components = match attribute(e, "NumberOfComponents")? {
+                    None => 1,
+                    Some(c) => c.parse().map_err(|e| format!("NumberOfComponents {c}: {e}"))?,
+                };
+                let place = match attribute(e, "format")?.as_deref() {
+                    Some("appended") => {
+                        let offset = attribute(e, "offset")?.ok_or("an appended array without offset")?;
+                        Place::Appended(offset.parse().map_err(|e| format!("offset {offset}: {e}"))?)
+                    }
+                    Some("binary") => Place::Inline(String::new()),
+                    other => return Err(format!("array format {other:?} (sph reads appended and binary)")),
+                };
+                let points = section.last().is_some_and(|s| s.as_slice() == b"Points");
+                out.push(Described {
+                    name: if points { None } else { Some(attribute(e, "Name")?.ok_or("a point array without Name")?) },
+                    kind: attribute(e, "type")?.ok_or("a DataArray without type")?,
+                    components,
+                    place,
+                });
+                open_inline = !empty;
+            }
+            _ if !empty => section.push(name),
+            _ => {}
+        }
+    }
+    if pieces == 0 {
+        return Err("no Piece".into());
+    }
+    Ok((encoding, n, out))
+}
+
+/// The first position of `needle` in `haystack`.
+fn find(haystack: &[u8], needle: &[u8]) -> Option<usize> {
+    haystack.windows(needle.len()).position(|w| w == needle)
+}
+
+/// The bytes of an inline base64 array: VTK encodes a compressed array's header on its own
+/// (its first size, the block count, tells the header's length), then the blocks.
+fn inline(text: &str, encoding: &Encoding) -> Result<Vec<u8>, String> {
+    let text: String = text.chars().filter(|c| !c.is_ascii_whitespace()).collect();
+    let b64 = |s: &str| base64::engine::general_purpose::STANDARD.decode(s).map_err(|e| format!("base64: {e}"));
+    if !encoding.compressed {
+        return b64(&text);
+    }
+    let encoded = |bytes: usize| bytes.div_ceil(3) * 4;
+    let first = text.get(..encoded(encoding.header)).ok_or("a truncated array header")?;
+    let blocks = size(&b64(first)?, 0, encoding.header)?;
+    let header = blocks.checked_add(3).and_then(|h| h.checked_mul(encoding.header)).ok_or("a damaged array header")?;
+    let split = encoded(header).min(text.len());
+    let mut out = b64(&text[..split])?;
+    out.extend(b64(&text[split..])?);
+    Ok(out)
+}
+
+/// Size `index` of a header of `width`-byte sizes at the start of `bytes`.
+fn size(bytes: &[u8], index: usize, width: usize) -> Result<usize, String> {
+    let at = index * width;
+    let raw = bytes.get(at..at + width).ok_or("a truncated array header")?;
+    let value = if width == 8 {
+        u64::from_ne_bytes(raw.try_into().expect("8 bytes"))
+    } else {
+        u64::from(u32::from_ne_bytes(raw.try_into().expect("4 bytes")))
+    };
+    usize::try_from(value).map_err(|e| e.to_string())
+}
+
+/// The bytes of an array that starts at `src` (its header, then its data), at most `expected`
+/// of them (a longer array is an error the caller reports).
+fn decode(src: &[u8], encoding: &Encoding, expected: usize) -> Result<Vec<u8>, String> {
+    let width = encoding.header;
+    if !encoding.compressed {
+        let len = size(src, 0, width)?;
+        return src
+            .get(width..width.saturating_add(len))
+            .map(<[u8]>::to_vec)
+            .ok_or("an array past the end of the file".into());
+    }
+    let blocks = size(src, 0, width)?;
+    let header = blocks.checked_add(3).and_then(|h| h.checked_mul(width)).filter(|&h| h <= src.len());
+    let header = header.ok_or("an array header past the end of the file")?;
+    let mut at = header;
+    let mut out = Vec::with_capacity(expected);
+    for block in 0..blocks {
+        let len = size(src, 3 + block, width)?;
+        let z = src.get(at..at.saturating_add(len)).ok_or("a compressed block past the end of the file")?;
+        at += len;
+        // At most one byte more than the array may hold: enough to tell a wrong size.
+        let room = (expected + 1 - out.len().min(expected)) as u64;
+        flate2::read::ZlibDecoder::new(z).take(room).read_to_end(&mut out).map_err(|e| format!("zlib: {e}"))?;
+        if out.len() > expected {
+            break;
+        }
+    }
+    Ok(out)
+}
