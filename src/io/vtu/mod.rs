@@ -263,10 +263,15 @@ fn write_vtu(path: &Path, position: &[[f32; 3]], point_data: Vec<Array>) -> Resu
         text.push_str(&format!("      <{section}>\n"));
         for array in list {
             let name = array.name.map(|n| format!(" Name=\"{n}\"")).unwrap_or_default();
+            // One component is VTK's default (and readers then give a flat array).
+            let components = match array.components {
+                1 => String::new(),
+                c => format!(" NumberOfComponents=\"{c}\""),
+            };
             let offset = offsets.next().expect("an offset per array");
             text.push_str(&format!(
-                "        <DataArray type=\"{}\"{name} NumberOfComponents=\"{}\" format=\"appended\" offset=\"{offset}\"/>\n",
-                array.kind, array.components
+                "        <DataArray type=\"{}\"{name}{components} format=\"appended\" offset=\"{offset}\"/>\n",
+                array.kind
             ));
         }
         text.push_str(&format!("      </{section}>\n"));
@@ -362,8 +367,9 @@ mod tests {
         eprintln!(
             "dam break, {n} particles: {a:.1} B/particle appended raw zlib, {z:.1} vtkio inline zlib, {p:.1} inline"
         );
-        // Raw bytes save base64's third; the same zlib level on both.
-        assert!(a < 0.8 * z && z < p, "{a:.1}, {z:.1}, {p:.1} bytes per particle");
+        // The same zlib level on both: raw bytes are 3/4 of their base64, less the XML around
+        // them (measured: 44.2, 55.3 and 76.4 B/particle, 0.80 of vtkio's zlib frame).
+        assert!(a < 0.85 * z && z < p, "{a:.1}, {z:.1}, {p:.1} bytes per particle");
     }
 
     #[test]
