@@ -109,9 +109,15 @@ fn run_writes_summary_timings_probes_and_frames() {
         .filter(|e| e.path().extension().is_some_and(|x| x == "vtu"))
         .collect();
     assert!(frames.len() >= 2, "frames: {}", frames.len());
-    let vtu = read(&frames[0].path());
-    assert!(vtu.contains("UnstructuredGrid") && vtu.contains("format=\"binary\""), "not a binary VTU");
+    let vtu = std::fs::read(frames[0].path()).expect("a frame");
+    let vtu = String::from_utf8_lossy(&vtu);
+    assert!(
+        vtu.contains("UnstructuredGrid") && vtu.contains("<AppendedData encoding=\"raw\">"),
+        "not a raw binary VTU"
+    );
     assert!(vtu.contains("compressor=\"vtkZLibDataCompressor\""), "not compressed");
+    let frame = sph::io::vtu::read(&frames[0].path()).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(frame.points.len(), 16000, "every particle in the frame");
     assert!(read(&dir.join("frames.pvd")).contains("frame_00000.vtu"));
     assert!(!dir.join("boundary.vtu").exists(), "the collision has no walls");
 
