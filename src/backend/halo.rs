@@ -167,6 +167,16 @@ pub fn layout_coordinate(c: f32) -> f64 {
     }
 }
 
+/// The decomposition's state between steps, as a checkpoint keeps it: the cuts, the compute
+/// seconds per rank since the last rebalance, the steps taken, the last drift bound \[m\].
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct DecompState {
+    pub layout: Layout,
+    pub window: Vec<f64>,
+    pub steps: u64,
+    pub drifted: f64,
+}
+
 /// Which rank owns which part of space: cut planes along each axis and the rank grid (a slab
 /// has cuts along one axis, a grid along two or three). The outermost subdomains extend to
 /// infinity, so every position has exactly one owner. `decomp::layout` places the cuts; this is

@@ -80,7 +80,7 @@ pub trait Backend {
         None
     }
     /// What a checkpoint keeps of the decomposition (`None` on one rank).
-    fn decomposition(&self) -> Option<crate::decomp::DecompState> {
+    fn decomposition(&self) -> Option<halo::DecompState> {
         None
     }
     /// Each rank's figures of the last step.

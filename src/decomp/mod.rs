@@ -33,7 +33,7 @@ use bytemuck::{Pod, Zeroable};
 pub use layout::Layout;
 pub use transport::{HostStaging, Transport};
 
-use crate::backend::halo::{Interior, MAX_PARTNERS};
+use crate::backend::halo::{DecompState, Interior, MAX_PARTNERS};
 use crate::backend::{
     self, timed, Backend, BackendChoice, BackendError, GaugeLine, GuardViolation, LocalBackend, Particles, PhaseTimes,
     Quantity, RankStep, Snapshot, StepError, StepReport, GHOST_BIT, MPS,
@@ -121,16 +121,6 @@ pub enum Start<'a> {
     Own { particles: Particles, state: DecompState, last: StepReport },
     /// A checkpoint's particles of every rank, spread anew over these ranks.
     All { all: &'a Particles, last: StepReport },
-}
-
-/// The decomposition's state between steps, as a checkpoint keeps it: the cuts, the compute
-/// seconds per rank since the last rebalance, the steps taken, the last drift bound \[m\].
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub struct DecompState {
-    pub layout: Layout,
-    pub window: Vec<f64>,
-    pub steps: u64,
-    pub drifted: f64,
 }
 
 /// The particles of `near` that rank `me` owns by `layout`, and ghost copies of those another

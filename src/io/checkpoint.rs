@@ -13,8 +13,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use crate::backend::halo::DecompState;
 use crate::backend::Particles;
-use crate::decomp::DecompState;
 use crate::io::{atomic, OutputError};
 
 /// The folder of a run's checkpoints, inside its output folder.

@@ -125,7 +125,7 @@ pub fn claim(dir: &Path, force: bool, keep: &[PathBuf], host: &str) -> Result<Fo
         return Err(FolderError::Earlier { dir: dir.to_path_buf(), entries: list(&ours) });
     }
     for path in &ours {
-        remove_entry(path).map_err(io(path))?;
+        super::remove_entry(path).map_err(io(path))?;
     }
     Ok(lock)
 }
@@ -144,15 +144,6 @@ pub fn remove_temporaries(dir: &Path) -> Result<(), FolderError> {
         }
     }
     Ok(())
-}
-
-/// Removes a file, or a folder with what it holds (a link itself, never its target).
-pub(crate) fn remove_entry(path: &Path) -> std::io::Result<()> {
-    if path.symlink_metadata()?.is_dir() {
-        std::fs::remove_dir_all(path)
-    } else {
-        std::fs::remove_file(path)
-    }
 }
 
 /// Whether `parent` (of a kept file) is the folder `dir`.

@@ -27,6 +27,15 @@ pub enum OutputError {
     OtherRank { dir: PathBuf },
 }
 
+/// Removes a file, or a folder with what it holds (a link itself, never its target).
+pub(crate) fn remove_entry(path: &Path) -> std::io::Result<()> {
+    if path.symlink_metadata()?.is_dir() {
+        std::fs::remove_dir_all(path)
+    } else {
+        std::fs::remove_file(path)
+    }
+}
+
 /// Creates the output folder (and parents).
 pub fn create_dir(dir: &Path) -> Result<(), OutputError> {
     std::fs::create_dir_all(dir).map_err(|source| OutputError::Io { path: dir.to_path_buf(), source })

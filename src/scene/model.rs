@@ -213,9 +213,6 @@ pub struct TimeStepping {
     pub steps: Option<u64>,
 }
 
-/// The CFL factor of `time { cfl }` when none is given.
-pub const DEFAULT_CFL: f64 = 0.25;
-
 #[derive(Debug, Clone, Serialize)]
 #[serde(tag = "mode", rename_all = "kebab-case")]
 pub enum StepControl {

@@ -10,6 +10,9 @@
 
 use std::fmt::Write as _;
 
+/// The CFL factor of `time { cfl }` when none is given.
+pub const DEFAULT_CFL: f64 = 0.25;
+
 /// A closed set of words, with the noun used in messages ("kernel", "face").
 #[derive(Debug)]
 pub struct Choices {
@@ -646,7 +649,7 @@ const TIME: Node = Node {
                     "cfl",
                     Args::Optional(Value::Real(Range::UnitOpen)),
                     "",
-                    Omitted::Real(super::model::DEFAULT_CFL),
+                    Omitted::Real(DEFAULT_CFL),
                     "Adaptive step dt = min(cfl r / (c + v_max), 0.125 r^2 / nu, 0.25 sqrt(r / a_max)), the argument \
                      being the CFL factor. The default when `time` has neither `fixed` nor `cfl`. Excludes `fixed`.",
                 ),

@@ -8,6 +8,7 @@ use serde::Serialize;
 use super::doc::num;
 use super::geometry;
 use super::model::*;
+use super::schema::DEFAULT_CFL;
 use super::validate::BYTES_PER_PARTICLE;
 use crate::physics::timestep::StepRule;
 

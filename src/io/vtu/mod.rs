@@ -65,7 +65,7 @@ pub fn remove_frames_from(dir: &Path, first: usize) -> Result<(), OutputError> {
             return Ok(());
         }
         for path in found {
-            super::folder::remove_entry(&path).map_err(|source| OutputError::Io { path, source })?;
+            super::remove_entry(&path).map_err(|source| OutputError::Io { path, source })?;
         }
     }
     Ok(())
