@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use base64::Engine as _;
 use quick_xml::events::{BytesStart, Event};
+use rayon::prelude::*;
 
 /// A frame could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -333,8 +334,11 @@ fn size(bytes: &[u8], index: usize, width: usize) -> Result<usize, String> {
     usize::try_from(value).map_err(|e| e.to_string())
 }
 
-/// The bytes of an array that starts at `src` (its header, then its data), at most `expected`
-/// of them (a longer array is an error the caller reports).
+/// The bytes of an array that starts at `src` (its header, then its data), at most about
+/// `expected` of them (a longer array is an error the caller reports). Compressed blocks are
+/// inflated in parallel, each into at most its stated size (plus one byte, enough to tell a
+/// wrong size), after the stated sizes were checked against `expected`: a damaged or hostile
+/// header cannot make it allocate much more than twice the array.
 fn decode(src: &[u8], encoding: &Encoding, expected: usize) -> Result<Vec<u8>, String> {
     let width = encoding.header;
     if !encoding.compressed {
@@ -347,18 +351,28 @@ fn decode(src: &[u8], encoding: &Encoding, expected: usize) -> Result<Vec<u8>, S
     let blocks = size(src, 0, width)?;
     let header = blocks.checked_add(3).and_then(|h| h.checked_mul(width)).filter(|&h| h <= src.len());
     let header = header.ok_or("an array header past the end of the file")?;
+    let block_size = size(src, 1, width)?;
+    if blocks > 1 && (blocks - 1).checked_mul(block_size).is_none_or(|full| full > expected) {
+        return Err(format!(
+            "an array header of {blocks} blocks of {block_size} bytes, more than the array's {expected}"
+        ));
+    }
+    let mut ranges = Vec::with_capacity(blocks);
     let mut at = header;
-    let mut out = Vec::with_capacity(expected);
     for block in 0..blocks {
         let len = size(src, 3 + block, width)?;
-        let z = src.get(at..at.saturating_add(len)).ok_or("a compressed block past the end of the file")?;
+        let end = at.checked_add(len).filter(|&end| end <= src.len());
+        ranges.push(at..end.ok_or("a compressed block past the end of the file")?);
         at += len;
-        // At most one byte more than the array may hold: enough to tell a wrong size.
-        let room = (expected + 1 - out.len().min(expected)) as u64;
-        flate2::read::ZlibDecoder::new(z).take(room).read_to_end(&mut out).map_err(|e| format!("zlib: {e}"))?;
-        if out.len() > expected {
-            break;
-        }
     }
-    Ok(out)
+    let room = block_size.min(expected) as u64 + 1;
+    let inflated: Vec<Vec<u8>> = ranges
+        .into_par_iter()
+        .map(|range| {
+            let mut out = Vec::new();
+            flate2::read::ZlibDecoder::new(&src[range]).take(room).read_to_end(&mut out).map(|_| out)
+        })
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("zlib: {e}"))?;
+    Ok(inflated.concat())
 }
