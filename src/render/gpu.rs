@@ -65,6 +65,20 @@ pub enum GpuParticles<'a> {
     Device(&'a CudaView<'a, [f32; 4]>),
 }
 
+impl GpuParticles<'_> {
+    /// How many particles.
+    pub fn len(&self) -> usize {
+        match self {
+            GpuParticles::Host(held) => held.len(),
+            GpuParticles::Device(view) => view.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
 /// One thread per item, in blocks of `config::BLOCK`.
 fn launch_config(items: usize) -> LaunchConfig {
     cuda::launch_config(grid_for(items))
@@ -142,7 +156,8 @@ impl GpuRenderer {
     }
 
     /// The 8-bit sRGB pixels (row-major, top row first) of `particles` (those the volume may
-    /// need; the scatter skips any farther than the support from it) seen by `camera` with `optics`, on the volume lattice's nodes (first node and
+    /// need; the scatter skips any farther than the support from it) seen by `camera` with
+    /// `optics`, on the volume lattice's nodes (first node and
     /// nodes per axis, `volume::lattice`) `voxel` apart; and what it cost.
     #[allow(clippy::too_many_arguments)]
     pub fn render(
@@ -158,10 +173,7 @@ impl GpuRenderer {
     ) -> Result<(Vec<u8>, GpuTimes), CudaError> {
         self.load(scene)?;
         let started = Instant::now();
-        let n = match particles {
-            GpuParticles::Host(held) => held.len(),
-            GpuParticles::Device(view) => view.len(),
-        };
+        let n = particles.len();
         let params = params(scene, mode, depth.min(MAX_DEPTH), n, (lattice, voxel), optics, camera);
         let nodes = params.dims.iter().map(|&d| d as usize).product::<usize>();
         let bricks = params.bricks.iter().map(|&b| b as usize).product::<usize>();

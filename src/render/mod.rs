@@ -146,6 +146,8 @@ struct Plan {
     /// This rank's lattice: first node and nodes per axis (`volume::lattice`).
     lattice: ([i64; 3], [usize; 3]),
     voxel: f32,
+    /// The march step: half a voxel \[m\].
+    dt: f32,
     /// How far past a volume region its particles reach it (support + a voxel) \[m\].
     reach: f64,
     /// The box rays march in (`None` without fluid).
@@ -170,8 +172,8 @@ impl Plan {
         let has_fluid = (0..3).all(|a| fluid.min[a] <= fluid.max[a] && march.min[a] <= march.max[a]);
         // The volume reaches past the subdomain by what a sample taken here can reach: a march step
         // back (the crossing interval), a voxel for the gradient, a voxel for the trilinear cell.
-        let march_step = 0.5 * voxel as f64;
-        let margin = march_step + 4.0 * voxel as f64;
+        let dt = 0.5 * voxel;
+        let margin = dt as f64 + 4.0 * voxel as f64;
         let subdomain = |rank: usize| layout.map_or(Region::ALL, |l| l.subdomain(rank));
         let regions: Vec<Region> = (0..comm.size())
             .map(|rank| {
@@ -200,6 +202,7 @@ impl Plan {
             regions,
             lattice,
             voxel,
+            dt,
             // Every node of a volume sums the particles within the support of it; the lattice
             // reaches a voxel past the region.
             reach: support + voxel as f64,
@@ -214,7 +217,7 @@ impl Plan {
             env: &self.env,
             march_box: self.march_box,
             threshold: settings.threshold as f32,
-            dt: 0.5 * self.voxel,
+            dt: self.dt,
             refractive_index: settings.refractive_index as f32,
             colour: settings.colour.map(|c| c as f32),
             absorption_length: ABSORPTION_RADII * scene.fluid.kernel_radius as f32,
@@ -229,10 +232,7 @@ impl Plan {
         particles: GpuParticles,
         gpu: &mut GpuRenderer,
     ) -> Result<Rendered, RenderError> {
-        let count = match &particles {
-            GpuParticles::Host(held) => held.len(),
-            GpuParticles::Device(view) => view.len(),
-        };
+        let count = particles.len();
         let optics = self.optics(scene, settings);
         let (mode, depth, camera) = (settings.mode, settings.depth, &self.camera);
         let (rgb, times) = gpu.render(scene, mode, depth, particles, self.lattice, self.voxel, &optics, camera)?;
