@@ -14,6 +14,8 @@ pub mod experiment;
 pub mod interrupt;
 /// Run outputs: VTU frames, timings and probes CSV, summary JSON, written whole or not at all.
 pub mod io;
+/// What the scene and experiment languages share: limits, diagnostics, tables, the structural check.
+pub mod lang;
 /// Block hashing, sorting and neighbour-block ranges.
 pub mod neighbour;
 /// Kernels, equations of state, viscosity, body forces, time-step control.

@@ -11,7 +11,7 @@ use std::process::Command;
 
 mod common;
 
-use common::diagnostics::{check_all_expected, render};
+use common::diagnostics::{check_all_expected, check_generated_reference, render};
 use sph::experiment::results as frame;
 use sph::experiment::{self, spec, sweep, RunRecord};
 use sph::report::table;
@@ -501,4 +501,12 @@ fn quick_profiles_run_end_to_end_on_the_cpu() {
     }
     let report = std::fs::read_to_string(lobovsky.join("report.md")).unwrap();
     assert!(report.contains("H1-vs-measured.svg") && report.contains("| H1 |"), "{report}");
+}
+
+/// The language reference in experiments/README.md is `EXPERIMENT.reference_markdown()`. Run
+/// with `SPH_UPDATE_EXPERIMENT_DOCS=1` to rewrite it after changing the table.
+#[test]
+fn readme_reference_matches_the_table() {
+    let generated = sph::experiment::schema::EXPERIMENT.reference_markdown();
+    check_generated_reference("experiments/README.md", &generated, "SPH_UPDATE_EXPERIMENT_DOCS");
 }

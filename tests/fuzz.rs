@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use miette::Diagnostic;
 use rayon::prelude::*;
 use sph::experiment::{results, RunRecord};
-use sph::scene::SceneError;
+use sph::lang::LangError;
 
 /// Tokens that exercise the lexer and the schema: block and string delimiters, comments,
 /// KDL v2 keywords, numbers at and past the float and integer limits, node names.
@@ -143,7 +143,7 @@ fn mutate(text: &str, rng: &mut Rng) -> String {
 /// The problem with a diagnostic report, if any: a scene error none of whose diagnostics is
 /// located or about the whole file.
 fn unlocated(report: &miette::Report) -> Option<String> {
-    let Some(e) = report.downcast_ref::<SceneError>() else {
+    let Some(e) = report.downcast_ref::<LangError>() else {
         return Some(format!("not a scene diagnostic: {report}"));
     };
     let located = e.labels().is_some_and(|mut l| l.next().is_some()) || e.source_code().is_none();

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 mod common;
 
-use common::diagnostics::{check_all_expected, kdl_files, primary_location, render};
+use common::diagnostics::{check_all_expected, check_generated_reference, kdl_files, primary_location, render};
 use miette::Report;
 use sph::scene::{self, EquationOfState, Override, Scene, StepControl};
 
@@ -36,7 +36,7 @@ fn good_scenes_load() {
 /// Dotted paths of every node in a KDL document.
 fn node_paths(doc: &kdl::KdlDocument, prefix: &str, out: &mut Vec<String>) {
     for node in doc.nodes() {
-        let path = scene::schema::join_path(prefix, node.name().value());
+        let path = sph::lang::schema::join_path(prefix, node.name().value());
         if let Some(children) = node.children() {
             node_paths(children, &path, out);
         }
@@ -54,7 +54,7 @@ fn the_good_scenes_use_every_node() {
         let doc: kdl::KdlDocument = std::fs::read_to_string(path).expect("readable").parse().expect("valid KDL");
         node_paths(&doc, "", &mut used);
     }
-    for (path, _) in scene::schema::all_nodes() {
+    for (path, _) in scene::schema::SCENE.all_nodes() {
         assert!(used.contains(&path), "no good scene uses `{path}`");
     }
 }
@@ -433,27 +433,11 @@ fn the_scene_name_defaults_to_the_file_stem() {
     assert_eq!(scene::load(&path, &[]).expect("valid").name, "minimal");
 }
 
-const REFERENCE_BEGIN: &str = "<!-- BEGIN GENERATED REFERENCE";
-const REFERENCE_END: &str = "<!-- END GENERATED REFERENCE -->";
-
-/// The node reference in docs/scenes.md is `schema::reference_markdown()`. Run with
+/// The node reference in docs/scenes.md is `SCENE.reference_markdown()`. Run with
 /// `SPH_UPDATE_SCENE_DOCS=1` to rewrite it after changing the schema.
 #[test]
 fn docs_reference_matches_the_schema() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/scenes.md");
-    let docs = std::fs::read_to_string(&path).expect("docs/scenes.md");
-    let begin = docs.find(REFERENCE_BEGIN).expect("reference begin marker");
-    let begin = begin + docs[begin..].find('\n').expect("end of marker line") + 1;
-    let end = docs.find(REFERENCE_END).expect("reference end marker");
-    let generated = format!("\n{}", scene::schema::reference_markdown());
-    if docs[begin..end] == generated {
-        return;
-    }
-    if std::env::var_os("SPH_UPDATE_SCENE_DOCS").is_some() {
-        std::fs::write(&path, format!("{}{generated}{}", &docs[..begin], &docs[end..])).expect("writing docs");
-        return;
-    }
-    panic!("docs/scenes.md is out of date with src/scene/schema.rs; rerun with SPH_UPDATE_SCENE_DOCS=1");
+    check_generated_reference("docs/scenes.md", &scene::schema::SCENE.reference_markdown(), "SPH_UPDATE_SCENE_DOCS");
 }
 
 /// Every complete example (```kdl fence) in docs/scenes.md loads.

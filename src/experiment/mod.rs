@@ -8,6 +8,7 @@ pub mod metrics;
 pub mod record;
 pub mod results;
 pub mod runner;
+pub mod schema;
 pub mod spec;
 pub mod sweep;
 
@@ -19,8 +20,8 @@ pub use record::RunRecord;
 pub use runner::{run, RunnerOptions};
 pub use spec::Experiment;
 
-use crate::scene::error::{ErrorKind, Problem};
-use crate::scene::SceneError;
+use crate::lang::diagnostic::{ErrorKind, Problem};
+use crate::lang::LangError;
 use spec::{SceneSource, SettingKind};
 
 /// A runtime failure of the runner or the report (usage errors are diagnostics).
@@ -48,7 +49,7 @@ impl crate::ExitStatus for ExperimentError {
 /// setting's path against that scene (with "did you mean" from the scene language), `without`
 /// paths, and the columns that tables and plots name.
 pub fn load(path: &Path) -> Result<Experiment, miette::Report> {
-    let text = crate::scene::read_limited(path, "experiment")?;
+    let text = crate::lang::read_limited(path, "experiment")?;
     let exp = spec::parse(path, &text)?;
     if let SceneSource::Inline { text: scene } = &exp.scene {
         crate::scene::parse_str("inline", &path.display().to_string(), scene, &[])?;
@@ -97,7 +98,7 @@ fn scene_problems(exp: &Experiment) -> Vec<Problem> {
                 let Err(report) = crate::scene::parse_str("check", "scene", &text, std::slice::from_ref(o)) else {
                     continue;
                 };
-                let Some(e) = report.downcast_ref::<SceneError>().filter(|e| e.kind() == ErrorKind::Override) else {
+                let Some(e) = report.downcast_ref::<LangError>().filter(|e| e.kind() == ErrorKind::Override) else {
                     continue;
                 };
                 let help = miette::Diagnostic::help(e).map(|h| h.to_string()).unwrap_or_default();
@@ -106,7 +107,7 @@ fn scene_problems(exp: &Experiment) -> Vec<Problem> {
                         .label(setting.span, "this setting")
                         .help(format!(
                             "{help}\nsettings are `--set` paths of the scene (docs/scenes.md) or {}",
-                            crate::scene::schema::ticked_list(&spec::RUN_SETTINGS)
+                            crate::lang::schema::ticked_list(&schema::RUN_SETTINGS.prop_names())
                         )),
                 );
             }

@@ -1,6 +1,8 @@
-//! The experiment language (KDL v2) to a typed [`Experiment`]. Problems are scene-style
-//! diagnostics (`scene::error`): file, line, column, a label on the offending node or value, and
-//! "did you mean" for misspelt names. The language is documented in `experiments/README.md`.
+//! The experiment language (KDL v2) to a typed [`Experiment`]: the structural check against its
+//! table (`experiment::schema`), then the typed build. Problems are the scene's diagnostics
+//! (`lang::diagnostic`): file, line, column, a label on the offending node or value, and "did you
+//! mean" for misspelt names. The language is documented in `experiments/README.md`, whose
+//! reference section is generated from the table.
 //!
 //! ```kdl
 //! experiment "accuracy-cost" { description "..." }
@@ -33,17 +35,13 @@ use std::path::{Path, PathBuf};
 use kdl::{KdlDocument, KdlEntry, KdlNode, KdlValue};
 use miette::SourceSpan;
 
-use crate::scene::doc::{self, describe, name_span, value_span};
-use crate::scene::error::{ErrorKind, Problem, Sources};
-use crate::scene::schema::{self, closest, ticked_list, unknown_name_help};
+use super::schema::{DEFAULT_REST_DENSITY, EXPERIMENT, RUN_SETTINGS};
+use crate::lang::check;
+use crate::lang::doc::{self, name_span, value_span};
+use crate::lang::read::{self, first_arg, int, real, whole};
+use crate::lang::schema::{closest, did_you_mean, ticked_list};
+use crate::lang::{ErrorKind, Problem, Sources};
 use crate::scene::Override;
-
-/// Sweep settings that are run parameters, not scene paths.
-pub const RUN_SETTINGS: [&str; 6] = ["backend", "ranks", "particles", "aspect", "without", "group"];
-/// The backends a point may name (as `sph run --backend`).
-pub const BACKENDS: [&str; 3] = ["auto", "cpu", "cuda"];
-/// The seed report's tables that an experiment can be compared with.
-pub const SEED_TABLES: [u32; 4] = [1, 2, 3, 4];
 
 /// An experiment file.
 #[derive(Debug, Clone)]
@@ -388,34 +386,33 @@ impl Experiment {
     }
 }
 
-/// Parses an experiment; `file` is its path (for diagnostics and relative paths).
+/// Parses an experiment; `file` is its path (for diagnostics and relative paths). The structural
+/// check against [`EXPERIMENT`] comes first (all its problems, or none); the build then reads
+/// typed values and reports what the table cannot say, in document order.
 pub fn parse(file: &Path, text: &str) -> Result<Experiment, miette::Report> {
-    let sources = Sources::new(&file.display().to_string(), text, &[]);
+    let sources = Sources::new(&file.display().to_string(), text, []);
     let document = sources.document()?;
-    let mut p = Parser { problems: Vec::new() };
-    let experiment = p.experiment(&document, file, text);
+    let problems = check::check(&EXPERIMENT, &document);
+    if !problems.is_empty() {
+        return Err(sources.report(problems));
+    }
+    let mut build = Build { problems: Vec::new() };
+    let experiment = build.experiment(&document, file, text);
+    build.problems.sort_by_key(|p| p.labels.first().map_or(usize::MAX, |(span, _)| span.offset()));
     match experiment {
-        Some(e) if p.problems.is_empty() => Ok(e),
-        _ => Err(sources.report(p.problems)),
+        Some(e) if build.problems.is_empty() => Ok(e),
+        _ => Err(sources.report(build.problems)),
     }
 }
 
 /// Reports problems found after parsing (e.g. sweep paths checked against the scene).
 pub(crate) fn report(file: &Path, text: &str, problems: Vec<Problem>) -> miette::Report {
-    Sources::new(&file.display().to_string(), text, &[]).report(problems)
+    Sources::new(&file.display().to_string(), text, []).report(problems)
 }
 
-const TOP: [&str; 11] =
-    ["experiment", "scene", "box", "run", "sweep", "metrics", "table", "plot", "pareto", "seed", "profile"];
-const PROFILE_NODES: [&str; 3] = ["description", "run", "sweep"];
-const RUN_PROPS: [&str; 7] = ["backend", "ranks", "steps", "until", "warmup", "repeats", "threads"];
-
-struct Parser {
+/// The typed build of a checked document, with the problems the table cannot see.
+struct Build {
     problems: Vec<Problem>,
-}
-
-fn entry_name(e: &KdlEntry) -> Option<&str> {
-    e.name().map(|n| n.value())
 }
 
 fn key_span(e: &KdlEntry) -> SourceSpan {
@@ -433,297 +430,90 @@ fn setting_text(v: &KdlValue) -> String {
     }
 }
 
-impl Parser {
+/// The name (first argument, a string the check has seen) of a node, with its span.
+fn name_arg(node: &KdlNode) -> Option<(String, SourceSpan)> {
+    first_arg(node).and_then(|e| e.value().as_string().map(|s| (s.to_string(), value_span(e))))
+}
+
+/// A string property as an owned value.
+fn owned(node: &KdlNode, name: &str) -> Option<String> {
+    read::text(node, name).map(str::to_string)
+}
+
+/// The text of a `description` child, empty without one.
+fn description(parent: &KdlNode) -> String {
+    doc::find(parent.children(), "description").and_then(name_arg).map(|(t, _)| t).unwrap_or_default()
+}
+
+/// A whole number that the check has bounded to 32 bits.
+fn whole32(value: &KdlValue) -> u32 {
+    whole(value).and_then(|n| u32::try_from(n).ok()).unwrap_or(u32::MAX)
+}
+
+impl Build {
     fn push(&mut self, p: Problem) {
         self.problems.push(p);
     }
 
-    fn unknown_node(&mut self, node: &KdlNode, allowed: &[&str], context: &str) {
-        let name = node.name().value();
-        self.push(
-            Problem::new(ErrorKind::UnknownNode, format!("unknown node `{name}` in {context}"))
-                .label(name_span(node), "unknown node")
-                .help(unknown_name_help(name, allowed, "no nodes are allowed here")),
-        );
-    }
-
-    /// Checks that `node` has only the properties in `allowed`, each once, and no arguments
-    /// beyond `max_args`.
-    fn shape(&mut self, node: &KdlNode, allowed: &[&str], max_args: usize) {
-        let path = node.name().value();
-        let mut seen: Vec<&str> = Vec::new();
-        for e in node.entries() {
-            match entry_name(e) {
-                Some(name) if !allowed.contains(&name) => self.push(
-                    Problem::new(ErrorKind::UnknownProperty, format!("unknown property `{name}` of `{path}`"))
-                        .label(key_span(e), "unknown property")
-                        .help(unknown_name_help(name, allowed, &format!("`{path}` has no properties"))),
-                ),
-                Some(name) if seen.contains(&name) => self.push(
-                    Problem::new(ErrorKind::Duplicate, format!("property `{name}` of `{path}` is given twice"))
-                        .label(key_span(e), "second one here")
-                        .help("remove one of them"),
-                ),
-                Some(name) => seen.push(name),
-                None => {}
-            }
-        }
-        if let Some(extra) = doc::args(node).get(max_args) {
-            let wanted = match max_args {
-                0 => "no arguments".to_string(),
-                1 => "one argument".to_string(),
-                n => format!("{n} arguments"),
-            };
-            self.push(
-                Problem::new(ErrorKind::WrongType, format!("`{path}` takes {wanted}"))
-                    .label(extra.span(), "unexpected argument")
-                    .help(format!("remove it; settings of `{path}` are properties (`name=value`)")),
-            );
-        }
-    }
-
-    fn wrong_type(&mut self, e: &KdlEntry, what: &str, wanted: &str) {
-        self.push(
-            Problem::new(ErrorKind::WrongType, format!("{what} must be {wanted}, not {}", describe(e.value())))
-                .label(value_span(e), format!("expected {wanted}"))
-                .help(format!("write {what} as {wanted}")),
-        );
-    }
-
-    fn text_arg(&mut self, node: &KdlNode, what: &str) -> Option<(String, SourceSpan)> {
-        match doc::args(node).first() {
-            Some(e) => match e.value().as_string() {
-                Some(s) if !s.is_empty() => Some((s.to_string(), value_span(e))),
-                _ => {
-                    self.wrong_type(e, what, "a non-empty string");
-                    None
-                }
-            },
-            None => {
-                self.push(
-                    Problem::new(ErrorKind::Missing, format!("`{}` needs {what}", node.name().value()))
-                        .label(name_span(node), format!("no {what} here"))
-                        .help(format!("write `{} \"...\"`", node.name().value())),
-                );
-                None
-            }
-        }
-    }
-
-    fn text_prop(&mut self, node: &KdlNode, name: &str) -> Option<String> {
-        let e = doc::prop(node, name)?;
-        match e.value().as_string() {
-            Some(s) if !s.is_empty() => Some(s.to_string()),
-            _ => {
-                self.wrong_type(e, &format!("`{name}`"), "a non-empty string");
-                None
-            }
-        }
-    }
-
-    fn required_text(&mut self, node: &KdlNode, name: &str) -> Option<String> {
-        if doc::prop(node, name).is_none() {
-            self.push(
-                Problem::new(ErrorKind::Missing, format!("`{}` needs the property `{name}`", node.name().value()))
-                    .label(name_span(node), format!("no `{name}` here"))
-                    .help(format!("add `{name}=\"...\"`")),
-            );
-            return None;
-        }
-        self.text_prop(node, name)
-    }
-
-    fn positive(&mut self, node: &KdlNode, name: &str) -> Option<f64> {
-        let e = doc::prop(node, name)?;
-        match doc::number(e.value()) {
-            Some(x) if x.is_finite() && x > 0.0 => Some(x),
-            Some(_) => {
-                self.push(
-                    Problem::new(ErrorKind::OutOfRange, format!("`{name}` must be > 0"))
-                        .label(value_span(e), "not > 0")
-                        .help(format!("give `{name}` a positive number")),
-                );
-                None
-            }
-            None => {
-                self.wrong_type(e, &format!("`{name}`"), "a number");
-                None
-            }
-        }
-    }
-
-    /// A whole number >= `min` (a float that is an exact integer, e.g. `1e6`, is accepted).
-    fn whole(&mut self, e: &KdlEntry, what: &str, min: u64) -> Option<u64> {
-        let n = match e.value() {
-            KdlValue::Integer(i) => u64::try_from(*i).ok(),
-            KdlValue::Float(f) if f.fract() == 0.0 && *f >= 0.0 && *f < 9e18 => Some(*f as u64),
-            _ => None,
-        };
-        match n {
-            Some(n) if n >= min => Some(n),
-            _ => {
-                self.wrong_type(e, what, &format!("a whole number >= {min}"));
-                None
-            }
-        }
-    }
-
-    fn bool_prop(&mut self, node: &KdlNode, name: &str) -> bool {
-        match doc::prop(node, name) {
-            None => false,
-            Some(e) => match e.value() {
-                KdlValue::Bool(b) => *b,
-                _ => {
-                    self.wrong_type(e, &format!("`{name}`"), "#true or #false");
-                    false
-                }
-            },
-        }
-    }
-
     fn experiment(&mut self, document: &KdlDocument, file: &Path, text: &str) -> Option<Experiment> {
-        let mut name = None;
-        let mut description = String::new();
-        let mut scene: Option<(SceneSource, SourceSpan)> = None;
-        let mut run = None;
+        let root = Some(document);
+        let head = doc::find(root, "experiment")?;
+        let name = name_arg(head).map(|(n, span)| self.folder_name(n, span));
+        let scene = self.scene(document, text);
+        let run = self.run(doc::find(root, "run")?, None);
         let mut axes = Vec::new();
+        for node in doc::find_all(root, "sweep") {
+            let axis = self.sweep(node, &axes);
+            axes.extend(axis);
+        }
         let mut metrics = Vec::new();
-        let (mut tables, mut plots, mut pareto) = (Vec::new(), Vec::new(), Vec::new());
-        let mut seed = None;
-        let mut profile_nodes = Vec::new();
-        let mut seen: Vec<(&str, SourceSpan)> = Vec::new();
-        for node in document.nodes() {
-            let kind = node.name().value();
-            let repeatable = matches!(kind, "sweep" | "table" | "plot" | "pareto" | "profile");
-            if repeatable {
-                seen.push((kind, name_span(node)));
-            } else if !self.first_of_kind(node, &mut seen) {
-                continue;
-            }
-            match kind {
-                "experiment" => {
-                    self.shape(node, &[], 1);
-                    name = self.text_arg(node, "a name").map(|(n, span)| self.folder_name(n, span));
-                    for child in doc::nodes(node.children()) {
-                        match child.name().value() {
-                            "description" => description = self.description(child),
-                            _ => self.unknown_node(child, &["description"], "`experiment`"),
-                        }
-                    }
-                }
-                "scene" | "box" => {
-                    if let Some((_, other)) = &scene {
-                        self.push(
-                            Problem::new(ErrorKind::Conflict, "`scene` and `box` cannot both be given")
-                                .label(name_span(node), "second scene here")
-                                .label(*other, "first scene here")
-                                .help("an experiment runs one scene: a file (`scene`) or a generated box (`box`)"),
-                        );
-                        continue;
-                    }
-                    let source = if kind == "scene" && node.children().is_some() {
-                        self.shape(node, &[], 1);
-                        self.text_arg(node, "a scene name")
-                            .map(|_| SceneSource::Inline { text: inline_scene(node, text) })
-                    } else if kind == "scene" {
-                        self.shape(node, &[], 1);
-                        self.text_arg(node, "a scene file path")
-                            .map(|(p, span)| SceneSource::File { path: PathBuf::from(p), span })
-                    } else {
-                        self.box_scene(node).map(SceneSource::Box)
-                    };
-                    if let Some(s) = source {
-                        scene = Some((s, name_span(node)));
-                    }
-                }
-                "run" => run = Some(self.run(node, None)),
-                "sweep" => axes.extend(self.sweep(node, &axes)),
-                "metrics" => {
-                    self.shape(node, &[], 0);
-                    for child in doc::nodes(node.children()) {
-                        let name = child.name().value();
-                        match Curve::ALL.into_iter().find(|c| c.node() == name) {
-                            Some(curve) => {
-                                let metric = self.curve_metric(child, curve, &metrics);
-                                metrics.extend(metric);
-                            }
-                            None => self.unknown_node(child, &Curve::ALL.map(Curve::node), "`metrics`"),
-                        }
-                    }
-                }
-                "table" => {
-                    self.shape(node, &["columns"], 1);
-                    let name = self.text_arg(node, "a name");
-                    let columns = self.required_text(node, "columns");
-                    if let (Some((name, _)), Some(columns)) = (name, columns) {
-                        tables.push(TableSpec {
-                            name,
-                            columns: columns.split_whitespace().map(str::to_string).collect(),
-                        });
-                    }
-                }
-                "plot" => {
-                    self.shape(node, &["x", "y", "series", "log-x", "log-y", "ideal"], 1);
-                    let name = self.text_arg(node, "a name");
-                    let (x, y) = (self.required_text(node, "x"), self.required_text(node, "y"));
-                    let series = self.text_prop(node, "series");
-                    let (log_x, log_y) = (self.bool_prop(node, "log-x"), self.bool_prop(node, "log-y"));
-                    let ideal = self.scaling(node);
-                    if let (Some((name, _)), Some(x), Some(y)) = (name, x, y) {
-                        plots.push(PlotSpec { name, x, y, series, log_x, log_y, ideal });
-                    }
-                }
-                "pareto" => {
-                    self.shape(node, &["cost", "error"], 1);
-                    let name = self.text_arg(node, "a name");
-                    let (cost, error) = (self.required_text(node, "cost"), self.required_text(node, "error"));
-                    if let (Some((name, _)), Some(cost), Some(error)) = (name, cost, error) {
-                        pareto.push(ParetoSpec { name, cost, error });
-                    }
-                }
-                "seed" => {
-                    self.shape(node, &["table", "by"], 0);
-                    let by = self.text_prop(node, "by");
-                    seed = self.seed(node).map(|table| SeedSpec { table, by });
-                }
-                "profile" => profile_nodes.push(node),
-                "quick" => self.push(
-                    Problem::new(ErrorKind::UnknownNode, "unknown node `quick` in an experiment")
-                        .label(name_span(node), "profiles are named")
-                        .help("write `profile \"quick\" { ... }` (run with `--quick` or `--profile quick`)"),
-                ),
-                _ => self.unknown_node(node, &TOP, "an experiment"),
-            }
+        for node in doc::nodes(doc::find(root, "metrics").and_then(KdlNode::children)) {
+            let Some(curve) = Curve::ALL.into_iter().find(|c| c.node() == node.name().value()) else { continue };
+            let metric = self.curve_metric(node, curve, &metrics);
+            metrics.extend(metric);
         }
-        let anchor = document.nodes().first().map_or(SourceSpan::from((text.len(), 0)), name_span);
-        let missing = |what: &str, example: &str| {
-            Problem::new(ErrorKind::Missing, format!("the experiment has no `{what}` node"))
-                .label(anchor, format!("no `{what}` in this experiment"))
-                .help(format!("add `{example}`"))
-        };
-        if !seen.iter().any(|(n, _)| *n == "experiment") {
-            self.push(missing("experiment", "experiment \"NAME\""));
-        }
-        if !seen.iter().any(|(n, _)| matches!(*n, "scene" | "box")) {
-            self.push(missing("scene", "scene \"scenes/FILE.kdl\"` or `box particles=N { aspect 4 2 1 }"));
-        }
-        if !seen.iter().any(|(n, _)| *n == "run") {
-            self.push(missing("run", "run backend=\"cpu\" steps=20 warmup=3 repeats=3"));
-        }
-        let run = run.flatten()?;
+        let tables = doc::find_all(root, "table")
+            .filter_map(|node| {
+                let columns = read::text(node, "columns")?.split_whitespace().map(str::to_string).collect();
+                Some(TableSpec { name: name_arg(node)?.0, columns })
+            })
+            .collect();
+        let plots = doc::find_all(root, "plot")
+            .filter_map(|node| {
+                let n = Some(node);
+                Some(PlotSpec {
+                    name: name_arg(node)?.0,
+                    x: owned(node, "x")?,
+                    y: owned(node, "y")?,
+                    series: owned(node, "series"),
+                    log_x: EXPERIMENT.flag(n, "plot", "log-x"),
+                    log_y: EXPERIMENT.flag(n, "plot", "log-y"),
+                    ideal: read::text(node, "ideal")
+                        .map(|w| if w == "strong" { Scaling::Strong } else { Scaling::Weak }),
+                })
+            })
+            .collect();
+        let pareto = doc::find_all(root, "pareto")
+            .filter_map(|node| {
+                Some(ParetoSpec { name: name_arg(node)?.0, cost: owned(node, "cost")?, error: owned(node, "error")? })
+            })
+            .collect();
+        let seed = doc::find(root, "seed").and_then(|node| {
+            Some(SeedSpec { table: whole32(doc::prop(node, "table")?.value()), by: owned(node, "by") })
+        });
+        let run = run?;
         let mut profiles: Vec<Profile> = Vec::new();
-        for node in profile_nodes {
+        for node in doc::find_all(root, "profile") {
             if let Some(p) = self.profile(node, &run, &axes, &profiles) {
                 profiles.push(p);
             }
         }
-        let (scene, _) = scene?;
         let experiment = Experiment {
             name: name?,
-            description,
+            description: description(head),
             file: file.to_path_buf(),
             text: text.to_string(),
-            scene,
+            scene: scene?,
             run,
             axes,
             metrics,
@@ -746,12 +536,6 @@ impl Parser {
         Some(experiment)
     }
 
-    /// A `description "TEXT"` node.
-    fn description(&mut self, node: &KdlNode) -> String {
-        self.shape(node, &[], 1);
-        self.text_arg(node, "a text").map(|t| t.0).unwrap_or_default()
-    }
-
     fn folder_name(&mut self, name: String, span: SourceSpan) -> String {
         if name.contains(['/', '\\']) || name == "." || name == ".." {
             self.push(
@@ -763,115 +547,85 @@ impl Parser {
         name
     }
 
-    fn seed(&mut self, node: &KdlNode) -> Option<u32> {
-        let e = doc::prop(node, "table");
-        let Some(e) = e else {
+    /// The scene: a generated box, a file, or one written inline (the check allows one of them).
+    fn scene(&mut self, document: &KdlDocument, text: &str) -> Option<SceneSource> {
+        if let Some(node) = doc::find(Some(document), "box") {
+            return self.box_scene(node).map(SceneSource::Box);
+        }
+        let Some(node) = doc::find(Some(document), "scene") else {
+            let anchor = document.nodes().first().map_or(SourceSpan::from((text.len(), 0)), name_span);
             self.push(
-                Problem::new(ErrorKind::Missing, "`seed` needs the property `table`")
-                    .label(name_span(node), "no `table` here")
-                    .help("name the seed report's table to compare with: `seed table=1` (1 to 4)"),
+                Problem::new(ErrorKind::Missing, "the experiment has no `scene` node")
+                    .label(anchor, "no `scene` in this experiment")
+                    .help("add `scene \"scenes/FILE.kdl\"` or `box particles=N { aspect 4 2 1 }`"),
             );
             return None;
         };
-        let n = self.whole(e, "`table`", 1)?;
-        match u32::try_from(n).ok().filter(|n| SEED_TABLES.contains(n)) {
-            Some(n) => Some(n),
-            None => {
-                self.push(
-                    Problem::new(ErrorKind::OutOfRange, format!("the seed report has no table {n}"))
-                        .label(value_span(e), "not a seed table")
-                        .help("the seed report has tables 1 (one GPU), 2 (4 GPUs), 3 (strong), 4 (weak scaling)"),
-                );
-                None
-            }
+        if node.children().is_some() {
+            return Some(SceneSource::Inline { text: inline_scene(node, text) });
         }
+        name_arg(node).map(|(path, span)| SceneSource::File { path: PathBuf::from(path), span })
     }
 
     fn box_scene(&mut self, node: &KdlNode) -> Option<BoxScene> {
-        self.shape(node, &["particles", "spacing", "kernel-radius", "kernel"], 0);
-        let particles = match doc::prop(node, "particles") {
-            Some(e) => self.whole(e, "`particles`", 1)?,
-            None => 1_000_000,
-        };
-        let mut aspect = [4.0, 2.0, 1.0];
-        for child in doc::nodes(node.children()) {
-            match child.name().value() {
-                "aspect" => {
-                    self.shape(child, &[], 3);
-                    let args = doc::args(child);
-                    let values: Vec<f64> =
-                        args.iter().filter_map(|e| doc::number(e.value())).filter(|x| *x > 0.0).collect();
-                    if values.len() == 3 {
-                        aspect = [values[0], values[1], values[2]];
-                    } else {
-                        self.push(
-                            Problem::new(ErrorKind::WrongType, "`aspect` takes three positive numbers")
-                                .label(name_span(child), "expected `aspect X Y Z`")
-                                .help("the ratio of lattice sites along x, y and z, e.g. `aspect 4 2 1`"),
-                        );
-                    }
+        let n = Some(node);
+        let aspect = match doc::find(node.children(), "aspect") {
+            None => EXPERIMENT.node_at("box.aspect").default.vector(),
+            Some(child) => {
+                let args = doc::args(child);
+                if let Some(bad) = args.iter().find(|e| doc::number(e.value()).is_none_or(|x| x <= 0.0)) {
+                    self.push(
+                        Problem::new(ErrorKind::OutOfRange, "`aspect` takes three positive numbers")
+                            .label(value_span(bad), "not > 0")
+                            .help("the ratio of lattice sites along x, y and z, e.g. `aspect 4 2 1`"),
+                    );
+                    return None;
                 }
-                _ => self.unknown_node(child, &["aspect"], "`box`"),
+                let v: Vec<f64> = args.iter().filter_map(|e| doc::number(e.value())).collect();
+                [v[0], v[1], v[2]]
             }
-        }
-        // The scene language's defaults: a box is a scene (`experiment::generate`).
-        let kernel = self.text_prop(node, "kernel").unwrap_or_else(|| schema::node_at("kernel").default.word().into());
+        };
         Some(BoxScene {
-            particles,
+            particles: EXPERIMENT.int(n, "box", "particles"),
             aspect,
-            spacing: self.positive(node, "spacing").unwrap_or(0.01),
-            radius: self
-                .positive(node, "kernel-radius")
-                .unwrap_or_else(|| schema::default_of("fluid", "kernel-spacings").real()),
-            kernel,
+            spacing: EXPERIMENT.real(n, "box", "spacing"),
+            radius: EXPERIMENT.real(n, "box", "kernel-radius"),
+            kernel: EXPERIMENT.word(n, "box", "kernel").to_string(),
         })
     }
 
     /// A `run` node; in a profile, unset properties keep the full experiment's values (`base`).
     fn run(&mut self, node: &KdlNode, base: Option<&RunParams>) -> Option<RunParams> {
-        self.shape(node, &RUN_PROPS, 0);
-        let mut run = base.cloned().unwrap_or(RunParams {
-            backend: "auto".into(),
-            ranks: 1,
+        let mut run = base.cloned().unwrap_or_else(|| RunParams {
+            backend: EXPERIMENT.word(None, "run", "backend").to_string(),
+            ranks: EXPERIMENT.count(None, "run", "ranks"),
             steps: None,
             until: None,
-            warmup: 0,
-            repeats: 1,
+            warmup: EXPERIMENT.int(None, "run", "warmup"),
+            repeats: EXPERIMENT.count(None, "run", "repeats"),
             threads: None,
         });
-        if let Some(e) = doc::prop(node, "backend") {
-            run.backend = self.backend(e)?;
+        let given = |name| doc::prop(node, name).map(KdlEntry::value);
+        if let Some(backend) = read::text(node, "backend") {
+            run.backend = backend.to_string();
         }
-        if let Some(e) = doc::prop(node, "ranks") {
-            run.ranks = self.whole(e, "`ranks`", 1)? as u32;
-        }
-        if let Some(e) = doc::prop(node, "warmup") {
-            run.warmup = self.whole(e, "`warmup`", 0)?;
-        }
-        if let Some(e) = doc::prop(node, "repeats") {
-            run.repeats = self.whole(e, "`repeats`", 1)? as u32;
-        }
-        if let Some(e) = doc::prop(node, "threads") {
-            run.threads = Some(self.whole(e, "`threads`", 1)? as u32);
-        }
-        let steps = doc::prop(node, "steps");
-        let until = doc::prop(node, "until");
-        if let (Some(s), Some(u)) = (steps, until) {
-            self.push(
-                Problem::new(ErrorKind::Conflict, "`steps` and `until` cannot both be given")
-                    .label(key_span(s), "`steps` here")
-                    .label(key_span(u), "`until` here")
-                    .help("measure a number of steps (`steps=`) or run to a simulated time (`until=`)"),
-            );
-            return None;
-        }
-        if let Some(e) = steps {
-            run.steps = Some(self.whole(e, "`steps`", 1)?);
-            run.until = None;
-        }
-        if until.is_some() {
-            run.until = Some(self.positive(node, "until")?);
-            run.steps = None;
+        run.ranks = given("ranks").map_or(run.ranks, whole32);
+        run.warmup = int(node, "warmup").unwrap_or(run.warmup);
+        run.repeats = given("repeats").map_or(run.repeats, whole32);
+        run.threads = given("threads").map(whole32).or(run.threads);
+        match (doc::prop(node, "steps"), doc::prop(node, "until")) {
+            (Some(s), Some(u)) => {
+                self.push(
+                    Problem::new(ErrorKind::Conflict, "`steps` and `until` cannot both be given")
+                        .label(key_span(s), "`steps` here")
+                        .label(key_span(u), "`until` here")
+                        .help("measure a number of steps (`steps=`) or run to a simulated time (`until=`)"),
+                );
+                return None;
+            }
+            (Some(s), None) => (run.steps, run.until) = (whole(s.value()), None),
+            (None, Some(u)) => (run.steps, run.until) = (None, doc::number(u.value())),
+            (None, None) => {}
         }
         if run.steps.is_none() && run.until.is_none() {
             self.push(
@@ -882,56 +636,6 @@ impl Parser {
             return None;
         }
         Some(run)
-    }
-
-    /// A plot's `ideal="strong"|"weak"`.
-    fn scaling(&mut self, node: &KdlNode) -> Option<Scaling> {
-        let e = doc::prop(node, "ideal")?;
-        match self.choice(e, "ideal", "scaling", &["strong", "weak"])? {
-            "strong" => Some(Scaling::Strong),
-            _ => Some(Scaling::Weak),
-        }
-    }
-
-    fn backend(&mut self, e: &KdlEntry) -> Option<String> {
-        self.choice(e, "backend", "backend", &BACKENDS).map(str::to_string)
-    }
-
-    /// The value of `e` if it is one of `names` (else a diagnostic naming `what` it should be).
-    fn choice(&mut self, e: &KdlEntry, key: &str, what: &str, names: &[&'static str]) -> Option<&'static str> {
-        match e.value().as_string() {
-            Some(v) => match names.iter().find(|n| **n == v) {
-                Some(n) => Some(n),
-                None => {
-                    self.push(
-                        Problem::new(ErrorKind::UnknownValue, format!("unknown {what} `{v}`"))
-                            .label(value_span(e), format!("not a {what}"))
-                            .help(unknown_name_help(v, names, "")),
-                    );
-                    None
-                }
-            },
-            None => {
-                self.wrong_type(e, &format!("`{key}`"), "a string");
-                None
-            }
-        }
-    }
-
-    /// False (and a diagnostic) when a node of this kind is in `seen` already.
-    fn first_of_kind<'a>(&mut self, node: &'a KdlNode, seen: &mut Vec<(&'a str, SourceSpan)>) -> bool {
-        let kind = node.name().value();
-        let Some((_, first)) = seen.iter().find(|(n, _)| *n == kind) else {
-            seen.push((kind, name_span(node)));
-            return true;
-        };
-        self.push(
-            Problem::new(ErrorKind::Duplicate, format!("`{kind}` may appear only once"))
-                .label(name_span(node), "second one here")
-                .label(*first, "first one here")
-                .help(format!("merge the two `{kind}` nodes into one")),
-        );
-        false
     }
 
     /// `Some(())` unless a `kind` of this name came `first` (then a diagnostic).
@@ -947,10 +651,9 @@ impl Parser {
     }
 
     fn sweep(&mut self, node: &KdlNode, earlier: &[Axis]) -> Option<Axis> {
-        let (name, span) = self.text_arg(node, "a name")?;
+        let (name, span) = name_arg(node)?;
         let first = earlier.iter().find(|a| a.name == name).map(|a| a.span);
         self.unique("sweep", &name, span, first)?;
-        self.shape(node, &[], usize::MAX);
         let args = doc::args(node);
         let values = &args[1..];
         let mut points = Vec::new();
@@ -969,92 +672,78 @@ impl Parser {
                 let setting = self.setting(&name, span, e)?;
                 points.push(AxisPoint { label, settings: vec![setting] });
             }
-        } else {
-            if let Some(extra) = values.first() {
+            return Some(Axis { name, points, span });
+        }
+        if let Some(extra) = values.first() {
+            self.push(
+                Problem::new(ErrorKind::Conflict, "a sweep takes values or `point` children, not both")
+                    .label(extra.span(), "value of the short form")
+                    .help("move the value into a `point`, or drop the `{ ... }` block"),
+            );
+        }
+        for child in doc::find_all(node.children(), "point") {
+            let Some((label, label_span)) = name_arg(child) else { continue };
+            if points.iter().any(|p: &AxisPoint| p.label == label) {
                 self.push(
-                    Problem::new(ErrorKind::Conflict, "a sweep takes values or `point` children, not both")
-                        .label(extra.span(), "value of the short form")
-                        .help("move the value into a `point`, or drop the `{ ... }` block"),
+                    Problem::new(ErrorKind::Duplicate, format!("point `{label}` is given twice in `{name}`"))
+                        .label(label_span, "second one here")
+                        .help("give each point its own label"),
                 );
             }
-            for child in doc::nodes(node.children()) {
-                if child.name().value() != "point" {
-                    self.unknown_node(child, &["point"], &format!("sweep `{name}`"));
-                    continue;
-                }
-                let Some((label, label_span)) = self.text_arg(child, "a label") else { continue };
-                if points.iter().any(|p: &AxisPoint| p.label == label) {
-                    self.push(
-                        Problem::new(ErrorKind::Duplicate, format!("point `{label}` is given twice in `{name}`"))
-                            .label(label_span, "second one here")
-                            .help("give each point its own label"),
-                    );
-                }
-                if let Some(extra) = doc::args(child).get(1) {
-                    self.push(
-                        Problem::new(ErrorKind::WrongType, "`point` takes one label")
-                            .label(extra.span(), "unexpected argument")
-                            .help("settings are properties: `point \"label\" PATH=VALUE ...`"),
-                    );
-                }
-                let settings = child
-                    .entries()
-                    .iter()
-                    .filter_map(|e| entry_name(e).map(|key| (key.to_string(), e)))
-                    .filter_map(|(key, e)| self.setting(&key, key_span(e), e))
-                    .collect();
-                points.push(AxisPoint { label, settings });
-            }
-            if points.is_empty() {
-                self.push(
-                    Problem::new(ErrorKind::Missing, format!("sweep `{name}` has no points"))
-                        .label(span, "no `point` children")
-                        .help("add `point \"LABEL\" PATH=VALUE ...`"),
-                );
-                return None;
-            }
+            let settings = child
+                .entries()
+                .iter()
+                .filter_map(|e| e.name().map(|key| (key.value().to_string(), e)))
+                .filter_map(|(key, e)| self.setting(&key, key_span(e), e))
+                .collect();
+            points.push(AxisPoint { label, settings });
+        }
+        if points.is_empty() {
+            self.push(
+                Problem::new(ErrorKind::Missing, format!("sweep `{name}` has no points"))
+                    .label(span, "no `point` children")
+                    .help("add `point \"LABEL\" PATH=VALUE ...`"),
+            );
+            return None;
         }
         Some(Axis { name, points, span })
     }
 
-    /// One setting `key=value`; `key_span` labels unknown run settings.
+    /// One setting `key=value`: a run setting typed by its entry in the table's `point`
+    /// ([`RUN_SETTINGS`]), else a scene path; `key_span` labels unknown run settings.
     fn setting(&mut self, key: &str, key_span: SourceSpan, e: &KdlEntry) -> Option<Setting> {
         let span = value_span(e);
+        if let Some(prop) = RUN_SETTINGS.prop(key) {
+            if let Some(p) = check::check_value(e, &prop.value, &format!("`{key}`")) {
+                self.push(p);
+                return None;
+            }
+        }
+        let words = || e.value().as_string().unwrap_or_default();
         let what = match key {
-            "backend" => SettingKind::Backend(self.backend(e)?),
-            "ranks" => SettingKind::Ranks(self.whole(e, "`ranks`", 1)? as u32),
-            "particles" => SettingKind::Particles(self.whole(e, "`particles`", 1)?),
+            "backend" => SettingKind::Backend(words().to_string()),
+            "ranks" => SettingKind::Ranks(whole32(e.value())),
+            "particles" => SettingKind::Particles(whole(e.value()).unwrap_or(u64::MAX)),
             "aspect" => {
-                let v: Vec<f64> = e
-                    .value()
-                    .as_string()
-                    .map(|s| s.split_whitespace().filter_map(|w| w.parse().ok()).filter(|x: &f64| *x > 0.0).collect())
-                    .unwrap_or_default();
+                let v: Vec<f64> =
+                    words().split_whitespace().filter_map(|w| w.parse().ok()).filter(|x: &f64| *x > 0.0).collect();
                 if v.len() != 3 {
-                    self.wrong_type(e, "`aspect`", "three positive numbers in a string, e.g. \"8 2 1\"");
+                    self.push(
+                        Problem::new(ErrorKind::WrongType, "`aspect` must be three positive numbers in a string")
+                            .label(span, "expected e.g. \"8 2 1\"")
+                            .help("write `aspect=\"X Y Z\"`: the ratio of lattice sites along x, y and z"),
+                    );
                     return None;
                 }
                 SettingKind::Aspect([v[0], v[1], v[2]])
             }
-            "group" => match e.value().as_string() {
-                Some(g) => SettingKind::Group(g.to_string()),
-                None => {
-                    self.wrong_type(e, "`group`", "a string");
-                    return None;
-                }
-            },
-            "without" => match e.value().as_string() {
-                Some(s) => SettingKind::Without(s.split_whitespace().map(str::to_string).collect()),
-                None => {
-                    self.wrong_type(e, "`without`", "a string of scene node paths");
-                    return None;
-                }
-            },
-            path if closest(path, &RUN_SETTINGS).is_some() && !path.contains('.') => {
+            "group" => SettingKind::Group(words().to_string()),
+            "without" => SettingKind::Without(words().split_whitespace().map(str::to_string).collect()),
+            path if !path.contains('.') && closest(path, &RUN_SETTINGS.prop_names()).is_some() => {
                 self.push(
                     Problem::new(ErrorKind::UnknownProperty, format!("unknown run setting `{path}`"))
                         .label(key_span, "not a run setting or scene path")
-                        .help(unknown_name_help(path, &RUN_SETTINGS, "")),
+                        .help(EXPERIMENT.unknown_name_help(path, &RUN_SETTINGS.prop_names(), "")),
                 );
                 return None;
             }
@@ -1067,56 +756,18 @@ impl Parser {
     }
 
     fn curve_metric(&mut self, node: &KdlNode, curve: Curve, earlier: &[Metric]) -> Option<Metric> {
-        const COMMON: [&str; 5] = ["probe", "reference", "length", "gravity", "t-max"];
-        let extra: &[&str] = match curve {
-            Curve::SurgeFront | Curve::ColumnHeight => &[],
-            Curve::WaterLevel | Curve::Velocity => &["name"],
-            Curve::ImpactOnset => &["name", "rest-density", "threshold"],
-            Curve::PressureMean => &["name", "rest-density", "t-min"],
-        };
-        let props: Vec<&str> = COMMON.iter().chain(extra).copied().collect();
-        self.shape(node, &props, 0);
-        let probe = self.required_text(node, "probe");
-        let reference = self.required_text(node, "reference");
-        if doc::prop(node, "length").is_none() {
-            let what = match curve {
-                Curve::SurgeFront | Curve::ColumnHeight => {
-                    "the column width a [m] that normalises lengths and time (x / a, T = t sqrt(g / a))"
-                }
-                Curve::WaterLevel | Curve::ImpactOnset | Curve::PressureMean => {
-                    "the initial water height H [m] that normalises levels, pressures and time (h / H, p / (rho0 g H), T = t sqrt(g / H))"
-                }
-                Curve::Velocity => {
-                    "the length L [m] that, with `gravity` g (the driving acceleration), normalises velocity and time (u / sqrt(g L), T = t sqrt(g / L))"
-                }
-            };
-            self.push(
-                Problem::new(ErrorKind::Missing, format!("`{}` needs the property `length`", curve.node()))
-                    .label(name_span(node), "no `length` here")
-                    .help(what),
-            );
-        }
-        let length = self.positive(node, "length");
+        let path = format!("metrics.{}", curve.node());
+        let n = Some(node);
         let statistic = match curve {
             Curve::SurgeFront | Curve::ColumnHeight => Statistic::Rms,
             Curve::WaterLevel | Curve::Velocity => Statistic::RelativeMae,
-            Curve::ImpactOnset => Statistic::Onset { threshold: self.positive(node, "threshold").unwrap_or(0.5) },
-            Curve::PressureMean => {
-                if doc::prop(node, "t-min").is_none() {
-                    self.push(
-                        Problem::new(ErrorKind::Missing, "`pressure-mean` needs the property `t-min`")
-                            .label(name_span(node), "no `t-min` here")
-                            .help("the window [t-min, t-max] (in T) over which the means are compared"),
-                    );
-                }
-                Statistic::WindowMean { from: self.positive(node, "t-min")? }
-            }
+            Curve::ImpactOnset => Statistic::Onset { threshold: EXPERIMENT.real(n, &path, "threshold") },
+            Curve::PressureMean => Statistic::WindowMean { from: real(node, "t-min")? },
         };
-        let probe = probe?;
-        let named = self.text_prop(node, "name");
+        let probe = owned(node, "probe")?;
         let span = doc::prop(node, "name").map_or(name_span(node), value_span);
-        let column = named.unwrap_or_else(|| curve.default_column(&probe));
-        if column.is_empty() || !column.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c)) {
+        let column = owned(node, "name").unwrap_or_else(|| curve.default_column(&probe));
+        if !column.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c)) {
             self.push(
                 Problem::new(ErrorKind::OutOfRange, format!("`{column}` cannot name a result column"))
                     .label(span, "letters, digits, `_`, `-` and `.` only")
@@ -1137,19 +788,22 @@ impl Parser {
             statistic,
             probe,
             column,
-            reference: PathBuf::from(reference?),
-            length: length?,
-            gravity: self.positive(node, "gravity").unwrap_or(9.81),
-            rest_density: self.positive(node, "rest-density").unwrap_or(1000.0),
-            t_max: self.positive(node, "t-max").unwrap_or(f64::INFINITY),
+            reference: PathBuf::from(read::text(node, "reference")?),
+            length: real(node, "length")?,
+            gravity: EXPERIMENT.real(n, &path, "gravity"),
+            rest_density: if curve.is_pressure() {
+                EXPERIMENT.real(n, &path, "rest-density")
+            } else {
+                DEFAULT_REST_DENSITY
+            },
+            t_max: real(node, "t-max").unwrap_or(f64::INFINITY),
         })
     }
 
     /// A `profile "NAME"`: its `run` properties replace the full ones, its sweeps replace the
     /// full sweeps of the same name.
     fn profile(&mut self, node: &KdlNode, full: &RunParams, axes: &[Axis], earlier: &[Profile]) -> Option<Profile> {
-        self.shape(node, &[], 1);
-        let (name, span) = self.text_arg(node, "a name")?;
+        let (name, span) = name_arg(node)?;
         let first = earlier.iter().find(|p| p.name == name).map(|p| p.span);
         self.unique("profile", &name, span, first)?;
         let name = self.folder_name(name, span);
@@ -1161,44 +815,34 @@ impl Parser {
             );
             return None;
         }
-        let context = format!("profile `{name}`");
-        let mut run = full.clone();
-        let mut description = String::new();
+        let run = match doc::find(node.children(), "run") {
+            Some(child) => self.run(child, Some(full))?,
+            None => full.clone(),
+        };
         let mut replaced: Vec<Axis> = Vec::new();
-        let mut seen = Vec::new();
-        for child in doc::nodes(node.children()) {
-            if child.name().value() != "sweep" && !self.first_of_kind(child, &mut seen) {
-                continue;
-            }
-            match child.name().value() {
-                "description" => description = self.description(child),
-                "run" => run = self.run(child, Some(full))?,
-                "sweep" => {
-                    let Some(axis) = self.sweep(child, &replaced) else { continue };
-                    if axes.iter().any(|a| a.name == axis.name) {
-                        replaced.push(axis);
-                    } else {
-                        let names: Vec<&str> = axes.iter().map(|a| a.name.as_str()).collect();
-                        self.push(
-                            Problem::new(
-                                ErrorKind::UnknownValue,
-                                format!("{context} replaces no sweep `{}`", axis.name),
-                            )
-                            .label(axis.span, "no full sweep of this name")
-                            .help(unknown_name_help(
-                                &axis.name,
-                                &names,
-                                "the experiment has no sweeps",
-                            )),
-                        );
-                    }
-                }
-                _ => self.unknown_node(child, &PROFILE_NODES, &context),
+        for child in doc::find_all(node.children(), "sweep") {
+            let Some(axis) = self.sweep(child, &replaced) else { continue };
+            if axes.iter().any(|a| a.name == axis.name) {
+                replaced.push(axis);
+            } else {
+                let names: Vec<&str> = axes.iter().map(|a| a.name.as_str()).collect();
+                self.push(
+                    Problem::new(
+                        ErrorKind::UnknownValue,
+                        format!("profile `{name}` replaces no sweep `{}`", axis.name),
+                    )
+                    .label(axis.span, "no full sweep of this name")
+                    .help(EXPERIMENT.unknown_name_help(
+                        &axis.name,
+                        &names,
+                        "the experiment has no sweeps",
+                    )),
+                );
             }
         }
         let axes =
             axes.iter().map(|a| replaced.iter().find(|r| r.name == a.name).unwrap_or(a).clone()).collect::<Vec<_>>();
-        Some(Profile { name, description, run, axes, span })
+        Some(Profile { name, description: description(node), run, axes, span })
     }
 }
 
@@ -1231,11 +875,9 @@ pub(crate) fn check_columns(exp: &Experiment, document: &KdlDocument, columns: &
     known.extend(exp.metrics.iter().map(|m| m.column.as_str()));
     let mut problems = Vec::new();
     for node in document.nodes().iter().filter(|n| matches!(n.name().value(), "table" | "plot" | "pareto" | "seed")) {
-        for e in node
-            .entries()
-            .iter()
-            .filter(|e| matches!(entry_name(e), Some("columns" | "x" | "y" | "series" | "cost" | "error" | "by")))
-        {
+        for e in node.entries().iter().filter(|e| {
+            matches!(e.name().map(|n| n.value()), Some("columns" | "x" | "y" | "series" | "cost" | "error" | "by"))
+        }) {
             let Some(text) = e.value().as_string() else { continue };
             let span = value_span(e);
             let quote = usize::from(source.get(span.offset()..).is_some_and(|s| s.starts_with('"')));
@@ -1246,7 +888,7 @@ pub(crate) fn check_columns(exp: &Experiment, document: &KdlDocument, columns: &
                     problems.push(
                         Problem::new(ErrorKind::UnknownValue, format!("unknown column `{word}`"))
                             .label((start, word.len()).into(), "not a result column")
-                            .help(unknown_name_help(word, &known, &format!("result columns: {}", ticked_list(&known)))),
+                            .help(did_you_mean(word, &known, &format!("result columns: {}", ticked_list(&known)))),
                     );
                 }
                 offset += word.len() + 1;

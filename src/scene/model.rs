@@ -372,24 +372,23 @@ pub struct Camera {
 }
 
 impl Render {
-    /// The settings of a `render` node without properties or children.
     /// The settings of a `render` node without properties or children: the schema's defaults
     /// (`scene::schema`), threshold and voxel derived from the fluid.
     pub fn defaults(fluid: &Fluid) -> Render {
-        use super::schema::{default_of, node_at};
-        let size = node_at("render.size").default.ints();
+        use super::schema::SCENE;
+        let size = SCENE.node_at("render.size").default.ints();
         Render {
-            mode: match default_of("render", "mode").word() {
+            mode: match SCENE.default_of("render", "mode").word() {
                 "diffuse" => RenderMode::Diffuse,
                 _ => RenderMode::Raytrace,
             },
-            camera: Camera { eye: None, target: None, up: None, fov: default_of("render.camera", "fov").real() },
+            camera: Camera { eye: None, target: None, up: None, fov: SCENE.default_of("render.camera", "fov").real() },
             size: [size[0], size[1]].map(|n| n as u32),
             threshold: 0.5 * fluid.rest_density,
-            depth: default_of("render", "depth").int() as u32,
+            depth: SCENE.default_of("render", "depth").int() as u32,
             voxel: 0.5 * fluid.spacing,
-            refractive_index: default_of("render", "refractive-index").real(),
-            colour: node_at("render.colour").default.vector(),
+            refractive_index: SCENE.default_of("render", "refractive-index").real(),
+            colour: SCENE.node_at("render.colour").default.vector(),
         }
     }
 }

@@ -8,7 +8,7 @@
 //! Missing nodes along the path are created where the schema allows them (`block[N]` with N
 //! the number of blocks appends one); creating one of mutually exclusive nodes (`time.fixed`,
 //! `time.cfl`) removes the other. New entries carry spans into the override's text (see
-//! `scene::error::Sources`), so diagnostics about them point at `--set`.
+//! `lang::diagnostic::Sources`), so diagnostics about them point at `--set`.
 
 use std::fmt;
 use std::str::FromStr;
@@ -16,8 +16,9 @@ use std::str::FromStr;
 use kdl::{KdlDocument, KdlEntry, KdlEntryFormat, KdlIdentifier, KdlNode, KdlValue};
 use miette::SourceSpan;
 
-use super::error::{ErrorKind, Problem, Sources};
-use super::schema::{join_path, ticked_list, unknown_name_help, Args, Node, ROOT};
+use super::schema::{ROOT, SCENE};
+use crate::lang::diagnostic::{ErrorKind, Problem, Sources};
+use crate::lang::schema::{join_path, ticked_list, Args, Node};
 
 /// One `--set PATH=VALUE` override from the command line.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -207,7 +208,7 @@ fn unknown_segment(seg: &Segment, parent: &Node, parent_path: &str, last: bool) 
         format!("`--set`: `{parent_path}` has no {} `{name}`", if last { "property or child" } else { "child" })
     };
     let none = format!("`{parent_path}` has no {}", if last { "properties or children" } else { "children" });
-    let help = unknown_name_help(name, &candidates, &none);
+    let help = SCENE.unknown_name_help(name, &candidates, &none);
     override_error(message, seg.span, "unknown name", help)
 }
 

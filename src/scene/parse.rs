@@ -1,15 +1,16 @@
-//! The typed pass: a structurally valid document (see `scene::check`) to a [`Scene`], with
+//! The typed pass: a structurally valid document (see `lang::check`) to a [`Scene`], with
 //! defaults derived as documented in `model`, settings that do not apply to the chosen
 //! variant rejected, and Tait `sound-speed="auto"` and the guard speed resolved. It also
 //! records the spans that `scene::validate` needs to label geometry errors.
 
-use kdl::{KdlDocument, KdlEntry, KdlNode, KdlValue};
+use kdl::{KdlDocument, KdlNode};
 use miette::SourceSpan;
 
-use super::doc::{self, find, find_all, name_span, num, value_span};
-use super::error::{ErrorKind, Problem};
 use super::model::*;
-use super::schema;
+use super::schema::SCENE;
+use crate::lang::diagnostic::{ErrorKind, Problem};
+use crate::lang::doc::{self, find, find_all, name_span, num, value_span};
+use crate::lang::read::{first_arg, int, real, text};
 
 /// Spans of a vector node's three arguments.
 #[derive(Debug, Clone, Copy)]
@@ -61,53 +62,6 @@ pub(crate) fn build(
 struct Builder {
     problems: Vec<Problem>,
     file_len: usize,
-}
-
-fn real(node: &KdlNode, name: &str) -> Option<f64> {
-    doc::prop(node, name).and_then(|e| doc::number(e.value()))
-}
-
-/// Property `name` of `node`, the schema node at `path`, or the schema's default for it.
-fn real_or_default(node: Option<&KdlNode>, path: &str, name: &str) -> f64 {
-    node.and_then(|n| real(n, name)).unwrap_or_else(|| schema::default_of(path, name).real())
-}
-
-/// `real_or_default` for an integer property (saturated to u32).
-fn u32_or_default(node: Option<&KdlNode>, path: &str, name: &str) -> u32 {
-    let n = node.and_then(|n| int(n, name)).unwrap_or_else(|| schema::default_of(path, name).int());
-    u32::try_from(n).unwrap_or(u32::MAX)
-}
-
-/// `real_or_default` for a boolean property.
-fn bool_or_default(node: Option<&KdlNode>, path: &str, name: &str) -> bool {
-    node.and_then(|n| doc::prop(n, name))
-        .and_then(|e| e.value().as_bool())
-        .unwrap_or_else(|| schema::default_of(path, name).bool())
-}
-
-/// `real_or_default` for a word of a closed set.
-fn word_or_default<'a>(node: Option<&'a KdlNode>, path: &str, name: &str) -> &'a str {
-    node.and_then(|n| text(n, name)).unwrap_or_else(|| schema::default_of(path, name).word())
-}
-
-/// The first argument of `node` (the schema node at `path`) as a word, or the schema's default.
-fn arg_word_or_default<'a>(node: Option<&'a KdlNode>, path: &str) -> &'a str {
-    node.and_then(first_arg).and_then(|e| e.value().as_string()).unwrap_or_else(|| schema::node_at(path).default.word())
-}
-
-fn int(node: &KdlNode, name: &str) -> Option<u64> {
-    doc::prop(node, name).and_then(|e| match e.value() {
-        KdlValue::Integer(i) => u64::try_from(*i).ok(),
-        _ => None,
-    })
-}
-
-fn text<'a>(node: &'a KdlNode, name: &str) -> Option<&'a str> {
-    doc::prop(node, name).and_then(|e| e.value().as_string())
-}
-
-fn first_arg(node: &KdlNode) -> Option<&KdlEntry> {
-    doc::args(node).into_iter().next()
 }
 
 fn arg_texts(node: &KdlNode) -> Vec<(&str, SourceSpan)> {
@@ -189,7 +143,7 @@ impl Builder {
         let name = self.name(find(root, "scene"), name_hint);
         let fluid_node = find(root, "fluid");
         let (fluid, resolution) = fluid_node.map_or_else(|| (default_fluid(), (0, 0).into()), |n| self.fluid(n));
-        let kernel = kernel_kind(arg_word_or_default(find(root, "kernel"), "kernel"));
+        let kernel = kernel_kind(SCENE.arg_word(find(root, "kernel"), "kernel"));
         let (blocks, block_spans): (Vec<_>, Vec<_>) = find_all(root, "block").map(block).unzip();
         let boundary_node = find(root, "boundary");
         let (boundary, tank, solids, periodic) = self.boundary(boundary_node);
@@ -219,7 +173,7 @@ impl Builder {
             effects,
             time,
             decomposition,
-            halo_overlap: bool_or_default(find(root, "decomposition"), "decomposition", "overlap"),
+            halo_overlap: SCENE.flag(find(root, "decomposition"), "decomposition", "overlap"),
             output,
             probes,
             render,
@@ -262,12 +216,12 @@ impl Builder {
     }
 
     fn fluid(&mut self, node: &KdlNode) -> (Fluid, SourceSpan) {
-        let rest_density = real_or_default(Some(node), "fluid", "rest-density");
+        let rest_density = SCENE.real(Some(node), "fluid", "rest-density");
         let given_spacing = real(node, "spacing");
         let given_mass = real(node, "mass");
         let given_factor = real(node, "lattice-factor");
         let resolution = doc::prop(node, "spacing").or(doc::prop(node, "mass")).map_or(name_span(node), value_span);
-        let factor = given_factor.unwrap_or_else(|| schema::default_of("fluid", "lattice-factor").real());
+        let factor = given_factor.unwrap_or_else(|| SCENE.default_of("fluid", "lattice-factor").real());
         self.check_one_knob(node);
         let (spacing, mass) = match (given_spacing, given_mass) {
             (Some(s), Some(m)) => {
@@ -308,7 +262,7 @@ impl Builder {
                 "give one: `kernel-spacings` (in spacings) scales with the spacing, `kernel-radius` is in m".into(),
             );
         }
-        let radius_factor = real_or_default(Some(node), "fluid", "kernel-spacings");
+        let radius_factor = SCENE.real(Some(node), "fluid", "kernel-spacings");
         let kernel_radius = real(node, "kernel-radius").unwrap_or(radius_factor * spacing);
         if kernel_radius <= spacing {
             let span = doc::prop(node, "kernel-radius")
@@ -325,7 +279,7 @@ impl Builder {
                 )
                 .label(span, "no neighbour would be in reach")
                 .help({
-                    let default = schema::default_of("fluid", "kernel-spacings").real();
+                    let default = SCENE.default_of("fluid", "kernel-spacings").real();
                     format!("the default is {default} spacing = {} m", num(default * spacing))
                 }),
             );
@@ -335,8 +289,8 @@ impl Builder {
             mass,
             spacing,
             kernel_radius,
-            stiffness: real_or_default(Some(node), "fluid", "stiffness"),
-            viscosity: real_or_default(Some(node), "fluid", "viscosity"),
+            stiffness: SCENE.real(Some(node), "fluid", "stiffness"),
+            viscosity: SCENE.real(Some(node), "fluid", "viscosity"),
         };
         (fluid, resolution)
     }
@@ -352,7 +306,7 @@ impl Builder {
         let ratio = mass / spacing.powi(3) / rest_density;
         let (lo, hi) = LATTICE_DENSITY_RANGE;
         if ratio.is_finite() && !(lo..=hi).contains(&ratio) {
-            let factor = schema::default_of("fluid", "lattice-factor").real();
+            let factor = SCENE.default_of("fluid", "lattice-factor").real();
             let suggested = rest_density * (spacing / factor).powi(3);
             self.conflict(
                 node,
@@ -418,9 +372,9 @@ impl Builder {
             periodic[axis_index(axis)] = true;
             periodic_spans[axis_index(axis)] = Some(span);
         }
-        let layers = u32_or_default(node, "boundary", "layers");
-        let wall_friction = real_or_default(node, "boundary", "wall-friction");
-        let pressure = match word_or_default(node, "boundary", "pressure") {
+        let layers = SCENE.count(node, "boundary", "layers");
+        let wall_friction = SCENE.real(node, "boundary", "wall-friction");
+        let pressure = match SCENE.word(node, "boundary", "pressure") {
             "adami2012" => BoundaryPressure::Adami2012,
             _ => BoundaryPressure::Mirror,
         };
@@ -441,17 +395,17 @@ impl Builder {
                     "add `pressure` to `effects`, or remove `density-diffusion`".into(),
                 );
             }
-            DensityDiffusion { delta: real_or_default(Some(n), "effects.density-diffusion", "delta") }
+            DensityDiffusion { delta: SCENE.real(Some(n), "effects.density-diffusion", "delta") }
         });
         Effects { gravity, viscosity, pressure, density_diffusion }
     }
 
     fn viscosity(&mut self, node: &KdlNode, fluid: &Fluid) -> Viscosity {
         let path = "effects.viscosity";
-        let model = word_or_default(Some(node), path, "model");
+        let model = SCENE.word(Some(node), path, "model");
         if model == "artificial" {
             self.reject(node, path, &["mu"], "model=\"artificial\"");
-            Viscosity::Artificial { alpha: real_or_default(Some(node), path, "alpha") }
+            Viscosity::Artificial { alpha: SCENE.real(Some(node), path, "alpha") }
         } else {
             let mu = real(node, "mu").unwrap_or(fluid.viscosity);
             self.reject(node, path, &["alpha"], &format!("model=\"{model}\""));
@@ -465,10 +419,10 @@ impl Builder {
 
     fn pressure(&mut self, node: &KdlNode, fluid: &Fluid, blocks: &[FluidBlock], gravity: Option<Vec3>) -> Pressure {
         let path = "effects.pressure";
-        let clamp_negative = bool_or_default(Some(node), path, "clamp-negative");
-        let eos = if word_or_default(Some(node), path, "eos") == "tait" {
+        let clamp_negative = SCENE.flag(Some(node), path, "clamp-negative");
+        let eos = if SCENE.word(Some(node), path, "eos") == "tait" {
             self.reject(node, path, &["stiffness"], "eos=\"tait\"");
-            let gamma = real_or_default(Some(node), path, "gamma");
+            let gamma = SCENE.real(Some(node), path, "gamma");
             let sound_speed = match real(node, "sound-speed") {
                 Some(c) => c,
                 None => self.auto_sound_speed(node, blocks, gravity),
@@ -478,7 +432,7 @@ impl Builder {
             self.reject(node, path, &["gamma", "sound-speed"], "eos=\"linear\"");
             EquationOfState::Linear { stiffness: real(node, "stiffness").unwrap_or(fluid.stiffness) }
         };
-        let form = match word_or_default(Some(node), path, "form") {
+        let form = match SCENE.word(Some(node), path, "form") {
             "seed" => PressureForm::SeedSymmetric,
             _ => PressureForm::Monaghan1992,
         };
@@ -505,8 +459,8 @@ impl Builder {
 
     fn decomposition(&mut self, node: Option<&KdlNode>) -> Decomposition {
         let path = "decomposition";
-        let kind = arg_word_or_default(node, path);
-        let axis = axis_index(word_or_default(node, path, "axis"));
+        let kind = SCENE.arg_word(node, path);
+        let axis = axis_index(SCENE.word(node, path, "axis"));
         let Some(node) = node else { return Decomposition::Slab { axis } };
         let ranks = find(node.children(), "ranks");
         match kind {
@@ -520,14 +474,14 @@ impl Builder {
                             .help("remove `dims` to use these ranks, or `ranks` to let the run choose the grid"),
                     );
                 }
-                let dims = dims.unwrap_or_else(|| u32_or_default(None, path, "dims"));
+                let dims = dims.unwrap_or_else(|| SCENE.count(None, path, "dims"));
                 Decomposition::Grid { ranks: ranks.map(|r| self.ranks(r)), dims }
             }
             "dynamic" => {
                 self.reject(node, path, &["dims"], "decomposition \"dynamic\"");
                 self.reject_ranks(ranks, "dynamic");
-                let interval = u32_or_default(Some(node), path, "interval");
-                Decomposition::Dynamic { axis, interval, tolerance: real_or_default(Some(node), path, "tolerance") }
+                let interval = SCENE.count(Some(node), path, "interval");
+                Decomposition::Dynamic { axis, interval, tolerance: SCENE.real(Some(node), path, "tolerance") }
             }
             _ => {
                 self.reject(node, path, &["interval", "tolerance", "dims"], "decomposition \"slab\"");
@@ -565,7 +519,7 @@ impl Builder {
     fn output(&mut self, node: Option<&KdlNode>, has_render: bool) -> Output {
         let fields = match node.and_then(|n| find(n.children(), "fields")) {
             Some(f) => arg_texts(f).into_iter().filter_map(|(name, _)| field(name)).collect(),
-            None => schema::node_at("output.fields").default.words().iter().filter_map(|name| field(name)).collect(),
+            None => SCENE.node_at("output.fields").default.words().iter().filter_map(|name| field(name)).collect(),
         };
         let interval = node.and_then(|n| real(n, "interval"));
         let given = node.and_then(|n| doc::prop(n, "render-interval"));
@@ -706,7 +660,7 @@ impl Builder {
     ) -> Option<Probe> {
         let axis = match kind {
             "surge-front" | "water-height" | "velocity" => {
-                axis_index(word_or_default(Some(n), &format!("probes.{kind}"), "axis"))
+                axis_index(SCENE.word(Some(n), &format!("probes.{kind}"), "axis"))
             }
             _ => 0,
         };
@@ -728,7 +682,7 @@ impl Builder {
             }
             "wave-gauge" => {
                 let (at, _) = vector(find(n.children(), "at"));
-                let threshold = real_or_default(Some(n), "probes.wave-gauge", "threshold");
+                let threshold = SCENE.real(Some(n), "probes.wave-gauge", "threshold");
                 let length = real(n, "length").or_else(|| self.gauge_length(n, at, gravity, tank)).unwrap_or(0.0);
                 Probe::WaveGauge { name, at, length, threshold }
             }
@@ -769,7 +723,7 @@ impl Builder {
 /// The fluid of a scene without a `fluid` node (an error already), from the schema's defaults at
 /// a spacing of 1 m.
 fn default_fluid() -> Fluid {
-    let d = |name| schema::default_of("fluid", name).real();
+    let d = |name| SCENE.default_of("fluid", name).real();
     let (rest_density, spacing) = (d("rest-density"), 1.0);
     Fluid {
         rest_density,
@@ -816,7 +770,7 @@ fn time(node: Option<&KdlNode>) -> TimeStepping {
             cfl: cfl
                 .and_then(first_arg)
                 .and_then(|e| doc::number(e.value()))
-                .unwrap_or_else(|| schema::node_at("time.cfl").default.real()),
+                .unwrap_or_else(|| SCENE.node_at("time.cfl").default.real()),
             max_dt: cfl.and_then(|n| real(n, "max-dt")).unwrap_or(f64::INFINITY),
         }
     };
@@ -836,7 +790,7 @@ pub(crate) fn field(name: &str) -> Option<Field> {
 
 fn guard(node: Option<&KdlNode>, sound_speed: f64, reference: f64) -> Guard {
     Guard {
-        max_density_ratio: real_or_default(node, "guard", "max-density-ratio"),
+        max_density_ratio: SCENE.real(node, "guard", "max-density-ratio"),
         max_speed: node.and_then(|n| real(n, "max-speed")).unwrap_or(50.0 * sound_speed.max(reference).max(1e-3)),
     }
 }

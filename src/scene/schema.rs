@@ -1,24 +1,23 @@
-//! The scene language as data: every node with its arguments, properties and children.
+//! The scene language as data ([`SCENE`]): every node with its arguments, properties and
+//! children, in the types of `lang::schema`.
 //!
-//! This one table drives the structural check (`scene::check`), the resolution of `--set`
+//! This one table drives the structural check (`lang::check`), the resolution of `--set`
 //! paths (`scene::overrides`), the "did you mean" suggestions and the generated reference
-//! section of `docs/scenes.md` ([`reference_markdown`]), so none of them can drift apart.
-//! A default is typed here (`Omitted`) and `scene::parse` applies that value, so the documented
+//! section of `docs/scenes.md` ([`Language::reference_markdown`]), so none of them can drift
+//! apart. A default is typed here (`Omitted`) and `scene::parse` applies that value, so the documented
 //! default is the one a scene gets; meaning (which property applies to which variant, defaults
 //! derived from other values) is applied by `scene::parse`, and such a default is described
 //! here in words.
 
-use std::fmt::Write as _;
+use crate::lang::schema::*;
 
 /// The CFL factor of `time { cfl }` when none is given.
 pub const DEFAULT_CFL: f64 = 0.25;
 
-/// A closed set of words, with the noun used in messages ("kernel", "face").
-#[derive(Debug)]
-pub struct Choices {
-    pub noun: &'static str,
-    pub options: &'static [&'static str],
-}
+/// The kernel family of a scene without a `kernel` node.
+pub const DEFAULT_KERNEL: &str = "muller2003";
+/// The kernel support radius in spacings when a scene gives neither it nor a radius (the seed's).
+pub const DEFAULT_KERNEL_SPACINGS: f64 = 1.74;
 
 /// The kernel families (`kernel` node).
 pub const KERNELS: Choices = Choices { noun: "kernel", options: &["muller2003", "cubic-spline", "wendland-c2"] };
@@ -45,290 +44,6 @@ pub const RENDER_MODES: Choices = Choices { noun: "render mode", options: &["ray
 /// The largest image side (`render.size`) \[pixels\].
 pub const MAX_IMAGE_SIDE: u64 = 16384;
 
-/// The allowed interval of a real number (always finite).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Range {
-    Any,
-    /// x > 0
-    Positive,
-    /// x >= 0
-    NonNegative,
-    /// 0 <= x <= 1
-    Fraction,
-    /// 0 < x <= 1
-    UnitOpen,
-    /// x > 1
-    AboveOne,
-}
-
-impl Range {
-    pub fn contains(self, x: f64) -> bool {
-        match self {
-            Range::Any => true,
-            Range::Positive => x > 0.0,
-            Range::NonNegative => x >= 0.0,
-            Range::Fraction => (0.0..=1.0).contains(&x),
-            Range::UnitOpen => x > 0.0 && x <= 1.0,
-            Range::AboveOne => x > 1.0,
-        }
-    }
-
-    /// The constraint in words, e.g. "> 0" (empty for `Any`).
-    pub fn describe(self) -> &'static str {
-        match self {
-            Range::Any => "",
-            Range::Positive => "> 0",
-            Range::NonNegative => ">= 0",
-            Range::Fraction => "in [0, 1]",
-            Range::UnitOpen => "in (0, 1]",
-            Range::AboveOne => "> 1",
-        }
-    }
-}
-
-/// The type (and constraint) of one KDL value.
-#[derive(Debug, Clone, Copy)]
-pub enum Value {
-    /// A finite number (integers are accepted) within a range.
-    Real(Range),
-    /// An integer in `[min, max]` (no decimal point).
-    Int { min: u64, max: u64 },
-    /// `#true` or `#false`.
-    Bool,
-    /// A non-empty string.
-    Text,
-    /// One word of a closed set (a string; quotes optional for bare words).
-    Choice(&'static Choices),
-    /// A finite number within a range, or the string `"auto"`.
-    RealOrAuto(Range),
-}
-
-impl Value {
-    /// The type in words for messages and docs, e.g. "a number > 0".
-    pub fn describe(&self) -> String {
-        match self {
-            Value::Real(Range::Any) => "a number".into(),
-            Value::Real(r) => format!("a number {}", r.describe()),
-            Value::Int { min, max } if *max >= u32::MAX as u64 => format!("an integer >= {min}"),
-            Value::Int { min, max } => format!("an integer in [{min}, {max}]"),
-            Value::Bool => "#true or #false".into(),
-            Value::Text => "a string".into(),
-            Value::Choice(c) => format!("one of {}", quoted_list(c.options)),
-            Value::RealOrAuto(r) => format!("a number {} or \"auto\"", r.describe()),
-        }
-    }
-}
-
-/// What a node takes as arguments (values without a name).
-#[derive(Debug, Clone, Copy)]
-pub enum Args {
-    None,
-    /// Exactly three finite numbers `X Y Z`.
-    Vector,
-    /// Two or three integers >= 1 (ranks along x, y[, z]).
-    Ranks,
-    /// Exactly two values.
-    Pair(Value),
-    /// Exactly one value.
-    One(Value),
-    /// Zero or one value.
-    Optional(Value),
-    /// Any number of distinct values.
-    List(Value),
-}
-
-impl Args {
-    /// The arguments in words for docs, e.g. "three numbers X Y Z".
-    pub fn describe(&self) -> String {
-        match self {
-            Args::None => "none".into(),
-            Args::Vector => "three numbers `X Y Z`".into(),
-            Args::Ranks => "two or three integers >= 1 (`NX NY [NZ]`)".into(),
-            Args::Pair(v) => format!("two values, each {}", v.describe()),
-            Args::One(v) => format!("one value: {}", v.describe()),
-            Args::Optional(v) => format!("optional, one value: {}", v.describe()),
-            Args::List(v) => format!("zero or more distinct values, each {}", v.describe()),
-        }
-    }
-}
-
-/// What an omitted property or argument becomes.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Omitted {
-    /// Nothing to say (a required value, or a node without arguments).
-    Nothing,
-    /// Not set: the option is off (the words say what that means).
-    Absent(&'static str),
-    /// Computed by the parser from other values (in words).
-    Derived(&'static str),
-    Real(f64),
-    Int(u64),
-    Bool(bool),
-    /// One word of the value's choices.
-    Word(&'static str),
-    /// Words of a list's choices.
-    Words(&'static [&'static str]),
-    Vector([f64; 3]),
-    Ints(&'static [u64]),
-}
-
-impl Omitted {
-    /// The default in words, as the reference documents it ("" for `Nothing`).
-    pub fn describe(&self) -> String {
-        let join = |items: Vec<String>| items.join(" ");
-        match *self {
-            Omitted::Nothing => String::new(),
-            Omitted::Absent(words) | Omitted::Derived(words) | Omitted::Word(words) => words.into(),
-            Omitted::Real(x) => x.to_string(),
-            Omitted::Int(n) => n.to_string(),
-            Omitted::Bool(b) => format!("#{b}"),
-            Omitted::Words(words) => words.join(" "),
-            Omitted::Vector(v) => join(v.iter().map(f64::to_string).collect()),
-            Omitted::Ints(v) => join(v.iter().map(u64::to_string).collect()),
-        }
-    }
-
-    fn wrong(&self, what: &str) -> ! {
-        panic!("the schema's default {self:?} is not {what} (scene::schema and scene::parse disagree)")
-    }
-
-    /// The number (the parser's use of a `Real` default).
-    pub fn real(&self) -> f64 {
-        match *self {
-            Omitted::Real(x) => x,
-            _ => self.wrong("a number"),
-        }
-    }
-
-    pub fn int(&self) -> u64 {
-        match *self {
-            Omitted::Int(n) => n,
-            _ => self.wrong("an integer"),
-        }
-    }
-
-    pub fn bool(&self) -> bool {
-        match *self {
-            Omitted::Bool(b) => b,
-            _ => self.wrong("a boolean"),
-        }
-    }
-
-    pub fn word(&self) -> &'static str {
-        match *self {
-            Omitted::Word(w) => w,
-            _ => self.wrong("a word"),
-        }
-    }
-
-    pub fn words(&self) -> &'static [&'static str] {
-        match *self {
-            Omitted::Words(w) => w,
-            _ => self.wrong("a list of words"),
-        }
-    }
-
-    pub fn vector(&self) -> [f64; 3] {
-        match *self {
-            Omitted::Vector(v) => v,
-            _ => self.wrong("a vector"),
-        }
-    }
-
-    pub fn ints(&self) -> &'static [u64] {
-        match *self {
-            Omitted::Ints(v) => v,
-            _ => self.wrong("a list of integers"),
-        }
-    }
-}
-
-/// A property `name=value` of a node.
-#[derive(Debug)]
-pub struct Prop {
-    pub name: &'static str,
-    pub value: Value,
-    /// SI unit of the value ("" when dimensionless or not a number).
-    pub unit: &'static str,
-    pub required: bool,
-    /// What an omitted property becomes.
-    pub default: Omitted,
-    pub doc: &'static str,
-}
-
-/// A node: its arguments, properties and allowed children.
-#[derive(Debug)]
-pub struct Node {
-    pub name: &'static str,
-    pub args: Args,
-    /// SI unit of the arguments ("" when dimensionless or not numbers).
-    pub unit: &'static str,
-    /// What omitted arguments become.
-    pub default: Omitted,
-    pub props: &'static [Prop],
-    pub children: &'static [Node],
-    /// The node must appear (once) in its parent.
-    pub required: bool,
-    /// The node may appear more than once.
-    pub repeated: bool,
-    /// Children of which at most one may appear.
-    pub exclusive: &'static [&'static str],
-    pub doc: &'static str,
-}
-
-impl Node {
-    pub fn child(&self, name: &str) -> Option<&'static Node> {
-        self.children.iter().find(|c| c.name == name)
-    }
-
-    pub fn prop(&self, name: &str) -> Option<&'static Prop> {
-        self.props.iter().find(|p| p.name == name)
-    }
-
-    pub fn child_names(&self) -> Vec<&'static str> {
-        self.children.iter().map(|c| c.name).collect()
-    }
-
-    pub fn prop_names(&self) -> Vec<&'static str> {
-        self.props.iter().map(|p| p.name).collect()
-    }
-}
-
-const fn prop(name: &'static str, value: Value, unit: &'static str, default: Omitted, doc: &'static str) -> Prop {
-    Prop { name, value, unit, required: false, default, doc }
-}
-
-const fn required_prop(name: &'static str, value: Value, unit: &'static str, doc: &'static str) -> Prop {
-    Prop { name, value, unit, required: true, default: Omitted::Nothing, doc }
-}
-
-const fn leaf(name: &'static str, args: Args, unit: &'static str, default: Omitted, doc: &'static str) -> Node {
-    Node { name, args, unit, default, props: &[], children: &[], required: false, repeated: false, exclusive: &[], doc }
-}
-
-const fn required(mut node: Node) -> Node {
-    node.required = true;
-    node
-}
-
-const fn repeated(mut node: Node) -> Node {
-    node.repeated = true;
-    node
-}
-
-const fn with_props(mut node: Node, props: &'static [Prop]) -> Node {
-    node.props = props;
-    node
-}
-
-const fn with_children(mut node: Node, children: &'static [Node]) -> Node {
-    node.children = children;
-    node
-}
-
-const POSITIVE: Value = Value::Real(Range::Positive);
-const NON_NEGATIVE: Value = Value::Real(Range::NonNegative);
-const COUNT: Value = Value::Int { min: 1, max: u32::MAX as u64 };
 const PROBE_NAME: Args = Args::Optional(Value::Text);
 
 const MIN: Node = required(leaf("min", Args::Vector, "m", Omitted::Nothing, "Lower corner."));
@@ -374,7 +89,7 @@ const FLUID: Node = with_props(
             "kernel-spacings",
             POSITIVE,
             "",
-            Omitted::Real(1.74),
+            Omitted::Real(DEFAULT_KERNEL_SPACINGS),
             "Kernel support radius in spacings, r = kernel-spacings s (seed eq. 11); scales with the spacing. \
              Not with `kernel-radius`.",
         ),
@@ -400,7 +115,7 @@ const KERNEL: Node = leaf(
     "kernel",
     Args::One(Value::Choice(&KERNELS)),
     "",
-    Omitted::Word("muller2003"),
+    Omitted::Word(DEFAULT_KERNEL),
     "Smoothing kernel family: `muller2003` (poly6 density, spiky gradient), `cubic-spline` (Monaghan 1992) \
      or `wendland-c2` (Wendland 1995); all use `fluid kernel-radius` as support radius.",
 );
@@ -1039,143 +754,8 @@ pub const ROOT: Node = with_children(
     ],
 );
 
-/// `"a", "b", "c"`.
-pub fn quoted_list(names: &[&str]) -> String {
-    names.iter().map(|n| format!("\"{n}\"")).collect::<Vec<_>>().join(", ")
-}
-
-/// `` `a`, `b`, `c` ``.
-pub fn ticked_list(names: &[&str]) -> String {
-    names.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", ")
-}
-
-/// The candidate closest to `word`, if it is close enough to be a likely typo.
-pub fn closest<'a>(word: &str, candidates: &[&'a str]) -> Option<&'a str> {
-    candidates
-        .iter()
-        .map(|c| (strsim::jaro_winkler(word, c), *c))
-        .filter(|(score, _)| *score >= 0.8)
-        .max_by(|a, b| a.0.total_cmp(&b.0))
-        .map(|(_, c)| c)
-}
-
-/// Help for an unknown `name` where `candidates` are allowed: "did you mean `x`?" when one is
-/// close, else the valid names (`none` when there are none) and where else the schema has a
-/// node or property of that name.
-pub fn unknown_name_help(name: &str, candidates: &[&str], none: &str) -> String {
-    if let Some(c) = closest(name, candidates) {
-        return format!("did you mean `{c}`?");
-    }
-    let mut help =
-        if candidates.is_empty() { none.to_string() } else { format!("valid names: {}", ticked_list(candidates)) };
-    let paths = paths_of(name);
-    if !paths.is_empty() {
-        let paths: Vec<&str> = paths.iter().map(String::as_str).collect();
-        help.push_str(&format!("; `{name}` exists as {}", ticked_list(&paths)));
-    }
-    help
-}
-
-/// The dotted paths (as in `--set`) of every node, and every property, with this name.
-pub fn paths_of(name: &str) -> Vec<String> {
-    fn walk(node: &Node, path: &str, name: &str, out: &mut Vec<String>) {
-        for p in node.props.iter().filter(|p| p.name == name) {
-            out.push(format!("{path}.{}", p.name));
-        }
-        for c in node.children {
-            let child_path = join_path(path, c.name);
-            if c.name == name {
-                out.push(child_path.clone());
-            }
-            walk(c, &child_path, name, out);
-        }
-    }
-    let mut out = Vec::new();
-    walk(&ROOT, "", name, &mut out);
-    out
-}
-
-/// `parent.child`, or `child` at the top level.
-pub fn join_path(parent: &str, child: &str) -> String {
-    if parent.is_empty() {
-        child.to_string()
-    } else {
-        format!("{parent}.{child}")
-    }
-}
-
-/// Every node with its dotted path, depth first, the root excluded.
-pub fn all_nodes() -> Vec<(String, &'static Node)> {
-    fn walk(node: &'static Node, path: &str, out: &mut Vec<(String, &'static Node)>) {
-        for c in node.children {
-            let child_path = join_path(path, c.name);
-            out.push((child_path.clone(), c));
-            walk(c, &child_path, out);
-        }
-    }
-    let mut out = Vec::new();
-    walk(&ROOT, "", &mut out);
-    out
-}
-
-/// The reference section of `docs/scenes.md`: one entry per node, with its arguments and a
-/// table of its properties. A test keeps the document equal to this text.
-/// The node at a dotted `path` from the root (`"effects.pressure"`), for the parser's defaults.
-pub fn node_at(path: &str) -> &'static Node {
-    path.split('.').fold(&ROOT, |node: &'static Node, name| {
-        node.child(name).unwrap_or_else(|| panic!("scene::schema has no node `{path}`"))
-    })
-}
-
-/// What omitting property `prop` of the node at `path` gives (`Omitted::real` etc. say its value).
-pub fn default_of(path: &str, prop: &str) -> Omitted {
-    node_at(path).prop(prop).unwrap_or_else(|| panic!("scene::schema has no property `{path} {prop}`")).default
-}
-
-pub fn reference_markdown() -> String {
-    let mut out = String::new();
-    for (path, node) in all_nodes() {
-        write_node_reference(&mut out, &path, node);
-    }
-    out
-}
-
-fn write_node_reference(out: &mut String, path: &str, node: &Node) {
-    let mut flags = Vec::new();
-    if node.required {
-        flags.push("required");
-    }
-    flags.push(if node.repeated { "repeatable" } else { "at most once" });
-    let _ = writeln!(out, "### `{path}` ({})\n\n{}\n", flags.join(", "), node.doc);
-    let mut facts = Vec::new();
-    if !matches!(node.args, Args::None) {
-        let unit = if node.unit.is_empty() { String::new() } else { format!(" [{}]", node.unit) };
-        let default = match node.default.describe() {
-            d if d.is_empty() => d,
-            d => format!("; default: {d}"),
-        };
-        facts.push(format!("- arguments: {}{unit}{default}", node.args.describe()));
-    }
-    if !node.children.is_empty() {
-        facts.push(format!("- children: {}", ticked_list(&node.child_names())));
-    }
-    if !node.exclusive.is_empty() {
-        facts.push(format!("- at most one of: {}", ticked_list(node.exclusive)));
-    }
-    if !facts.is_empty() {
-        let _ = writeln!(out, "{}\n", facts.join("\n"));
-    }
-    if !node.props.is_empty() {
-        let _ = writeln!(out, "| property | value | unit | default | meaning |\n|---|---|---|---|---|");
-        for p in node.props {
-            let default = if p.required { "**required**".into() } else { p.default.describe() };
-            let cells = [format!("`{}`", p.name), p.value.describe(), p.unit.into(), default, p.doc.into()];
-            let cells: Vec<String> = cells.iter().map(|c| c.replace('|', "\\|")).collect();
-            let _ = writeln!(out, "| {} |", cells.join(" | "));
-        }
-        out.push('\n');
-    }
-}
+/// The scene language.
+pub const SCENE: Language = Language { noun: "scene", root: &ROOT };
 
 #[cfg(test)]
 mod tests {
@@ -1183,7 +763,7 @@ mod tests {
 
     #[test]
     fn no_node_has_a_property_and_a_child_of_the_same_name() {
-        for (path, node) in all_nodes() {
+        for (path, node) in SCENE.all_nodes() {
             for p in node.props {
                 assert!(node.child(p.name).is_none(), "`{path}` has both a property and a child `{}`", p.name);
             }
@@ -1192,7 +772,7 @@ mod tests {
 
     #[test]
     fn names_are_unique_within_a_node() {
-        for (path, node) in all_nodes() {
+        for (path, node) in SCENE.all_nodes() {
             let mut names = node.prop_names();
             names.extend(node.child_names());
             let n = names.len();
@@ -1204,40 +784,26 @@ mod tests {
 
     #[test]
     fn exclusive_children_exist() {
-        for (path, node) in all_nodes() {
+        for (path, node) in SCENE.all_nodes() {
             for name in node.exclusive {
                 assert!(node.child(name).is_some(), "`{path}` lists unknown exclusive child `{name}`");
             }
         }
     }
 
-    /// A typed default is what the parser applies, so it must be a value the scene could give:
-    /// a number in the property's range, an integer within its bounds, one of its choices.
-    fn default_fits(default: Omitted, value: Value) -> bool {
-        match (default, value) {
-            (Omitted::Nothing | Omitted::Absent(_) | Omitted::Derived(_), _) => true,
-            (Omitted::Real(x), Value::Real(r) | Value::RealOrAuto(r)) => r.contains(x),
-            (Omitted::Int(n), Value::Int { min, max }) => (min..=max).contains(&n),
-            (Omitted::Bool(_), Value::Bool) => true,
-            (Omitted::Word("auto"), Value::RealOrAuto(_)) => true,
-            (Omitted::Word(w), Value::Choice(c)) => c.options.contains(&w),
-            _ => false,
-        }
-    }
-
     #[test]
     fn every_typed_default_is_a_value_the_scene_could_give() {
         let mut typed = 0;
-        for (path, node) in all_nodes() {
+        for (path, node) in SCENE.all_nodes() {
             for p in node.props {
-                assert!(default_fits(p.default, p.value), "`{path} {}`: {:?} for {:?}", p.name, p.default, p.value);
+                assert!(p.default.fits(p.value), "`{path} {}`: {:?} for {:?}", p.name, p.default, p.value);
                 assert!(!p.required || p.default == Omitted::Nothing, "`{path} {}` is required", p.name);
                 typed += !matches!(p.default, Omitted::Nothing | Omitted::Absent(_) | Omitted::Derived(_)) as usize;
             }
             let fits = match (node.default, node.args) {
                 (Omitted::Nothing | Omitted::Absent(_) | Omitted::Derived(_), _) => true,
                 (Omitted::Vector(_), Args::Vector) => true,
-                (d, Args::One(v) | Args::Optional(v)) => default_fits(d, v),
+                (d, Args::One(v) | Args::Optional(v)) => d.fits(v),
                 (Omitted::Words(words), Args::List(Value::Choice(c))) => words.iter().all(|w| c.options.contains(w)),
                 (Omitted::Ints(v), Args::Pair(Value::Int { min, max })) => {
                     v.len() == 2 && v.iter().all(|n| (min..=max).contains(n))
@@ -1251,16 +817,16 @@ mod tests {
 
     #[test]
     fn a_default_outside_its_range_or_choices_is_caught() {
-        assert!(!default_fits(Omitted::Real(0.0), POSITIVE));
-        assert!(!default_fits(Omitted::Word("cubic"), Value::Choice(&KERNELS)));
-        assert!(!default_fits(Omitted::Int(0), COUNT));
-        assert!(!default_fits(Omitted::Real(1.0), Value::Bool));
+        assert!(!Omitted::Real(0.0).fits(POSITIVE));
+        assert!(!Omitted::Word("cubic").fits(Value::Choice(&KERNELS)));
+        assert!(!Omitted::Int(0).fits(COUNT));
+        assert!(!Omitted::Real(1.0).fits(Value::Bool));
     }
 
     #[test]
     fn defaults_are_found_by_path_and_documented_as_before() {
-        assert_eq!(default_of("effects.density-diffusion", "delta"), Omitted::Real(0.1));
-        assert_eq!(node_at("time.cfl").default.real(), 0.25);
+        assert_eq!(SCENE.default_of("effects.density-diffusion", "delta"), Omitted::Real(0.1));
+        assert_eq!(SCENE.node_at("time.cfl").default.real(), 0.25);
         assert_eq!(Omitted::Real(1000.0).describe(), "1000");
         assert_eq!(Omitted::Bool(false).describe(), "#false");
         assert_eq!(Omitted::Vector([0.3, 0.6, 0.9]).describe(), "0.3 0.6 0.9");
@@ -1278,9 +844,9 @@ mod tests {
     fn suggestions() {
         assert_eq!(closest("spacng", &FLUID.prop_names()), Some("spacing"));
         assert_eq!(closest("zzz", &FLUID.prop_names()), None);
-        assert_eq!(unknown_name_help("spacng", &FLUID.prop_names(), ""), "did you mean `spacing`?");
-        assert_eq!(unknown_name_help("zzz", &["a", "b"], ""), "valid names: `a`, `b`");
-        assert_eq!(unknown_name_help("zzz", &[], "none here"), "none here");
-        assert!(unknown_name_help("gravity", &["a"], "").ends_with("`gravity` exists as `effects.gravity`"));
+        assert_eq!(SCENE.unknown_name_help("spacng", &FLUID.prop_names(), ""), "did you mean `spacing`?");
+        assert_eq!(SCENE.unknown_name_help("zzz", &["a", "b"], ""), "valid names: `a`, `b`");
+        assert_eq!(SCENE.unknown_name_help("zzz", &[], "none here"), "none here");
+        assert!(SCENE.unknown_name_help("gravity", &["a"], "").ends_with("`gravity` exists as `effects.gravity`"));
     }
 }

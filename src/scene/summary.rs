@@ -5,11 +5,11 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 
-use super::doc::num;
 use super::geometry;
 use super::model::*;
 use super::schema::DEFAULT_CFL;
 use super::validate::BYTES_PER_PARTICLE;
+use crate::lang::doc::num;
 use crate::physics::timestep::StepRule;
 
 const AXIS: [&str; 3] = ["x", "y", "z"];

@@ -4,10 +4,10 @@
 
 use miette::SourceSpan;
 
-use super::doc::{num, round_up};
-use super::error::{ErrorKind, Problem};
 use super::model::{Scene, Vec3};
 use super::parse::{BoxSpans, SceneSpans};
+use crate::lang::diagnostic::{ErrorKind, Problem};
+use crate::lang::doc::{num, round_up};
 
 /// Estimated working set of one particle on the CPU backend \[bytes\]: state, sort buffers and
 /// neighbour ranges, generously rounded up. The CPU backend checks it when it is built

@@ -86,3 +86,26 @@ pub fn check_all_expected<T>(dir: &Path, min: usize, load: impl Fn(&Path) -> Res
         failures.join("\n\n")
     );
 }
+
+const REFERENCE_BEGIN: &str = "<!-- BEGIN GENERATED REFERENCE";
+const REFERENCE_END: &str = "<!-- END GENERATED REFERENCE -->";
+
+/// The generated reference section of the document at `path` (repository-relative, between the
+/// markers) must equal `generated`, the language table's `reference_markdown()`; with the
+/// environment variable `update` set, the section is rewritten instead.
+pub fn check_generated_reference(path: &str, generated: &str, update: &str) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
+    let docs = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let begin = docs.find(REFERENCE_BEGIN).expect("reference begin marker");
+    let begin = begin + docs[begin..].find('\n').expect("end of marker line") + 1;
+    let end = docs.find(REFERENCE_END).expect("reference end marker");
+    let generated = format!("\n{generated}");
+    if docs[begin..end] == generated {
+        return;
+    }
+    if std::env::var_os(update).is_some() {
+        std::fs::write(&path, format!("{}{generated}{}", &docs[..begin], &docs[end..])).expect("writing docs");
+        return;
+    }
+    panic!("{} is out of date with its language table; rerun with {update}=1", path.display());
+}

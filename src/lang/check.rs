@@ -1,32 +1,31 @@
-//! The structural pass: every node, argument and property of the document (after `--set`
-//! overrides) against the schema table — names, counts, types, ranges, duplicates, required
-//! and mutually exclusive items. After it passes, `scene::parse` may read values without
-//! re-checking their types.
+//! The structural pass: every node, argument and property of a document (a scene's after its
+//! `--set` overrides) against its language's table — names, counts, types, ranges, duplicates,
+//! required and mutually exclusive items. After it passes, the language's build
+//! (`scene::parse`, `experiment::spec`) may read values without re-checking their types.
 
 use kdl::{KdlDocument, KdlEntry, KdlNode, KdlValue};
 use miette::SourceSpan;
 
-use super::doc::{self, describe, name_span, value_span};
-use super::error::{ErrorKind, Problem};
-use super::schema::{
-    closest, join_path, ticked_list, unknown_name_help, Args, Choices, Node, Prop, Range, Value, ROOT,
-};
+use super::diagnostic::{ErrorKind, Problem};
+use super::schema::{closest, join_path, ticked_list, Args, Choices, Language, Node, Prop, Range, Value};
+use crate::lang::doc::{self, describe, name_span, value_span};
 
 const AXIS_NAMES: [&str; 3] = ["x", "y", "z"];
 
 /// Checks the whole document; returns every problem found, in document order. A missing
 /// top-level node is labelled at the first node (at the end of an empty document).
-pub(crate) fn check(document: &KdlDocument) -> Vec<Problem> {
+pub(crate) fn check(language: &Language, document: &KdlDocument) -> Vec<Problem> {
     let mut out = Vec::new();
     let end = document.span().offset() + document.span().len();
     let anchor = document.nodes().first().map_or(SourceSpan::from((end, 0)), name_span);
-    check_children(Some(document), &ROOT, "", anchor, &mut out);
+    check_children(language, Some(document), language.root, "", anchor, &mut out);
     out
 }
 
 /// Checks the children of a node (or of the document, for `ROOT`). `anchor` is where a
 /// "missing child" label goes.
 fn check_children(
+    language: &Language,
     children: Option<&KdlDocument>,
     parent: &Node,
     path: &str,
@@ -37,7 +36,7 @@ fn check_children(
     for node in doc::nodes(children) {
         let name = node.name().value();
         let Some(spec) = parent.child(name) else {
-            out.push(unknown_node(node, parent, path));
+            out.push(unknown_node(language, node, parent, path));
             continue;
         };
         let here = name_span(node);
@@ -58,11 +57,11 @@ fn check_children(
             );
         }
         seen.push((name, here));
-        check_node(node, spec, &join_path(path, name), out);
+        check_node(language, node, spec, &join_path(path, name), out);
     }
     for spec in parent.children.iter().filter(|c| c.required) {
         if !seen.iter().any(|(n, _)| *n == spec.name) {
-            out.push(missing_node(parent, path, spec, anchor));
+            out.push(missing_node(language, parent, path, spec, anchor));
         }
     }
 }
@@ -74,9 +73,10 @@ fn exclusive_conflict<'a>(parent: &Node, name: &str, seen: &[(&'a str, SourceSpa
     seen.iter().copied().find(|(n, _)| *n != name && parent.exclusive.contains(n))
 }
 
-fn missing_node(parent: &Node, path: &str, spec: &Node, anchor: SourceSpan) -> Problem {
+fn missing_node(language: &Language, parent: &Node, path: &str, spec: &Node, anchor: SourceSpan) -> Problem {
+    let noun = language.noun;
     let (message, label) = if path.is_empty() {
-        (format!("the scene has no `{}` node", spec.name), format!("no `{}` in this scene", spec.name))
+        (format!("the {noun} has no `{}` node", spec.name), format!("no `{}` in this {noun}", spec.name))
     } else {
         (format!("`{path}` needs a `{}` node", spec.name), format!("this `{}` has no `{}`", parent.name, spec.name))
     };
@@ -108,46 +108,51 @@ fn example(spec: &Node) -> String {
     s
 }
 
-fn unknown_node(node: &KdlNode, parent: &Node, path: &str) -> Problem {
+fn unknown_node(language: &Language, node: &KdlNode, parent: &Node, path: &str) -> Problem {
     let name = node.name().value();
     let message = if path.is_empty() {
         format!("unknown top-level node `{name}`")
     } else {
         format!("unknown node `{name}` in `{path}`")
     };
-    let help = if parent.prop(name).is_some() {
+    let retired = parent.retired.iter().find(|(old, _)| *old == name);
+    let help = if let Some((_, help)) = retired {
+        help.to_string()
+    } else if parent.prop(name).is_some() {
         format!("`{name}` is a property of `{path}`: write `{} {name}=VALUE`", parent.name)
     } else {
-        unknown_name_help(name, &parent.child_names(), &format!("`{path}` has no child nodes"))
+        language.unknown_name_help(name, &parent.child_names(), &format!("`{path}` has no child nodes"))
     };
     Problem::new(ErrorKind::UnknownNode, message).label(name_span(node), "unknown node").help(help)
 }
 
-fn unknown_property(entry: &KdlEntry, name: &str, spec: &Node, path: &str) -> Problem {
+fn unknown_property(language: &Language, entry: &KdlEntry, name: &str, spec: &Node, path: &str) -> Problem {
     let span = entry.name().map_or(entry.span(), |n| n.span());
     let help = if spec.child(name).is_some() {
         format!("`{name}` is a child node, not a property: write `{} {{ {name} ... }}`", spec.name)
     } else {
-        unknown_name_help(name, &spec.prop_names(), &format!("`{path}` has no properties"))
+        language.unknown_name_help(name, &spec.prop_names(), &format!("`{path}` has no properties"))
     };
     Problem::new(ErrorKind::UnknownProperty, format!("unknown property `{name}` of `{path}`"))
         .label(span, "unknown property")
         .help(help)
 }
 
-fn check_node(node: &KdlNode, spec: &Node, path: &str, out: &mut Vec<Problem>) {
+fn check_node(language: &Language, node: &KdlNode, spec: &Node, path: &str, out: &mut Vec<Problem>) {
     if let Some(ty) = node.ty() {
-        out.push(type_annotation(ty.span()));
+        out.push(type_annotation(language, ty.span()));
     }
     let mut seen_props: Vec<(&str, SourceSpan)> = Vec::new();
     for entry in node.entries() {
         if let Some(ty) = entry.ty() {
-            out.push(type_annotation(ty.span()));
+            out.push(type_annotation(language, ty.span()));
         }
         let Some(key) = entry.name() else { continue };
         let name = key.value();
         let Some(prop) = spec.prop(name) else {
-            out.push(unknown_property(entry, name, spec, path));
+            if !spec.open_props {
+                out.push(unknown_property(language, entry, name, spec, path));
+            }
             continue;
         };
         if let Some((_, first)) = seen_props.iter().find(|(n, _)| *n == name) {
@@ -171,7 +176,9 @@ fn check_node(node: &KdlNode, spec: &Node, path: &str, out: &mut Vec<Problem>) {
         }
     }
     check_args(node, spec, path, out);
-    check_children(node.children(), spec, path, name_span(node), out);
+    if !spec.foreign_children {
+        check_children(language, node.children(), spec, path, name_span(node), out);
+    }
 }
 
 /// Adds what the property means (and its unit) to a problem's help.
@@ -185,8 +192,8 @@ fn with_doc(mut p: Problem, prop: &Prop) -> Problem {
     p
 }
 
-fn type_annotation(span: SourceSpan) -> Problem {
-    Problem::new(ErrorKind::WrongType, "type annotations are not used in scene files")
+fn type_annotation(language: &Language, span: SourceSpan) -> Problem {
+    Problem::new(ErrorKind::WrongType, format!("type annotations are not used in {} files", language.noun))
         .label(span, "type annotation")
         .help("remove the `(...)` annotation")
 }
@@ -246,6 +253,14 @@ fn check_args(node: &KdlNode, spec: &Node, path: &str, out: &mut Vec<Problem>) {
             }
         }
         Args::List(v) => check_list(&args, &v, path, out),
+        Args::Named(v) => {
+            if arity(1, usize::MAX, &format!("a name, then values (each {})", v.describe()), out) {
+                out.extend(check_value(args[0], &Value::Text, &format!("the name of `{path}`")));
+                for (i, e) in args.iter().enumerate().skip(1) {
+                    out.extend(check_value(e, &v, &format!("argument {} of `{path}`", i + 1)));
+                }
+            }
+        }
     }
 }
 
@@ -293,7 +308,7 @@ fn check_list(args: &[&KdlEntry], v: &Value, path: &str, out: &mut Vec<Problem>)
 }
 
 /// Checks one value against its schema type; `what` names it in messages.
-fn check_value(entry: &KdlEntry, expected: &Value, what: &str) -> Option<Problem> {
+pub(crate) fn check_value(entry: &KdlEntry, expected: &Value, what: &str) -> Option<Problem> {
     let value = entry.value();
     let span = value_span(entry);
     let wrong = |help: String| {
@@ -327,6 +342,11 @@ fn check_value(entry: &KdlEntry, expected: &Value, what: &str) -> Option<Problem
                 .help("give a non-empty string"),
         ),
         (Value::Choice(choices), KdlValue::String(s)) => check_choice(s, choices, span),
+        (Value::Whole { min, max }, KdlValue::Integer(i)) => check_int(*i, *min, *max, what, span),
+        (Value::Whole { min, max }, KdlValue::Float(f)) if f.fract() == 0.0 && f.is_finite() => {
+            check_int(*f as i128, *min, *max, what, span)
+        }
+        (Value::Any, _) => None,
         _ => wrong(format!("use {}", expected.describe())),
     }
 }

@@ -6,7 +6,9 @@
 
 use miette::SourceSpan;
 
-use super::error::{ErrorKind, Problem, SceneError, Sources};
+use std::path::Path;
+
+use super::diagnostic::{ErrorKind, LangError, Problem, Sources};
 
 /// The largest scene or experiment file read (bytes).
 pub const MAX_BYTES: usize = 1 << 20;
@@ -83,6 +85,26 @@ pub(crate) fn check(text: &str) -> Vec<Problem> {
         );
     }
     problem.into_iter().collect()
+}
+
+/// The text of a scene or experiment file (`what`), refused before reading when it is larger
+/// than [`MAX_BYTES`].
+pub fn read_limited(path: &Path, what: &str) -> Result<String, miette::Report> {
+    let too_large = std::fs::metadata(path).map(|m| m.len() > MAX_BYTES as u64).unwrap_or(false);
+    if too_large {
+        return Err(miette::Report::new(LangError::bare(
+            ErrorKind::Syntax,
+            format!("{what} file `{}` is larger than {} bytes", path.display(), MAX_BYTES),
+            Some(format!("a {what} file describes geometry and parameters, not particle data")),
+        )));
+    }
+    std::fs::read_to_string(path).map_err(|e| {
+        miette::Report::new(LangError::bare(
+            ErrorKind::Io,
+            format!("cannot read {what} file `{}`: {e}", path.display()),
+            Some(format!("check the path of the {what} file")),
+        ))
+    })
 }
 
 /// Runs the KDL parser `parse` on a thread with a [`PARSER_STACK`] stack (its recursion is
@@ -201,7 +223,7 @@ impl Sources {
         }
         match with_parser_stack(|| kdl::KdlDocument::parse_v2(text)) {
             Ok(parsed) => parsed.map_err(|e| self.syntax(e)),
-            Err(e) => Err(miette::Report::new(SceneError::bare(
+            Err(e) => Err(miette::Report::new(LangError::bare(
                 ErrorKind::Io,
                 format!("cannot start the KDL parser's thread ({} MiB of stack): {e}", PARSER_STACK >> 20),
                 Some("the process is short of memory or threads".into()),

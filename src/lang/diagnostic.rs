@@ -1,17 +1,16 @@
-//! Scene diagnostics: the internal `Problem` and the public [`SceneError`].
+//! Diagnostics of the scene and experiment languages: the internal `Problem` and the public
+//! [`LangError`].
 //!
 //! Parsing, `--set` overrides and validation report `Problem`s whose spans are offsets into one
-//! virtual text: the scene file, then each `--set` text after it (see [`Sources`]). Turning a
-//! problem into a [`SceneError`] resolves every span to its real source, so a label on a value
+//! virtual text: the file, then each `--set` text after it (see [`Sources`]). Turning a
+//! problem into a [`LangError`] resolves every span to its real source, so a label on a value
 //! that came from `--set` points into the override text, under the source name `--set`.
 
 use std::sync::Arc;
 
 use miette::{Diagnostic, LabeledSpan, NamedSource, Severity, SourceCode, SourceSpan};
 
-use super::Override;
-
-/// What went wrong, as a stable code (`SceneError::code`).
+/// What went wrong, as a stable code (`LangError::code`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ErrorKind {
     /// The file is not valid KDL v2.
@@ -38,7 +37,7 @@ pub enum ErrorKind {
     TooLarge,
     /// A `--set` path that names nothing, or a malformed override.
     Override,
-    /// The scene file cannot be read.
+    /// The file cannot be read.
     Io,
 }
 
@@ -62,7 +61,7 @@ impl ErrorKind {
     }
 }
 
-/// One problem found in a scene, with spans in the virtual text of [`Sources`].
+/// One problem found in a scene or experiment, with spans in the virtual text of [`Sources`].
 #[derive(Debug, Clone)]
 pub(crate) struct Problem {
     pub kind: ErrorKind,
@@ -88,21 +87,21 @@ impl Problem {
     }
 }
 
-/// A scene diagnostic: message, source with file name, labelled spans, help, and further
+/// A scene or experiment diagnostic: message, source with file name, labelled spans, help, and further
 /// problems found in the same pass as `related` diagnostics.
 #[derive(Debug, thiserror::Error)]
 #[error("{message}")]
-pub struct SceneError {
+pub struct LangError {
     kind: ErrorKind,
     message: String,
     help: Option<String>,
     text: Option<NamedSource<Arc<String>>>,
     labels: Vec<LabeledSpan>,
-    related: Vec<SceneError>,
+    related: Vec<LangError>,
     severity: Severity,
 }
 
-impl SceneError {
+impl LangError {
     pub fn kind(&self) -> ErrorKind {
         self.kind
     }
@@ -113,13 +112,13 @@ impl SceneError {
     }
 
     /// The other problems reported with this one.
-    pub fn others(&self) -> &[SceneError] {
+    pub fn others(&self) -> &[LangError] {
         &self.related
     }
 
     /// An error without a source (e.g. the file cannot be read).
     pub(crate) fn bare(kind: ErrorKind, message: String, help: Option<String>) -> Self {
-        SceneError {
+        LangError {
             kind,
             message,
             help,
@@ -131,7 +130,7 @@ impl SceneError {
     }
 }
 
-impl Diagnostic for SceneError {
+impl Diagnostic for LangError {
     fn code<'a>(&'a self) -> Option<Box<dyn std::fmt::Display + 'a>> {
         Some(Box::new(self.kind.code()))
     }
@@ -176,7 +175,7 @@ struct Text {
     origin: Option<String>,
 }
 
-/// The scene file followed by each `--set` text, as one virtual text for spans.
+/// The file followed by each `--set` text (a scene's overrides), as one virtual text for spans.
 #[derive(Debug)]
 pub(crate) struct Sources {
     texts: Vec<Text>,
@@ -189,12 +188,12 @@ pub const MAX_DIAGNOSTICS: usize = 20;
 pub const OVERRIDE_SOURCE: &str = "--set";
 
 impl Sources {
-    pub fn new(source_name: &str, text: &str, overrides: &[Override]) -> Self {
+    /// The file `text` under `source_name`, then the `--set` texts `overrides` (`path=value`).
+    pub fn new(source_name: &str, text: &str, overrides: impl IntoIterator<Item = String>) -> Self {
         let mut texts =
             vec![Text { base: 0, name: source_name.to_string(), text: Arc::new(text.to_string()), origin: None }];
         let mut base = text.len() + 1;
-        for o in overrides {
-            let t = o.to_string();
+        for t in overrides {
             let len = t.len();
             texts.push(Text { base, name: OVERRIDE_SOURCE.into(), text: Arc::new(t.clone()), origin: Some(t) });
             base += len + 1;
@@ -219,13 +218,13 @@ impl Sources {
         let mut errors = problems.into_iter().take(MAX_DIAGNOSTICS).map(|p| self.diagnostic(p));
         let mut first = errors
             .next()
-            .unwrap_or_else(|| SceneError::bare(ErrorKind::Io, "invalid scene (no detail available)".into(), None));
+            .unwrap_or_else(|| LangError::bare(ErrorKind::Io, "invalid input (no detail available)".into(), None));
         first.related.extend(errors);
         if more > 0 {
             let kind = first.kind;
-            first.related.push(SceneError {
+            first.related.push(LangError {
                 severity: Severity::Advice,
-                ..SceneError::bare(kind, format!("{more} more problems not shown"), Some("fix these first".into()))
+                ..LangError::bare(kind, format!("{more} more problems not shown"), Some("fix these first".into()))
             });
         }
         miette::Report::new(first)
@@ -233,9 +232,9 @@ impl Sources {
 
     /// Resolves a problem's spans. Labels in another source than the primary one become a
     /// related advice, so that every label is shown against its own text.
-    fn diagnostic(&self, p: Problem) -> SceneError {
+    fn diagnostic(&self, p: Problem) -> LangError {
         let Some((primary, _)) = p.labels.first() else {
-            return SceneError::bare(p.kind, p.message, p.help);
+            return LangError::bare(p.kind, p.message, p.help);
         };
         let home = self.text_of(*primary);
         let (own, foreign): (Vec<_>, Vec<_>) =
@@ -251,11 +250,11 @@ impl Sources {
             .into_iter()
             .map(|(span, text)| {
                 let t = self.text_of(span);
-                SceneError {
+                LangError {
                     labels: vec![self.resolve_label(t, true, mark, span, text)],
                     text: Some(named(t)),
                     severity: Severity::Advice,
-                    ..SceneError::bare(p.kind, "related location".into(), None)
+                    ..LangError::bare(p.kind, "related location".into(), None)
                 }
             })
             .collect::<Vec<_>>();
@@ -264,7 +263,7 @@ impl Sources {
             let note = format!("this value comes from `--set {origin}`");
             help = Some(help.map_or(note.clone(), |h| format!("{h}\n{note}")));
         }
-        SceneError {
+        LangError {
             kind: p.kind,
             message: p.message,
             help,
@@ -292,14 +291,14 @@ impl Sources {
         &self.texts[0].text
     }
 
-    /// A KDL syntax error of the scene file, one diagnostic per parser message.
+    /// A KDL syntax error of the file, one diagnostic per parser message.
     pub(super) fn syntax(&self, err: kdl::KdlError) -> miette::Report {
         let problems = err
             .diagnostics
             .into_iter()
             .map(|d| {
                 let help = d.help.unwrap_or_else(|| {
-                    "scene files are KDL v2 (https://kdl.dev): booleans are #true/#false, strings are \
+                    "scene and experiment files are KDL v2 (https://kdl.dev): booleans are #true/#false, strings are \
                      \"quoted\" or bare words, comments are // and /* */"
                         .into()
                 });
