@@ -16,6 +16,8 @@ pub mod interrupt;
 pub mod io;
 /// What the scene and experiment languages share: limits, diagnostics, tables, the structural check.
 pub mod lang;
+/// Host memory: what the machine gives this process, what a run takes per particle.
+pub mod memory;
 /// Block hashing, sorting and neighbour-block ranges.
 pub mod neighbour;
 /// Kernels, equations of state, viscosity, body forces, time-step control.

@@ -32,17 +32,17 @@ pub enum BackendError {
     #[error(
         "the CPU backend needs {particles} particles x {} B = {} of memory, but only {} is available; \
          use a larger spacing, or a GPU (--backend cuda keeps the particles on the device)",
-        crate::scene::BYTES_PER_PARTICLE,
-        crate::scene::bytes(*needed as f64),
-        crate::scene::bytes(*available as f64)
+        crate::memory::BYTES_PER_PARTICLE,
+        crate::memory::bytes(*needed as f64),
+        crate::memory::bytes(*available as f64)
     )]
     HostMemory { particles: u64, needed: u64, available: u64 },
 }
 
-/// The CPU backend's working set (`scene::BYTES_PER_PARTICLE` per fluid and boundary particle)
+/// The CPU backend's working set (`memory::BYTES_PER_PARTICLE` per fluid and boundary particle)
 /// against `available` bytes of host memory (no check when unknown).
 fn cpu_fits(particles: u64, available: Option<u64>) -> Result<(), BackendError> {
-    let needed = particles * crate::scene::BYTES_PER_PARTICLE;
+    let needed = particles * crate::memory::BYTES_PER_PARTICLE;
     match available {
         Some(available) if needed > available => Err(BackendError::HostMemory { particles, needed, available }),
         _ => Ok(()),
@@ -94,7 +94,7 @@ pub fn create_from(
     };
     let on_cpu = |particles: Particles| -> Result<Box<dyn LocalBackend>, BackendError> {
         let count = particles.len() as u64 + crate::scene::geometry::count_boundary_in(scene, &boundary);
-        cpu_fits(count, crate::scene::mem_available())?;
+        cpu_fits(count, crate::memory::available())?;
         Ok(cpu::build_in(scene, particles, boundary))
     };
     match choice {
@@ -116,7 +116,7 @@ mod tests {
 
     #[test]
     fn the_cpu_backend_refuses_what_the_host_cannot_hold() {
-        let per = crate::scene::BYTES_PER_PARTICLE;
+        let per = crate::memory::BYTES_PER_PARTICLE;
         assert!(cpu_fits(1000, Some(1000 * per)).is_ok());
         assert!(cpu_fits(1000, None).is_ok());
         let e = cpu_fits(1001, Some(1000 * per)).expect_err("one particle too many");

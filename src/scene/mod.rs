@@ -25,8 +25,7 @@ use std::path::Path;
 pub use model::*;
 pub use overrides::{InvalidOverride, Override};
 pub use summary::{check_report, expected_neighbours, summary, warnings, CheckReport};
-pub(crate) use validate::bytes;
-pub use validate::{mem_available, BYTES_PER_PARTICLE, HOST_BYTES_PER_PARTICLE, MAX_PARTICLES};
+pub use validate::MAX_PARTICLES;
 
 use crate::lang::{check, read_limited, Problem, Sources};
 use schema::SCENE;

@@ -8,8 +8,8 @@ use serde::Serialize;
 use super::geometry;
 use super::model::*;
 use super::schema::DEFAULT_CFL;
-use super::validate::BYTES_PER_PARTICLE;
 use crate::lang::doc::num;
+use crate::memory::BYTES_PER_PARTICLE;
 use crate::physics::timestep::StepRule;
 
 const AXIS: [&str; 3] = ["x", "y", "z"];
