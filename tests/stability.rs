@@ -1,6 +1,6 @@
 //! Hard cases stay numerically stable (no NaN, bounded density error) on the CPU: a violent
 //! impact, two particles at the same position, a particle flung far away, a very stiff fluid with
-//! CFL stepping, zero viscosity, walls that hold a splash. The cases and their bounds are in
+//! CFL stepping, zero viscosity, walls that hold a splash and a dam break against a box (3D). The cases and their bounds are in
 //! tests/common/hard_cases.rs; tests/cuda_parity.rs runs the same ones on the GPU.
 
 mod common;
@@ -46,5 +46,14 @@ fn zero_viscosity_dam_break_stays_finite() {
 fn walls_hold_a_falling_block_without_leaks() {
     let depth = hard_cases::walls_hold_a_falling_block(CPU);
     // Measured: 0.18 spacings at this resolution.
+    eprintln!("deepest penetration into a wall: {depth} spacings");
+}
+
+/// Fails today: 2 particles are 0.508 spacings deep at t = 0.527 s (issue 15: spray reaches the
+/// walls with too little density for a pressure to push it back).
+#[test]
+#[ignore = "known leak (issue 15): 2 particles past the first wall layer at t = 0.53 s"]
+fn a_dam_break_against_a_box_does_not_leak() {
+    let depth = hard_cases::a_dam_break_against_a_box_does_not_leak(CPU);
     eprintln!("deepest penetration into a wall: {depth} spacings");
 }

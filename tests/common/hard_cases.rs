@@ -145,6 +145,25 @@ pub fn walls_hold_a_falling_block(build: Build) -> f64 {
     depth
 }
 
+/// SPHERIC Test 2 (a dam break against a box, 3D) at 4 cm, to t = 0.6 s: the front hits the box
+/// at about 0.45 s and climbs its face. After every step no fluid particle is past the first
+/// wall layer of the tank or the box (`leaked-particles`), none is lost, all stays finite.
+/// Returns the deepest penetration in spacings.
+pub fn a_dam_break_against_a_box_does_not_leak(build: Build) -> f64 {
+    let scene = shipped("experiments/scenes/spheric-test2.kdl", &["fluid.spacing=0.04"]);
+    let mut backend = build(&scene, Particles::of_scene(&scene));
+    let n = backend.fluid_particles();
+    let mut depth = 0f64;
+    advance(&scene, backend.as_mut(), 0.6, |t, b| {
+        let [leaked, deepest] = b.probe(&Probe::WALLS)[..] else { unreachable!("two probes") };
+        assert_eq!(leaked, 0.0, "at t = {t} s {leaked} particles are past the first wall layer");
+        depth = depth.max(deepest);
+    });
+    assert_eq!(backend.fluid_particles(), n);
+    assert!(all_finite(&backend.snapshot()));
+    depth
+}
+
 /// A block with no effects flies straight through the floor (no pressure: the wall pushes
 /// nothing back). After 52 steps of 1 ms at 1 m/s its lattice layers, starting at z = 0.005 +
 /// 0.01 k, are at 0.005 + 0.01 k - 0.052: layers k = 0..4 are 0.047 ... 0.007 m below the floor,
