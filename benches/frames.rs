@@ -14,7 +14,7 @@ use sph::backend::{BackendChoice, Snapshot};
 use sph::physics::timestep::StepRule;
 use sph::{backend, scene};
 
-#[path = "../src/io/vtu/vtkio_frame.rs"]
+#[path = "../crates/sph-solver/src/io/vtu/vtkio_frame.rs"]
 mod vtkio_frame;
 
 /// A deterministic value in [0, 1) from `i` and `salt` (a hash, not a generator).

@@ -287,11 +287,6 @@ pub fn cpu() -> String {
     format!("{model} ({n} CPUs)")
 }
 
-/// Now in UTC, ISO 8601 (`2026-12-12T09:50:00Z`).
-pub fn now_utc() -> String {
-    chrono::Utc::now().format("%Y-%m-%dT%H:%M:%SZ").to_string()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -291,7 +291,7 @@ fn run_one(exp: &Experiment, opts: &RunnerOptions, dir: &Path, point: &Point, re
         settings: point.settings(),
         repeat,
         commit: commit.to_string(),
-        date: record::now_utc(),
+        date: crate::provenance::now_utc(),
         host: record::host(),
         cpu: record::cpu(),
         backend: point.run.backend.clone(),

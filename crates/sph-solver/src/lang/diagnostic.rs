@@ -63,7 +63,7 @@ impl ErrorKind {
 
 /// One problem found in a scene or experiment, with spans in the virtual text of [`Sources`].
 #[derive(Debug, Clone)]
-pub(crate) struct Problem {
+pub struct Problem {
     pub kind: ErrorKind,
     pub message: String,
     /// The first label is the primary one.
@@ -117,7 +117,7 @@ impl LangError {
     }
 
     /// An error without a source (e.g. the file cannot be read).
-    pub(crate) fn bare(kind: ErrorKind, message: String, help: Option<String>) -> Self {
+    pub fn bare(kind: ErrorKind, message: String, help: Option<String>) -> Self {
         LangError {
             kind,
             message,
@@ -177,7 +177,7 @@ struct Text {
 
 /// The file followed by each `--set` text (a scene's overrides), as one virtual text for spans.
 #[derive(Debug)]
-pub(crate) struct Sources {
+pub struct Sources {
     texts: Vec<Text>,
 }
 

@@ -10,7 +10,7 @@ const PRESSURE: Group = Group::Physics(Slot::Pressure);
 const WALL: Group = Group::Physics(Slot::Wall);
 
 /// kernels/common.cuh, included by every kernel file.
-pub const COMMON_HEADER: &str = include_str!("../../../kernels/common.cuh");
+pub const COMMON_HEADER: &str = include_str!("../../../../../kernels/common.cuh");
 
 /// One translation unit for NVRTC: its file name under kernels/ (also the program name, so it
 /// heads every log line), its text, and the groups of defines it reads (its generated headers
@@ -31,7 +31,7 @@ impl From<KernelFile> for Unit {
 /// kernels/render.cu: the renderer's density volume and ray tracing (`render::gpu`), compiled
 /// only when a scene renders on the GPU, with the scene's smoothing kernel.
 pub const RENDER: Unit =
-    Unit { name: "render.cu", source: include_str!("../../../kernels/render.cu"), groups: &[KERNEL] };
+    Unit { name: "render.cu", source: include_str!("../../../../../kernels/render.cu"), groups: &[KERNEL] };
 
 /// The kernels of kernels/render.cu.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -95,14 +95,14 @@ impl KernelFile {
 
     pub fn source(self) -> &'static str {
         match self {
-            KernelFile::Hash => include_str!("../../../kernels/hash.cu"),
-            KernelFile::Scan => include_str!("../../../kernels/scan.cu"),
-            KernelFile::Density => include_str!("../../../kernels/density.cu"),
-            KernelFile::Wall => include_str!("../../../kernels/wall.cu"),
-            KernelFile::Force => include_str!("../../../kernels/force.cu"),
-            KernelFile::Integrate => include_str!("../../../kernels/integrate.cu"),
-            KernelFile::Probes => include_str!("../../../kernels/probes.cu"),
-            KernelFile::Halo => include_str!("../../../kernels/halo.cu"),
+            KernelFile::Hash => include_str!("../../../../../kernels/hash.cu"),
+            KernelFile::Scan => include_str!("../../../../../kernels/scan.cu"),
+            KernelFile::Density => include_str!("../../../../../kernels/density.cu"),
+            KernelFile::Wall => include_str!("../../../../../kernels/wall.cu"),
+            KernelFile::Force => include_str!("../../../../../kernels/force.cu"),
+            KernelFile::Integrate => include_str!("../../../../../kernels/integrate.cu"),
+            KernelFile::Probes => include_str!("../../../../../kernels/probes.cu"),
+            KernelFile::Halo => include_str!("../../../../../kernels/halo.cu"),
         }
     }
 

@@ -5,8 +5,9 @@
 use std::path::Path;
 use std::process::Command;
 
-/// What goes into the binary: changes here make a build dirty.
-const CODE: [&str; 5] = ["src", "kernels", "build.rs", "Cargo.toml", "Cargo.lock"];
+/// What goes into the binary, relative to the repository root (two folders above this crate):
+/// changes here make a build dirty.
+const CODE: [&str; 6] = ["src", "crates", "kernels", "assets", "Cargo.toml", "Cargo.lock"];
 
 fn git(dir: &Path, args: &[&str]) -> Option<String> {
     // --no-optional-locks: `status` must not refresh the index, whose change would rerun this.
@@ -15,11 +16,12 @@ fn git(dir: &Path, args: &[&str]) -> Option<String> {
 }
 
 fn main() {
-    let root = std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR");
-    let root = Path::new(&root);
+    let manifest = std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR");
+    let root = Path::new(&manifest).join("../..");
+    let root = root.as_path();
     println!("cargo:rerun-if-env-changed=SPH_GIT_COMMIT");
     for path in CODE {
-        println!("cargo:rerun-if-changed={path}");
+        println!("cargo:rerun-if-changed={}", root.join(path).display());
     }
     let commit = match std::env::var("SPH_GIT_COMMIT").ok().filter(|c| !c.is_empty()) {
         Some(c) => c,

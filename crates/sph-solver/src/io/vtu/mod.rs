@@ -315,7 +315,11 @@ mod tests {
 
     /// The dam break's fluid after `steps` CPU steps (a frame with the flow under way).
     fn dam_break_after(steps: usize) -> (Snapshot, Vec<Field>) {
-        let scene = crate::scene::load(Path::new("experiments/scenes/dam-break.kdl"), &[]).expect("scene");
+        let scene = crate::scene::load(
+            Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../experiments/scenes/dam-break.kdl")),
+            &[],
+        )
+        .expect("scene");
         let (mut backend, _) = crate::backend::create(&scene, BackendChoice::Cpu).expect("CPU backend");
         let rule = StepRule::new(&scene);
         let mut report = backend.report();

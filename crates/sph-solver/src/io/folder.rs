@@ -87,7 +87,7 @@ pub fn lock(dir: &Path, host: &str) -> Result<FolderLock, FolderError> {
         }
         Err(TryLockError::Error(e)) => return Err(FolderError::Io { path: lock_path, source: e }),
     }
-    let owner = format!("pid {} on {host} since {}\n", std::process::id(), crate::experiment::record::now_utc());
+    let owner = format!("pid {} on {host} since {}\n", std::process::id(), crate::provenance::now_utc());
     file.set_len(0)
         .and_then(|_| file.rewind())
         .and_then(|_| file.write_all(owner.as_bytes()))

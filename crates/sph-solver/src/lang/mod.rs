@@ -13,6 +13,6 @@ pub mod read;
 pub mod schema;
 
 pub use diagnostic::{ErrorKind, LangError};
-pub(crate) use diagnostic::{Problem, Sources};
+pub use diagnostic::{Problem, Sources};
 pub use limits::read_limited;
 pub use schema::Language;

@@ -482,7 +482,7 @@ mod tests {
 
     #[test]
     fn the_parameters_are_those_of_the_scene_s_effects() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/scenes/dam-break.kdl");
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/scenes/dam-break.kdl");
         let scene = scene::load(&path, &[]).expect("the dam break");
         let list = parameters(&scene);
         let paths: Vec<&str> = list.iter().map(|p| p.path.as_str()).collect();

@@ -24,7 +24,7 @@ use crate::physics::{self, Model, ModelVisitor};
 use crate::scene::Scene;
 
 /// kernels/twins.cu.
-pub const SOURCE: &str = include_str!("../../../kernels/twins.cu");
+pub const SOURCE: &str = include_str!("../../../../../kernels/twins.cu");
 
 /// The inputs of one evaluation (CUDA twin: `TwinInput`).
 #[repr(C)]

@@ -14,7 +14,7 @@ const AXIS_NAMES: [&str; 3] = ["x", "y", "z"];
 
 /// Checks the whole document; returns every problem found, in document order. A missing
 /// top-level node is labelled at the first node (at the end of an empty document).
-pub(crate) fn check(language: &Language, document: &KdlDocument) -> Vec<Problem> {
+pub fn check(language: &Language, document: &KdlDocument) -> Vec<Problem> {
     let mut out = Vec::new();
     let end = document.span().offset() + document.span().len();
     let anchor = document.nodes().first().map_or(SourceSpan::from((end, 0)), name_span);
@@ -308,7 +308,7 @@ fn check_list(args: &[&KdlEntry], v: &Value, path: &str, out: &mut Vec<Problem>)
 }
 
 /// Checks one value against its schema type; `what` names it in messages.
-pub(crate) fn check_value(entry: &KdlEntry, expected: &Value, what: &str) -> Option<Problem> {
+pub fn check_value(entry: &KdlEntry, expected: &Value, what: &str) -> Option<Problem> {
     let value = entry.value();
     let span = value_span(entry);
     let wrong = |help: String| {

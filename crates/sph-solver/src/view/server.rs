@@ -27,7 +27,7 @@ use tungstenite::{Message, WebSocket};
 use super::{Command, Hub, ViewError};
 
 /// The page: HTML, style and script in one file.
-const PAGE: &str = include_str!("../../assets/view.html");
+const PAGE: &str = include_str!("../../../../assets/view.html");
 
 /// The largest command body read \[bytes\].
 const MAX_BODY: u64 = 64 * 1024;

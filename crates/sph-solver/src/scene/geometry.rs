@@ -336,7 +336,11 @@ mod tests {
 
     #[test]
     fn boundary_shares_hold_every_boundary_particle_once_in_order() {
-        let scene = crate::scene::load(std::path::Path::new("experiments/scenes/dam-break.kdl"), &[]).expect("scene");
+        let scene = crate::scene::load(
+            std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../experiments/scenes/dam-break.kdl")),
+            &[],
+        )
+        .expect("scene");
         let all = boundary_particles(&scene);
         assert!(!all.is_empty());
         for ranks in [1, 2, 3, 7] {
@@ -353,7 +357,11 @@ mod tests {
             "boundary.solid.min=0.2,0,0".parse().expect("override"),
             "boundary.solid.max=0.25,0.02286,0.03".parse().expect("override"),
         ];
-        let scene = crate::scene::load(std::path::Path::new("experiments/scenes/dam-break.kdl"), &set).expect("scene");
+        let scene = crate::scene::load(
+            std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../experiments/scenes/dam-break.kdl")),
+            &set,
+        )
+        .expect("scene");
         let walls = walls(&scene);
         let tank = scene.boundary.tank.clone().expect("a tank");
         let (x0, z0, z1) = (tank.min[0] as f32, tank.min[2] as f32, tank.max[2] as f32);

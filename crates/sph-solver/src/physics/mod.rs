@@ -12,7 +12,7 @@
 /// `effect_source!("name.cuh")` is `("effects/name.cuh", its text)`.
 macro_rules! effect_source {
     ($file:literal) => {
-        (concat!("effects/", $file), include_str!(concat!("../../kernels/effects/", $file)))
+        (concat!("effects/", $file), include_str!(concat!("../../../../kernels/effects/", $file)))
     };
 }
 
