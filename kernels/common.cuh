@@ -1,5 +1,6 @@
-// Shared device code of the CUDA backend: the parameter structs, block hashing and the
-// neighbour-range walk, and (through the generated sph_effects.cuh) the scene's physics.
+// Shared device code of the CUDA backend: the parameter structs (and, through the generated
+// sph_args.cuh, the kernels' arguments), block hashing and the neighbour-range walk, and (through
+// the generated sph_effects.cuh) the scene's physics.
 //
 // Every scene gets its own build: `sph_config.cuh` and `sph_effects.cuh` are generated per scene
 // by src/backend/cuda/config.rs (`Specialisation::headers`): the enabled effects, every physical
@@ -97,6 +98,11 @@ struct RouteParams {
     unsigned int pad;
     double halo;                // half-width of the copy cube [m]
 };
+
+// Every kernel's arguments struct, generated from its Rust declaration by
+// src/backend/cuda/args.rs (kernel_args!): a kernel takes `const XArgs args` after its parameter
+// struct and opens with SPH_BIND(XArgs, args), which binds each field to a local of its name.
+#include "sph_args.cuh"
 
 // The id of a particle the halo exchange dropped (kernels/halo.cu): the next sort leaves it out.
 // Rust twin: backend::cuda::params::DROPPED.

@@ -11,11 +11,8 @@
 // state after the pass).
 // Rust twins: backend::cpu::CpuSolver::density and ::continuity_density (one particle; same loop
 // order: fluid ranges, then boundary ranges; an overlapped step's two tables in turn).
-extern "C" __global__ void density(
-    const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
-    const float* __restrict__ rho_state, const unsigned int* __restrict__ start,
-    const unsigned int* __restrict__ second, const float4* __restrict__ boundary,
-    const unsigned int* __restrict__ boundary_start, float* __restrict__ rho, unsigned int* __restrict__ neighbours) {
+extern "C" __global__ void density(const StepParams p, const DensityArgs args) {
+    SPH_BIND(DensityArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= p.n) {
         return;

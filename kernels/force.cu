@@ -12,11 +12,8 @@
 
 // Rust twin: backend::cpu::CpuSolver::force (one particle; same loop order: body force, fluid
 // ranges, boundary ranges; ghosts get none).
-extern "C" __global__ void force(
-    const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
-    const float* __restrict__ rho, const unsigned int* __restrict__ start, const unsigned int* __restrict__ second,
-    const float4* __restrict__ boundary, const unsigned int* __restrict__ boundary_start,
-    const float2* __restrict__ wall, float3* __restrict__ acc) {
+extern "C" __global__ void force(const StepParams p, const ForceArgs args) {
+    SPH_BIND(ForceArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= p.n) {
         return;

@@ -120,9 +120,8 @@ SPH_DEVICE void for_each_partner_ballot(const Destinations& d, F&& f) {
 // counts[k]: records for partner k; counts[partners]: particles kept; counts[partners + 1]: kept
 // as owned. Every lane of a warp takes part in the ballots, also past the end.
 // Rust twin: the destinations and counts of backend::cpu::CpuSolver::route.
-extern "C" __global__ void route_count(
-    const RouteParams r, const double* __restrict__ cuts, const unsigned int* __restrict__ slot,
-    const float4* __restrict__ pos, unsigned int* __restrict__ counts) {
+extern "C" __global__ void route_count(const RouteParams r, const RouteCountArgs args) {
+    SPH_BIND(RouteCountArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     const unsigned int lane = threadIdx.x & 31u;
     const Destinations d = destinations_at(i, i < r.n ? pos[i] : make_float4(0.0f, 0.0f, 0.0f, 0.0f), r, cuts, slot);
@@ -142,11 +141,8 @@ extern "C" __global__ void route_count(
 // Writes every record at offsets[k] + its place among partner k's (fill[k] counts them, zero at
 // the start), then marks the particle: dropped, or a ghost here.
 // Rust twin: the outbox and retain of backend::cpu::CpuSolver::route.
-extern "C" __global__ void route_pack(
-    const RouteParams r, const double* __restrict__ cuts, const unsigned int* __restrict__ slot,
-    float4* __restrict__ pos, const float3* __restrict__ vel, const float3* __restrict__ acc,
-    const float* __restrict__ rho, const unsigned int* __restrict__ offsets, unsigned int* __restrict__ fill,
-    float* __restrict__ outbox) {
+extern "C" __global__ void route_pack(const RouteParams r, const RoutePackArgs args) {
+    SPH_BIND(RoutePackArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     const unsigned int lane = threadIdx.x & 31u;
     const float4 x4 = i < r.n ? pos[i] : make_float4(0.0f, 0.0f, 0.0f, 0.0f);
@@ -190,9 +186,8 @@ extern "C" __global__ void route_pack(
 
 // Appends `count` records after the first `n` particles (their densities with
 // SPH_RECORD_DENSITY). Rust twin: backend::cpu::CpuSolver::unpack (FluidState::append).
-extern "C" __global__ void unpack_records(
-    unsigned int n, unsigned int count, const float* __restrict__ inbox, float4* __restrict__ pos,
-    float3* __restrict__ vel, float3* __restrict__ acc, float* __restrict__ rho) {
+extern "C" __global__ void unpack_records(const UnpackRecordsArgs args) {
+    SPH_BIND(UnpackRecordsArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= count) {
         return;
@@ -209,8 +204,8 @@ extern "C" __global__ void unpack_records(
 // keys[0]: ordered key of the largest finite coordinate along `axis` of the owned particles;
 // keys[1]: of the largest negated one (both start at the key of -infinity).
 // Rust twin: backend::cpu::CpuSolver::extent
-extern "C" __global__ void axis_extent(
-    unsigned int n, int axis, const float4* __restrict__ pos, unsigned int* __restrict__ keys) {
+extern "C" __global__ void axis_extent(const AxisExtentArgs args) {
+    SPH_BIND(AxisExtentArgs, args);
     unsigned int hi = ordered_key(-__int_as_float(0x7f800000));
     unsigned int neg_lo = hi;
     for (unsigned int i = blockIdx.x * blockDim.x + threadIdx.x; i < n; i += gridDim.x * blockDim.x) {
@@ -232,9 +227,8 @@ extern "C" __global__ void axis_extent(
 
 // Owned particles per bin of `bins` bins over [lo, lo + bins / scale] along `axis`, ends clamped.
 // Rust twin: backend::cpu::CpuSolver::histogram
-extern "C" __global__ void axis_histogram(
-    unsigned int n, int axis, double lo, double scale, unsigned int bins, const float4* __restrict__ pos,
-    unsigned int* __restrict__ counts) {
+extern "C" __global__ void axis_histogram(const AxisHistogramArgs args) {
+    SPH_BIND(AxisHistogramArgs, args);
     for (unsigned int i = blockIdx.x * blockDim.x + threadIdx.x; i < n; i += gridDim.x * blockDim.x) {
         const float4 x4 = pos[i];
         const float c = axis == 0 ? x4.x : (axis == 1 ? x4.y : x4.z);

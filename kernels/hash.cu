@@ -15,10 +15,8 @@
 #include "common.cuh"
 
 // Rust twin: the `hash` phase of backend::cpu::CpuSolver::neighbours (keys of every particle).
-extern "C" __global__ void count_fluid(
-    const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
-    const float3* __restrict__ acc, unsigned int* __restrict__ counts, unsigned int* __restrict__ cell_of,
-    unsigned int* __restrict__ slot_of) {
+extern "C" __global__ void count_fluid(const StepParams p, const CountFluidArgs args) {
+    SPH_BIND(CountFluidArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= p.n) {
         return;
@@ -47,12 +45,8 @@ extern "C" __global__ void count_fluid(
 // Rust twin: the `sort` phase of backend::cpu::CpuSolver::neighbours (reordering pos, vel, id,
 // and with SPH_FLAG_DENSITY_STATE the densities), fused with the first kick and the drift of
 // CpuSolver::step.
-extern "C" __global__ void scatter_fluid(
-    const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
-    const float3* __restrict__ acc, const float* __restrict__ rho, const unsigned int* __restrict__ start,
-    const unsigned int* __restrict__ cell_of, const unsigned int* __restrict__ slot_of,
-    float4* __restrict__ pos_out, float3* __restrict__ vel_out, float3* __restrict__ acc_out,
-    float* __restrict__ rho_out) {
+extern "C" __global__ void scatter_fluid(const StepParams p, const ScatterFluidArgs args) {
+    SPH_BIND(ScatterFluidArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= p.n || cell_of[i] == SPH_NO_CELL) {
         return;
@@ -76,9 +70,8 @@ extern "C" __global__ void scatter_fluid(
 }
 
 // Rust twin: neighbour::sort_by_key in backend::cpu::CpuSolver::init_boundary (keys).
-extern "C" __global__ void count_boundary(
-    const StepParams p, const float4* __restrict__ pos, unsigned int* __restrict__ counts,
-    unsigned int* __restrict__ cell_of, unsigned int* __restrict__ slot_of) {
+extern "C" __global__ void count_boundary(const StepParams p, const CountBoundaryArgs args) {
+    SPH_BIND(CountBoundaryArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= p.n_boundary) {
         return;
@@ -91,10 +84,8 @@ extern "C" __global__ void count_boundary(
 }
 
 // Rust twin: the reordering in backend::cpu::CpuSolver::init_boundary.
-extern "C" __global__ void scatter_boundary(
-    const StepParams p, const float4* __restrict__ pos, const unsigned int* __restrict__ start,
-    const unsigned int* __restrict__ cell_of, const unsigned int* __restrict__ slot_of,
-    float4* __restrict__ pos_out) {
+extern "C" __global__ void scatter_boundary(const StepParams p, const ScatterBoundaryArgs args) {
+    SPH_BIND(ScatterBoundaryArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= p.n_boundary) {
         return;

@@ -51,7 +51,8 @@ SPH_DEVICE GuardResult guard_check(float3 x, float3 v, float3 a, float rho) {
 
 // Initial values of the reductions and of the probes.
 // Rust twin: the identities of the folds in backend::cpu::CpuSolver::reductions and ::probe.
-extern "C" __global__ void reset_scalars(Scalars* __restrict__ out) {
+extern "C" __global__ void reset_scalars(const ResetScalarsArgs args) {
+    SPH_BIND(ResetScalarsArgs, args);
     out->max_speed2 = ordered_key(0.0f);
     out->max_accel2 = ordered_key(0.0f);
     out->max_density = ordered_key(0.0f);
@@ -69,10 +70,8 @@ extern "C" __global__ void reset_scalars(Scalars* __restrict__ out) {
 // a grid of a few blocks per multiprocessor, so that the atomics stay few.
 // Rust twins: backend::cpu::CpuSolver::kick, ::guard and ::reductions (NaN values are skipped
 // like f32::max does).
-extern "C" __global__ void finish_step(
-    const StepParams p, const float4* __restrict__ pos, float3* __restrict__ vel,
-    const float3* __restrict__ acc, const float* __restrict__ rho,
-    const unsigned int* __restrict__ neighbours, Scalars* __restrict__ out) {
+extern "C" __global__ void finish_step(const StepParams p, const FinishStepArgs args) {
+    SPH_BIND(FinishStepArgs, args);
     unsigned int max_v2 = ordered_key(0.0f);
     unsigned int max_a2 = ordered_key(0.0f);
     unsigned int max_rho = ordered_key(0.0f);
@@ -144,9 +143,8 @@ extern "C" __global__ void finish_step(
 
 // The guard result of the particle whose id finish_step reported.
 // Rust twin: backend::cpu::CpuSolver::guard (the GuardViolation it builds).
-extern "C" __global__ void guard_detail(
-    const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
-    const float3* __restrict__ acc, const float* __restrict__ rho, Scalars* __restrict__ out) {
+extern "C" __global__ void guard_detail(const StepParams p, const GuardDetailArgs args) {
+    SPH_BIND(GuardDetailArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= p.n) {
         return;

@@ -5,8 +5,8 @@
 #include "common.cuh"
 
 // p_i = p(rho_i). Rust twin: the pressure written by backend::cpu::CpuSolver::density.
-extern "C" __global__ void pressure_field(
-    const StepParams p, const float* __restrict__ rho, float* __restrict__ out) {
+extern "C" __global__ void pressure_field(const StepParams p, const PressureFieldArgs args) {
+    SPH_BIND(PressureFieldArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i < p.n) {
         out[i] = eos_pressure(rho[i]);
@@ -17,9 +17,8 @@ extern "C" __global__ void pressure_field(
 // Mode 1 (water height): the same max of up_sign x[up], over particles with |x[axis] - at| <= half.
 // Rust twins: backend::cpu::CpuSolver::surge_front and ::water_height (before the offsets the
 // host adds).
-extern "C" __global__ void max_coordinate(
-    const StepParams p, const float4* __restrict__ pos, const unsigned int* __restrict__ neighbours,
-    int mode, int axis, float at, float half, int up, float up_sign, Scalars* __restrict__ out) {
+extern "C" __global__ void max_coordinate(const StepParams p, const MaxCoordinateArgs args) {
+    SPH_BIND(MaxCoordinateArgs, args);
     unsigned int best = ordered_key(-__int_as_float(0x7f800000));
     for (unsigned int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += gridDim.x * blockDim.x) {
         const float4 x4 = pos[i];
@@ -48,9 +47,8 @@ extern "C" __global__ void max_coordinate(
 
 // Total kinetic energy sum 1/2 m |v|^2 in double precision.
 // Rust twin: the kinetic-energy probe of backend::cpu::CpuSolver::probe.
-extern "C" __global__ void kinetic_energy(
-    const StepParams p, const float4* __restrict__ pos, const float3* __restrict__ vel,
-    Scalars* __restrict__ out) {
+extern "C" __global__ void kinetic_energy(const StepParams p, const KineticEnergyArgs args) {
+    SPH_BIND(KineticEnergyArgs, args);
     double sum = 0.0;
     for (unsigned int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += gridDim.x * blockDim.x) {
         if (is_ghost(pos[i])) {
@@ -85,12 +83,8 @@ SPH_DEVICE void for_each_within(float3 q, unsigned int begin, unsigned int end, 
 // pressures) of the boundary particles (volume Psi_b / rho0, pressure p_b), so a point on a wall
 // face reads both; `what` = 0, 1, 2: that velocity component of the fluid particles.
 // Rust twin: backend::cpu::CpuSolver::sample_at
-extern "C" __global__ void sample_at(
-    const StepParams p, float x, float y, float z, int what, const float4* __restrict__ pos,
-    const float* __restrict__ rho, const float3* __restrict__ vel, const unsigned int* __restrict__ start,
-    const unsigned int* __restrict__ second, const float4* __restrict__ boundary,
-    const unsigned int* __restrict__ boundary_start, const float2* __restrict__ wall, unsigned int with_walls,
-    Scalars* __restrict__ out) {
+extern "C" __global__ void sample_at(const StepParams p, const SampleAtArgs args) {
+    SPH_BIND(SampleAtArgs, args);
     const float3 at = make_float3(x, y, z);
     const CellPos cell = locate(at, p);
     double num = 0.0;
@@ -126,11 +120,8 @@ extern "C" __global__ void sample_at(
 // (x, y, z) + k step along axis `up`; fluid m W and, with `with_boundary`, boundary Psi_b W, as
 // density.cu's summation. `out` holds one double per point, zeroed before.
 // Rust twin: backend::cpu::CpuSolver::density_at
-extern "C" __global__ void density_along(
-    const StepParams p, float x, float y, float z, int up, float step, const float4* __restrict__ pos,
-    const unsigned int* __restrict__ start, const unsigned int* __restrict__ second,
-    const float4* __restrict__ boundary, const unsigned int* __restrict__ boundary_start, unsigned int with_boundary,
-    double* __restrict__ out) {
+extern "C" __global__ void density_along(const StepParams p, const DensityAlongArgs args) {
+    SPH_BIND(DensityAlongArgs, args);
     float point[3] = {x, y, z};
     point[up] += (float)blockIdx.x * step;
     const float3 at = make_float3(point[0], point[1], point[2]);
@@ -181,9 +172,8 @@ SPH_DEVICE float wall_box_depth(const WallBox& w, const float x[3]) {
 
 // Owned fluid particles deeper than `leak` in a wall (counted into probe_sum) and the deepest
 // depth (probe_max). Rust twin: backend::cpu::CpuSolver::wall_depths.
-extern "C" __global__ void wall_depths(
-    const StepParams p, const float4* __restrict__ pos, const WallBox* __restrict__ walls, int n_walls,
-    float leak, Scalars* __restrict__ out) {
+extern "C" __global__ void wall_depths(const StepParams p, const WallDepthsArgs args) {
+    SPH_BIND(WallDepthsArgs, args);
     unsigned int deepest = ordered_key(0.0f);
     unsigned long long leaked = 0ull;
     for (unsigned int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += gridDim.x * blockDim.x) {

@@ -219,7 +219,8 @@ SPH_DEVICE void volume_brick_box(const RenderParams& p, unsigned int index, floa
 // within its support. The positions are float4 (a solver's buffer, w unread); a particle farther
 // than the support from every node, or not finite, adds nothing and is skipped before its node
 // range is converted to integers (the host filters its particles the same way: `halo`).
-extern "C" __global__ void render_scatter(RenderParams p, const float4* positions, float* values) {
+extern "C" __global__ void render_scatter(const RenderParams p, const RenderScatterArgs args) {
+    SPH_BIND(RenderScatterArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= p.n) {
         return;
@@ -256,7 +257,8 @@ extern "C" __global__ void render_scatter(RenderParams p, const float4* position
 }
 
 // The least and largest node value of each brick's cells. Rust twin: Volume::build (brick_range).
-extern "C" __global__ void render_bricks(RenderParams p, const float* values, float2* ranges) {
+extern "C" __global__ void render_bricks(const RenderParams p, const RenderBricksArgs args) {
+    SPH_BIND(RenderBricksArgs, args);
     const unsigned int b = blockIdx.x * blockDim.x + threadIdx.x;
     if (b >= p.bricks[0] * p.bricks[1] * p.bricks[2]) {
         return;
@@ -549,8 +551,8 @@ SPH_DEVICE unsigned char srgb8(float linear) {
 
 // One pixel: its light, 8-bit sRGB into rgb[3 pixel ..]. Rust twins: render::raytrace with
 // Tracer::follow (mode raytrace), render::diffuse (mode diffuse), on one rank.
-extern "C" __global__ void render_trace(RenderParams p, const float* values, const float2* ranges,
-                                        const float* solids, unsigned char* rgb) {
+extern "C" __global__ void render_trace(const RenderParams p, const RenderTraceArgs args) {
+    SPH_BIND(RenderTraceArgs, args);
     const unsigned int pixel = blockIdx.x * blockDim.x + threadIdx.x;
     if (pixel >= p.width * p.height) {
         return;

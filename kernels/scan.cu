@@ -10,8 +10,8 @@
 #define SPH_SCAN_TILE (SPH_BLOCK * SPH_SCAN_ITEMS)
 
 // Rust twin: backend::cuda::solver::Scan::run (one level, first half).
-extern "C" __global__ void scan_tiles(
-    unsigned int* __restrict__ data, unsigned int len, unsigned int* __restrict__ tile_sums) {
+extern "C" __global__ void scan_tiles(const ScanTilesArgs args) {
+    SPH_BIND(ScanTilesArgs, args);
     __shared__ unsigned int warp_totals[SPH_BLOCK / 32];
     const unsigned int base = blockIdx.x * SPH_SCAN_TILE + threadIdx.x * SPH_SCAN_ITEMS;
     unsigned int v[SPH_SCAN_ITEMS];
@@ -64,8 +64,8 @@ extern "C" __global__ void scan_tiles(
 }
 
 // Rust twin: backend::cuda::solver::Scan::run (one level, second half).
-extern "C" __global__ void scan_add(
-    unsigned int* __restrict__ data, unsigned int len, const unsigned int* __restrict__ tile_offsets) {
+extern "C" __global__ void scan_add(const ScanAddArgs args) {
+    SPH_BIND(ScanAddArgs, args);
     const unsigned int add = tile_offsets[blockIdx.x];
     const unsigned int base = blockIdx.x * SPH_SCAN_TILE + threadIdx.x;
 #pragma unroll

@@ -32,12 +32,13 @@ struct TwinOutput {
 static_assert(sizeof(TwinInput) == 72, "TwinInput differs from backend::cuda::twins::TwinInput");
 static_assert(sizeof(TwinOutput) == 52, "TwinOutput differs from backend::cuda::twins::TwinOutput");
 
-extern "C" __global__ void eval_twins(const TwinInput* in, TwinOutput* out, unsigned int n) {
+extern "C" __global__ void eval_twins(const EvalTwinsArgs args) {
+    SPH_BIND(EvalTwinsArgs, args);
     const unsigned int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= n) {
         return;
     }
-    const TwinInput a = in[i];
+    const TwinInput a = input[i];
     TwinOutput o;
     o.w = kernel_w(a.r2);
     o.grad_factor = kernel_grad_factor(a.r2);

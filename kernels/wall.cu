@@ -6,10 +6,8 @@
 
 // Rust twin: backend::cpu::CpuSolver::wall_pressure (one boundary particle; same loop order: the
 // fluid ranges; an overlapped step's two tables in turn).
-extern "C" __global__ void wall_pressure(const StepParams p, const float4* __restrict__ pos,
-                                         const float* __restrict__ rho, const unsigned int* __restrict__ start,
-                                         const unsigned int* __restrict__ second,
-                                         const float4* __restrict__ boundary, float2* __restrict__ wall) {
+extern "C" __global__ void wall_pressure(const StepParams p, const WallPressureArgs args) {
+    SPH_BIND(WallPressureArgs, args);
 #if SPH_WALL_PRESSURE
     const unsigned int b = blockIdx.x * blockDim.x + threadIdx.x;
     if (b >= p.n_boundary) {

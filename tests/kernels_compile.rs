@@ -1,5 +1,5 @@
 //! The kernel variants compile with NVRTC to CUBIN for sm_90 (a covering of them, see `covering`), and the structs shared with the
-//! kernels have the Rust layout. Needs only libnvrtc (no GPU): CI gets it from the pip wheel
+//! kernels, the generated arguments structs included, have the Rust layout. Needs only libnvrtc (no GPU): CI gets it from the pip wheel
 //! `nvidia-cuda-nvrtc==13.0.88` (see docs/cuda.md). Without NVRTC the tests are reported as
 //! ignored, with the reason, unless `SPH_REQUIRE_NVRTC` is set (CI sets it), so CI cannot skip
 //! them silently.
@@ -13,7 +13,7 @@ use sph::backend::cuda::config::{
     EosChoice, Group, Headers, Specialisation, Variant, ViscosityChoice, CELL_SPANS, KERNELS, PAIR_BATCHES,
 };
 use sph::backend::cuda::kernels::{self, KernelFile, COMMON_HEADER};
-use sph::backend::cuda::{nvrtc, params, twins};
+use sph::backend::cuda::{args, nvrtc, params, twins};
 
 /// The architecture CI compiles for (the H100 machines).
 const ARCH: i32 = 90;
@@ -204,11 +204,11 @@ fn the_render_kernels_compile_for_every_smoothing_kernel() {
         )
         .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(&cubin[..4], b"\x7fELF");
-        let [common, config, effects] = nvrtc::program_headers(COMMON_HEADER, generated);
+        let [common, config, effects, arguments] = nvrtc::program_headers(COMMON_HEADER, generated);
         nvrtc::compile_source(
             "render_layout_check.cu",
             &params::render_layout_check_source(),
-            &[common, config, effects, (kernels::RENDER.name, kernels::RENDER.source)],
+            &[common, config, effects, arguments, (kernels::RENDER.name, kernels::RENDER.source)],
             &nvrtc::options(ARCH),
         )
         .unwrap_or_else(|e| panic!("RenderParams of kernels/render.cu differs from Rust:\n{e}"));
@@ -264,6 +264,44 @@ fn the_layout_check_catches_swapped_fields() {
     assert!(err.to_string().contains("StepParams::dt is not at bytes 40..=43"), "{err}");
 }
 
+/// The layout check with `header` as the generated sph_args.cuh; the NVRTC error if it fails.
+fn check_arguments_header(header: &str) -> Result<(), String> {
+    let generated = Specialisation::example(Variant::all()[0]).headers(&[]);
+    let [common, config, effects, _] = nvrtc::program_headers(COMMON_HEADER, &generated);
+    nvrtc::compile_source(
+        "layout_check.cu",
+        &params::layout_check_source(),
+        &[common, config, effects, (args::HEADER, header)],
+        &nvrtc::options(ARCH),
+    )
+    .map(|_| ())
+    .map_err(|e| e.to_string())
+}
+
+/// `header` with the first `from` after `after` replaced by `to`.
+fn edited(header: &str, after: &str, from: &str, to: &str) -> String {
+    let at = header.find(after).expect("the struct is in the header");
+    let (head, tail) = header.split_at(at);
+    assert!(tail.contains(from), "the test's excerpt of {after} is out of date");
+    format!("{head}{}", tail.replacen(from, to, 1))
+}
+
+fn the_layout_check_catches_an_arguments_struct_unlike_its_rust_declaration() {
+    let header = args::header();
+    check_arguments_header(header).unwrap_or_else(|e| panic!("the generated header fails its own check:\n{e}"));
+    let swapped = edited(
+        header,
+        "struct DensityArgs {",
+        "    SPH_ARG_PTR(const float4) pos;\n    SPH_ARG_PTR(const float3) vel;\n",
+        "    SPH_ARG_PTR(const float3) vel;\n    SPH_ARG_PTR(const float4) pos;\n",
+    );
+    let err = check_arguments_header(&swapped).expect_err("swapped pointers must fail the check");
+    assert!(err.contains("DensityArgs::pos is not at bytes 0..=7"), "{err}");
+    let widened = edited(header, "struct ScanTilesArgs {", "    unsigned int len;\n", "    unsigned long long len;\n");
+    let err = check_arguments_header(&widened).expect_err("a field of another size must fail the check");
+    assert!(err.contains("ScanTilesArgs::len is not 4 bytes as in Rust"), "{err}");
+}
+
 fn a_compile_error_reports_the_file_and_the_nvrtc_log() {
     let err = nvrtc::compile_source(
         "broken.cu",
@@ -293,6 +331,10 @@ fn main() {
         ("the_cuda_structs_have_the_rust_layout", the_cuda_structs_have_the_rust_layout),
         ("the_layout_check_catches_a_wrong_layout", the_layout_check_catches_a_wrong_layout),
         ("the_layout_check_catches_swapped_fields", the_layout_check_catches_swapped_fields),
+        (
+            "the_layout_check_catches_an_arguments_struct_unlike_its_rust_declaration",
+            the_layout_check_catches_an_arguments_struct_unlike_its_rust_declaration,
+        ),
         ("a_compile_error_reports_the_file_and_the_nvrtc_log", a_compile_error_reports_the_file_and_the_nvrtc_log),
     ];
     let args = libtest_mimic::Arguments::from_args();

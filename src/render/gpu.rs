@@ -11,11 +11,12 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use cudarc::driver::{CudaContext, CudaFunction, CudaSlice, CudaStream, CudaView, LaunchConfig, PushKernelArg};
+use cudarc::driver::{CudaContext, CudaSlice, CudaStream, CudaView, LaunchConfig};
 
 use super::camera::Camera;
 use super::trace::Optics;
 use super::vec3::V3;
+use crate::backend::cuda::args::{Functions, Launch, RenderBricksArgs, RenderScatterArgs, RenderTraceArgs};
 use crate::backend::cuda::config::Specialisation;
 use crate::backend::cuda::kernels::{RenderKernel, RENDER};
 use crate::backend::cuda::params::RenderParams;
@@ -43,7 +44,7 @@ struct Buffers {
 /// The renderer's module on one GPU.
 pub struct GpuRenderer {
     stream: Arc<CudaStream>,
-    functions: Vec<CudaFunction>,
+    functions: Functions<RenderKernel>,
     /// The generated headers the module was compiled with (the scene's smoothing kernel).
     compiled_for: crate::backend::cuda::config::Headers,
     buffers: Buffers,
@@ -122,7 +123,7 @@ impl GpuRenderer {
         let device = stream.context().name().map_err(driver("reading the device name"))?;
         let mut renderer = GpuRenderer {
             stream,
-            functions: Vec::new(),
+            functions: Functions::new(Vec::new()),
             compiled_for: Default::default(),
             buffers: Buffers::default(),
             device,
@@ -147,10 +148,12 @@ impl GpuRenderer {
         let (major, minor) = ctx.compute_capability().map_err(driver("reading the compute capability"))?;
         let arch = nvrtc::arch_for(major, minor)?;
         let module = nvrtc::load_module(ctx, RENDER, &spec, arch)?;
-        self.functions = RenderKernel::ALL
-            .iter()
-            .map(|k| module.load_function(k.name()).map_err(driver("loading a kernel of kernels/render.cu")))
-            .collect::<Result<_, _>>()?;
+        self.functions = Functions::new(
+            RenderKernel::ALL
+                .iter()
+                .map(|k| module.load_function(k.name()).map_err(driver("loading a kernel of kernels/render.cu")))
+                .collect::<Result<_, _>>()?,
+        );
         self.compiled_for = headers;
         Ok(())
     }
@@ -202,29 +205,28 @@ impl GpuRenderer {
         let rgb = ensure(&stream, &mut b.rgb, 3 * pixels, "the rendered image")?;
         let f = &self.functions;
         if n > 0 {
-            let mut l = stream.launch_builder(&f[RenderKernel::Scatter as usize]);
-            l.arg(&params).arg(positions).arg(&mut *values);
-            // SAFETY: render_scatter(RenderParams, const float4* positions, float* values) reads
-            // n float4 (`positions` is a view of n) and writes inside the dims product of nodes
-            // (`values` holds at least that many).
-            unsafe { l.launch(launch_config(n)) }
-                .map_err(|source| CudaError::Launch { kernel: RenderKernel::Scatter.name(), source })?;
+            let mut l = Launch::new(&stream, f);
+            let args = RenderScatterArgs { positions: l.read(positions), values: l.write(&mut *values) };
+            // SAFETY: `positions` is a view of n; `values` holds at least the dims product of
+            // nodes.
+            unsafe { l.launch(launch_config(n), &params, args) }?;
         }
-        let mut l = stream.launch_builder(&f[RenderKernel::Bricks as usize]);
-        l.arg(&params).arg(&*values).arg(&mut *ranges);
-        // SAFETY: render_bricks(RenderParams, const float* values, float2* ranges) reads the nodes
-        // and writes one float2 per brick (`ranges` holds 2 floats per brick).
-        unsafe { l.launch(launch_config(bricks)) }
-            .map_err(|source| CudaError::Launch { kernel: RenderKernel::Bricks.name(), source })?;
+        let mut l = Launch::new(&stream, f);
+        let args = RenderBricksArgs { values: l.read(&*values), ranges: l.write(&mut *ranges).cast() };
+        // SAFETY: the nodes as above; `ranges` holds 2 floats (a float2) per brick.
+        unsafe { l.launch(launch_config(bricks), &params, args) }?;
         stream.synchronize().map_err(|source| CudaError::Execution { what: "building the density volume", source })?;
         let volume = started.elapsed().as_secs_f64();
-        let mut l = stream.launch_builder(&f[RenderKernel::Trace as usize]);
-        l.arg(&params).arg(&*values).arg(&*ranges).arg(&*solid_buffer).arg(&mut *rgb);
-        // SAFETY: render_trace(RenderParams, const float* values, const float2* ranges, const
-        // float* solids, unsigned char* rgb) reads the volume and bricks above, 6 floats per
-        // solid (params.solids of them), and writes 3 bytes per pixel of width x height.
-        unsafe { l.launch(launch_config(pixels)) }
-            .map_err(|source| CudaError::Launch { kernel: RenderKernel::Trace.name(), source })?;
+        let mut l = Launch::new(&stream, f);
+        let args = RenderTraceArgs {
+            values: l.read(&*values),
+            ranges: l.read(&*ranges).cast(),
+            solids: l.read(&*solid_buffer),
+            rgb: l.write(&mut *rgb),
+        };
+        // SAFETY: the volume and bricks above, 6 floats per solid (params.solids of them), 3
+        // bytes per pixel of width x height.
+        unsafe { l.launch(launch_config(pixels), &params, args) }?;
         let image = stream
             .clone_dtoh(&rgb.slice(..3 * pixels))
             .map_err(|source| CudaError::Execution { what: "tracing the image", source })?;

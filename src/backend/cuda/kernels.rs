@@ -28,6 +28,13 @@ impl From<KernelFile> for Unit {
     }
 }
 
+/// A kernel of one module: its function name and its place among the module's loaded functions
+/// (`args::Functions`).
+pub trait KernelFn: Copy {
+    fn name(self) -> &'static str;
+    fn index(self) -> usize;
+}
+
 /// kernels/render.cu: the renderer's density volume and ray tracing (`render::gpu`), compiled
 /// only when a scene renders on the GPU, with the scene's smoothing kernel.
 pub const RENDER: Unit =
@@ -51,6 +58,16 @@ impl RenderKernel {
             RenderKernel::Bricks => "render_bricks",
             RenderKernel::Trace => "render_trace",
         }
+    }
+}
+
+impl KernelFn for RenderKernel {
+    fn name(self) -> &'static str {
+        RenderKernel::name(self)
+    }
+
+    fn index(self) -> usize {
+        self as usize
     }
 }
 
@@ -245,6 +262,16 @@ impl Kernel {
             | Kernel::AxisExtent
             | Kernel::AxisHistogram => KernelFile::Halo,
         }
+    }
+}
+
+impl KernelFn for Kernel {
+    fn name(self) -> &'static str {
+        Kernel::name(self)
+    }
+
+    fn index(self) -> usize {
+        self as usize
     }
 }
 

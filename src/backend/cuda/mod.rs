@@ -2,13 +2,15 @@
 //!
 //! Kernels are CUDA C in kernels/ (embedded with `include_str!`), specialised per scene with
 //! `#define`s (`config`), compiled at run time by NVRTC to CUBIN for the device's architecture and
-//! cached in memory and on disk (`nvrtc`), and launched through cudarc by `CudaSolver` (`solver`).
+//! cached in memory and on disk (`nvrtc`), and launched through cudarc by `CudaSolver` (`solver`),
+//! each with its arguments struct (`args`, whose C twins are generated).
 //! Neighbours are found through a spatial hash of the blocks of `neighbour::BlockHash` (`grid`)
 //! filled by a counting sort on the device.
 //!
 //! cudarc opens libcuda and libnvrtc with dlopen and panics when one is missing; every entry
 //! point here checks first, so a machine without CUDA gets a `CudaError`, never a panic.
 
+pub mod args;
 pub mod config;
 pub mod grid;
 pub mod kernels;

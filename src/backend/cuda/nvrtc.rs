@@ -1,13 +1,14 @@
 //! Run-time compilation with NVRTC to CUBIN for the device's architecture, and the module cache.
 //!
-//! Every kernel file is one NVRTC program named after the file, with two in-memory headers:
-//! kernels/common.cuh and the generated `sph_config.cuh` of the scene's specialisation. Options:
+//! Every kernel file is one NVRTC program named after the file, with in-memory headers:
+//! kernels/common.cuh, the generated `sph_config.cuh` and `sph_effects.cuh` of the scene's
+//! specialisation, and the generated `sph_args.cuh` of the kernels' arguments. Options:
 //! `--gpu-architecture=sm_XX -lineinfo --std=c++17 --fmad=false` (no contraction of a * b + c, so
 //! the arithmetic rounds like the Rust reference). The CUBIN comes from `nvrtcGetCUBIN` (never PTX:
 //! a newer NVRTC's PTX may be rejected by an older driver).
 //!
 //! Compiled CUBINs are cached in memory (per process) and on disk in `$XDG_CACHE_HOME/sph/` or
-//! `~/.cache/sph/`, keyed by a 128-bit FNV-1a hash of the sources, the generated header, the
+//! `~/.cache/sph/`, keyed by a 128-bit FNV-1a hash of the sources, the generated headers, the
 //! options, the architecture and the NVRTC version. A failed compile returns the NVRTC log with
 //! the file name.
 
@@ -18,6 +19,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use cudarc::nvrtc::sys;
 
+use super::args;
 use super::config::{Headers, Specialisation};
 use super::kernels::{Unit, COMMON_HEADER};
 use super::CudaError;
@@ -168,10 +170,16 @@ pub fn compile_file(file: impl Into<Unit>, spec: &Specialisation, arch: i32) -> 
     compile_source(unit.name, unit.source, &program_headers(COMMON_HEADER, &generated), &options(arch))
 }
 
-/// The headers a kernel file is compiled with: `common` as kernels/common.cuh and the two
-/// generated ones (`Specialisation::headers`).
-pub fn program_headers<'a>(common: &'a str, generated: &'a Headers) -> [(&'a str, &'a str); 3] {
-    [("common.cuh", common), (generated[0].0, &generated[0].1), (generated[1].0, &generated[1].1)]
+/// The headers a kernel file is compiled with: `common` as kernels/common.cuh, the two generated
+/// ones of the specialisation (`Specialisation::headers`) and the kernels' arguments
+/// (`args::header`).
+pub fn program_headers<'a>(common: &'a str, generated: &'a Headers) -> [(&'a str, &'a str); 4] {
+    [
+        ("common.cuh", common),
+        (generated[0].0, &generated[0].1),
+        (generated[1].0, &generated[1].1),
+        (args::HEADER, args::header()),
+    ]
 }
 
 /// 128-bit FNV-1a.
@@ -217,6 +225,7 @@ pub fn cache_key(file: impl Into<Unit>, spec: &Specialisation, arch: i32, nvrtc:
         unit.name.as_bytes(),
         unit.source.as_bytes(),
         COMMON_HEADER.as_bytes(),
+        args::header().as_bytes(),
         config.as_bytes(),
         effects.as_bytes(),
         opts.as_bytes(),

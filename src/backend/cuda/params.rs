@@ -2,7 +2,8 @@
 //! (reductions, guard result, probe accumulators), `#[repr(C)]` here and mirrored by hand in
 //! kernels/common.cuh. Each struct lists its fields once (`device_struct!`), which gives both the
 //! Rust type and its layout; `layout_check_source` turns the layouts into compile-time checks of
-//! the CUDA mirror (tests/kernels_compile.rs), so the two cannot drift.
+//! the CUDA mirror (tests/kernels_compile.rs), so the two cannot drift. It checks the kernels'
+//! arguments structs too, whose C text is generated (`args`).
 //!
 //! NVRTC has no `offsetof`, so the check is a constant expression: a `constexpr` function fills
 //! every field of the CUDA struct, by name, with a marker whose bytes all equal the field's index;
@@ -51,6 +52,24 @@ impl<T: DeviceField, const N: usize> DeviceField for [T; N] {
     const ELEMENTS: usize = N;
 }
 
+/// The `Layout` of the `#[repr(C)]` struct `$name`, whose fields `$field: $ty` are `DeviceField`s.
+macro_rules! struct_layout {
+    ($name:ident { $($field:ident: $ty:ty),* }) => {
+        $crate::backend::cuda::params::Layout {
+            name: stringify!($name),
+            size: std::mem::size_of::<$name>(),
+            fields: vec![$($crate::backend::cuda::params::Field {
+                name: stringify!($field),
+                offset: std::mem::offset_of!($name, $field),
+                size: std::mem::size_of::<$ty>(),
+                elements: <$ty as $crate::backend::cuda::params::DeviceField>::ELEMENTS,
+                c_type: <$ty as $crate::backend::cuda::params::DeviceField>::C_TYPE,
+            },)*],
+        }
+    };
+}
+pub(crate) use struct_layout;
+
 macro_rules! device_struct {
     ($(#[$meta:meta])* pub struct $name:ident { $($(#[$fmeta:meta])* pub $field:ident : $ty:ty,)* }) => {
         $(#[$meta])*
@@ -63,17 +82,7 @@ macro_rules! device_struct {
         impl $name {
             /// The layout the CUDA mirror must have.
             pub fn layout() -> Layout {
-                Layout {
-                    name: stringify!($name),
-                    size: std::mem::size_of::<Self>(),
-                    fields: vec![$(Field {
-                        name: stringify!($field),
-                        offset: std::mem::offset_of!($name, $field),
-                        size: std::mem::size_of::<$ty>(),
-                        elements: <$ty as DeviceField>::ELEMENTS,
-                        c_type: <$ty as DeviceField>::C_TYPE,
-                    },)*],
-                }
+                struct_layout!($name { $($field: $ty),* })
             }
         }
 
@@ -293,15 +302,21 @@ pub fn quantity(code: u32) -> Option<Quantity> {
     }
 }
 
-/// Every struct shared with the kernels.
+/// Every struct shared with the kernels: those mirrored in kernels/common.cuh, and the kernels'
+/// arguments (generated: `args::header`).
 pub fn layouts() -> Vec<Layout> {
-    vec![StepParams::layout(), Scalars::layout(), RouteParams::layout()]
+    let mut layouts = vec![StepParams::layout(), Scalars::layout(), RouteParams::layout()];
+    layouts.extend(super::args::declarations().into_iter().map(|d| d.layout));
+    layouts
 }
 
-/// A CUDA translation unit that fails to compile unless the structs of kernels/common.cuh have
-/// exactly the Rust layouts.
+/// A CUDA translation unit that fails to compile unless the structs of kernels/common.cuh and of
+/// the generated `sph_args.cuh` have exactly the Rust layouts. The arguments structs' device
+/// pointers are words of their size in it (`args::POINTER_WORD`): constexpr evaluation cannot
+/// bit-cast a pointer.
 pub fn layout_check_source() -> String {
-    layout_check("common.cuh", &layouts())
+    let word = super::args::POINTER_WORD;
+    format!("#define SPH_ARG_PTR(T) {word}\n{}", layout_check("common.cuh", &layouts()))
 }
 
 /// `layout_check_source` for the struct of kernels/render.cu (compiled with that file as a header).
@@ -342,6 +357,14 @@ fn layout_check(include: &str, layouts: &[Layout]) -> String {
             src,
             "constexpr sph_layout_bytes_{name} sph_layout_{name} = __builtin_bit_cast(sph_layout_bytes_{name}, sph_layout_fill_{name}());"
         );
+        for f in &layout.fields {
+            let _ = writeln!(
+                src,
+                "static_assert(sizeof({name}::{field}) == {size}, \"{name}::{field} is not {size} bytes as in Rust\");",
+                field = f.name,
+                size = f.size
+            );
+        }
         for (k, f) in layout.fields.iter().enumerate() {
             let (first, last) = (f.offset, f.offset + f.size - 1);
             let bytes: Vec<String> = (first..=last).map(|b| format!("sph_layout_{name}.b[{b}] == {}", k + 1)).collect();

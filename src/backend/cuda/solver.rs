@@ -23,9 +23,15 @@ use std::sync::Arc;
 
 use cudarc::driver::{
     sys, CudaContext, CudaEvent, CudaFunction, CudaSlice, CudaStream, CudaView, DeviceRepr, DriverError, LaunchConfig,
-    PinnedHostSlice, PushKernelArg, ValidAsZeroBits,
+    PinnedHostSlice, ValidAsZeroBits,
 };
 
+use super::args::{
+    AxisExtentArgs, AxisHistogramArgs, CountBoundaryArgs, CountFluidArgs, DensityAlongArgs, DensityArgs,
+    FinishStepArgs, ForceArgs, Functions, GuardDetailArgs, KineticEnergyArgs, Launch, MaxCoordinateArgs,
+    PressureFieldArgs, ResetScalarsArgs, RouteCountArgs, RoutePackArgs, SampleAtArgs, ScanAddArgs, ScanTilesArgs,
+    ScatterBoundaryArgs, ScatterFluidArgs, UnpackRecordsArgs, WallDepthsArgs, WallPressureArgs,
+};
 use super::config::{Specialisation, BLOCK};
 use super::grid::{CellGrid, PeriodicAxis};
 use super::kernels::{Kernel, KernelFile};
@@ -79,7 +85,7 @@ const DENSITY_B: &str = "densities B (continuity state)";
 pub struct CudaSolver {
     stream: Arc<CudaStream>,
     device: String,
-    functions: Vec<CudaFunction>,
+    functions: Functions<Kernel>,
     spec: Specialisation,
     params: StepParams,
     reduce_grid: u32,
@@ -142,20 +148,19 @@ pub(crate) fn config(grid: u32) -> LaunchConfig {
     LaunchConfig { grid_dim: (grid, 1, 1), block_dim: (BLOCK, 1, 1), shared_mem_bytes: 0 }
 }
 
-/// Launches `kernel` with the given arguments on the solver's stream. Every call site states why
-/// its arguments match the kernel's parameters (`// SAFETY:`).
+/// Queues `$launch`, an `args::Launch` on the solver's stream, with `$params` and `$args`; with
+/// `SPH_CUDA_SYNC` waits for the kernel, so that a failure names it. The types of the arguments
+/// are the kernel's (`args`); every call site states why the buffers are long enough
+/// (`// SAFETY:`).
 macro_rules! launch {
-    ($solver:expr, $kernel:expr, $cfg:expr $(, $arg:expr)* $(,)?) => {{
-        let kernel: Kernel = $kernel;
-        let mut builder = $solver.stream.launch_builder(&$solver.functions[kernel as usize]);
-        $( builder.arg($arg); )*
-        // SAFETY: the caller's SAFETY comment: the arguments are, in order, of the types of the
-        // kernel's parameters in kernels/*.cu, and every buffer holds at least the elements the
-        // kernel indexes (n, n_boundary, cells + 1 or the scan lengths).
-        let launched = unsafe { builder.launch($cfg) };
-        launched.map(|_| ()).map_err(|source| CudaError::Launch { kernel: kernel.name(), source })?;
+    ($solver:expr, $launch:expr, $cfg:expr, $params:expr, $args:expr) => {{
+        let launch = $launch;
+        let kernel = launch.kernel();
+        // SAFETY: the caller's SAFETY comment: every buffer holds at least the elements the kernel
+        // indexes (n, n_boundary, cells + 2 or the scan lengths).
+        unsafe { launch.launch($cfg, $params, $args) }?;
         if $solver.sync_each_launch {
-            $solver.stream.synchronize().map_err(|source| CudaError::Launch { kernel: kernel.name(), source })?;
+            $solver.stream.synchronize().map_err(|source| CudaError::Launch { kernel, source })?;
         }
     }};
 }
@@ -381,27 +386,30 @@ impl CudaSolver {
         let unsorted: Vec<[f32; 4]> = bpos.iter().zip(volume).map(|(p, &v)| [p[0], p[1], p[2], rho0 * v]).collect();
         let tmp = alloc.upload("boundary build: unsorted particles", &unsorted)?;
         drop(unsorted);
-        let cell_of = alloc.zeros::<u32>("boundary build: cells", nb)?;
-        let slot_of = alloc.zeros::<u32>("boundary build: slots", nb)?;
+        let mut cell_of = alloc.zeros::<u32>("boundary build: cells", nb)?;
+        let mut slot_of = alloc.zeros::<u32>("boundary build: slots", nb)?;
         let cfg = config(grid_for(nb));
-        // SAFETY: count_boundary(StepParams, const float4*, unsigned*, unsigned*, unsigned*): tmp
-        // has n_boundary float4s, the table boundary_cell_mask + 2 counters, the scratch n_boundary.
-        launch!(self, Kernel::CountBoundary, cfg, &self.params, &tmp, &self.boundary_cells, &cell_of, &slot_of);
+        let mut l = Launch::new(&self.stream, &self.functions);
+        let args = CountBoundaryArgs {
+            pos: l.read(&tmp),
+            counts: l.write(&mut self.boundary_cells),
+            cell_of: l.write(&mut cell_of),
+            slot_of: l.write(&mut slot_of),
+        };
+        // SAFETY: tmp and the scratch hold n_boundary entries, the table boundary_cell_mask + 2.
+        launch!(self, l, cfg, &self.params, args);
         let len = self.params.boundary_cell_mask as usize + 2;
         self.run_scan(Table::Boundary, len)?;
-        // SAFETY: scatter_boundary(StepParams, const float4*, const unsigned*, const unsigned*,
-        // const unsigned*, float4*): the starts cover every cell, the output n_boundary float4s.
-        launch!(
-            self,
-            Kernel::ScatterBoundary,
-            cfg,
-            &self.params,
-            &tmp,
-            &self.boundary_cells,
-            &cell_of,
-            &slot_of,
-            &self.boundary
-        );
+        let mut l = Launch::new(&self.stream, &self.functions);
+        let args = ScatterBoundaryArgs {
+            pos: l.read(&tmp),
+            start: l.read(&self.boundary_cells),
+            cell_of: l.read(&cell_of),
+            slot_of: l.read(&slot_of),
+            pos_out: l.write(&mut self.boundary),
+        };
+        // SAFETY: as for count_boundary, and the starts cover every cell; n_boundary outputs.
+        launch!(self, l, cfg, &self.params, args);
         self.sync("sorting the boundary particles")?;
         drop((tmp, cell_of, slot_of));
         for name in ["boundary build: unsorted particles", "boundary build: cells", "boundary build: slots"] {
@@ -426,57 +434,56 @@ impl CudaSolver {
         (self.params.sort_set, self.params.sort_base) = (set, base as u32);
         let cfg = config(grid_for(self.input));
         self.record(ev[0])?;
-        let (cells, len) = match table {
-            Table::Fluid => (&mut self.cells, self.params.cell_mask as usize + 2),
-            Table::Second => (&mut self.second, self.params.second_cell_mask as usize + 2),
+        let len = match table {
+            Table::Fluid => self.params.cell_mask as usize + 2,
+            Table::Second => self.params.second_cell_mask as usize + 2,
             Table::Boundary => unreachable!("the boundary is sorted by init_boundary"),
         };
+        let (cells, cell_of, slot_of) = match table {
+            Table::Second => (&mut self.second, &mut self.second_cell_of, &mut self.second_slot_of),
+            _ => (&mut self.cells, &mut self.rho, &mut self.neighbours),
+        };
         self.stream.memset_zeros(&mut cells.slice_mut(0..len)).map_err(driver("clearing a cell table"))?;
+        let input = &self.state[from];
+        let mut l = Launch::new(&self.stream, &self.functions);
+        let args = CountFluidArgs {
+            pos: l.read(&input.pos),
+            vel: l.read(&input.vel),
+            acc: l.read(&input.acc),
+            counts: l.write(cells),
+            cell_of: l.write(cell_of).cast(),
+            slot_of: l.write(slot_of),
+        };
+        // SAFETY: state `from` has n = input entries, the table its mask + 2 counters, the cell
+        // and slot scratch n entries of 4 bytes (the density and neighbour buffers, or the second
+        // sort's, sized by size_for; a cell is an unsigned in the floats' bits).
+        launch!(self, l, cfg, &self.params, args);
+        self.record(ev[1])?;
+        self.run_scan(table, len)?;
+        self.record(ev[2])?;
         let (cells, cell_of, slot_of) = match table {
             Table::Second => (&self.second, &self.second_cell_of, &self.second_slot_of),
             _ => (&self.cells, &self.rho, &self.neighbours),
         };
-        // SAFETY: count_fluid(StepParams, const float4*, const float3*, const float3*, unsigned*,
-        // unsigned*, unsigned*): state `from` has n = input entries, the table its mask + 2
-        // counters, the cell and slot scratch n entries of 4 bytes (the density and neighbour
-        // buffers, or the second sort's, sized by size_for).
-        launch!(
-            self,
-            Kernel::CountFluid,
-            cfg,
-            &self.params,
-            &self.state[from].pos,
-            &self.state[from].vel,
-            &self.state[from].acc,
-            cells,
-            cell_of,
-            slot_of
-        );
-        self.record(ev[1])?;
-        self.run_scan(table, len)?;
-        self.record(ev[2])?;
-        // SAFETY: scatter_fluid(StepParams, const float4*, const float3*, const float3*, const
-        // float*, const unsigned*, const unsigned*, const unsigned*, float4*, float3*, float3*,
-        // float*): `from` has n entries, `to` room for base + the selected ones (capacity >=
-        // input), distinct buffers; the densities are read and written with
-        // FLAG_DENSITY_STATE only, when both states hold capacity of them.
-        launch!(
-            self,
-            Kernel::ScatterFluid,
-            cfg,
-            &self.params,
-            &self.state[from].pos,
-            &self.state[from].vel,
-            &self.state[from].acc,
-            &self.state[from].rho,
-            cells,
-            cell_of,
-            slot_of,
-            &self.state[to].pos,
-            &self.state[to].vel,
-            &self.state[to].acc,
-            &self.state[to].rho
-        );
+        let (input, output) = read_and_write(&mut self.state, from, to);
+        let mut l = Launch::new(&self.stream, &self.functions);
+        let args = ScatterFluidArgs {
+            pos: l.read(&input.pos),
+            vel: l.read(&input.vel),
+            acc: l.read(&input.acc),
+            rho: l.read(&input.rho),
+            start: l.read(cells),
+            cell_of: l.read(cell_of).cast(),
+            slot_of: l.read(slot_of),
+            pos_out: l.write(&mut output.pos),
+            vel_out: l.write(&mut output.vel),
+            acc_out: l.write(&mut output.acc),
+            rho_out: l.write(&mut output.rho),
+        };
+        // SAFETY: `from` has n entries, `to` room for base + the selected ones (capacity >=
+        // input); the densities are read and written with FLAG_DENSITY_STATE only, when both
+        // states hold capacity of them.
+        launch!(self, l, cfg, &self.params, args);
         self.record(ev[3])
     }
 
@@ -484,41 +491,36 @@ impl CudaSolver {
     /// walls) the same pass of the boundary particles' pressures; event `ev` after.
     fn density_pass(&mut self, pass: u32, n: usize, on: usize, ev: usize) -> Result<(), CudaError> {
         (self.params.pass, self.params.n) = (pass, n as u32);
-        // SAFETY: density(StepParams, const float4*, const float3*, const float*, const unsigned*,
-        // const unsigned*, const float4*, const unsigned*, float*, unsigned*): the state's
-        // positions, velocities and densities (read with SPH_CONTINUITY only, then n of them),
-        // both fluid tables, the boundary and its table, n outputs.
-        launch!(
-            self,
-            Kernel::Density,
-            config(grid_for(n)),
-            &self.params,
-            &self.state[on].pos,
-            &self.state[on].vel,
-            &self.state[on].rho,
-            &self.cells,
-            &self.second,
-            &self.boundary,
-            &self.boundary_cells,
-            &self.rho,
-            &self.neighbours
-        );
+        let s = &self.state[on];
+        let mut l = Launch::new(&self.stream, &self.functions);
+        let args = DensityArgs {
+            pos: l.read(&s.pos),
+            vel: l.read(&s.vel),
+            rho_state: l.read(&s.rho),
+            start: l.read(&self.cells),
+            second: l.read(&self.second),
+            boundary: l.read(&self.boundary),
+            boundary_start: l.read(&self.boundary_cells),
+            rho: l.write(&mut self.rho),
+            neighbours: l.write(&mut self.neighbours),
+        };
+        // SAFETY: the state holds n entries (its velocities and densities, read with
+        // SPH_CONTINUITY only, too then), the tables their masks + 2 counters, the boundary
+        // n_boundary particles; n outputs.
+        launch!(self, l, config(grid_for(n)), &self.params, args);
         if self.spec.wall_pressure && self.params.n_boundary > 0 {
-            // SAFETY: wall_pressure(StepParams, const float4*, const float*, const unsigned*, const
-            // unsigned*, const float4*, float2*): the state's positions and densities (n), both
-            // fluid tables, the boundary (n_boundary) and 2 n_boundary floats.
-            launch!(
-                self,
-                Kernel::WallPressure,
-                config(grid_for(self.params.n_boundary as usize)),
-                &self.params,
-                &self.state[on].pos,
-                &self.rho,
-                &self.cells,
-                &self.second,
-                &self.boundary,
-                &self.wall_state
-            );
+            let mut l = Launch::new(&self.stream, &self.functions);
+            let args = WallPressureArgs {
+                pos: l.read(&self.state[on].pos),
+                rho: l.read(&self.rho),
+                start: l.read(&self.cells),
+                second: l.read(&self.second),
+                boundary: l.read(&self.boundary),
+                wall: l.write(&mut self.wall_state).cast(),
+            };
+            // SAFETY: the state's positions and the densities n, the boundary n_boundary and
+            // its pressures 2 n_boundary floats (wall_state_len): a float2 each.
+            launch!(self, l, config(grid_for(self.params.n_boundary as usize)), &self.params, args);
         }
         self.record(ev)
     }
@@ -526,25 +528,22 @@ impl CudaSolver {
     /// The force pass (`PASS_*`) over the first `n` particles of state `on`; event `ev` after.
     fn force_pass(&mut self, pass: u32, n: usize, on: usize, ev: usize) -> Result<(), CudaError> {
         (self.params.pass, self.params.n) = (pass, n as u32);
-        // SAFETY: force(StepParams, const float4*, const float3*, const float*, const unsigned*,
-        // const unsigned*, const float4*, const unsigned*, const float2*, float3*): the state and
-        // densities, both fluid tables, the boundary, its table and its pressures (read with
-        // SPH_WALL_PRESSURE only, then 2 n_boundary floats), n accelerations.
-        launch!(
-            self,
-            Kernel::Force,
-            config(grid_for(n)),
-            &self.params,
-            &self.state[on].pos,
-            &self.state[on].vel,
-            &self.rho,
-            &self.cells,
-            &self.second,
-            &self.boundary,
-            &self.boundary_cells,
-            &self.wall_state,
-            &self.state[on].acc
-        );
+        let mut l = Launch::new(&self.stream, &self.functions);
+        let args = ForceArgs {
+            pos: l.read(&self.state[on].pos),
+            vel: l.read(&self.state[on].vel),
+            rho: l.read(&self.rho),
+            start: l.read(&self.cells),
+            second: l.read(&self.second),
+            boundary: l.read(&self.boundary),
+            boundary_start: l.read(&self.boundary_cells),
+            wall: l.read(&self.wall_state).cast(),
+            acc: l.write(&mut self.state[on].acc),
+        };
+        // SAFETY: the state and densities hold n entries, the tables their masks + 2 counters,
+        // the boundary n_boundary particles and (read with SPH_WALL_PRESSURE only) as many
+        // float2 pressures; n accelerations.
+        launch!(self, l, config(grid_for(n)), &self.params, args);
         self.record(ev)
     }
 
@@ -619,31 +618,32 @@ impl CudaSolver {
     fn finish(&mut self, flags: u32) -> Result<Scalars, CudaError> {
         self.params.flags = flags;
         self.params.n = self.sorted as u32;
-        let s = &self.state[self.active];
-        // SAFETY: reset_scalars(Scalars*): one Scalars struct.
-        launch!(
-            self,
-            Kernel::ResetScalars,
-            LaunchConfig { grid_dim: (1, 1, 1), block_dim: (1, 1, 1), shared_mem_bytes: 0 },
-            &self.scalars
-        );
+        self.reset_scalars()?;
         let grid = grid_for(self.params.n as usize).min(self.reduce_grid);
-        // SAFETY: finish_step(StepParams, const float4*, float3*, const float3*, const float*, const
-        // unsigned*, Scalars*): the active state, densities and counts (n each), one Scalars.
-        launch!(
-            self,
-            Kernel::FinishStep,
-            config(grid),
-            &self.params,
-            &s.pos,
-            &s.vel,
-            &s.acc,
-            &self.rho,
-            &self.neighbours,
-            &self.scalars
-        );
+        let s = &mut self.state[self.active];
+        let mut l = Launch::new(&self.stream, &self.functions);
+        let args = FinishStepArgs {
+            pos: l.read(&s.pos),
+            vel: l.write(&mut s.vel),
+            acc: l.read(&s.acc),
+            rho: l.read(&self.rho),
+            neighbours: l.read(&self.neighbours),
+            out: l.write(&mut self.scalars),
+        };
+        // SAFETY: the active state, densities and counts hold n entries each; one Scalars.
+        launch!(self, l, config(grid), &self.params, args);
         self.record(6)?;
         self.read_scalars("reading the step reductions")
+    }
+
+    /// The reductions' and probes' starting values in `scalars` (reset_scalars).
+    fn reset_scalars(&mut self) -> Result<(), CudaError> {
+        let one = LaunchConfig { grid_dim: (1, 1, 1), block_dim: (1, 1, 1), shared_mem_bytes: 0 };
+        let mut l = Launch::new(&self.stream, &self.functions);
+        let args = ResetScalarsArgs { out: l.write(&mut self.scalars) };
+        // SAFETY: one Scalars struct.
+        launch!(self, l, one, &(), args);
+        Ok(())
     }
 
     fn read_scalars(&self, what: &'static str) -> Result<Scalars, CudaError> {
@@ -725,19 +725,16 @@ impl CudaSolver {
 
     fn guard_detail(&mut self, violator: u32) -> Result<GuardViolation, CudaError> {
         let s = &self.state[self.active];
-        // SAFETY: guard_detail(StepParams, const float4*, const float3*, const float3*, const float*,
-        // Scalars*): the active state and densities (n each), the Scalars of finish_step.
-        launch!(
-            self,
-            Kernel::GuardDetail,
-            config(grid_for(self.params.n as usize)),
-            &self.params,
-            &s.pos,
-            &s.vel,
-            &s.acc,
-            &self.rho,
-            &self.scalars
-        );
+        let mut l = Launch::new(&self.stream, &self.functions);
+        let args = GuardDetailArgs {
+            pos: l.read(&s.pos),
+            vel: l.read(&s.vel),
+            acc: l.read(&s.acc),
+            rho: l.read(&self.rho),
+            out: l.write(&mut self.scalars),
+        };
+        // SAFETY: the active state and densities hold n entries each; the Scalars of finish_step.
+        launch!(self, l, config(grid_for(self.params.n as usize)), &self.params, args);
         let d = self.read_scalars("reading the guard violation")?;
         Ok(GuardViolation {
             particle: violator,
@@ -889,7 +886,7 @@ impl CudaSolver {
             .map_err(driver(what))?;
         Kernel::ALL
             .iter()
-            .zip(&self.functions)
+            .zip(self.functions.iter())
             .map(|(k, f)| {
                 let blocks_per_sm =
                     f.occupancy_max_active_blocks_per_multiprocessor(BLOCK, 0, None).map_err(driver(what))?;
@@ -929,12 +926,12 @@ fn wall_state_len(spec: &Specialisation, nb: usize) -> usize {
 }
 
 /// Compiles or loads the scene's modules and resolves every kernel, in `Kernel` order.
-fn load_functions(ctx: &Arc<CudaContext>, spec: &Specialisation, arch: i32) -> Result<Vec<CudaFunction>, CudaError> {
+fn load_functions(ctx: &Arc<CudaContext>, spec: &Specialisation, arch: i32) -> Result<Functions<Kernel>, CudaError> {
     let mut modules = Vec::new();
     for file in KernelFile::ALL {
         modules.push((file, nvrtc::load_module(ctx, file, spec, arch)?));
     }
-    Kernel::ALL
+    let functions = Kernel::ALL
         .iter()
         .map(|&k| {
             let module = &modules.iter().find(|(f, _)| *f == k.file()).expect("every file is loaded").1;
@@ -944,7 +941,19 @@ fn load_functions(ctx: &Arc<CudaContext>, spec: &Specialisation, arch: i32) -> R
                 k.file().file_name()
             )))
         })
-        .collect()
+        .collect::<Result<Vec<CudaFunction>, CudaError>>()?;
+    Ok(Functions::new(functions))
+}
+
+/// State `from`, which a sort reads, and state `to`, which it writes (the other one).
+fn read_and_write(state: &mut [State; 2], from: usize, to: usize) -> (&State, &mut State) {
+    assert_ne!(from, to, "a sort reads one state and writes the other");
+    let [a, b] = state;
+    if from == 0 {
+        (a, b)
+    } else {
+        (b, a)
+    }
 }
 
 impl Backend for CudaSolver {

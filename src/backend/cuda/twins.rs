@@ -6,11 +6,12 @@
 //! compare function by function rather than whole steps (tests/cuda_parity.rs).
 
 use bytemuck::{Pod, Zeroable};
-use cudarc::driver::{CudaContext, DeviceRepr, PushKernelArg, ValidAsZeroBits};
+use cudarc::driver::{CudaContext, DeviceRepr, ValidAsZeroBits};
 use cudarc::nvrtc::Ptx;
 
+use super::args::{EvalTwinsArgs, Functions, Launch};
 use super::config::{Group, Specialisation};
-use super::kernels::COMMON_HEADER;
+use super::kernels::{KernelFn, COMMON_HEADER};
 use super::solver::{config, driver, grid_for};
 use super::{nvrtc, CudaError};
 use crate::physics::body_force::BodyForce;
@@ -66,6 +67,22 @@ pub struct TwinOutput {
 unsafe impl DeviceRepr for TwinInput {}
 unsafe impl DeviceRepr for TwinOutput {}
 unsafe impl ValidAsZeroBits for TwinOutput {}
+
+/// The kernel of kernels/twins.cu.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TwinKernel {
+    EvalTwins,
+}
+
+impl KernelFn for TwinKernel {
+    fn name(self) -> &'static str {
+        "eval_twins"
+    }
+
+    fn index(self) -> usize {
+        0
+    }
+}
 
 /// The groups twins.cu is compiled with: every physics slot.
 pub fn groups() -> [Group; 8] {
@@ -130,17 +147,16 @@ pub fn gpu_twins(spec: &Specialisation, inputs: &[TwinInput], ordinal: usize) ->
         &nvrtc::options(arch),
     )?;
     let module = ctx.load_module(Ptx::from_binary(cubin)).map_err(driver("loading kernels/twins.cu"))?;
-    let function = module.load_function("eval_twins").map_err(driver("loading eval_twins"))?;
+    let kernel = TwinKernel::EvalTwins;
+    let function = module.load_function(kernel.name()).map_err(driver("loading eval_twins"))?;
+    let functions = Functions::new(vec![function]);
     let stream = ctx.default_stream();
     let input = stream.clone_htod(inputs).map_err(driver("uploading the twin inputs"))?;
     let mut output = stream.alloc_zeros::<TwinOutput>(inputs.len()).map_err(driver("allocating the twin outputs"))?;
-    let n = inputs.len() as u32;
-    let cfg = config(grid_for(inputs.len()));
-    let mut launch = stream.launch_builder(&function);
-    launch.arg(&input).arg(&mut output).arg(&n);
-    // SAFETY: eval_twins(const TwinInput*, TwinOutput*, unsigned int n) reads and writes n
-    // elements; both buffers hold n of the #[repr(C)] twins of those structs.
-    unsafe { launch.launch(cfg) }.map_err(|source| CudaError::Launch { kernel: "eval_twins", source })?;
+    let mut launch = Launch::new(&stream, &functions);
+    let args = EvalTwinsArgs { input: launch.read(&input), out: launch.write(&mut output), n: inputs.len() as u32 };
+    // SAFETY: both buffers hold n elements.
+    unsafe { launch.launch(config(grid_for(inputs.len())), &(), args) }?;
     stream.clone_dtoh(&output).map_err(driver("downloading the twin outputs"))
 }
 

@@ -167,7 +167,7 @@ impl CudaSolver {
             stream.memcpy_htod(&route.slot, &mut h.slot.slice_mut(0..route.slot.len())).map_err(driver(what))?;
             h.route = Some(route.clone());
         }
-        let r = &state[*active];
+        let r = &mut state[*active];
         let route_params = RouteParams {
             n,
             me: route.me as u32,
@@ -180,11 +180,16 @@ impl CudaSolver {
         h.events[0].record(stream).map_err(driver("recording a timing event"))?;
         stream.memset_zeros(&mut h.counts).map_err(driver(what))?;
         let cfg = config(grid_for(n as usize));
-        let mut b = stream.launch_builder(&functions[Kernel::RouteCount as usize]);
-        b.arg(&route_params).arg(&h.cuts).arg(&h.slot).arg(&r.pos).arg(&h.counts);
-        // SAFETY: route_count(RouteParams, const double*, const unsigned*, const float4*, unsigned*):
-        // the cuts (sum of cut_count), a slot per rank, n positions, MAX_PARTNERS + 2 counters.
-        unsafe { b.launch(cfg) }.map_err(|source| CudaError::Launch { kernel: Kernel::RouteCount.name(), source })?;
+        let mut l = Launch::new(stream, functions);
+        let args = RouteCountArgs {
+            cuts: l.read(&h.cuts),
+            slot: l.read(&h.slot),
+            pos: l.read(&r.pos),
+            counts: l.write(&mut h.counts),
+        };
+        // SAFETY: the cuts (sum of cut_count), a slot per rank, n positions, MAX_PARTNERS + 2
+        // counters.
+        unsafe { l.launch(cfg, &route_params, args) }?;
         let counts = stream.clone_dtoh(&h.counts.slice(0..partners + 2)).map_err(driver(what))?;
         stream.synchronize().map_err(|source| CudaError::Execution { what, source })?;
         let mut offsets = Vec::with_capacity(partners);
@@ -198,14 +203,22 @@ impl CudaSolver {
             stream.memcpy_htod(&offsets, &mut h.offsets.slice_mut(0..partners)).map_err(driver(what))?;
         }
         stream.memset_zeros(&mut h.fill).map_err(driver(what))?;
-        let mut b = stream.launch_builder(&functions[Kernel::RoutePack as usize]);
-        b.arg(&route_params).arg(&h.cuts).arg(&h.slot).arg(&r.pos).arg(&r.vel).arg(&r.acc).arg(&r.rho);
-        b.arg(&h.offsets).arg(&h.fill).arg(&h.outbox);
-        // SAFETY: route_pack(RouteParams, const double*, const unsigned*, float4*, const float3*,
-        // const float3*, const float*, const unsigned*, unsigned*, float*): as route_count, with n
-        // velocities and accelerations, n densities (read with SPH_RECORD_DENSITY only), the
-        // partners' offsets and fill counters, an outbox of `total` records.
-        unsafe { b.launch(cfg) }.map_err(|source| CudaError::Launch { kernel: Kernel::RoutePack.name(), source })?;
+        let mut l = Launch::new(stream, functions);
+        let args = RoutePackArgs {
+            cuts: l.read(&h.cuts),
+            slot: l.read(&h.slot),
+            pos: l.write(&mut r.pos),
+            vel: l.read(&r.vel),
+            acc: l.read(&r.acc),
+            rho: l.read(&r.rho),
+            offsets: l.read(&h.offsets),
+            fill: l.write(&mut h.fill),
+            outbox: l.write(&mut h.outbox).cast(),
+        };
+        // SAFETY: as route_count, with n velocities and accelerations, n densities (read with
+        // SPH_RECORD_DENSITY only), the partners' offsets and fill counters, an outbox of `total`
+        // records (words, written as floats' bits).
+        unsafe { l.launch(cfg, &route_params, args) }?;
         h.events[1].record(stream).map_err(driver("recording a timing event"))?;
         // The records go to pinned host memory on the copy stream, beside what the main stream
         // queues next (an overlapped step's interior).
@@ -288,15 +301,21 @@ impl CudaSolver {
         h.events[6].record(&h.copy).map_err(driver("recording a timing event"))?;
         stream.wait(&h.events[6]).map_err(driver(what))?;
         h.events[4].record(stream).map_err(driver("recording a timing event"))?;
-        let a = &state[*active];
-        let (held, count) = (self.input as u32, len as u32);
-        let mut b = stream.launch_builder(&functions[Kernel::UnpackRecords as usize]);
-        b.arg(&held).arg(&count).arg(&h.inbox).arg(&a.pos).arg(&a.vel).arg(&a.acc).arg(&a.rho);
-        // SAFETY: unpack_records(unsigned, unsigned, const float*, float4*, float3*, float3*,
-        // float*): `len` records in the inbox; the active state has room for input + len (grown
-        // above), its densities too with SPH_RECORD_DENSITY (a continuity density).
-        unsafe { b.launch(config(grid_for(len))) }
-            .map_err(|source| CudaError::Launch { kernel: Kernel::UnpackRecords.name(), source })?;
+        let a = &mut state[*active];
+        let mut l = Launch::new(stream, functions);
+        let args = UnpackRecordsArgs {
+            n: self.input as u32,
+            count: len as u32,
+            inbox: l.read(&h.inbox).cast(),
+            pos: l.write(&mut a.pos),
+            vel: l.write(&mut a.vel),
+            acc: l.write(&mut a.acc),
+            rho: l.write(&mut a.rho),
+        };
+        // SAFETY: `len` records in the inbox (words, read as floats' bits); the active state has
+        // room for input + len (grown above), its densities too with SPH_RECORD_DENSITY (a
+        // continuity density).
+        unsafe { l.launch(config(grid_for(len)), &(), args) }?;
         h.events[5].record(stream).map_err(driver("recording a timing event"))?;
         self.owned = h.kept_owned + arrivals;
         self.input += len;
@@ -338,12 +357,12 @@ impl CudaSolver {
         let h = halo.as_mut().expect("made above");
         let start = [ordered_key(f32::NEG_INFINITY); 2];
         stream.memcpy_htod(&start, &mut h.counts.slice_mut(0..2)).map_err(driver(what))?;
-        let (n, axis) = (params.n, axis as i32);
-        let mut b = stream.launch_builder(&functions[Kernel::AxisExtent as usize]);
-        b.arg(&n).arg(&axis).arg(&state[*active].pos).arg(&h.counts);
-        // SAFETY: axis_extent(unsigned, int, const float4*, unsigned*): n positions, two keys.
-        unsafe { b.launch(config(grid_for(n as usize).min(*reduce_grid))) }
-            .map_err(|source| CudaError::Launch { kernel: Kernel::AxisExtent.name(), source })?;
+        let n = params.n;
+        let mut l = Launch::new(stream, functions);
+        let args =
+            AxisExtentArgs { n, axis: axis as i32, pos: l.read(&state[*active].pos), keys: l.write(&mut h.counts) };
+        // SAFETY: n positions, two keys.
+        unsafe { l.launch(config(grid_for(n as usize).min(*reduce_grid)), &(), args) }?;
         let keys = stream.clone_dtoh(&h.counts.slice(0..2)).map_err(driver(what))?;
         stream.synchronize().map_err(|source| CudaError::Execution { what, source })?;
         Ok((-(from_ordered_key(keys[1]) as f64), from_ordered_key(keys[0]) as f64))
@@ -357,13 +376,19 @@ impl CudaSolver {
         let h = halo.as_mut().expect("made above");
         Self::ensure(stream, memory, &mut h.histogram, "halo: histogram", bins)?;
         stream.memset_zeros(&mut h.histogram).map_err(driver(what))?;
-        let (n, axis, scale, count) = (params.n, axis as i32, bins as f64 / (hi - lo), bins as u32);
-        let mut b = stream.launch_builder(&functions[Kernel::AxisHistogram as usize]);
-        b.arg(&n).arg(&axis).arg(&lo).arg(&scale).arg(&count).arg(&state[*active].pos).arg(&h.histogram);
-        // SAFETY: axis_histogram(unsigned, int, double, double, unsigned, const float4*, unsigned*):
-        // n positions, `bins` counters.
-        unsafe { b.launch(config(grid_for(n as usize).min(*reduce_grid))) }
-            .map_err(|source| CudaError::Launch { kernel: Kernel::AxisHistogram.name(), source })?;
+        let n = params.n;
+        let mut l = Launch::new(stream, functions);
+        let args = AxisHistogramArgs {
+            n,
+            axis: axis as i32,
+            lo,
+            scale: bins as f64 / (hi - lo),
+            bins: bins as u32,
+            pos: l.read(&state[*active].pos),
+            counts: l.write(&mut h.histogram),
+        };
+        // SAFETY: n positions, `bins` counters.
+        unsafe { l.launch(config(grid_for(n as usize).min(*reduce_grid)), &(), args) }?;
         let counts = stream.clone_dtoh(&h.histogram.slice(0..bins)).map_err(driver(what))?;
         stream.synchronize().map_err(|source| CudaError::Execution { what, source })?;
         Ok(counts.into_iter().map(|c| c as f64).collect())

@@ -26,10 +26,13 @@ impl CudaSolver {
     pub fn try_snapshot(&mut self) -> Result<Snapshot, CudaError> {
         let n = self.params.n as usize;
         let what = "copying the fluid state to the host";
+        let mut l = Launch::new(&self.stream, &self.functions);
+        let args =
+            PressureFieldArgs { rho: l.read(&self.rho), out: l.write(&mut self.state[1 - self.active].vel).cast() };
+        // SAFETY: n densities; the inactive velocity buffer (3 n floats) is free between steps and
+        // holds the n pressures.
+        launch!(self, l, config(grid_for(n)), &self.params, args);
         let scratch = &self.state[1 - self.active].vel;
-        // SAFETY: pressure_field(StepParams, const float*, float*): n densities; the inactive
-        // velocity buffer (3 n floats) is free between steps and holds the n pressures.
-        launch!(self, Kernel::PressureField, config(grid_for(n)), &self.params, &self.rho, scratch);
         let s = &self.state[self.active];
         let pos4 = self.stream.clone_dtoh(&s.pos.slice(0..n)).map_err(driver(what))?;
         let velocity = self.stream.clone_dtoh(&s.vel.slice(0..n)).map_err(driver(what))?;
@@ -69,23 +72,17 @@ impl CudaSolver {
     /// depth in spacings (one pass for both leak probes).
     pub(super) fn wall_depths(&mut self) -> Result<(f64, f64), CudaError> {
         let grid = grid_for(self.params.n as usize).min(self.reduce_grid);
-        let one = LaunchConfig { grid_dim: (1, 1, 1), block_dim: (1, 1, 1), shared_mem_bytes: 0 };
-        let s = &self.state[self.active];
-        // SAFETY: reset_scalars(Scalars*): one Scalars struct.
-        launch!(self, Kernel::ResetScalars, one, &self.scalars);
-        // SAFETY: wall_depths(StepParams, const float4*, const WallBox*, int, float, Scalars*): n
-        // positions, wall_count boxes of the same layout.
-        launch!(
-            self,
-            Kernel::WallDepths,
-            config(grid),
-            &self.params,
-            &s.pos,
-            &self.walls,
-            &self.wall_count,
-            &self.frame.half_spacing,
-            &self.scalars
-        );
+        self.reset_scalars()?;
+        let mut l = Launch::new(&self.stream, &self.functions);
+        let args = WallDepthsArgs {
+            pos: l.read(&self.state[self.active].pos),
+            walls: l.read(&self.walls),
+            n_walls: self.wall_count,
+            leak: self.frame.half_spacing,
+            out: l.write(&mut self.scalars),
+        };
+        // SAFETY: n positions, wall_count boxes.
+        launch!(self, l, config(grid), &self.params, args);
         let r = self.read_scalars("reading the wall depths")?;
         Ok((r.probe_sum, self.frame.in_spacings(from_ordered_key(r.probe_max))))
     }
@@ -95,8 +92,6 @@ impl CudaSolver {
         let n = self.params.n as usize;
         let grid = grid_for(n).min(self.reduce_grid);
         let fr = self.frame;
-        let one = LaunchConfig { grid_dim: (1, 1, 1), block_dim: (1, 1, 1), shared_mem_bytes: 0 };
-        let s = &self.state[self.active];
         match *probe {
             Probe::DensityError { .. } => return Ok(self.report.max_density_error),
             Probe::WaveGauge { at, length, threshold, .. } => {
@@ -112,33 +107,30 @@ impl CudaSolver {
                     Probe::WaterHeight { at, width, .. } => (1i32, at as f32, 0.5 * width as f32),
                     _ => (0i32, 0.0f32, 0.0f32),
                 };
-                let (axis, up, up_sign) = (axis as i32, fr.up as i32, fr.up_sign);
-                // SAFETY: reset_scalars(Scalars*): one Scalars struct.
-                launch!(self, Kernel::ResetScalars, one, &self.scalars);
-                // SAFETY: max_coordinate(StepParams, const float4*, const unsigned*, int, int,
-                // float, float, int, float, Scalars*): n positions and counts; axis, up < 3.
-                launch!(
-                    self,
-                    Kernel::MaxCoordinate,
-                    config(grid),
-                    &self.params,
-                    &s.pos,
-                    &self.neighbours,
-                    &mode,
-                    &axis,
-                    &at,
-                    &half,
-                    &up,
-                    &up_sign,
-                    &self.scalars
-                );
+                self.reset_scalars()?;
+                let mut l = Launch::new(&self.stream, &self.functions);
+                let args = MaxCoordinateArgs {
+                    pos: l.read(&self.state[self.active].pos),
+                    neighbours: l.read(&self.neighbours),
+                    mode,
+                    axis: axis as i32,
+                    at,
+                    half,
+                    up: fr.up as i32,
+                    up_sign: fr.up_sign,
+                    out: l.write(&mut self.scalars),
+                };
+                // SAFETY: n positions and counts; axis, up < 3.
+                launch!(self, l, config(grid), &self.params, args);
             }
             Probe::KineticEnergy { .. } => {
-                // SAFETY: reset_scalars(Scalars*): one Scalars struct.
-                launch!(self, Kernel::ResetScalars, one, &self.scalars);
-                // SAFETY: kinetic_energy(StepParams, const float4*, const float3*, Scalars*): n
-                // positions (for the ghost bit) and velocities.
-                launch!(self, Kernel::KineticEnergy, config(grid), &self.params, &s.pos, &s.vel, &self.scalars);
+                self.reset_scalars()?;
+                let s = &self.state[self.active];
+                let mut l = Launch::new(&self.stream, &self.functions);
+                let args =
+                    KineticEnergyArgs { pos: l.read(&s.pos), vel: l.read(&s.vel), out: l.write(&mut self.scalars) };
+                // SAFETY: n positions (for the ghost bit) and velocities.
+                launch!(self, l, config(grid), &self.params, args);
             }
             Probe::PressureAt { at, .. } | Probe::VelocityAt { at, .. } => {
                 let [x, y, z] = at.map(|c| c as f32);
@@ -147,34 +139,29 @@ impl CudaSolver {
                     _ => Sampled::Pressure,
                 }
                 .code();
-                // SAFETY: reset_scalars(Scalars*): one Scalars struct.
-                launch!(self, Kernel::ResetScalars, one, &self.scalars);
-                let with_walls = u32::from(self.spec.wall_pressure && self.params.n_boundary > 0);
-                // SAFETY: sample_at(StepParams, float, float, float, int, const float4*, const
-                // float*, const float3*, const unsigned*, const unsigned*, const float4*, const
-                // unsigned*, const float2*, unsigned, Scalars*): n positions, densities and
-                // velocities, both fluid tables' cell starts, the boundary, its table and (read
-                // for a pressure when with_walls) its 2 n_boundary pressures.
-                launch!(
-                    self,
-                    Kernel::SampleAt,
-                    config(1),
-                    &self.params,
-                    &x,
-                    &y,
-                    &z,
-                    &what,
-                    &s.pos,
-                    &self.rho,
-                    &s.vel,
-                    &self.cells,
-                    &self.second,
-                    &self.boundary,
-                    &self.boundary_cells,
-                    &self.wall_state,
-                    &with_walls,
-                    &self.scalars
-                );
+                self.reset_scalars()?;
+                let s = &self.state[self.active];
+                let mut l = Launch::new(&self.stream, &self.functions);
+                let args = SampleAtArgs {
+                    x,
+                    y,
+                    z,
+                    what,
+                    pos: l.read(&s.pos),
+                    rho: l.read(&self.rho),
+                    vel: l.read(&s.vel),
+                    start: l.read(&self.cells),
+                    second: l.read(&self.second),
+                    boundary: l.read(&self.boundary),
+                    boundary_start: l.read(&self.boundary_cells),
+                    wall: l.read(&self.wall_state).cast(),
+                    with_walls: u32::from(self.spec.wall_pressure && self.params.n_boundary > 0),
+                    out: l.write(&mut self.scalars),
+                };
+                // SAFETY: n positions, densities and velocities, the tables their masks + 2
+                // counters, the boundary n_boundary particles and (read for a pressure when
+                // with_walls) as many float2 pressures.
+                launch!(self, l, config(1), &self.params, args);
             }
         }
         let r = self.read_scalars("reading a probe")?;
@@ -207,32 +194,25 @@ impl CudaSolver {
     pub fn try_density_along(&mut self, line: &GaugeLine) -> Result<Vec<f64>, CudaError> {
         let what = "sampling a wave gauge";
         let mut out = self.stream.alloc_zeros::<f64>(line.count.max(1)).map_err(driver(what))?;
-        let s = &self.state[self.active];
         let [x, y, z] = line.from;
-        let up = line.up as i32;
-        let with_boundary = u32::from(self.params.n_boundary > 0);
-        // SAFETY: density_along(StepParams, float, float, float, int, float, const float4*,
-        // const unsigned*, const unsigned*, const float4*, const unsigned*, unsigned, double*): n
-        // positions, both fluid tables' cell starts, the boundary and its table, one double per
-        // block (count blocks); up < 3.
-        launch!(
-            self,
-            Kernel::DensityAlong,
-            config(line.count as u32),
-            &self.params,
-            &x,
-            &y,
-            &z,
-            &up,
-            &line.step,
-            &s.pos,
-            &self.cells,
-            &self.second,
-            &self.boundary,
-            &self.boundary_cells,
-            &with_boundary,
-            &mut out
-        );
+        let mut l = Launch::new(&self.stream, &self.functions);
+        let args = DensityAlongArgs {
+            x,
+            y,
+            z,
+            up: line.up as i32,
+            step: line.step,
+            pos: l.read(&self.state[self.active].pos),
+            start: l.read(&self.cells),
+            second: l.read(&self.second),
+            boundary: l.read(&self.boundary),
+            boundary_start: l.read(&self.boundary_cells),
+            with_boundary: u32::from(self.params.n_boundary > 0),
+            out: l.write(&mut out),
+        };
+        // SAFETY: n positions, the tables their masks + 2 counters, the boundary n_boundary
+        // particles, one double per block (count blocks); up < 3.
+        launch!(self, l, config(line.count as u32), &self.params, args);
         let mut density = vec![0.0f64; line.count.max(1)];
         let failed = |source| CudaError::Execution { what, source };
         self.stream.memcpy_dtoh(&out, &mut density).map_err(failed)?;

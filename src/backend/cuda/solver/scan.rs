@@ -56,11 +56,11 @@ impl Scan {
 
 impl CudaSolver {
     /// Exclusive prefix sum of a cell table, in place.
-    pub(super) fn run_scan(&self, table: Table, len: usize) -> Result<(), CudaError> {
+    pub(super) fn run_scan(&mut self, table: Table, len: usize) -> Result<(), CudaError> {
         let data = match table {
-            Table::Fluid => &self.cells,
-            Table::Second => &self.second,
-            Table::Boundary => &self.boundary_cells,
+            Table::Fluid => &mut self.cells,
+            Table::Second => &mut self.second,
+            Table::Boundary => &mut self.boundary_cells,
         };
         let levels = self.scan.levels_for(len);
         let mut lens = vec![len];
@@ -69,18 +69,36 @@ impl CudaSolver {
         }
         for k in 0..levels {
             let (len_k, tiles) = (lens[k] as u32, lens[k + 1] as u32);
-            let input = if k == 0 { data } else { &self.scan.sums[k - 1] };
-            // SAFETY: scan_tiles(unsigned*, unsigned, unsigned*): `input` holds len_k counters,
-            // sums[k] one total per tile (Scan::new sized every level for the longest table).
-            launch!(self, Kernel::ScanTiles, config(tiles), input, &len_k, &self.scan.sums[k]);
+            let (input, sums) = level(data, &mut self.scan.sums, k);
+            let mut l = Launch::new(&self.stream, &self.functions);
+            let args = ScanTilesArgs { data: l.write(input), len: len_k, tile_sums: l.write(sums) };
+            // SAFETY: `input` holds len_k counters, sums[k] one total per tile (Scan::new sized
+            // every level for the longest table).
+            launch!(self, l, config(tiles), &(), args);
         }
         for k in (0..levels.saturating_sub(1)).rev() {
             let (len_k, tiles) = (lens[k] as u32, lens[k + 1] as u32);
-            let input = if k == 0 { data } else { &self.scan.sums[k - 1] };
-            // SAFETY: scan_add(unsigned*, unsigned, const unsigned*): as for scan_tiles; sums[k]
-            // now holds the exclusive offsets of the tiles of `input`.
-            launch!(self, Kernel::ScanAdd, config(tiles), input, &len_k, &self.scan.sums[k]);
+            let (input, sums) = level(data, &mut self.scan.sums, k);
+            let mut l = Launch::new(&self.stream, &self.functions);
+            let args = ScanAddArgs { data: l.write(input), len: len_k, tile_offsets: l.read(sums) };
+            // SAFETY: as for scan_tiles; sums[k] now holds the exclusive offsets of the tiles of
+            // `input`.
+            launch!(self, l, config(tiles), &(), args);
         }
         Ok(())
+    }
+}
+
+/// The counters of scan level `k` (the table, then the tile sums of level k - 1) and its tile sums.
+fn level<'a>(
+    table: &'a mut CudaSlice<u32>,
+    sums: &'a mut [CudaSlice<u32>],
+    k: usize,
+) -> (&'a mut CudaSlice<u32>, &'a mut CudaSlice<u32>) {
+    if k == 0 {
+        (table, &mut sums[0])
+    } else {
+        let (lower, upper) = sums.split_at_mut(k);
+        (&mut lower[k - 1], &mut upper[0])
     }
 }
