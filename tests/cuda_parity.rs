@@ -463,6 +463,11 @@ fn walls_hold_a_falling_block_without_leaks_on_the_gpu() {
     println!("falling block: deepest penetration into a wall {depth} spacings");
 }
 
+fn a_dam_break_against_a_box_keeps_the_walls_second_layer_clear_on_the_gpu() {
+    let (leaked, depth) = hard_cases::a_dam_break_against_a_box_keeps_the_walls_second_layer_clear(GPU);
+    println!("dam break against a box: at most {leaked} past the first wall layer, deepest {depth} spacings");
+}
+
 fn a_block_thrown_through_the_floor_is_counted_as_leaked_on_the_gpu() {
     hard_cases::a_block_thrown_through_the_floor(GPU);
 }
@@ -850,6 +855,7 @@ fn main() {
         a_very_stiff_fluid_with_cfl_stepping_stays_stable_on_the_gpu: Gpu,
         zero_viscosity_dam_break_stays_finite_on_the_gpu: Gpu,
         walls_hold_a_falling_block_without_leaks_on_the_gpu: Gpu,
+        a_dam_break_against_a_box_keeps_the_walls_second_layer_clear_on_the_gpu: Gpu,
         a_block_thrown_through_the_floor_is_counted_as_leaked_on_the_gpu: Gpu,
         a_guard_violation_rolls_back_to_the_last_good_state: Gpu,
         every_kernel_loads_and_the_memory_is_counted: Gpu,
